@@ -1,0 +1,98 @@
+"""The spoofing antagonist: it lies about its position while it drives to a corner.
+
+Each step it broadcasts, as its position, the centroid target a normal robot at its claimed
+position would have computed, so its broadcast jumps exactly to that target; meanwhile it really
+drives to its ROI. Once it has been within ``arrival_radius`` of the ROI and more than
+``min_steps`` steps have passed, it broadcasts its true position again (one large jump) and
+behaves normally.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarmguard.behaviours.base import Behaviour, BroadcastContext, PlanContext
+from swarmguard.errors import ConfigurationError, GeometryError
+from swarmguard.geometry import ConvexPolygon
+
+__all__ = ["Spoofing"]
+
+_MAX_TRIES = 100_000
+
+
+@dataclass(frozen=True)
+class Spoofing(Behaviour):
+    """Position-spoofing antagonist (label 5).
+
+    Args:
+        reach: metres; the ROI is near a polygon vertex within this distance of the start
+            (30 s at 0.4 m/s = 12 m), or near vertex 0 if none is that close.
+        offset: metres; the ROI is the vertex plus a uniform offset in [−offset, offset]²,
+            redrawn until it lies inside the polygon.
+        arrival_radius: metres; closer than this to the ROI counts as arrived.
+        min_steps: it keeps spoofing for more than this many steps.
+
+    Example:
+        >>> Spoofing().reach
+        12.0
+    """
+
+    name: ClassVar[str] = "spoofing"
+    label: ClassVar[int] = 5
+    is_antagonist: ClassVar[bool] = True
+
+    reach: float = 12.0
+    offset: float = 1.0
+    arrival_radius: float = 0.1
+    min_steps: int = 3
+
+    def __post_init__(self) -> None:
+        for field_name in ("reach", "offset", "arrival_radius"):
+            value = getattr(self, field_name)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigurationError(
+                    f"spoofing.{field_name}: expected a finite value > 0, got {value!r}"
+                )
+        if self.min_steps < 0:
+            raise ConfigurationError(f"spoofing.min_steps: expected >= 0, got {self.min_steps}")
+
+    def sample_roi(
+        self, rng: np.random.Generator, polygon: ConvexPolygon, start: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        corners = polygon.vertices
+        reachable = np.flatnonzero(np.hypot(*(corners - start).T) < self.reach)
+        corner = corners[rng.choice(reachable)] if len(reachable) else corners[0]
+        for _ in range(_MAX_TRIES):
+            roi = corner + rng.uniform(-self.offset, self.offset, size=2)
+            if polygon.contains(roi, strict=True):
+                return roi
+        raise GeometryError(f"no point within {self.offset} m of vertex {corner.tolist()}")
+
+    def _completed(self, context: BroadcastContext, robots: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        memory = context.memory
+        distance = np.hypot(*(memory.rois[robots] - context.true_positions[robots]).T)
+        memory.roi_reached[robots] |= distance < self.arrival_radius
+        memory.engaged[robots] = memory.roi_reached[robots] & (
+            context.targets_so_far > self.min_steps
+        )
+        return memory.engaged[robots]
+
+    def broadcast(
+        self, context: BroadcastContext, robots: NDArray[np.bool_]
+    ) -> NDArray[np.float64]:
+        honest = self._completed(context, robots) | (context.targets_so_far == 0)
+        return np.where(
+            honest[:, None],
+            context.true_positions[robots],
+            context.memory.spoofed_broadcast[robots],
+        )
+
+    def plan(self, context: PlanContext, robots: NDArray[np.bool_]) -> NDArray[np.float64]:
+        normal_target = context.centroids[robots]
+        context.memory.spoofed_broadcast[robots] = normal_target
+        completed = context.memory.engaged[robots]
+        return np.where(completed[:, None], normal_target, context.memory.rois[robots])

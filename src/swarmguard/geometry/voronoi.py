@@ -1,0 +1,276 @@
+"""Bounded Voronoi cells of whole swarms, clipped to their polygons, for many runs at once.
+
+A robot's cell is its polygon intersected with the half-planes closer to it than to each other
+participating robot. Cells are built by clipping the polygon with the bisector of every robot
+pair (Sutherland-Hodgman), in one compiled kernel over all runs and robots: exact, and about a
+hundred times faster than a per-swarm GEOS call (see ``benchmarks/simulation.py``).
+
+Degenerate swarms follow three rules, never a crash or a NaN:
+
+* one robot: its cell is the whole polygon; two robots or collinear robots: plain bisectors;
+* coincident robots (identical positions) are separated as if robot k were displaced by an
+  infinitesimal amount in the direction of the angle ``k × golden angle``: each gets a wedge of
+  the cell they would share, so the cells still partition the polygon and the robots still part;
+* a robot whose cell is empty (it lies outside the polygon, beyond other robots) gets count 0,
+  area 0 and, from :func:`cell_centroids`, its own position as centroid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from swarmguard.errors import InputError
+
+__all__ = ["Cells", "cell_centroids", "nearest_site_owns", "voronoi_cells"]
+
+_GOLDEN_ANGLE = np.pi * (3.0 - np.sqrt(5.0))
+
+
+@dataclass(frozen=True)
+class Cells:
+    """Convex cells, one per robot, padded to a common vertex count.
+
+    Attributes:
+        vertices: (R, N, M, 2) float64, metres, counter-clockwise; slots at and beyond
+            ``counts`` repeat the last valid vertex (zeros for empty cells).
+        counts: (R, N) int64, the number of valid vertices (0 for an empty or absent cell).
+        areas: (R, N) float64, square metres.
+        centroids: (R, N, 2) float64, metres; NaN where the area is 0.
+    """
+
+    vertices: NDArray[np.float64]
+    counts: NDArray[np.int64]
+    areas: NDArray[np.float64]
+    centroids: NDArray[np.float64]
+
+    def polygon(self, run: int, robot: int) -> NDArray[np.float64]:
+        """(count, 2) float64: the valid vertices of one cell."""
+        return self.vertices[run, robot, : self.counts[run, robot]]
+
+
+def voronoi_cells(
+    sites: ArrayLike,
+    polygon_vertices: ArrayLike,
+    participating: ArrayLike | None = None,
+) -> Cells:
+    """The Voronoi cells of every robot of every run, clipped to the run's convex polygon.
+
+    Args:
+        sites: (R, N, 2) float64, metres: the positions the tessellation is built from (the
+            broadcast positions). Padded robots may hold any finite value.
+        polygon_vertices: (R, V, 2) float64, metres, counter-clockwise convex polygons, padded
+            by repeating the last vertex (see :func:`~swarmguard.geometry.polygon.pad_polygons`);
+            (V, 2) is broadcast to every run.
+        participating: (R, N) bool, which robots take part in everyone's tessellation (False for
+            padding and for robots that the countermeasure excludes). A robot that does not
+            participate still gets the cell it would have among the participating others.
+            All True if None.
+
+    Returns:
+        Cells with vertices (R, N, V + 2N, 2) and counts (R, N).
+
+    Raises:
+        InputError: wrong shapes or NaN/inf sites.
+
+    Example:
+        >>> square = np.array([[0.0, 0], [2, 0], [2, 2], [0, 2]])
+        >>> cells = voronoi_cells(np.array([[[0.5, 1.0], [1.5, 1.0]]]), square)
+        >>> cells.areas.tolist()
+        [[2.0, 2.0]]
+        >>> cell_centroids(cells, np.array([[[0.5, 1.0], [1.5, 1.0]]])).tolist()
+        [[[0.5, 1.0], [1.5, 1.0]]]
+    """
+    points = np.asarray(sites, dtype=np.float64)
+    if points.ndim != 3 or points.shape[-1] != 2:
+        raise InputError(f"sites must have shape (R, N, 2), got {points.shape}")
+    if not np.all(np.isfinite(points)):
+        raise InputError("sites contain NaN or inf; every robot position must be finite")
+    n_runs, n_robots, _ = points.shape
+    polygon = np.asarray(polygon_vertices, dtype=np.float64)
+    if polygon.ndim == 2:
+        polygon = np.broadcast_to(polygon, (n_runs, *polygon.shape))
+    if polygon.ndim != 3 or polygon.shape[0] != n_runs or polygon.shape[-1] != 2:
+        raise InputError(
+            f"polygon_vertices must have shape (R={n_runs}, V, 2) or (V, 2), got {polygon.shape}"
+        )
+    active = (
+        np.ones((n_runs, n_robots), dtype=bool)
+        if participating is None
+        else np.asarray(participating, dtype=bool)
+    )
+    if active.shape != (n_runs, n_robots):
+        raise InputError(f"participating must have shape {(n_runs, n_robots)}, got {active.shape}")
+
+    n_slots = polygon.shape[1] + 2 * n_robots
+    vertices = np.zeros((n_runs, n_robots, n_slots, 2))
+    counts = np.zeros((n_runs, n_robots), dtype=np.int64)
+    areas = np.zeros((n_runs, n_robots))
+    centroids = np.full((n_runs, n_robots, 2), np.nan)
+    virtual_offset = np.stack(
+        [np.cos(np.arange(n_robots) * _GOLDEN_ANGLE), np.sin(np.arange(n_robots) * _GOLDEN_ANGLE)],
+        axis=-1,
+    )
+    overflowed = _clip_cells(
+        np.array(points, order="C"),
+        np.array(active, order="C"),
+        np.array(polygon, order="C"),
+        virtual_offset,
+        vertices,
+        counts,
+        areas,
+        centroids,
+    )
+    if overflowed:
+        raise RuntimeError("Voronoi clipping overflowed its vertex buffer; please report this")
+    return Cells(vertices=vertices, counts=counts, areas=areas, centroids=centroids)
+
+
+@numba.njit(cache=True)
+def _clip_cells(
+    points: NDArray[np.float64],
+    active: NDArray[np.bool_],
+    polygon: NDArray[np.float64],
+    virtual_offset: NDArray[np.float64],
+    out_vertices: NDArray[np.float64],
+    out_counts: NDArray[np.int64],
+    out_areas: NDArray[np.float64],
+    out_centroids: NDArray[np.float64],
+) -> bool:
+    """Sutherland-Hodgman clipping of each run's polygon by every bisector, per cell.
+
+    Keeps, for cell i and site j, the points q with dot(q - (p_i + p_j)/2, p_j - p_i) <= 0.
+    Writes out_vertices (R, N, M, 2), out_counts (R, N), and the cells' areas and centroids
+    (summed in vertex order about the first vertex, as polygon_area_centroid does); returns
+    True on buffer overflow.
+    """
+    n_runs, n_robots = points.shape[0], points.shape[1]
+    n_polygon = polygon.shape[1]
+    n_slots = out_vertices.shape[2]
+    current = np.empty((n_slots, 2))
+    clipped = np.empty((n_slots, 2))
+    for run in range(n_runs):
+        for robot in range(n_robots):
+            count = 0
+            for k in range(n_polygon):
+                if count == 0 or (
+                    polygon[run, k, 0] != current[count - 1, 0]
+                    or polygon[run, k, 1] != current[count - 1, 1]
+                ):
+                    current[count, 0] = polygon[run, k, 0]
+                    current[count, 1] = polygon[run, k, 1]
+                    count += 1
+            if (
+                count > 1
+                and current[0, 0] == current[count - 1, 0]
+                and (current[0, 1] == current[count - 1, 1])
+            ):
+                count -= 1
+            px, py = points[run, robot, 0], points[run, robot, 1]
+            for other in range(n_robots):
+                if other == robot or not active[run, other] or count == 0:
+                    continue
+                nx = points[run, other, 0] - px
+                ny = points[run, other, 1] - py
+                if nx == 0.0 and ny == 0.0:
+                    nx = virtual_offset[other, 0] - virtual_offset[robot, 0]
+                    ny = virtual_offset[other, 1] - virtual_offset[robot, 1]
+                mx = 0.5 * (points[run, other, 0] + px)
+                my = 0.5 * (points[run, other, 1] + py)
+                new_count = 0
+                for k in range(count):
+                    nxt = k + 1 if k + 1 < count else 0
+                    side = (current[k, 0] - mx) * nx + (current[k, 1] - my) * ny
+                    next_side = (current[nxt, 0] - mx) * nx + (current[nxt, 1] - my) * ny
+                    if side <= 0.0:
+                        if new_count >= n_slots:
+                            return True
+                        clipped[new_count, 0] = current[k, 0]
+                        clipped[new_count, 1] = current[k, 1]
+                        new_count += 1
+                    if (side <= 0.0) != (next_side <= 0.0):
+                        if new_count >= n_slots:
+                            return True
+                        fraction = side / (side - next_side)
+                        clipped[new_count, 0] = current[k, 0] + fraction * (
+                            current[nxt, 0] - current[k, 0]
+                        )
+                        clipped[new_count, 1] = current[k, 1] + fraction * (
+                            current[nxt, 1] - current[k, 1]
+                        )
+                        new_count += 1
+                current, clipped = clipped, current
+                count = new_count
+            out_counts[run, robot] = count
+            twice_area, moment_x, moment_y = 0.0, 0.0, 0.0
+            for k in range(count):
+                nxt = k + 1 if k + 1 < count else 0
+                ax, ay = current[k, 0] - current[0, 0], current[k, 1] - current[0, 1]
+                bx, by = current[nxt, 0] - current[0, 0], current[nxt, 1] - current[0, 1]
+                cross = ax * by - ay * bx
+                twice_area += cross
+                moment_x += cross * (ax + bx)
+                moment_y += cross * (ay + by)
+            if twice_area > 0.0:
+                out_areas[run, robot] = 0.5 * twice_area
+                out_centroids[run, robot, 0] = moment_x / (3.0 * twice_area) + current[0, 0]
+                out_centroids[run, robot, 1] = moment_y / (3.0 * twice_area) + current[0, 1]
+            for k in range(n_slots):
+                source = k if k < count else count - 1
+                if count > 0:
+                    out_vertices[run, robot, k, 0] = current[source, 0]
+                    out_vertices[run, robot, k, 1] = current[source, 1]
+    return False
+
+
+def cell_centroids(cells: Cells, sites: ArrayLike) -> NDArray[np.float64]:
+    """The centroid of each cell; a robot with an empty or zero-area cell keeps its own position.
+
+    Args:
+        cells: from :func:`voronoi_cells`.
+        sites: (R, N, 2) float64, metres, the positions the cells were built from.
+
+    Returns:
+        (R, N, 2) float64, metres.
+    """
+    return np.where(np.isnan(cells.centroids), np.asarray(sites, dtype=np.float64), cells.centroids)
+
+
+def nearest_site_owns(
+    points: ArrayLike, sites: ArrayLike, participating: ArrayLike | None = None
+) -> NDArray[np.bool_]:
+    """Whether each robot's point lies in that robot's own Voronoi cell.
+
+    The test is "no participating robot is strictly closer to the point", which is exactly
+    membership of the (closed) Voronoi cell for a point inside the polygon.
+
+    Args:
+        points: (R, N, 2) float64, metres: one point per robot (e.g. its region of interest).
+        sites: (R, N, 2) float64, metres: robot positions.
+        participating: (R, N) bool, the robots that compete for the point; all if None.
+            A robot always competes for its own point.
+
+    Returns:
+        (R, N) bool.
+
+    Example:
+        >>> sites = np.array([[[0.0, 0.0], [2.0, 0.0]]])
+        >>> nearest_site_owns(np.array([[[0.9, 0.0], [0.9, 0.0]]]), sites).tolist()
+        [[True, False]]
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    robots = np.asarray(sites, dtype=np.float64)
+    n_robots = robots.shape[1]
+    active = (
+        np.ones(robots.shape[:2], dtype=bool)
+        if participating is None
+        else np.asarray(participating, dtype=bool)
+    )
+    distance_sq = np.sum((pts[:, :, None, :] - robots[:, None, :, :]) ** 2, axis=-1)
+    own = np.einsum("rii->ri", distance_sq)
+    rivals = active[:, None, :] & ~np.eye(n_robots, dtype=bool)[None]
+    closer = rivals & (distance_sq < own[..., None])
+    return ~np.any(closer, axis=-1)

@@ -1,0 +1,191 @@
+"""One run's set-up: the polygon, start positions, each robot's behaviour, ROI and faults.
+
+A :class:`Scenario` is explicit (so a published run can be replayed) and every random choice in
+it comes from its seed: :meth:`Scenario.sample` draws the start positions in one random
+Delaunay triangle of the polygon (SPEC §2) and each antagonist's ROI.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from swarmguard.behaviours import Behaviour, Normal
+from swarmguard.errors import ConfigurationError, InputError
+from swarmguard.geometry import ConvexPolygon, convex_hull_polygon
+
+__all__ = ["Scenario", "random_polygon", "sample_start_positions"]
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """Everything that differs between runs.
+
+    Args:
+        polygon: the deployment area.
+        start_positions: (N, 2) float64, metres, inside the polygon.
+        behaviours: N behaviours, one per robot.
+        rois: (N, 2) float64, metres: each robot's region of interest (NaN for none).
+        lagging_wheels: (N,) int: each robot's lagging wheel 0-3, or -1 for none.
+        seed: the seed the random parts were drawn from (recorded with the run), or None.
+
+    Raises:
+        InputError: inconsistent lengths, NaN start positions, a robot outside the polygon,
+            an antagonist without a ROI.
+    """
+
+    polygon: ConvexPolygon
+    start_positions: NDArray[np.float64]
+    behaviours: tuple[Behaviour, ...]
+    rois: NDArray[np.float64] = field(default=None)  # type: ignore[assignment]
+    lagging_wheels: NDArray[np.int64] = field(default=None)  # type: ignore[assignment]
+    seed: int | None = None
+
+    def __post_init__(self) -> None:
+        starts = np.array(self.start_positions, dtype=np.float64)
+        n_robots = len(starts)
+        if starts.ndim != 2 or starts.shape[1] != 2 or n_robots == 0:
+            raise InputError(f"start_positions must have shape (N >= 1, 2), got {starts.shape}")
+        if not np.all(np.isfinite(starts)):
+            raise InputError("start_positions contain NaN or inf")
+        outside = np.flatnonzero(~self.polygon.contains(starts))
+        if len(outside):
+            raise InputError(
+                f"start_positions: robot {int(outside[0])} at {starts[outside[0]].tolist()} "
+                "lies outside the polygon"
+            )
+        behaviours = tuple(self.behaviours)
+        if len(behaviours) != n_robots:
+            raise InputError(
+                f"behaviours: expected one per robot ({n_robots}), got {len(behaviours)}"
+            )
+        for index, behaviour in enumerate(behaviours):
+            if not isinstance(behaviour, Behaviour):
+                raise InputError(f"behaviours[{index}] is {behaviour!r}, not a Behaviour")
+        rois = np.full((n_robots, 2), np.nan) if self.rois is None else np.array(self.rois, float)
+        if rois.shape != (n_robots, 2):
+            raise InputError(f"rois must have shape ({n_robots}, 2), got {rois.shape}")
+        for index, behaviour in enumerate(behaviours):
+            if behaviour.is_antagonist and not np.all(np.isfinite(rois[index])):
+                raise InputError(
+                    f"rois[{index}]: the {behaviour.name} robot needs a finite ROI; "
+                    "give one or use Scenario.sample"
+                )
+        wheels = (
+            np.full(n_robots, -1, dtype=np.int64)
+            if self.lagging_wheels is None
+            else np.array(self.lagging_wheels, dtype=np.int64)
+        )
+        if wheels.shape != (n_robots,) or np.any((wheels < -1) | (wheels > 3)):
+            raise InputError(f"lagging_wheels must be {n_robots} values in -1..3, got {wheels}")
+        for name, value in (
+            ("start_positions", starts),
+            ("behaviours", behaviours),
+            ("rois", rois),
+            ("lagging_wheels", wheels),
+        ):
+            object.__setattr__(self, name, value)
+
+    @property
+    def n_robots(self) -> int:
+        """Number of robots N."""
+        return len(self.behaviours)
+
+    @classmethod
+    def sample(
+        cls,
+        polygon: ConvexPolygon,
+        behaviours: Sequence[Behaviour] | int,
+        seed: int,
+        start_positions: ArrayLike | None = None,
+    ) -> Scenario:
+        """A scenario whose random parts are drawn from ``seed``.
+
+        Args:
+            polygon: the deployment area.
+            behaviours: one behaviour per robot, or a number of normal robots.
+            seed: the run's seed; the same seed gives the same scenario.
+            start_positions: (N, 2) metres; drawn in one random Delaunay triangle if None.
+
+        Example:
+            >>> from swarmguard.behaviours import BruteForce
+            >>> square = ConvexPolygon([[0, 0], [4, 0], [4, 4], [0, 4]])
+            >>> scenario = Scenario.sample(square, [Normal(), Normal(), BruteForce()], seed=7)
+            >>> scenario.n_robots, bool(np.isfinite(scenario.rois[2]).all())
+            (3, True)
+        """
+        if isinstance(behaviours, int | np.integer):
+            behaviours = [Normal()] * int(behaviours)
+        behaviours = tuple(behaviours)
+        rng = np.random.default_rng(seed)
+        starts = (
+            sample_start_positions(rng, polygon, len(behaviours))
+            if start_positions is None
+            else np.asarray(start_positions, dtype=np.float64)
+        )
+        rois = np.stack(
+            [b.sample_roi(rng, polygon, s) for b, s in zip(behaviours, starts, strict=True)]
+        )
+        wheels = np.array([b.sample_lagging_wheel(rng) for b in behaviours], dtype=np.int64)
+        return cls(polygon, starts, behaviours, rois, wheels, seed)
+
+
+def sample_start_positions(
+    rng: np.random.Generator, polygon: ConvexPolygon, n_robots: int
+) -> NDArray[np.float64]:
+    """(N, 2) float64, metres: all robots uniform in ONE random Delaunay triangle of the polygon.
+
+    Example:
+        >>> square = ConvexPolygon([[0, 0], [4, 0], [4, 4], [0, 4]])
+        >>> sample_start_positions(np.random.default_rng(0), square, 5).shape
+        (5, 2)
+    """
+    if n_robots < 1:
+        raise ConfigurationError(f"n_robots: expected >= 1, got {n_robots}")
+    triangles = polygon.delaunay_triangles()
+    a, b, c = triangles[rng.integers(len(triangles))]
+    u, v = rng.uniform(size=(2, n_robots))
+    flip = u + v > 1.0
+    u, v = np.where(flip, 1.0 - u, u), np.where(flip, 1.0 - v, v)
+    return a + u[:, None] * (b - a) + v[:, None] * (c - a)
+
+
+def random_polygon(
+    rng: np.random.Generator,
+    n_robots: int,
+    n_vertices: tuple[int, int] = (3, 8),
+    area_per_robot: tuple[float, float] = (3.0, 25.0),
+    aspect_ratio: tuple[float, float] = (0.2, 5.0),
+    max_tries: int = 10_000,
+) -> ConvexPolygon:
+    """A random convex deployment area as in the published simulations (SPEC §2).
+
+    The convex hull of k uniform random points (k uniform in ``n_vertices``), redrawn until the
+    hull keeps all k points and its x/y extent ratio lies in ``aspect_ratio``, then scaled so that
+    its area per robot is uniform in ``area_per_robot``.
+
+    Example:
+        >>> polygon = random_polygon(np.random.default_rng(1), n_robots=10)
+        >>> 30 <= polygon.area <= 250, 3 <= polygon.n_vertices <= 8
+        (True, True)
+    """
+    low, high = n_vertices
+    if not 3 <= low <= high:
+        raise ConfigurationError(f"n_vertices: expected 3 <= low <= high, got {n_vertices}")
+    for _ in range(max_tries):
+        points = rng.uniform(size=(int(rng.integers(low, high + 1)), 2))
+        try:
+            hull = convex_hull_polygon(points)
+        except InputError:
+            continue
+        if hull.n_vertices != len(points):
+            continue
+        extent = np.ptp(hull.vertices, axis=0)
+        if not aspect_ratio[0] <= extent[0] / extent[1] <= aspect_ratio[1]:
+            continue
+        area = n_robots * rng.uniform(*area_per_robot)
+        return ConvexPolygon(hull.vertices * np.sqrt(area / hull.area))
+    raise ConfigurationError(f"no polygon met the bounds in {max_tries} draws; widen them")

@@ -1,0 +1,163 @@
+"""Bounded Voronoi cells: partition, ownership, agreement with shapely, degenerate swarms."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from swarmguard.errors import InputError
+from swarmguard.geometry import (
+    ConvexPolygon,
+    cell_centroids,
+    convex_hull_polygon,
+    nearest_site_owns,
+    pad_polygons,
+    voronoi_cells,
+)
+
+SQUARE = ConvexPolygon([[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]])
+
+
+@st.composite
+def swarms(draw: st.DrawFn) -> tuple[ConvexPolygon, np.ndarray]:
+    """A random convex polygon and 1-12 robots inside it, some possibly coincident."""
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    polygon = convex_hull_polygon(rng.uniform(-5, 5, size=(int(rng.integers(3, 9)), 2)))
+    n_robots = draw(st.integers(1, 12))
+    weights = rng.dirichlet(np.ones(polygon.n_vertices), size=n_robots)
+    sites = weights @ polygon.vertices
+    if draw(st.booleans()) and n_robots > 2:
+        sites[1] = sites[0]
+    if draw(st.booleans()) and n_robots > 3:
+        sites[3] = 0.5 * (sites[0] + sites[2])  # three collinear robots
+    return polygon, sites
+
+
+@settings(max_examples=150, deadline=None)
+@given(swarms())
+def test_cells_partition_the_polygon_and_own_their_robot(swarm: tuple) -> None:
+    polygon, sites = swarm
+    cells = voronoi_cells(sites[None], polygon.vertices)
+    assert cells.areas.sum() == pytest.approx(polygon.area, rel=1e-9)
+    assert np.all(cells.areas >= 0)
+    for robot, site in enumerate(sites):
+        cell = shapely.Polygon(cells.polygon(0, robot))
+        assert cell.distance(shapely.Point(site)) < 1e-9
+    centroids = cell_centroids(cells, sites[None])
+    assert np.all(np.isfinite(centroids))
+    assert polygon.contains(centroids[0]).all()
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000), st.integers(2, 20))
+def test_cells_match_shapely(seed: int, n_robots: int) -> None:
+    rng = np.random.default_rng(seed)
+    polygon = convex_hull_polygon(rng.uniform(-10, 10, size=(8, 2)))
+    sites = rng.dirichlet(np.ones(polygon.n_vertices), size=n_robots) @ polygon.vertices
+    cells = voronoi_cells(sites[None], polygon.vertices)
+    area = polygon.to_shapely()
+    reference = shapely.voronoi_polygons(shapely.MultiPoint(sites), extend_to=area, ordered=True)
+    for robot, region in enumerate(reference.geoms):
+        expected = region.intersection(area)
+        ours = shapely.Polygon(cells.polygon(0, robot))
+        assert ours.area == pytest.approx(expected.area, rel=1e-9)
+        assert ours.hausdorff_distance(expected) < 1e-9
+        np.testing.assert_allclose(
+            cell_centroids(cells, sites[None])[0, robot], expected.centroid.coords[0], atol=1e-9
+        )
+
+
+def test_one_robot_owns_the_whole_polygon() -> None:
+    cells = voronoi_cells(np.array([[[1.0, 3.0]]]), SQUARE.vertices)
+    assert cells.areas[0, 0] == pytest.approx(16.0)
+    np.testing.assert_allclose(cell_centroids(cells, np.array([[[1.0, 3.0]]])), [[[2.0, 2.0]]])
+
+
+def test_two_robots_split_along_their_bisector() -> None:
+    sites = np.array([[[1.0, 2.0], [3.0, 2.0]]])
+    centroids = cell_centroids(voronoi_cells(sites, SQUARE.vertices), sites)
+    np.testing.assert_allclose(centroids, [[[1.0, 2.0], [3.0, 2.0]]])
+
+
+def test_collinear_robots_get_strips() -> None:
+    sites = np.array([[[0.5, 2.0], [1.5, 2.0], [2.5, 2.0], [3.5, 2.0]]])
+    cells = voronoi_cells(sites, SQUARE.vertices)
+    np.testing.assert_allclose(cells.areas, [[4.0, 4.0, 4.0, 4.0]])
+
+
+def test_coincident_robots_split_their_cell_and_then_part() -> None:
+    sites = np.array([[[2.0, 2.0], [2.0, 2.0], [2.0, 2.0]]])
+    cells = voronoi_cells(sites, SQUARE.vertices)
+    assert cells.areas.sum() == pytest.approx(16.0)
+    assert np.all(cells.areas > 1.0)
+    centroids = cell_centroids(cells, sites)
+    assert len(np.unique(np.round(centroids[0], 9), axis=0)) == 3
+
+
+def test_robot_far_outside_gets_an_empty_cell_and_keeps_its_position() -> None:
+    sites = np.array([[[2.0, 2.0], [12.0, 2.0], [0.0, 7.0]]])
+    cells = voronoi_cells(sites, SQUARE.vertices)
+    assert cells.counts[0, 1] == 0
+    assert cells.areas[0, 1] == 0.0
+    np.testing.assert_array_equal(cell_centroids(cells, sites)[0, 1], [12.0, 2.0])
+    assert cells.areas.sum() == pytest.approx(16.0)
+
+
+def test_non_participating_robots_are_left_out_of_the_others_cells() -> None:
+    sites = np.array([[[1.0, 2.0], [3.0, 2.0]]])
+    cells = voronoi_cells(sites, SQUARE.vertices, participating=[[True, False]])
+    assert cells.areas[0, 0] == pytest.approx(16.0)
+    assert cells.areas[0, 1] == pytest.approx(8.0)  # it still sees the participating robot
+
+
+def test_a_run_is_identical_whatever_batch_it_is_in() -> None:
+    rng = np.random.default_rng(3)
+    small = ConvexPolygon([[0, 0], [3, 0], [0, 3]])
+    big = convex_hull_polygon(rng.uniform(0, 10, size=(30, 2)))
+    verts, _ = pad_polygons([small, big])
+    alone_sites = np.array([[[0.5, 0.5], [1.0, 1.5], [2.0, 0.5]]])
+    batch_sites = np.zeros((2, 7, 2))
+    batch_sites[0, :3] = alone_sites[0]
+    batch_sites[1] = rng.uniform(2, 8, size=(7, 2))
+    participating = np.ones((2, 7), dtype=bool)
+    participating[0, 3:] = False
+    alone = voronoi_cells(alone_sites, small.vertices)
+    batched = voronoi_cells(batch_sites, verts, participating)
+    np.testing.assert_array_equal(
+        cell_centroids(alone, alone_sites)[0], cell_centroids(batched, batch_sites)[0, :3]
+    )
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000))
+def test_relabelling_robots_relabels_their_cells(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    sites = rng.uniform(0.1, 3.9, size=(1, 9, 2))
+    order = rng.permutation(9)
+    areas = voronoi_cells(sites, SQUARE.vertices).areas
+    permuted = voronoi_cells(sites[:, order], SQUARE.vertices).areas
+    np.testing.assert_allclose(permuted, areas[:, order], rtol=1e-12, atol=1e-12)
+
+
+def test_nearest_site_owns_matches_the_cells() -> None:
+    rng = np.random.default_rng(0)
+    sites = rng.uniform(0, 4, size=(1, 6, 2))
+    points = rng.uniform(0, 4, size=(1, 6, 2))
+    cells = voronoi_cells(sites, SQUARE.vertices)
+    owns = nearest_site_owns(points, sites)
+    for robot in range(6):
+        cell = shapely.Polygon(cells.polygon(0, robot))
+        assert owns[0, robot] == cell.covers(shapely.Point(points[0, robot]))
+
+
+def test_bad_sites_are_rejected() -> None:
+    with pytest.raises(InputError, match="NaN"):
+        voronoi_cells(np.array([[[np.nan, 1.0]]]), SQUARE.vertices)
+    with pytest.raises(InputError, match="shape"):
+        voronoi_cells(np.zeros((3, 2)), SQUARE.vertices)
+    with pytest.raises(InputError, match="participating"):
+        voronoi_cells(np.zeros((1, 2, 2)), SQUARE.vertices, participating=[True])
