@@ -1,0 +1,7 @@
+"""Figures and animations of swarms. matplotlib is imported only when a figure is drawn."""
+
+from __future__ import annotations
+
+from swarmguard.viz.scenario import plot_run, save_run_figure
+
+__all__ = ["plot_run", "save_run_figure"]
