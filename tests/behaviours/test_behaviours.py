@@ -179,7 +179,7 @@ def test_unknown_behaviours_and_parameters_are_errors() -> None:
         behaviour_from_name("teleport")
     with pytest.raises(ConfigurationError, match="sneaky"):
         behaviour_from_name("sneaky", speed=3.0)
-    with pytest.raises(ConfigurationError, match="weibull.reach"):
+    with pytest.raises(ConfigurationError, match=r"weibull\.reach"):
         Weibull(reach=-1.0)
     with pytest.raises(ConfigurationError, match="step_size"):
         Sneaky(step_size=float("nan"))

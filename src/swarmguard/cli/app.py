@@ -22,6 +22,7 @@ app = typer.Typer(
     add_completion=False,
 )
 console = Console()
+error_console = Console(stderr=True)
 
 
 def _version(show: bool) -> None:
@@ -55,10 +56,10 @@ def demo(
     try:
         figure, report = run_demo(out, antagonist=antagonist, n_robots=robots, seed=seed)
     except SwarmguardError as error:
-        console.print(f"[red]error:[/red] {error}")
+        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
         raise typer.Exit(code=2) from error
-    console.print(f"figure: {figure}")
-    console.print(f"report: {report}")
+    typer.echo(f"figure: {figure}")
+    typer.echo(f"report: {report}")
 
 
 def main() -> None:

@@ -49,9 +49,9 @@ def _report(run: RunRecord, seed: int) -> str:
     ]
     for robot in range(scenario.n_robots):
         roi = scenario.rois[robot]
-        roi_text = f"({roi[0]:.2f}, {roi[1]:.2f})" if np.all(np.isfinite(roi)) else "–"
+        roi_text = f"({roi[0]:.2f}, {roi[1]:.2f})" if np.all(np.isfinite(roi)) else "-"
         start, end = run.broadcast_positions[0, robot], run.broadcast_positions[-1, robot]
-        success = "yes" if run.success[robot] else ("no" if run.is_antagonist[robot] else "–")
+        success = "yes" if run.success[robot] else ("no" if run.is_antagonist[robot] else "-")
         lines.append(
             f"| {robot} | {run.behaviours[robot]} | {run.labels[robot]} "
             f"| ({start[0]:.2f}, {start[1]:.2f}) | ({end[0]:.2f}, {end[1]:.2f}) "

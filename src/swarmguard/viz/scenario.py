@@ -63,8 +63,14 @@ def plot_run(run: RunRecord, ax: Axes | None = None) -> Axes:
         ax.plot(*broadcast[-1], marker="o", markersize=9, markerfacecolor="none", color=colour)
         roi = run.scenario.rois[robot]
         if np.all(np.isfinite(roi)):
-            ax.plot(*roi, marker="*", markersize=14, color=colour, linestyle="none",
-                    label=f"{label} ROI")
+            ax.plot(
+                *roi,
+                marker="*",
+                markersize=14,
+                color=colour,
+                linestyle="none",
+                label=f"{label} ROI",
+            )
     handles, labels = ax.get_legend_handles_labels()
     unique = dict(zip(labels, handles, strict=True))
     ax.legend(unique.values(), unique.keys(), loc="best", fontsize=8)
