@@ -183,3 +183,14 @@ def test_unknown_behaviours_and_parameters_are_errors() -> None:
         Weibull(reach=-1.0)
     with pytest.raises(ConfigurationError, match="step_size"):
         Sneaky(step_size=float("nan"))
+
+
+def test_a_run_may_hold_several_antagonists_of_different_types() -> None:
+    antagonists = [BruteForce(), Sneaky(), Spoofing(), Weibull(), AggressiveWeibull()]
+    scenario = Scenario.sample(AREA, [Normal()] * 4 + antagonists, seed=8)
+    run = simulate([scenario], SimulationConfig(max_steps=12)).run(0)
+    assert run.is_antagonist.tolist() == [False] * 4 + [True] * 5
+    np.testing.assert_array_equal(run.targets[:, 4], np.tile(scenario.rois[4], (run.n_steps, 1)))
+    spoofer = 6
+    assert not np.allclose(run.broadcast_positions[1:4, spoofer], run.true_positions[1:4, spoofer])
+    assert np.all(np.isfinite(run.targets))
