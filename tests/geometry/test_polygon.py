@@ -127,9 +127,7 @@ def test_closest_point_on_a_degenerate_segment_is_its_point() -> None:
 
 def test_padding_changes_no_area_or_centroid() -> None:
     triangle = ConvexPolygon([[0, 0], [3, 0], [0, 3]])
-    verts, _ = pad_polygons(
-        [triangle, ConvexPolygon([[0, 0], [1, 0], [1, 1], [0.5, 2], [0, 1]])]
-    )
+    verts, _ = pad_polygons([triangle, ConvexPolygon([[0, 0], [1, 0], [1, 1], [0.5, 2], [0, 1]])])
     area, centroid = polygon_area_centroid(verts)
     assert area[0] == triangle.area
     np.testing.assert_array_equal(centroid[0], triangle.centroid)

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from swarmguard.behaviours.base import Behaviour, PlanContext
 from swarmguard.behaviours.sampling import uniform_in_reach
-from swarmguard.errors import ConfigurationError
+from swarmguard.checks import check_count, check_positive
 from swarmguard.geometry import ConvexPolygon, nearest_site_owns
 
 __all__ = ["Sneaky"]
@@ -47,13 +47,8 @@ class Sneaky(Behaviour):
 
     def __post_init__(self) -> None:
         for field_name in ("step_size", "reach"):
-            value = getattr(self, field_name)
-            if not (np.isfinite(value) and value > 0):
-                raise ConfigurationError(
-                    f"sneaky.{field_name}: expected a finite value > 0, got {value!r}"
-                )
-        if self.min_targets < 2:
-            raise ConfigurationError(f"sneaky.min_targets: expected >= 2, got {self.min_targets}")
+            check_positive(f"sneaky.{field_name}", getattr(self, field_name))
+        check_count("sneaky.min_targets", self.min_targets, minimum=2)
 
     def sample_roi(
         self, rng: np.random.Generator, polygon: ConvexPolygon, start: NDArray[np.float64]

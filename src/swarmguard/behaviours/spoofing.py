@@ -16,7 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarmguard.behaviours.base import Behaviour, BroadcastContext, PlanContext
-from swarmguard.errors import ConfigurationError, GeometryError
+from swarmguard.checks import check_count, check_positive
+from swarmguard.errors import GeometryError
 from swarmguard.geometry import ConvexPolygon
 
 __all__ = ["Spoofing"]
@@ -52,13 +53,8 @@ class Spoofing(Behaviour):
 
     def __post_init__(self) -> None:
         for field_name in ("reach", "offset", "arrival_radius"):
-            value = getattr(self, field_name)
-            if not (np.isfinite(value) and value > 0):
-                raise ConfigurationError(
-                    f"spoofing.{field_name}: expected a finite value > 0, got {value!r}"
-                )
-        if self.min_steps < 0:
-            raise ConfigurationError(f"spoofing.min_steps: expected >= 0, got {self.min_steps}")
+            check_positive(f"spoofing.{field_name}", getattr(self, field_name))
+        check_count("spoofing.min_steps", self.min_steps, minimum=0)
 
     def sample_roi(
         self, rng: np.random.Generator, polygon: ConvexPolygon, start: NDArray[np.float64]

@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from swarmguard.behaviours.base import Behaviour, PlanContext
 from swarmguard.behaviours.sampling import uniform_in_reach
-from swarmguard.errors import ConfigurationError
+from swarmguard.checks import check_non_negative, check_positive
 from swarmguard.geometry import ConvexPolygon, WeibullDensity, weighted_centroids
 
 __all__ = ["AggressiveWeibull", "Weibull"]
@@ -50,13 +50,8 @@ class Weibull(Behaviour):
 
     def __post_init__(self) -> None:
         for field_name in ("reach", "shape", "scale_fraction", "shift_factor"):
-            value = getattr(self, field_name)
-            if not (np.isfinite(value) and value > 0):
-                raise ConfigurationError(
-                    f"{self.name}.{field_name}: expected a finite value > 0, got {value!r}"
-                )
-        if not (np.isfinite(self.floor) and self.floor >= 0):
-            raise ConfigurationError(f"{self.name}.floor: expected >= 0, got {self.floor!r}")
+            check_positive(f"{self.name}.{field_name}", getattr(self, field_name))
+        check_non_negative(f"{self.name}.floor", self.floor)
 
     def density(self) -> WeibullDensity:
         """The density that weights the robot's cell, centred on its ROI."""

@@ -21,6 +21,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from swarmguard.checks import check_count, check_positive
 from swarmguard.dynamics.limits import (
     _check_commands,
     _check_gain_scale,
@@ -79,19 +80,10 @@ class HeraParameters:
 
     def __post_init__(self) -> None:
         for item in fields(self):
-            value = getattr(self, item.name)
             if item.name == "integrator_substeps":
-                if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-                    raise ConfigurationError(
-                        f"integrator_substeps: expected an integer >= 1, got {value!r}"
-                    )
-            elif (
-                isinstance(value, bool)
-                or not isinstance(value, int | float | np.integer | np.floating)
-                or not math.isfinite(value)
-                or value <= 0
-            ):
-                raise ConfigurationError(f"{item.name}: expected a finite value > 0, got {value!r}")
+                check_count(item.name, self.integrator_substeps)
+            else:
+                check_positive(item.name, getattr(self, item.name))
         if self.total_mass <= 4 * self.wheel_mass:
             raise ConfigurationError(
                 f"total_mass: expected more than 4 * wheel_mass = {4 * self.wheel_mass}, "

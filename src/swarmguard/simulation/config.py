@@ -5,8 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-import numpy as np
-
+from swarmguard.checks import check_count, check_positive
 from swarmguard.dynamics import HeraModel, HeraParameters, KinematicModel
 from swarmguard.errors import ConfigurationError
 
@@ -57,13 +56,9 @@ class SimulationConfig:
             "max_speed_per_axis",
             "convergence_threshold",
         ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not np.isfinite(value) or value <= 0:
-                raise ConfigurationError(f"{name}: expected a finite value > 0, got {value!r}")
-        for name in ("control_intervals_per_step", "max_steps"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-                raise ConfigurationError(f"{name}: expected an integer >= 1, got {value!r}")
+            check_positive(name, getattr(self, name))
+        check_count("control_intervals_per_step", self.control_intervals_per_step)
+        check_count("max_steps", self.max_steps)
         if self.dynamics not in ("hera", "kinematic"):
             raise ConfigurationError(
                 f"dynamics: expected 'hera' or 'kinematic', got {self.dynamics!r}"

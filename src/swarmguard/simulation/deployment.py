@@ -256,39 +256,49 @@ def _behaviour_table(
     return table, index
 
 
+def _per_behaviour(
+    table: list[Behaviour],
+    behaviour_index: NDArray[np.int64],
+    defaults: NDArray,
+    decide: Callable[[Behaviour, NDArray[np.bool_]], NDArray],
+) -> NDArray:
+    """Start from ``defaults`` (R, N, ...) and let each behaviour decide for its own robots."""
+    result = defaults.copy()
+    for code, behaviour in enumerate(table):
+        robots = behaviour_index == code
+        if robots.any():
+            result[robots] = decide(behaviour, robots)
+    return result
+
+
 def _broadcast(
     table: list[Behaviour],
     behaviour_index: NDArray[np.int64],
     context: BroadcastContext,
     true_positions: NDArray[np.float64],
 ) -> NDArray[np.float64]:
-    broadcast = true_positions.copy()
-    for code, behaviour in enumerate(table):
-        robots = behaviour_index == code
-        if robots.any():
-            broadcast[robots] = behaviour.broadcast(context, robots)
-    return broadcast
+    return _per_behaviour(
+        table, behaviour_index, true_positions, lambda b, robots: b.broadcast(context, robots)
+    )
 
 
 def _plan(
     table: list[Behaviour], behaviour_index: NDArray[np.int64], context: PlanContext
 ) -> NDArray[np.float64]:
-    targets = context.centroids.copy()
-    for code, behaviour in enumerate(table):
-        robots = behaviour_index == code
-        if robots.any():
-            targets[robots] = behaviour.plan(context, robots)
-    return targets
+    return _per_behaviour(
+        table, behaviour_index, context.centroids, lambda b, robots: b.plan(context, robots)
+    )
 
 
 def _final_labels(
     table: list[Behaviour], behaviour_index: NDArray[np.int64], engaged: NDArray[np.bool_]
 ) -> NDArray[np.int64]:
-    labels = np.full(behaviour_index.shape, -1, dtype=np.int64)
-    for code, behaviour in enumerate(table):
-        robots = behaviour_index == code
-        labels[robots] = behaviour.final_label(engaged[robots])
-    return labels
+    return _per_behaviour(
+        table,
+        behaviour_index,
+        np.full(behaviour_index.shape, -1, dtype=np.int64),
+        lambda b, robots: b.final_label(engaged[robots]),
+    )
 
 
 def _check_flags(flags: ArrayLike | None, shape: tuple[int, int]) -> NDArray[np.bool_]:

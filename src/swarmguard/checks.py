@@ -1,0 +1,59 @@
+"""Validation of configuration values, shared by every settings dataclass.
+
+Each check raises :class:`~swarmguard.errors.ConfigurationError` naming the field, what was
+expected and what arrived; booleans are never accepted as numbers.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from swarmguard.errors import ConfigurationError
+
+__all__ = ["check_count", "check_non_negative", "check_positive"]
+
+
+def _is_number(value: object) -> bool:
+    return not isinstance(value, bool) and isinstance(value, int | float | np.integer | np.floating)
+
+
+def check_positive(name: str, value: object) -> None:
+    """Require a finite number > 0.
+
+    Example:
+        >>> check_positive("reach", 4.0)
+        >>> check_positive("reach", float("nan"))
+        Traceback (most recent call last):
+        ...
+        swarmguard.errors.ConfigurationError: reach: expected a finite value > 0, got nan
+    """
+    if not (_is_number(value) and math.isfinite(value) and value > 0):  # type: ignore[arg-type]
+        raise ConfigurationError(f"{name}: expected a finite value > 0, got {value!r}")
+
+
+def check_non_negative(name: str, value: object) -> None:
+    """Require a finite number >= 0.
+
+    Example:
+        >>> check_non_negative("floor", -0.1)
+        Traceback (most recent call last):
+        ...
+        swarmguard.errors.ConfigurationError: floor: expected a finite value >= 0, got -0.1
+    """
+    if not (_is_number(value) and math.isfinite(value) and value >= 0):  # type: ignore[arg-type]
+        raise ConfigurationError(f"{name}: expected a finite value >= 0, got {value!r}")
+
+
+def check_count(name: str, value: object, minimum: int = 1) -> None:
+    """Require an integer >= ``minimum``.
+
+    Example:
+        >>> check_count("max_steps", 0)
+        Traceback (most recent call last):
+        ...
+        swarmguard.errors.ConfigurationError: max_steps: expected an integer >= 1, got 0
+    """
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ConfigurationError(f"{name}: expected an integer >= {minimum}, got {value!r}")
