@@ -2,7 +2,8 @@
 
 Prints robot-steps per second (one robot-step = one full 3 s deployment step of one robot,
 15 control intervals) for the HERA and the kinematic model, on swarms of 20 normal robots in
-random polygons, and Voronoi tessellations (cells + centroids) per second of 20-robot swarms.
+random polygons, and Voronoi tessellations (cells + centroids) per second of 20-robot swarms,
+ours and, for comparison, shapely's (one GEOS call per swarm).
 JIT compilation is excluded by a warm-up run.
 """
 
@@ -71,6 +72,21 @@ def voronoi_steps_per_second(n_runs: int, repeats: int = 5) -> float:
     return n_runs * repeats / (time.perf_counter() - start)
 
 
+def shapely_voronoi_steps_per_second(n_runs: int) -> float:
+    """The same tessellations with shapely (GEOS), one call per swarm, for comparison."""
+    import shapely
+
+    rng = np.random.default_rng(1)
+    polygons = [random_polygon(rng, N_ROBOTS) for _ in range(n_runs)]
+    sites = [Scenario.sample(p, N_ROBOTS, seed=i).start_positions for i, p in enumerate(polygons)]
+    start = time.perf_counter()
+    for polygon, points in zip(polygons, sites, strict=True):
+        area = polygon.to_shapely()
+        regions = shapely.voronoi_polygons(shapely.MultiPoint(points), extend_to=area, ordered=True)
+        shapely.centroid(shapely.intersection(np.array(regions.geoms), area))
+    return n_runs / (time.perf_counter() - start)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--runs", type=int, default=100, help="runs of 20 robots per batch")
@@ -81,6 +97,8 @@ def main() -> None:
     kinematic = robot_steps_per_second("kinematic", args.runs, args.steps)
     print(f"robot_steps_per_s_kinematic: {kinematic:.0f} robot-steps/s")
     print(f"voronoi_steps_per_s_20_robots: {voronoi_steps_per_second(args.runs):.0f} swarm-steps/s")
+    shapely_rate = shapely_voronoi_steps_per_second(args.runs)
+    print(f"voronoi_steps_per_s_20_robots_shapely: {shapely_rate:.0f} swarm-steps/s")
 
 
 if __name__ == "__main__":

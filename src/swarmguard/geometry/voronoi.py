@@ -2,8 +2,8 @@
 
 A robot's cell is its polygon intersected with the half-planes closer to it than to each other
 participating robot. Cells are built by clipping the polygon with the bisector of every robot
-pair (Sutherland-Hodgman), in one compiled kernel over all runs and robots: exact, and about a
-hundred times faster than a per-swarm GEOS call (see ``benchmarks/simulation.py``).
+pair (Sutherland-Hodgman), in one compiled kernel over all runs and robots: exact, and tens of
+times faster than shapely's per-swarm ``voronoi_polygons`` (``python -m benchmarks.simulation``).
 
 Degenerate swarms follow three rules, never a crash or a NaN:
 
