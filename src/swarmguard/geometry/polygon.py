@@ -6,6 +6,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import shapely
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import ConvexHull, Delaunay, QhullError
 
@@ -129,10 +130,8 @@ class ConvexPolygon:
         """
         return closest_points_on_segments(points, self.edges)
 
-    def to_shapely(self):
+    def to_shapely(self) -> shapely.Polygon:
         """The same polygon as a ``shapely.Polygon``."""
-        import shapely
-
         return shapely.Polygon(self.vertices)
 
     def __eq__(self, other: object) -> bool:
