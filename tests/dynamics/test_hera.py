@@ -316,3 +316,22 @@ def test_the_kernel_is_compiled_for_one_signature(model: HeraModel) -> None:
     model.advance(state, np.zeros((2, 2), dtype=np.float32), 0.2, np.array([0, -1], np.int32))
     model.advance(state, np.zeros((2, 2)), 0.2, gain_scale=np.array([1, 2]))
     assert len(_advance_kernel.signatures) == 1
+
+
+def test_per_robot_lag_factors_override_the_parameter() -> None:
+    model = HeraModel()
+    state = model.initial_state(np.zeros((3, 2)))
+    command = np.tile([0.4, 0.0], (3, 1))
+    lagging = np.array([0, 0, -1])
+    for _ in range(15):
+        state = model.advance(
+            state, command, 0.2, lagging_wheel=lagging, wheel_lag_factor=np.array([0.01, 0.9, 0.5])
+        )
+    default = model.initial_state(np.zeros((1, 2)))
+    for _ in range(15):
+        default = model.advance(default, command[:1], 0.2, lagging_wheel=np.array([0]))
+    np.testing.assert_array_equal(state.positions[0], default.positions[0])
+    mild, healthy = state.positions[1], state.positions[2]
+    assert 0 < np.hypot(*(mild - healthy)) < np.hypot(*(state.positions[0] - healthy))
+    with pytest.raises(InputError, match="wheel_lag_factor"):
+        model.advance(state, command, 0.2, wheel_lag_factor=np.array([1.0, -1.0, 1.0]))

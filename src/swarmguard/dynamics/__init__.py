@@ -52,11 +52,12 @@ class DynamicsModel(Protocol[StateT]):
         duration: float,
         lagging_wheel: NDArray[np.int64] | None = None,
         gain_scale: NDArray[np.float64] | None = None,
+        wheel_lag_factor: NDArray[np.float64] | None = None,
     ) -> StateT:
         """A new state after holding ``velocity_commands`` ((S..., 2) float64, metres per second,
         world frame, already speed-limited) for ``duration`` seconds; ``lagging_wheel`` ((S...)
-        int, -1 for none) and ``gain_scale`` ((S...) float64) describe wheel faults and
-        controller gains where the model has them."""
+        int, -1 for none), ``wheel_lag_factor`` and ``gain_scale`` ((S...) float64) describe
+        wheel faults and controller gains where the model has them."""
         ...
 
     def positions(self, state: StateT) -> NDArray[np.float64]:

@@ -92,7 +92,7 @@ class HeraParameters:
 
 
 def _coefficients(p: HeraParameters) -> NDArray[np.float64]:
-    """The kernel's scalars: period, kp, ki, max moment, lag factor, r, then A/2, t1, t2, t3,
+    """The kernel's scalars: period, kp, ki, max moment, r, then A/2, t1, t2, t3,
     r/(2R), r/2 of SPEC §3."""
     r, R, m_r = p.wheel_radius, p.centre_to_wheel, p.wheel_mass
     m_c = p.total_mass - 4 * m_r
@@ -104,7 +104,7 @@ def _coefficients(p: HeraParameters) -> NDArray[np.float64]:
     A = m_s * r**3 / (2 * R * m_s * r**2 + I_y)
     B = 1 / (2 * (m_s * r**2 / 4 + I_y))
     C = 1 / (I_0 * r**2 / (2 * R**2) + I_y)
-    controller = (p.controller_period, p.kp, p.ki, p.max_moment, p.wheel_lag_factor, r)
+    controller = (p.controller_period, p.kp, p.ki, p.max_moment, r)
     motion = (A / 2, B + C / 2, C / 2 - B, C / 2, r / (2 * R), r / 2)
     return np.array(controller + motion, dtype=np.float64)
 
@@ -213,6 +213,7 @@ class HeraModel:
         duration: float,
         lagging_wheel: NDArray[np.int64] | None = None,
         gain_scale: NDArray[np.float64] | None = None,
+        wheel_lag_factor: NDArray[np.float64] | None = None,
     ) -> HeraState:
         """Hold the commands for ``duration`` seconds of controlled motion.
 
@@ -224,6 +225,8 @@ class HeraModel:
             lagging_wheel: (S...) int, -1 for none or 0..3 for the wheel whose desired rate is
                 multiplied by ``wheel_lag_factor``; None means no robot has a lagging wheel.
             gain_scale: (S...) float64, >= 0, multiplies kp and ki per robot; None means 1.
+            wheel_lag_factor: (S...) float64, >= 0, each robot's factor on the desired rate of
+                its lagging wheel; None means ``parameters.wheel_lag_factor`` for all.
 
         Returns:
             A new state after ``duration`` seconds.
@@ -244,7 +247,12 @@ class HeraModel:
         commands = _check_commands(velocity_commands, batch_shape)
         n_periods = _check_periods(duration, self.parameters.controller_period)
         lag = _check_lagging_wheel(lagging_wheel, batch_shape)
-        gain = _check_gain_scale(gain_scale, batch_shape)
+        gain = _check_gain_scale(gain_scale, batch_shape, "gain_scale")
+        lag_factor = (
+            np.full(batch_shape, self.parameters.wheel_lag_factor)
+            if wheel_lag_factor is None
+            else _check_gain_scale(wheel_lag_factor, batch_shape, "wheel_lag_factor")
+        )
         new = HeraState(
             wheel_angles=state.wheel_angles.copy(),
             wheel_rates=state.wheel_rates.copy(),
@@ -260,6 +268,7 @@ class HeraModel:
             new.error_sums.reshape(-1, 4),
             np.ascontiguousarray(commands).reshape(-1, 2),
             lag.reshape(-1),
+            lag_factor.reshape(-1),
             gain.reshape(-1),
             n_periods,
             int(self.parameters.integrator_substeps),
@@ -336,14 +345,15 @@ def _advance_kernel(
     error_sums: NDArray[np.float64],
     commands: NDArray[np.float64],
     lagging_wheel: NDArray[np.int64],
+    lag_factors: NDArray[np.float64],
     gain_scale: NDArray[np.float64],
     n_periods: int,
     n_substeps: int,
     coefficients: NDArray[np.float64],
 ) -> None:
     """Advance every robot of the flattened batch in place by ``n_periods`` controller periods."""
-    period, kp, ki, max_moment, lag_factor, radius = coefficients[:6]
-    half_a, t1, t2, t3, yaw_gain, half_r = coefficients[6:]
+    period, kp, ki, max_moment, radius = coefficients[:5]
+    half_a, t1, t2, t3, yaw_gain, half_r = coefficients[5:]
     h = period / n_substeps
     half_h = 0.5 * h
     sixth_h = h / 6.0
@@ -355,7 +365,7 @@ def _advance_kernel(
         vx, vy = commands[i, 0], commands[i, 1]
         kp_i = kp * gain_scale[i]
         ki_dt = ki * gain_scale[i] * period
-        lag = lagging_wheel[i]
+        lag, lag_factor = lagging_wheel[i], lag_factors[i]
         f1 = lag_factor if lag == 0 else 1.0
         f2 = lag_factor if lag == 1 else 1.0
         f3 = lag_factor if lag == 2 else 1.0

@@ -91,6 +91,7 @@ class KinematicModel:
         duration: float,
         lagging_wheel: NDArray[np.int64] | None = None,
         gain_scale: NDArray[np.float64] | None = None,
+        wheel_lag_factor: NDArray[np.float64] | None = None,
     ) -> KinematicState:
         """Move every robot by its command times ``duration``.
 
@@ -101,6 +102,7 @@ class KinematicModel:
             duration: seconds, finite and > 0.
             lagging_wheel: (S...) int or None; ignored (no wheels in this model).
             gain_scale: (S...) float64 or None; ignored (no controller in this model).
+            wheel_lag_factor: (S...) float64 or None; ignored (no wheels in this model).
 
         Returns:
             A new state.
@@ -122,6 +124,7 @@ class KinematicModel:
             raise ConfigurationError(f"duration: expected a finite value > 0, got {duration!r}")
         _check_lagging_wheel(lagging_wheel, batch_shape)
         _check_gain_scale(gain_scale, batch_shape)
+        _check_gain_scale(wheel_lag_factor, batch_shape, "wheel_lag_factor")
         return KinematicState(state.positions + commands * float(duration))
 
     def positions(self, state: KinematicState) -> NDArray[np.float64]:

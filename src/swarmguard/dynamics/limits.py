@@ -107,16 +107,18 @@ def _check_lagging_wheel(
 
 
 def _check_gain_scale(
-    gain_scale: NDArray[np.float64] | None, batch_shape: tuple[int, ...]
+    gain_scale: NDArray[np.float64] | None,
+    batch_shape: tuple[int, ...],
+    name: str = "gain_scale",
 ) -> NDArray[np.float64]:
-    """Return (S...) float64 finite gain factors >= 0 (all 1 for None)."""
+    """Return (S...) float64 finite per-robot factors >= 0 (all 1 for None)."""
     if gain_scale is None:
         return np.ones(batch_shape)
     gain = np.ascontiguousarray(gain_scale, dtype=np.float64)
     if gain.shape != batch_shape:
-        raise InputError(f"gain_scale: expected shape {batch_shape}, got {gain.shape}")
+        raise InputError(f"{name}: expected shape {batch_shape}, got {gain.shape}")
     if not np.all(np.isfinite(gain)) or np.any(gain < 0.0):
-        raise InputError("gain_scale: expected finite values >= 0")
+        raise InputError(f"{name}: expected finite values >= 0")
     return gain
 
 

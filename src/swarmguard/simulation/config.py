@@ -8,6 +8,7 @@ from typing import Literal
 from swarmguard.checks import check_count, check_positive
 from swarmguard.dynamics import HeraModel, HeraParameters, KinematicModel
 from swarmguard.errors import ConfigurationError
+from swarmguard.simulation.realism import Realism
 
 __all__ = ["SimulationConfig"]
 
@@ -29,6 +30,8 @@ class SimulationConfig:
         hera: parameters of the HERA model.
         countermeasure: if True, robots flagged by the step hook are left out of everyone
             else's tessellation from the next step on.
+        realism: broadcast perturbations (noise, delay, loss) applied during the run; the
+            per-robot differences of the same :class:`Realism` are drawn by ``Scenario.sample``.
 
     Example:
         >>> SimulationConfig().step_duration
@@ -48,6 +51,7 @@ class SimulationConfig:
     dynamics: Literal["hera", "kinematic"] = "hera"
     hera: HeraParameters = field(default_factory=HeraParameters)
     countermeasure: bool = False
+    realism: Realism = field(default_factory=Realism)
 
     def __post_init__(self) -> None:
         for name in (

@@ -34,6 +34,7 @@ from swarmguard.geometry import (
     voronoi_cells,
 )
 from swarmguard.simulation.config import SimulationConfig
+from swarmguard.simulation.realism import BroadcastChannel
 from swarmguard.simulation.result import SimulationResult
 from swarmguard.simulation.scenario import Scenario
 
@@ -115,7 +116,21 @@ def simulate(
     drives = present & np.array(
         [[b.drives for b in s.behaviours] + [False] * (width - s.n_robots) for s in scenarios]
     )
-    lagging = _padded(scenarios, width, lambda s: s.lagging_wheels, -1, np.int64)
+    speed_limits = config.max_speed_per_axis * _padded(
+        scenarios, width, lambda s: s.variation.speed_limit_factors, 1.0, np.float64
+    )
+    gain_scales = _padded(scenarios, width, lambda s: s.variation.gain_scales, 1.0, np.float64)
+    faulty_wheels = _padded(scenarios, width, lambda s: s.lagging_wheels, -1, np.int64)
+    weak_wheels = _padded(scenarios, width, lambda s: s.variation.weak_wheels, -1, np.int64)
+    weak_factors = _padded(scenarios, width, lambda s: s.variation.weak_wheel_factors, 1.0, float)
+    lagging = np.where(faulty_wheels >= 0, faulty_wheels, weak_wheels)
+    lag_factors = np.where(
+        faulty_wheels >= 0, config.hera.wheel_lag_factor, np.nan_to_num(weak_factors, nan=1.0)
+    )
+    channel = BroadcastChannel(
+        config.realism, [s.seed for s in scenarios], n_robots, config.control_intervals_per_step
+    )
+    keeps_intervals = config.realism.broadcast_delay_max > 0
     true_positions = _padded(scenarios, width, lambda s: s.start_positions, np.nan, np.float64)
     true_positions = np.where(present[..., None], true_positions, polygon_vertices[:, :1])
     memory = BehaviourMemory(
@@ -135,9 +150,10 @@ def simulate(
     excluded = np.zeros((n_runs, width), dtype=bool)
     flagged_step = np.full((n_runs, width), -1, dtype=np.int64)
     running = np.ones(n_runs, dtype=bool)
-    broadcast = _broadcast(
+    sent = _broadcast(
         table, behaviour_index, BroadcastContext(0, true_positions, memory), true_positions
     )
+    broadcast = channel.transmit(np.arange(n_runs), sent, true_positions, None, None)
 
     for step in range(horizon):
         rows = np.flatnonzero(running)
@@ -161,6 +177,7 @@ def simulate(
         run_memory.targets[:, step] = np.where(run_present[..., None], targets, np.nan)
 
         run_state = _take(state, rows)
+        interval_positions = [model.positions(run_state)]
         for _ in range(config.control_intervals_per_step):
             positions = model.positions(run_state)
             inside = points_in_polygons(
@@ -169,18 +186,29 @@ def simulate(
             commands = np.where((inside & drives[rows])[..., None], targets - positions, 0.0)
             run_state = model.advance(
                 run_state,
-                limit_speed(commands, config.max_speed_per_axis),
+                limit_speed(commands, speed_limits[rows]),
                 config.control_interval,
                 lagging_wheel=lagging[rows],
+                gain_scale=gain_scales[rows],
+                wheel_lag_factor=lag_factors[rows],
             )
+            if keeps_intervals:
+                interval_positions.append(model.positions(run_state))
         _put(state, rows, run_state)
         true_positions[rows] = model.positions(run_state)
 
-        new_broadcast = _broadcast(
+        sent = _broadcast(
             table,
             behaviour_index[rows],
             BroadcastContext(step + 1, true_positions[rows], run_memory),
             true_positions[rows],
+        )
+        new_broadcast = channel.transmit(
+            rows,
+            sent,
+            true_positions[rows],
+            np.stack(interval_positions, axis=1) if keeps_intervals else None,
+            run_broadcast,
         )
         _put(memory, rows, run_memory)
         actions = new_broadcast - run_broadcast

@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 from swarmguard.behaviours import Behaviour, Normal
 from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.geometry import ConvexPolygon, convex_hull_polygon
+from swarmguard.simulation.realism import Realism, RobotVariation
 
 __all__ = ["Scenario", "random_polygon", "sample_start_positions"]
 
@@ -29,7 +30,8 @@ class Scenario:
         start_positions: (N, 2) float64, metres, inside the polygon.
         behaviours: N behaviours, one per robot.
         rois: (N, 2) float64, metres: each robot's region of interest (NaN for none).
-        lagging_wheels: (N,) int: each robot's lagging wheel 0-3, or -1 for none.
+        lagging_wheels: (N,) int: each robot's lagging wheel 0-3 (a fault), or -1 for none.
+        variation: how each robot differs from the model (realism); none if None.
         seed: the seed the random parts were drawn from (recorded with the run), or None.
 
     Raises:
@@ -43,6 +45,7 @@ class Scenario:
     rois: NDArray[np.float64] = field(default=None)  # type: ignore[assignment]
     lagging_wheels: NDArray[np.int64] = field(default=None)  # type: ignore[assignment]
     seed: int | None = None
+    variation: RobotVariation = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         starts = np.array(self.start_positions, dtype=np.float64)
@@ -81,7 +84,13 @@ class Scenario:
         )
         if wheels.shape != (n_robots,) or np.any((wheels < -1) | (wheels > 3)):
             raise InputError(f"lagging_wheels must be {n_robots} values in -1..3, got {wheels}")
+        variation = RobotVariation.none(n_robots) if self.variation is None else self.variation
+        if len(variation.gain_scales) != n_robots:
+            raise InputError(
+                f"variation: expected {n_robots} robots, got {len(variation.gain_scales)}"
+            )
         for name, value in (
+            ("variation", variation),
             ("start_positions", starts),
             ("behaviours", behaviours),
             ("rois", rois),
@@ -101,6 +110,7 @@ class Scenario:
         behaviours: Sequence[Behaviour] | int,
         seed: int,
         start_positions: ArrayLike | None = None,
+        realism: Realism | None = None,
     ) -> Scenario:
         """A scenario whose random parts are drawn from ``seed``.
 
@@ -109,6 +119,7 @@ class Scenario:
             behaviours: one behaviour per robot, or a number of normal robots.
             seed: the run's seed; the same seed gives the same scenario.
             start_positions: (N, 2) metres; drawn in one random Delaunay triangle if None.
+            realism: draws how each robot differs from the model; all alike if None.
 
         Example:
             >>> from swarmguard.behaviours import BruteForce
@@ -130,7 +141,12 @@ class Scenario:
             [b.sample_roi(rng, polygon, s) for b, s in zip(behaviours, starts, strict=True)]
         )
         wheels = np.array([b.sample_lagging_wheel(rng) for b in behaviours], dtype=np.int64)
-        return cls(polygon, starts, behaviours, rois, wheels, seed)
+        variation = (
+            RobotVariation.sample(rng, len(behaviours), realism)
+            if realism is not None and realism.varies_robots
+            else None
+        )
+        return cls(polygon, starts, behaviours, rois, wheels, seed, variation)
 
 
 def sample_start_positions(

@@ -1,0 +1,230 @@
+"""Realism perturbations: what makes real robots differ from the model (SPEC §11).
+
+The detector learns from simulation but must hold on real robots, so a simulation can add what a
+lab adds: motion-capture jitter on broadcast positions, broadcasts that arrive late or not at all
+(receivers keep the last position they got), and robots that differ from one another (speed
+limit, wheel-controller gains, a weak wheel). All are off by default. Per-robot differences are
+drawn once per run when the scenario is sampled; broadcast perturbations are drawn step by step
+from a stream of the run's own seed, so a run's result never depends on its batch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarmguard.checks import check_non_negative
+from swarmguard.errors import ConfigurationError, InputError
+
+__all__ = ["BroadcastChannel", "Realism", "RobotVariation"]
+
+#: Spawn key of the broadcast stream of a run's seed (the scenario uses the seed itself).
+_CHANNEL_STREAM = 1
+
+
+@dataclass(frozen=True)
+class Realism:
+    """Perturbations of simulated runs; every value 0 (off) by default.
+
+    Args:
+        broadcast_noise_std: metres, per axis: Gaussian noise added to every broadcast position.
+        broadcast_loss_probability: each broadcast is lost with this probability; the others
+            keep the last position they received from that robot.
+        broadcast_delay_max: fraction of a step: each broadcast carries the sender's position
+            from U(0, max) of a step earlier (rounded to whole control intervals); a spoofed
+            claim is sent as claimed.
+        speed_limit_spread: relative standard deviation of each robot's speed limit.
+        gain_spread: relative standard deviation of each robot's wheel-controller gains.
+        weak_wheel_probability: chance that a robot has one weak wheel.
+        weak_wheel_factor: (low, high): a weak wheel reaches a factor uniform in this range of
+            its desired rate.
+
+    Example:
+        >>> Realism().enabled, Realism(broadcast_noise_std=0.004).enabled
+        (False, True)
+    """
+
+    broadcast_noise_std: float = 0.0
+    broadcast_loss_probability: float = 0.0
+    broadcast_delay_max: float = 0.0
+    speed_limit_spread: float = 0.0
+    gain_spread: float = 0.0
+    weak_wheel_probability: float = 0.0
+    weak_wheel_factor: tuple[float, float] = (0.8, 0.95)
+
+    def __post_init__(self) -> None:
+        for name in (
+            "broadcast_noise_std",
+            "broadcast_loss_probability",
+            "broadcast_delay_max",
+            "speed_limit_spread",
+            "gain_spread",
+            "weak_wheel_probability",
+        ):
+            check_non_negative(f"realism.{name}", getattr(self, name))
+        for name in ("broadcast_loss_probability", "broadcast_delay_max", "weak_wheel_probability"):
+            if getattr(self, name) >= 1.0:
+                raise ConfigurationError(
+                    f"realism.{name}: expected a value below 1, got {getattr(self, name)!r}"
+                )
+        low, high = self.weak_wheel_factor
+        if not 0.0 <= low <= high <= 1.0:
+            raise ConfigurationError(
+                f"realism.weak_wheel_factor: expected 0 <= low <= high <= 1, got {(low, high)}"
+            )
+        object.__setattr__(self, "weak_wheel_factor", (float(low), float(high)))
+
+    @property
+    def enabled(self) -> bool:
+        """Whether any perturbation is on."""
+        return self.perturbs_broadcasts or self.varies_robots
+
+    @property
+    def perturbs_broadcasts(self) -> bool:
+        """Whether broadcasts are perturbed (noise, loss or delay)."""
+        return (
+            self.broadcast_noise_std > 0
+            or self.broadcast_loss_probability > 0
+            or self.broadcast_delay_max > 0
+        )
+
+    @property
+    def varies_robots(self) -> bool:
+        """Whether robots differ from one another."""
+        spreads = (self.speed_limit_spread, self.gain_spread, self.weak_wheel_probability)
+        return any(value > 0 for value in spreads)
+
+
+@dataclass(frozen=True)
+class RobotVariation:
+    """How each robot of one run differs from the model.
+
+    Attributes:
+        speed_limit_factors: (N,) float64, multiplies the speed limit.
+        gain_scales: (N,) float64, multiplies the wheel-controller gains kp and ki.
+        weak_wheels: (N,) int, the weak wheel 0-3, or -1 for none.
+        weak_wheel_factors: (N,) float64, the weak wheel's factor on its desired rate (NaN: none).
+    """
+
+    speed_limit_factors: NDArray[np.float64]
+    gain_scales: NDArray[np.float64]
+    weak_wheels: NDArray[np.int64]
+    weak_wheel_factors: NDArray[np.float64]
+
+    @classmethod
+    def none(cls, n_robots: int) -> RobotVariation:
+        """N robots exactly as the model.
+
+        Example:
+            >>> RobotVariation.none(2).gain_scales.tolist()
+            [1.0, 1.0]
+        """
+        return cls(
+            np.ones(n_robots), np.ones(n_robots), np.full(n_robots, -1), np.full(n_robots, np.nan)
+        )
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator, n_robots: int, realism: Realism) -> RobotVariation:
+        """Draw N robots' differences (always the same number of draws, so adding a
+        perturbation does not change the others' values).
+
+        Example:
+            >>> rng = np.random.default_rng(0)
+            >>> variation = RobotVariation.sample(rng, 3, Realism(gain_spread=0.1))
+            >>> bool(np.all(variation.gain_scales != 1.0)), variation.weak_wheels.tolist()
+            (True, [-1, -1, -1])
+        """
+        speed, gain = rng.standard_normal((2, n_robots))
+        weak, wheel, factor = rng.uniform(size=(3, n_robots))
+        has_weak = weak < realism.weak_wheel_probability
+        low, high = realism.weak_wheel_factor
+        return cls(
+            speed_limit_factors=np.clip(1.0 + realism.speed_limit_spread * speed, 0.5, 1.5),
+            gain_scales=np.clip(1.0 + realism.gain_spread * gain, 0.2, 5.0),
+            weak_wheels=np.where(has_weak, np.minimum((wheel * 4).astype(np.int64), 3), -1),
+            weak_wheel_factors=np.where(has_weak, low + (high - low) * factor, np.nan),
+        )
+
+
+class BroadcastChannel:
+    """Delivers broadcasts with noise, delay and loss, one random stream per run.
+
+    Args:
+        realism: the perturbations.
+        seeds: the runs' seeds.
+        n_robots: (R,) robots per run.
+        control_intervals_per_step: to turn the delay fraction into control intervals.
+
+    Raises:
+        InputError: broadcasts are perturbed but a run has no seed.
+    """
+
+    def __init__(
+        self,
+        realism: Realism,
+        seeds: list[int | None],
+        n_robots: NDArray[np.int64],
+        control_intervals_per_step: int,
+    ) -> None:
+        if realism.perturbs_broadcasts and any(seed is None for seed in seeds):
+            raise InputError(
+                "scenarios need a seed when broadcasts are perturbed: use Scenario.sample or "
+                "give seed="
+            )
+        self.realism = realism
+        self.n_robots = n_robots
+        self.intervals = control_intervals_per_step
+        self.streams = [
+            np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_CHANNEL_STREAM,)))
+            if realism.perturbs_broadcasts
+            else None
+            for seed in seeds
+        ]
+
+    def transmit(
+        self,
+        rows: NDArray[np.int64],
+        sent: NDArray[np.float64],
+        true_positions: NDArray[np.float64],
+        interval_positions: NDArray[np.float64] | None,
+        last_received: NDArray[np.float64] | None,
+    ) -> NDArray[np.float64]:
+        """What the swarm receives at a step boundary.
+
+        Args:
+            rows: (K,) the runs concerned.
+            sent: (K, N, 2) float64, metres: what each robot broadcast.
+            true_positions: (K, N, 2) float64, metres.
+            interval_positions: (K, I + 1, N, 2) float64, metres: true positions at every
+                control interval of the step that just ended (None at the first boundary).
+            last_received: (K, N, 2) float64: the previous boundary's deliveries (None at the
+                first boundary, where nothing is lost).
+
+        Returns:
+            (K, N, 2) float64, metres.
+        """
+        if not self.realism.perturbs_broadcasts:
+            return sent
+        noise = np.zeros_like(sent)
+        delay = np.zeros(sent.shape[:2], dtype=np.int64)
+        lost = np.zeros(sent.shape[:2], dtype=bool)
+        for k, run in enumerate(rows):
+            n = int(self.n_robots[run])
+            stream = self.streams[run]
+            noise[k, :n] = stream.standard_normal((n, 2))
+            delay[k, :n] = np.rint(
+                stream.uniform(size=n) * self.realism.broadcast_delay_max * self.intervals
+            )
+            lost[k, :n] = stream.uniform(size=n) < self.realism.broadcast_loss_probability
+        received = sent.copy()
+        if interval_positions is not None:
+            honest = np.all(sent == true_positions, axis=-1)
+            index = (self.intervals - delay)[:, None, :, None]
+            delayed = np.take_along_axis(interval_positions, index, axis=1)[:, 0]
+            received = np.where(honest[..., None], delayed, received)
+        received = received + self.realism.broadcast_noise_std * noise
+        if last_received is not None:
+            received = np.where(lost[..., None], last_received, received)
+        return received
