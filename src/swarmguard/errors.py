@@ -6,7 +6,13 @@ Catch :class:`SwarmguardError` to handle anything swarmguard reports; catch the 
 
 from __future__ import annotations
 
-__all__ = ["ConfigurationError", "GeometryError", "InputError", "SwarmguardError"]
+__all__ = [
+    "ConfigurationError",
+    "DatasetError",
+    "GeometryError",
+    "InputError",
+    "SwarmguardError",
+]
 
 
 class SwarmguardError(Exception):
@@ -23,3 +29,7 @@ class GeometryError(InputError):
 
 class ConfigurationError(InputError):
     """A configuration value is unknown, out of range or inconsistent with another."""
+
+
+class DatasetError(InputError):
+    """A dataset folder, its manifest or one of its tables does not match the stored format."""
