@@ -10,8 +10,10 @@ from swarmguard.geometry import ConvexPolygon
 
 __all__ = ["uniform_in_polygon", "uniform_in_reach"]
 
-#: Rejection rounds before giving up on a region that barely overlaps the polygon.
+#: Rejection draws before giving up on a region that barely overlaps the polygon.
 _MAX_TRIES = 100_000
+#: Candidate points drawn and tested at once.
+_BATCH = 64
 
 
 def uniform_in_polygon(rng: np.random.Generator, polygon: ConvexPolygon) -> NDArray[np.float64]:
@@ -39,6 +41,9 @@ def uniform_in_reach(
 ) -> NDArray[np.float64]:
     """One point uniform in the part of the polygon within ``reach`` of ``centre``.
 
+    Candidates are drawn uniformly in the box where the polygon's and the disc's bounding boxes
+    overlap, and the first inside both is taken.
+
     Args:
         rng: random generator.
         polygon: the deployment area.
@@ -54,12 +59,17 @@ def uniform_in_reach(
         >>> bool(np.hypot(*(point - 1.0)) < 2.0)
         True
     """
-    for _ in range(_MAX_TRIES):
-        radius = reach * np.sqrt(rng.uniform())
-        angle = rng.uniform(0.0, 2.0 * np.pi)
-        point = centre + radius * np.array([np.cos(angle), np.sin(angle)])
-        if polygon.contains(point, strict=True):
-            return point
+    bounds = polygon.bounds
+    low = np.maximum(bounds[0], centre - reach)
+    high = np.minimum(bounds[1], centre + reach)
+    if np.all(low < high):
+        for _ in range(_MAX_TRIES // _BATCH):
+            points = rng.uniform(low, high, size=(_BATCH, 2))
+            inside = (np.hypot(*(points - centre).T) < reach) & polygon.contains(
+                points, strict=True
+            )
+            if inside.any():
+                return points[np.argmax(inside)]
     raise GeometryError(
         f"no point of the polygon lies within reach {reach} m of {centre.tolist()}; "
         "increase the reach"

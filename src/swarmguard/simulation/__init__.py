@@ -1,21 +1,30 @@
-"""Simulated deployments: scenarios (one run's set-up), the batched deployment loop with its
-per-step hook and countermeasure, and the recorded results.
+"""Simulated deployments: scenarios (one run's set-up) and presets that draw them, realism
+perturbations, the batched deployment loop with its per-step hook and countermeasure, the
+recorded results, and the dataset factory (``swarmguard.simulation.generate``) that writes them
+as Parquet datasets.
 """
 
 from __future__ import annotations
 
 from swarmguard.simulation.config import SimulationConfig
 from swarmguard.simulation.deployment import StepHook, StepView, simulate
+from swarmguard.simulation.presets import PRESETS, ScenarioPreset, load_preset
+from swarmguard.simulation.realism import Realism, RobotVariation
 from swarmguard.simulation.result import RunRecord, SimulationResult
 from swarmguard.simulation.scenario import Scenario, random_polygon, sample_start_positions
 
 __all__ = [
+    "PRESETS",
+    "Realism",
+    "RobotVariation",
     "RunRecord",
     "Scenario",
+    "ScenarioPreset",
     "SimulationConfig",
     "SimulationResult",
     "StepHook",
     "StepView",
+    "load_preset",
     "random_polygon",
     "sample_start_positions",
     "simulate",

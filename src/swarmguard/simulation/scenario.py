@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarmguard.behaviours import Behaviour, Normal
 from swarmguard.errors import ConfigurationError, InputError
-from swarmguard.geometry import ConvexPolygon, convex_hull_polygon
+from swarmguard.geometry import ConvexPolygon
 from swarmguard.simulation.realism import Realism, RobotVariation
 
 __all__ = ["Scenario", "random_polygon", "sample_start_positions"]
@@ -175,13 +175,16 @@ def random_polygon(
     n_vertices: tuple[int, int] = (3, 8),
     area_per_robot: tuple[float, float] = (3.0, 25.0),
     aspect_ratio: tuple[float, float] = (0.2, 5.0),
-    max_tries: int = 10_000,
+    arena: tuple[float, float] | None = None,
+    max_rounds: int = 1_000,
 ) -> ConvexPolygon:
-    """A random convex deployment area as in the published simulations (SPEC §2).
+    """A random convex deployment area drawn as the published simulations drew theirs (SPEC §2).
 
-    The convex hull of k uniform random points (k uniform in ``n_vertices``), redrawn until the
-    hull keeps all k points and its x/y extent ratio lies in ``aspect_ratio``, then scaled so that
-    its area per robot is uniform in ``area_per_robot``.
+    k (uniform in ``n_vertices``) points uniform in a square of side 2·sqrt(N·max area per
+    robot), or in the ``arena`` (x, y extent in metres, e.g. the lab's 4.5 m × 3.5 m), redrawn
+    until they are all vertices of their convex hull, its area per robot lies in
+    ``area_per_robot`` and its x/y extent ratio in ``aspect_ratio``. Candidates are drawn and
+    tested in batches.
 
     Example:
         >>> polygon = random_polygon(np.random.default_rng(1), n_robots=10)
@@ -191,17 +194,52 @@ def random_polygon(
     low, high = n_vertices
     if not 3 <= low <= high:
         raise ConfigurationError(f"n_vertices: expected 3 <= low <= high, got {n_vertices}")
-    for _ in range(max_tries):
-        points = rng.uniform(size=(int(rng.integers(low, high + 1)), 2))
-        try:
-            hull = convex_hull_polygon(points)
-        except InputError:
-            continue
-        if hull.n_vertices != len(points):
-            continue
-        extent = np.ptp(hull.vertices, axis=0)
-        if not aspect_ratio[0] <= extent[0] / extent[1] <= aspect_ratio[1]:
-            continue
-        area = n_robots * rng.uniform(*area_per_robot)
-        return ConvexPolygon(hull.vertices * np.sqrt(area / hull.area))
-    raise ConfigurationError(f"no polygon met the bounds in {max_tries} draws; widen them")
+    k = int(rng.integers(low, high + 1))
+    box = (
+        np.full(2, 2.0 * np.sqrt(n_robots * area_per_robot[1]))
+        if arena is None
+        else np.asarray(arena, dtype=np.float64)
+    )
+    for _ in range(max_rounds):
+        points = rng.uniform(size=(_CANDIDATES, k, 2)) * box
+        ordered, convex = _convex_position(points)
+        closed = np.roll(ordered, -1, axis=1)
+        area = 0.5 * np.sum(
+            ordered[..., 0] * closed[..., 1] - ordered[..., 1] * closed[..., 0], axis=1
+        )
+        extent = np.ptp(points, axis=1)
+        ratio = extent[:, 0] / np.where(extent[:, 1] > 0, extent[:, 1], np.inf)
+        accepted = (
+            convex
+            & (area > n_robots * area_per_robot[0])
+            & (area < n_robots * area_per_robot[1])
+            & (ratio >= aspect_ratio[0])
+            & (ratio <= aspect_ratio[1])
+        )
+        if accepted.any():
+            return ConvexPolygon(ordered[np.argmax(accepted)])
+    raise ConfigurationError(
+        f"no polygon met the bounds in {max_rounds * _CANDIDATES} draws; widen them"
+    )
+
+
+#: Candidate polygons drawn and tested at once by :func:`random_polygon`.
+_CANDIDATES = 256
+
+
+def _convex_position(
+    points: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Sort each candidate's points by angle about their mean; they are in convex position
+    exactly when every turn of that cycle is strictly to the left. Shapes: (B, k, 2) in,
+    (B, k, 2) sorted and (B,) bool out."""
+    centred = points - points.mean(axis=1, keepdims=True)
+    order = np.argsort(np.arctan2(centred[..., 1], centred[..., 0]), axis=1)
+    ordered = np.take_along_axis(points, order[..., None], axis=1)
+    edge = np.roll(ordered, -1, axis=1) - ordered
+    turn = (
+        edge[..., 0] * np.roll(edge, -1, axis=1)[..., 1]
+        - edge[..., 1] * np.roll(edge, -1, axis=1)[..., 0]
+    )
+    extent = np.max(np.ptp(points, axis=1), axis=1)
+    return ordered, np.all(turn > 1e-9 * extent[:, None] ** 2, axis=1)
