@@ -11,7 +11,9 @@ from rich.console import Console
 from swarmguard import __version__
 from swarmguard.behaviours import BEHAVIOURS
 from swarmguard.cli.demo import run_demo
-from swarmguard.errors import SwarmguardError
+from swarmguard.cli.simulate import simulate_datasets
+from swarmguard.errors import ConfigurationError, SwarmguardError
+from swarmguard.simulation.presets import load_preset
 
 __all__ = ["app", "main"]
 
@@ -60,6 +62,65 @@ def demo(
         raise typer.Exit(code=2) from error
     typer.echo(f"figure: {figure}")
     typer.echo(f"report: {report}")
+
+
+@app.command()
+def simulate(
+    out: Annotated[Path, typer.Option(help="Dataset folder (with --paper: a folder of them).")],
+    runs: Annotated[
+        int | None, typer.Option(min=1, help="Number of runs (not with --paper).")
+    ] = None,
+    antagonists: Annotated[
+        str,
+        typer.Option(
+            help="Comma-separated antagonist types each antagonist is drawn from, or 'none' for "
+            f"normal runs: {', '.join(sorted(BEHAVIOURS))}."
+        ),
+    ] = "none",
+    per_run: Annotated[int, typer.Option(min=1, help="Antagonists per run.")] = 1,
+    preset: Annotated[
+        str, typer.Option(help="sim, hardware, realistic, or a .toml/.yaml preset file.")
+    ] = "sim",
+    seed: Annotated[int, typer.Option(min=0, help="Seed of every random choice.")] = 0,
+    workers: Annotated[
+        int | None, typer.Option(min=1, help="Worker processes (default: all cores).")
+    ] = None,
+    paper: Annotated[
+        bool, typer.Option("--paper", help="Write the paper's whole data protocol (SPEC §7).")
+    ] = False,
+    scale: Annotated[
+        float, typer.Option(min=0.0, help="With --paper: multiply every count by this.")
+    ] = 1.0,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace a different dataset in OUT.")
+    ] = False,
+) -> None:
+    """Simulate seeded runs into Parquet datasets; rerun the same command to resume."""
+    try:
+        if paper == (runs is not None):
+            raise ConfigurationError("give either --runs N or --paper")
+        kinds = (
+            ()
+            if antagonists.strip() == "none"
+            else tuple(kind.strip() for kind in antagonists.split(",") if kind.strip())
+        )
+        folders = simulate_datasets(
+            out,
+            load_preset(preset),
+            seed,
+            workers,
+            overwrite,
+            runs=runs,
+            antagonists=kinds,
+            per_run=per_run,
+            paper=paper,
+            scale=scale,
+        )
+    except SwarmguardError as error:
+        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
+        raise typer.Exit(code=2) from error
+    for folder in folders:
+        typer.echo(f"dataset: {folder}")
 
 
 def main() -> None:

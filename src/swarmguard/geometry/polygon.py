@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
@@ -343,11 +344,38 @@ def points_in_polygons(
         [[True, False]]
     """
     pts = np.asarray(points, dtype=np.float64)
-    verts = np.asarray(vertices, dtype=np.float64)
-    n_valid = np.asarray(counts)
-    slot = np.arange(verts.shape[1])
-    next_index = np.where(slot + 1 < n_valid[:, None], slot + 1, 0)
-    direction = np.take_along_axis(verts, next_index[..., None], axis=1) - verts
-    side = _cross(direction[:, None], pts[:, :, None, :] - verts[:, None])
-    inside = side > 0 if strict else side >= 0
-    return np.all(inside | (slot >= n_valid[:, None])[:, None, :], axis=-1)
+    verts = np.ascontiguousarray(vertices, dtype=np.float64)
+    n_valid = np.ascontiguousarray(counts, dtype=np.int64)
+    if pts.ndim != 3 or pts.shape[0] != verts.shape[0] or n_valid.shape != (verts.shape[0],):
+        raise GeometryError(
+            f"points_in_polygons: expected points (R, N, 2), vertices (R, V, 2), counts (R,); "
+            f"got {pts.shape}, {verts.shape}, {n_valid.shape}"
+        )
+    inside = np.empty(pts.shape[:2], dtype=bool)
+    _points_in_polygons(np.ascontiguousarray(pts), verts, n_valid, strict, inside)
+    return inside
+
+
+@numba.njit(cache=True)
+def _points_in_polygons(
+    points: NDArray[np.float64],
+    vertices: NDArray[np.float64],
+    counts: NDArray[np.int64],
+    strict: bool,
+    inside: NDArray[np.bool_],
+) -> None:
+    for run in range(points.shape[0]):
+        count = counts[run]
+        for point in range(points.shape[1]):
+            px, py = points[run, point, 0], points[run, point, 1]
+            result = True
+            for k in range(count):
+                nxt = k + 1 if k + 1 < count else 0
+                ax, ay = vertices[run, k, 0], vertices[run, k, 1]
+                side = (vertices[run, nxt, 0] - ax) * (py - ay) - (vertices[run, nxt, 1] - ay) * (
+                    px - ax
+                )
+                if side < 0.0 or (strict and side == 0.0):
+                    result = False
+                    break
+            inside[run, point] = result

@@ -176,26 +176,31 @@ def simulate(
         targets = _plan(table, behaviour_index[rows], context)
         run_memory.targets[:, step] = np.where(run_present[..., None], targets, np.nan)
 
-        run_state = _take(state, rows)
-        interval_positions = [model.positions(run_state)]
+        moving = np.zeros((n_runs, width), dtype=bool)
+        moving[rows] = run_present
+        robot_run = np.nonzero(moving)[0]
+        robot_polygons, robot_counts = polygon_vertices[robot_run], polygon_counts[robot_run]
+        robot_targets, robot_drives = targets[run_present], drives[moving]
+        robot_state = _take(state, moving)
+        interval_positions = [model.positions(robot_state)]
         for _ in range(config.control_intervals_per_step):
-            positions = model.positions(run_state)
+            positions = model.positions(robot_state)
             inside = points_in_polygons(
-                positions, polygon_vertices[rows], polygon_counts[rows], strict=True
-            )
-            commands = np.where((inside & drives[rows])[..., None], targets - positions, 0.0)
-            run_state = model.advance(
-                run_state,
-                limit_speed(commands, speed_limits[rows]),
+                positions[:, None], robot_polygons, robot_counts, strict=True
+            )[:, 0]
+            commands = np.where((inside & robot_drives)[:, None], robot_targets - positions, 0.0)
+            robot_state = model.advance(
+                robot_state,
+                limit_speed(commands, speed_limits[moving]),
                 config.control_interval,
-                lagging_wheel=lagging[rows],
-                gain_scale=gain_scales[rows],
-                wheel_lag_factor=lag_factors[rows],
+                lagging_wheel=lagging[moving],
+                gain_scale=gain_scales[moving],
+                wheel_lag_factor=lag_factors[moving],
             )
             if keeps_intervals:
-                interval_positions.append(model.positions(run_state))
-        _put(state, rows, run_state)
-        true_positions[rows] = model.positions(run_state)
+                interval_positions.append(model.positions(robot_state))
+        _put(state, moving, robot_state)
+        true_positions[moving] = model.positions(robot_state)
 
         sent = _broadcast(
             table,
@@ -207,7 +212,9 @@ def simulate(
             rows,
             sent,
             true_positions[rows],
-            np.stack(interval_positions, axis=1) if keeps_intervals else None,
+            _interval_grid(interval_positions, true_positions[rows], run_present)
+            if keeps_intervals
+            else None,
             run_broadcast,
         )
         _put(memory, rows, run_memory)
@@ -354,12 +361,27 @@ def _padded(
     return padded
 
 
-def _take(arrays: _ArrayState, rows: NDArray[np.int64]) -> _ArrayState:
-    """A copy of a dataclass of arrays restricted to the given runs (leading dimension)."""
+def _interval_grid(
+    interval_positions: list[NDArray[np.float64]],
+    positions: NDArray[np.float64],
+    present: NDArray[np.bool_],
+) -> NDArray[np.float64]:
+    """(K, I + 1, N, 2): the moving robots' positions at every control interval, laid out per
+    run (padding holds ``positions``)."""
+    grid = np.repeat(positions[:, None], len(interval_positions), axis=1)
+    grid.transpose(1, 0, 2, 3)[:, present] = np.stack(interval_positions)
+    return grid
+
+
+def _take(arrays: _ArrayState, rows: NDArray[np.int64] | NDArray[np.bool_]) -> _ArrayState:
+    """A copy of a dataclass of arrays restricted to some runs (an index of the leading
+    dimension) or some robots (a boolean mask of the leading (R, N) dimensions)."""
     return replace(arrays, **{f.name: getattr(arrays, f.name)[rows] for f in fields(arrays)})
 
 
-def _put(arrays: _ArrayState, rows: NDArray[np.int64], part: _ArrayState) -> None:
-    """Write a restricted copy back into the given runs."""
+def _put(
+    arrays: _ArrayState, rows: NDArray[np.int64] | NDArray[np.bool_], part: _ArrayState
+) -> None:
+    """Write a restricted copy back where :func:`_take` took it."""
     for item in fields(arrays):
         getattr(arrays, item.name)[rows] = getattr(part, item.name)

@@ -1,0 +1,5 @@
+"""``python -m swarmguard``: the same as the ``swarmguard`` command."""
+
+from swarmguard.cli import main
+
+main()

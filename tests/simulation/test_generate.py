@@ -1,0 +1,133 @@
+"""The dataset factory: tables that match the runs, worker-count independence, resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarmguard.data import read_dataset, read_tables
+from swarmguard.errors import DatasetError
+from swarmguard.simulation import PRESETS, ScenarioPreset, SimulationConfig, simulate
+from swarmguard.simulation.export import result_tables
+from swarmguard.simulation.generate import DatasetJob, generate_dataset, paper_jobs
+
+SMALL = ScenarioPreset(name="small", robots=(3, 5), max_steps=6, dynamics="kinematic")
+
+
+def assert_same_tables(first: Path, second: Path) -> None:
+    a, b = read_tables(first), read_tables(second)
+    for name in ("runs", "robots", "steps"):
+        assert getattr(a, name).to_pandas().equals(getattr(b, name).to_pandas()), name
+
+
+def test_tables_hold_exactly_the_simulated_runs() -> None:
+    scenarios = [PRESETS["sim"].sample(seed, antagonists=["spoofing"]) for seed in range(3)]
+    result = simulate(scenarios, SimulationConfig(max_steps=8))
+    tables = result_tables(result, first_run_id=10, preset="sim", split="test")
+    runs, robots, steps = (t.to_pandas() for t in (tables.runs, tables.robots, tables.steps))
+    assert runs.run_id.tolist() == [10, 11, 12]
+    assert len(steps) == int(np.sum(result.n_robots * (result.n_steps + 1)))
+    for index in range(3):
+        run = result.run(index)
+        rows = steps[steps.run_id == 10 + index].sort_values(["step", "robot"])
+        broadcast = rows[["broadcast_x", "broadcast_y"]].to_numpy().reshape(run.n_steps + 1, -1, 2)
+        np.testing.assert_array_equal(broadcast, run.broadcast_positions)
+        targets = rows[["target_x", "target_y"]].to_numpy().reshape(run.n_steps + 1, -1, 2)
+        np.testing.assert_array_equal(targets[:-1], run.targets)
+        assert np.isnan(targets[-1]).all()
+        spoofers = robots[(robots.run_id == 10 + index) & (robots.behaviour == "spoofing")]
+        assert len(spoofers) == 1 and spoofers.label.iloc[0] == 5
+        np.testing.assert_allclose(rows.time_s.unique(), 3.0 * np.arange(run.n_steps + 1))
+    assert json.loads(runs.parameters_json[0])["simulation"]["max_steps"] == 8
+
+
+def test_the_dataset_is_the_same_for_any_number_of_workers(tmp_path: Path) -> None:
+    job = DatasetJob(
+        runs=8, preset=SMALL, antagonists=("sneaky", "brute_force"), seed=3, shard_size=2
+    )
+    generate_dataset(tmp_path / "one", job, workers=1)
+    generate_dataset(tmp_path / "two", job, workers=2)
+    assert_same_tables(tmp_path / "one", tmp_path / "two")
+    dataset = read_dataset(tmp_path / "two")
+    assert dataset.runs.run_id.tolist() == list(range(8))
+    assert (dataset.robots.groupby("run_id").is_antagonist.sum() == 1).all()
+
+
+def test_a_rerun_resumes_and_a_different_job_is_refused(tmp_path: Path) -> None:
+    job = DatasetJob(runs=6, preset=SMALL, seed=1, shard_size=2)
+    generate_dataset(tmp_path / "whole", job, workers=1)
+    seen: list[int] = []
+    generate_dataset(tmp_path / "whole", job, workers=1, progress=seen.append)
+    assert seen == [6]  # nothing left to do
+    with pytest.raises(DatasetError, match="different dataset"):
+        generate_dataset(tmp_path / "whole", DatasetJob(runs=6, preset=SMALL, seed=2), workers=1)
+
+
+def test_resume_after_a_kill_gives_the_uninterrupted_dataset(tmp_path: Path) -> None:
+    command = [
+        sys.executable,
+        "-m",
+        "swarmguard",
+        "simulate",
+        "--runs",
+        "60",
+        "--preset",
+        "hardware",
+        "--antagonists",
+        "sneaky,spoofing",
+        "--seed",
+        "5",
+        "--workers",
+        "1",
+    ]
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
+    interrupted = tmp_path / "interrupted"
+    process = subprocess.Popen(
+        [*command, "--out", str(interrupted)],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    manifest = interrupted / "manifest.json"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and process.poll() is None:
+        if manifest.exists() and json.loads(manifest.read_text()).get("shards"):
+            break
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    status = json.loads(manifest.read_text())
+    assert status["status"] == "incomplete", "the job finished before it could be interrupted"
+    with pytest.raises(DatasetError, match="incomplete"):
+        read_dataset(interrupted)
+    subprocess.run([*command, "--out", str(interrupted)], env=env, check=True, capture_output=True)
+    subprocess.run(
+        [*command, "--out", str(tmp_path / "whole")], env=env, check=True, capture_output=True
+    )
+    assert_same_tables(interrupted, tmp_path / "whole")
+
+
+def test_paper_protocol_counts_scale() -> None:
+    full = paper_jobs(seed=0)
+    assert {name: job.runs for name, job in full.items()} == {
+        "training": 475,
+        "tuning": 100,
+        "test-brute_force": 1000,
+        "test-sneaky": 1000,
+        "test-weibull": 1000,
+        "test-aggressive_weibull": 1000,
+        "test-spoofing": 1000,
+    }
+    assert full["training"].splits == (("train", 350), ("validation", 125))
+    assert len({job.seed for job in full.values()}) == 7
+    assert full["test-sneaky"].antagonists == ("sneaky",)
+    small = paper_jobs(seed=0, scale=0.01)
+    assert small["training"].splits == (("train", 4), ("validation", 1))
