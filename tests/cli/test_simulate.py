@@ -97,3 +97,37 @@ def test_simulate_reports_bad_arguments(tmp_path: Path) -> None:
         app, ["simulate", "--runs", "2", "--preset", "moon", "--out", str(tmp_path / "y")]
     )
     assert preset.exit_code == 2 and "unknown preset 'moon'" in preset.output
+
+
+def test_simulate_set_overrides_preset_fields(tmp_path: Path) -> None:
+    out = tmp_path / "custom"
+    result = runner.invoke(
+        app,
+        [
+            "simulate",
+            "--runs",
+            "2",
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+            "--preset",
+            "hardware",
+            "--set",
+            "robots=[4, 4]",
+            "--set",
+            "max_steps=3",
+            "--set",
+            "realism.gain_spread=0.2",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    dataset = read_dataset(out)
+    assert dataset.runs.n_robots.tolist() == [4, 4]
+    assert dataset.runs.max_steps.tolist() == [3, 3]
+    assert (dataset.robots.gain_scale != 1.0).all()
+    assert (dataset.runs.preset == "hardware+custom").all()
+    bad = runner.invoke(
+        app, ["simulate", "--runs", "2", "--out", str(tmp_path / "b"), "--set", "robotz=3"]
+    )
+    assert bad.exit_code == 2 and "unknown preset setting" in bad.output

@@ -13,7 +13,7 @@ from swarmguard.behaviours import BEHAVIOURS
 from swarmguard.cli.demo import run_demo
 from swarmguard.cli.simulate import simulate_datasets
 from swarmguard.errors import ConfigurationError, SwarmguardError
-from swarmguard.simulation.presets import load_preset
+from swarmguard.simulation.presets import load_preset, override_preset
 
 __all__ = ["app", "main"]
 
@@ -94,6 +94,14 @@ def simulate(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Replace a different dataset in OUT.")
     ] = False,
+    settings: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            help="Override a preset field, KEY=VALUE in TOML syntax (repeatable): "
+            "--set robots=[3,5] --set realism.broadcast_noise_std=0.004.",
+        ),
+    ] = None,
 ) -> None:
     """Simulate seeded runs into Parquet datasets; rerun the same command to resume."""
     try:
@@ -106,7 +114,7 @@ def simulate(
         )
         folders = simulate_datasets(
             out,
-            load_preset(preset),
+            override_preset(load_preset(preset), settings or []),
             seed,
             workers,
             overwrite,

@@ -158,9 +158,7 @@ def generate_dataset(
     Raises:
         DatasetError: ``out`` holds something else (and ``overwrite`` is off).
     """
-    writer = DatasetWriter(
-        out, job.describe(), overwrite=overwrite, expected_shards=job.n_shards
-    )
+    writer = DatasetWriter(out, job.describe(), overwrite=overwrite, expected_shards=job.n_shards)
     done = writer.completed_shards()
     todo = [index for index in range(job.n_shards) if index not in done]
     if progress is not None:

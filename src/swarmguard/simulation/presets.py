@@ -34,7 +34,7 @@ from swarmguard.simulation.config import SimulationConfig
 from swarmguard.simulation.realism import Realism
 from swarmguard.simulation.scenario import Scenario, random_polygon
 
-__all__ = ["PRESETS", "ScenarioPreset", "load_preset"]
+__all__ = ["PRESETS", "ScenarioPreset", "load_preset", "override_preset"]
 
 #: Spawn key of the polygon stream of a run's seed (the scenario uses the seed itself).
 _POLYGON_STREAM = 2
@@ -233,6 +233,42 @@ def _known(kind: str, name: str, choices: Mapping[str, object]) -> str:
     if name not in choices:
         raise ConfigurationError(f"unknown {kind} {name!r}; choose one of: {', '.join(choices)}")
     return name
+
+
+def override_preset(preset: ScenarioPreset, assignments: Sequence[str]) -> ScenarioPreset:
+    """A preset with some fields changed by ``KEY=VALUE`` assignments (VALUE in TOML syntax;
+    ``realism.KEY`` for a perturbation), as the command line's ``--set`` gives them.
+
+    Raises:
+        ConfigurationError: a malformed assignment, an unknown key or a bad value.
+
+    Example:
+        >>> changed = override_preset(PRESETS["sim"], ["robots=[5, 8]", "realism.gain_spread=0.1"])
+        >>> changed.robots, changed.realism.gain_spread, changed.name
+        ((5, 8), 0.1, 'sim+custom')
+    """
+    if not assignments:
+        return preset
+    settings: dict[str, object] = {}
+    for assignment in assignments:
+        key, separator, value = assignment.partition("=")
+        if not separator or not key.strip():
+            raise ConfigurationError(f"--set {assignment!r}: expected KEY=VALUE, e.g. max_steps=20")
+        try:
+            parsed = tomllib.loads(f"value = {value.strip()}")["value"]
+        except tomllib.TOMLDecodeError:
+            parsed = value.strip()
+        *tables, name = key.strip().split(".")
+        target = settings
+        for table in tables:
+            target = target.setdefault(table, {})  # type: ignore[assignment]
+        target[name] = parsed  # type: ignore[index]
+    current = preset.to_dict()
+    realism = {**current.pop("realism"), **settings.pop("realism", {})}  # type: ignore[arg-type]
+    merged = {**current, **settings, "realism": realism}
+    if "name" not in settings:
+        merged["name"] = f"{preset.name}+custom" if "+custom" not in preset.name else preset.name
+    return ScenarioPreset.from_mapping({"preset": "sim", **merged})
 
 
 def load_preset(name_or_path: str | Path) -> ScenarioPreset:
