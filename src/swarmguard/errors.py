@@ -12,6 +12,7 @@ __all__ = [
     "GeometryError",
     "InputError",
     "SwarmguardError",
+    "UnsafePickleError",
 ]
 
 
@@ -33,3 +34,7 @@ class ConfigurationError(InputError):
 
 class DatasetError(InputError):
     """A dataset folder, its manifest or one of its tables does not match the stored format."""
+
+
+class UnsafePickleError(DatasetError):
+    """A pickle references a global that could run code, so the file was refused unloaded."""

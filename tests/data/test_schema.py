@@ -37,12 +37,12 @@ EXPECTED = {
         ("run_id", I64), ("robot", I32), ("behaviour", STR), ("label", I32),
         ("is_antagonist", BOOL), ("roi_x", F64), ("roi_y", F64), ("success", BOOL),
         ("lagging_wheel", pa.int8()), ("speed_limit_mps", F64), ("gain_scale", F64),
-        ("flagged_step", I32), ("behaviour_parameters_json", STR),
+        ("flagged_step", I32), ("behaviour_parameters_json", STR), ("hardware_id", I32),
     ],
     "steps": [
         ("run_id", I64), ("step", I32), ("robot", I32), ("time_s", F64), ("broadcast_x", F64),
         ("broadcast_y", F64), ("true_x", F64), ("true_y", F64), ("target_x", F64),
-        ("target_y", F64),
+        ("target_y", F64), ("intermediate_x", pa.list_(F64)), ("intermediate_y", pa.list_(F64)),
     ],
 }  # fmt: skip
 
@@ -70,12 +70,12 @@ def rebuild(columns: dict[str, dict[str, list]]) -> DatasetTables:
 def test_schema_has_exactly_the_version_1_columns(name: str) -> None:
     schema = TABLE_SCHEMAS[name]
     assert [(field.name, field.type) for field in schema] == EXPECTED[name]
-    assert schema.metadata == {b"swarmguard_schema_version": b"1", b"table": name.encode()}
+    assert schema.metadata == {b"swarmguard_schema_version": b"2", b"table": name.encode()}
     for field in schema:
         assert not field.nullable
         assert set(field.metadata) == {b"unit", b"description"}
         assert field.metadata[b"description"], field.name
-    assert SCHEMA_VERSION == 1
+    assert SCHEMA_VERSION == 2
     assert {"runs": RUNS_SCHEMA, "robots": ROBOTS_SCHEMA, "steps": STEPS_SCHEMA}[name] is schema
 
 

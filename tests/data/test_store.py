@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 
 import swarmguard
 from swarmguard.data import (
+    SCHEMA_VERSION,
     DatasetTables,
     DatasetWriter,
     example_tables,
@@ -132,7 +133,7 @@ def tables_of(runs: list[Run], rng: np.random.Generator) -> DatasetTables:
                     "roi_x": run.rois[robot, 0], "roi_y": run.rois[robot, 1],
                     "success": run.success[robot], "lagging_wheel": robot % 5 - 1,
                     "speed_limit_mps": 0.3, "gain_scale": 1.0, "flagged_step": -1,
-                    "behaviour_parameters_json": "{}",
+                    "behaviour_parameters_json": "{}", "hardware_id": -1,
                 }
             )  # fmt: skip
         targets = np.concatenate([run.targets, np.full((1, N, 2), np.nan)])
@@ -145,6 +146,7 @@ def tables_of(runs: list[Run], rng: np.random.Generator) -> DatasetTables:
                         "broadcast_y": run.broadcast[t, robot, 1],
                         "true_x": run.true[t, robot, 0], "true_y": run.true[t, robot, 1],
                         "target_x": targets[t, robot, 0], "target_y": targets[t, robot, 1],
+                        "intermediate_x": [], "intermediate_y": [],
                     }
                 )  # fmt: skip
 
@@ -205,7 +207,7 @@ def test_manifest_lists_shards(tmp_path: Path) -> None:
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert manifest == load_manifest(tmp_path)
     assert manifest["format"] == "swarmguard-dataset"
-    assert manifest["schema_version"] == 1
+    assert manifest["schema_version"] == SCHEMA_VERSION
     assert manifest["swarmguard_version"] == swarmguard.__version__
     assert manifest["status"] == "complete"
     assert manifest["job"] == JOB
@@ -226,7 +228,9 @@ def test_parquet_files_carry_the_schema(tmp_path: Path) -> None:
     for table in ("runs", "robots", "steps"):
         file = pq.ParquetFile(part(tmp_path, table))
         assert file.metadata.row_group(0).column(0).compression == "ZSTD"
-        assert file.schema_arrow.metadata[b"swarmguard_schema_version"] == b"1"
+        assert (
+            file.schema_arrow.metadata[b"swarmguard_schema_version"] == str(SCHEMA_VERSION).encode()
+        )
         assert file.schema_arrow.field("run_id").metadata[b"description"]
 
 
@@ -403,20 +407,21 @@ def test_incomplete_dataset_is_refused_unless_allowed(tmp_path: Path) -> None:
 def test_another_schema_version_is_refused(tmp_path: Path) -> None:
     write(tmp_path, [example_tables()])
     manifest = json.loads((tmp_path / "manifest.json").read_text())
-    manifest |= {"schema_version": 2, "swarmguard_version": "9.9.9"}
+    manifest |= {"schema_version": 99, "swarmguard_version": "9.9.9"}
     (tmp_path / "manifest.json").write_text(json.dumps(manifest))
     expected = (
-        f"{tmp_path} was written with schema version 2; this swarmguard reads version 1: "
+        f"{tmp_path} was written with schema version 99; this swarmguard reads version "
+        f"{SCHEMA_VERSION}: "
         "regenerate it or use swarmguard 9.9.9"
     )
     for read in (read_dataset, read_tables):
         with pytest.raises(DatasetError) as caught:
             read(tmp_path)
         assert str(caught.value) == expected
-    with pytest.raises(DatasetError, match=r"schema version 2"):
+    with pytest.raises(DatasetError, match=r"schema version 99"):
         DatasetWriter(tmp_path, JOB)
     assert DatasetWriter(tmp_path, JOB, overwrite=True).completed_shards() == set()
-    assert load_manifest(tmp_path)["schema_version"] == 1
+    assert load_manifest(tmp_path)["schema_version"] == SCHEMA_VERSION
 
 
 def test_a_malformed_manifest_is_refused(tmp_path: Path) -> None:
@@ -424,7 +429,11 @@ def test_a_malformed_manifest_is_refused(tmp_path: Path) -> None:
     (tmp_path / "manifest.json").write_text("{not json")
     with pytest.raises(DatasetError, match=r"manifest.json is not valid JSON"):
         read_dataset(tmp_path)
-    manifest = {"format": "swarmguard-dataset", "schema_version": 1, "status": "complete"}
+    manifest = {
+        "format": "swarmguard-dataset",
+        "schema_version": SCHEMA_VERSION,
+        "status": "complete",
+    }
     (tmp_path / "manifest.json").write_text(json.dumps({**manifest, "job": {}, "shards": {"0": 1}}))
     with pytest.raises(DatasetError, match=r"malformed \(shard '0' lacks its files"):
         read_dataset(tmp_path)

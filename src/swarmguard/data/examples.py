@@ -88,6 +88,7 @@ def example_tables(
         "gain_scale": np.ones(R * N),
         "flagged_step": np.full(R * N, -1, dtype=np.int32),
         "behaviour_parameters_json": ["{}"] * (R * N),
+        "hardware_id": np.full(R * N, -1, dtype=np.int32),
     }
     steps = {
         "run_id": np.repeat(run_ids, (T + 1) * N),
@@ -100,5 +101,7 @@ def example_tables(
         "true_y": per_step(true[:-1, :, 1]),
         "target_x": per_step(targets[:, :, 0]),
         "target_y": per_step(targets[:, :, 1]),
+        "intermediate_x": [[] for _ in range(R * (T + 1) * N)],
+        "intermediate_y": [[] for _ in range(R * (T + 1) * N)],
     }
     return DatasetTables.from_columns(runs, robots, steps)

@@ -1,4 +1,4 @@
-"""Version 1 of the dataset tables: runs, robots and steps, as pyarrow schemas.
+"""Version 2 of the dataset tables: runs, robots and steps, as pyarrow schemas.
 
 Every field carries its unit (``b"unit"``: ``"m"``, ``"m2"``, ``"s"``, ``"m/s"`` or ``""`` for
 identifiers, counts, flags, text and pure numbers) and a one-line meaning (``b"description"``) in
@@ -31,7 +31,7 @@ __all__ = [
 ]
 
 #: Version of the table layout; readers refuse any other version.
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 #: The tables of a dataset, in the order they are written and read.
 TABLE_NAMES = ("runs", "robots", "steps")
@@ -96,6 +96,7 @@ ROBOTS_SCHEMA = _schema(
         _field("gain_scale", pa.float64(), "", "Factor on the robot's control gain (1: nominal)"),
         _field("flagged_step", pa.int32(), "", "Step at which the robot was flagged, -1: never"),
         _field("behaviour_parameters_json", pa.string(), "", "Behaviour's settings, as JSON"),
+        _field("hardware_id", pa.int32(), "", "The real robot's messaging id, -1: simulated"),
     ],
 )
 
@@ -115,6 +116,18 @@ STEPS_SCHEMA = _schema(
         ),
         _field(
             "target_y", pa.float64(), "m", "y of the target of the step starting at t, NaN at T"
+        ),
+        _field(
+            "intermediate_x",
+            _FLOAT_LIST,
+            "m",
+            "True x measured during the step starting at t (empty: not recorded)",
+        ),
+        _field(
+            "intermediate_y",
+            _FLOAT_LIST,
+            "m",
+            "True y measured during the step starting at t (empty: not recorded)",
         ),
     ],
 )
@@ -295,7 +308,7 @@ class DatasetTables:
             >>> DatasetTables.from_columns(columns, {}, {})
             Traceback (most recent call last):
             ...
-            swarmguard.errors.DatasetError: robots table: missing column 'run_id' (and 12 more); ...
+            swarmguard.errors.DatasetError: robots table: missing column 'run_id' (and 13 more); ...
         """
         return cls(
             runs=_table_from_columns("runs", runs),

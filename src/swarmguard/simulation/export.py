@@ -100,6 +100,7 @@ def result_tables(
             for s in result.scenarios
             for b in s.behaviours
         ],
+        "hardware_id": np.full(len(run_of_robot), -1),
     }
 
     horizon = result.broadcast_positions.shape[1]
@@ -124,5 +125,7 @@ def result_tables(
         "true_y": true[:, 1],
         "target_x": targets[:, 0],
         "target_y": targets[:, 1],
+        "intermediate_x": [[]] * len(run_of_row),
+        "intermediate_y": [[]] * len(run_of_row),
     }
     return DatasetTables.from_columns(runs=runs, robots=robots, steps=steps)
