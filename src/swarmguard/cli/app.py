@@ -11,6 +11,7 @@ from rich.console import Console
 from swarmguard import __version__
 from swarmguard.behaviours import BEHAVIOURS
 from swarmguard.cli.demo import run_demo
+from swarmguard.cli.reference import import_with_progress, replay_with_report
 from swarmguard.cli.simulate import simulate_datasets
 from swarmguard.errors import ConfigurationError, SwarmguardError
 from swarmguard.simulation.presets import load_preset, override_preset
@@ -129,6 +130,44 @@ def simulate(
         raise typer.Exit(code=2) from error
     for folder in folders:
         typer.echo(f"dataset: {folder}")
+
+
+@app.command("import-reference")
+def import_reference_command(
+    src: Annotated[
+        Path, typer.Argument(help="A clone of the published repository, or part of it.")
+    ],
+    out: Annotated[Path, typer.Argument(help="Folder for the datasets (one per source folder).")],
+) -> None:
+    """Convert the published AntagonisticAgents runs into swarmguard datasets, safely."""
+    try:
+        report = import_with_progress(src, out)
+    except SwarmguardError as error:
+        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
+        raise typer.Exit(code=2) from error
+    for name, folder in report.datasets.items():
+        typer.echo(f"dataset: {folder} ({report.runs[name]} runs)")
+    for path, reason in report.errors.items():
+        error_console.print(f"[red]error:[/red] {path}: {reason}", soft_wrap=True)
+    if report.errors:
+        error_console.print(f"{len(report.errors)} file(s) could not be imported")
+        raise typer.Exit(code=1)
+
+
+@app.command()
+def replay(
+    dataset: Annotated[Path, typer.Argument(help="An imported dataset (import-reference).")],
+    figure: Annotated[
+        Path | None, typer.Option(help="Figure of the worst run (default: DATASET/replay.png).")
+    ] = None,
+) -> None:
+    """Re-simulate imported published runs and print how far ours deviate from theirs."""
+    try:
+        replay_with_report(dataset, figure or dataset / "replay.png", console)
+    except SwarmguardError as error:
+        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
+        raise typer.Exit(code=2) from error
+    typer.echo(f"figure: {figure or dataset / 'replay.png'}")
 
 
 def main() -> None:

@@ -2,6 +2,6 @@
 
 from __future__ import annotations
 
-from swarmguard.viz.scenario import plot_run, save_run_figure
+from swarmguard.viz.scenario import plot_run, save_replay_figure, save_run_figure
 
-__all__ = ["plot_run", "save_run_figure"]
+__all__ = ["plot_run", "save_replay_figure", "save_run_figure"]

@@ -1,4 +1,4 @@
-"""The picture of one run: polygon, final Voronoi cells, trajectories, ROIs."""
+"""Pictures of runs: one run with its cells and trajectories, and a replay beside its original."""
 
 from __future__ import annotations
 
@@ -6,14 +6,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 
-from swarmguard.geometry import voronoi_cells
+from swarmguard.geometry import ConvexPolygon, voronoi_cells
 from swarmguard.simulation import RunRecord
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
-__all__ = ["plot_run", "save_run_figure"]
+__all__ = ["plot_run", "save_replay_figure", "save_run_figure"]
 
 #: One colour per behaviour, normal robots in grey.
 BEHAVIOUR_COLOURS = {
@@ -87,16 +89,63 @@ def save_run_figure(run: RunRecord, path: str | Path) -> Path:
     Returns:
         The path written.
     """
+    return _save(plot_run(run).figure, path)
+
+
+def save_replay_figure(
+    polygon: ConvexPolygon,
+    published: NDArray[np.float64],
+    replayed: NDArray[np.float64],
+    path: str | Path,
+    title: str = "",
+) -> Path:
+    """Draw published (solid) and replayed (dashed) broadcast trajectories of one run and write
+    the figure to ``path`` atomically.
+
+    Args:
+        polygon: the run's area.
+        published: (T + 1, N, 2) float64, metres.
+        replayed: (T' + 1, N, 2) float64, metres.
+        path: PNG, PDF or SVG file.
+        title: the figure's title.
+
+    Returns:
+        The path written.
+    """
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 6), layout="constrained")
+    outline = np.vstack([polygon.vertices, polygon.vertices[:1]])
+    ax.plot(*outline.T, color="black", linewidth=1.5)
+    for robot in range(published.shape[1]):
+        line = ax.plot(
+            *published[:, robot].T, linewidth=1.4, label="published" if robot == 0 else None
+        )
+        ax.plot(
+            *replayed[:, robot].T,
+            linestyle="--",
+            linewidth=1.0,
+            color=line[0].get_color(),
+            label="replayed" if robot == 0 else None,
+        )
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title)
+    return _save(fig, path)
+
+
+def _save(fig: Figure, path: str | Path) -> Path:
     import matplotlib.pyplot as plt
 
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    ax = plot_run(run)
     partial = target.with_name(f".{target.name}.partial")
     try:
-        ax.figure.savefig(partial, dpi=130, format=target.suffix.lstrip(".") or "png")
+        fig.savefig(partial, dpi=130, format=target.suffix.lstrip(".") or "png")
         partial.replace(target)
     finally:
-        plt.close(ax.figure)
+        plt.close(fig)
         partial.unlink(missing_ok=True)
     return target
