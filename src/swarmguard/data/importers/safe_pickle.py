@@ -12,8 +12,9 @@ file names, so :func:`load_pickle` and :func:`loads_pickle` decide every global 
      ``numpy.ndarray``, ``numpy.dtype``, ``numpy.core.multiarray._reconstruct``,
      ``numpy.core.multiarray.scalar``, ``numpy.core.numeric._frombuffer`` (protocol 5) and the
      same three under ``numpy._core``;
-   - the builtins pickle itself names for plain data: ``set``, ``frozenset``, ``bytes``,
-     ``bytearray``, ``complex``, ``slice``, ``range``, ``Ellipsis``, ``NotImplemented``;
+   - the builtins pickle itself names for plain data: ``set``, ``frozenset``, ``complex``,
+     ``slice``, ``range``, ``Ellipsis``, ``NotImplemented``, and ``bytes`` and ``bytearray`` only
+     in the layouts pickle writes (no argument; bytes; a ``str`` with ``"latin-1"``);
    - ``_codecs.encode``, only as protocols 0-2 use it for bytes (a ``str`` and ``"latin1"``);
    - ``shapely.io.from_wkb``, the shapely 2.x pickle of a geometry, only with one ``bytes``
      argument: the geometry is rebuilt by :func:`shapely.from_wkb` from its WKB, shapely's own
@@ -34,8 +35,14 @@ file names, so :func:`load_pickle` and :func:`loads_pickle` decide every global 
    ``importlib``, ``pickle``, ``codecs``, ``operator``, ``functools``, ``types``, and every
    builtin not listed above: ``eval``, ``exec``, ``getattr``, ``__import__``, ``open``, ...) and of
    numpy (``numpy.load``, ``numpy.testing...``, ...) raises :class:`UnsafePickleError` naming the
-   file and the global; the file is not loaded. So are persistent ids. Python 2 module names
-   (``__builtin__``, ``copy_reg``, ...) are mapped to their Python 3 names before the decision.
+   file and the global; the file is not loaded. Python 2 module names (``__builtin__``,
+   ``copy_reg``, ...) are mapped to their Python 3 names before the decision. (So an object with
+   ``__getnewargs_ex__`` pickled at protocol 2-3, which goes through ``functools.partial``, is
+   refused; at protocol 4-5 it is a record.) Persistent ids are refused with a
+   :class:`~swarmguard.errors.DatasetError`.
+
+A shapely 1.x geometry (pickled as its class, called with no arguments, then BUILD with its WKB)
+becomes a record whose ``state`` holds the WKB bytes; the published files use shapely 2.x.
 
 Object-dtype arrays are no way around this: their elements are unpickled by the same unpickler.
 Only allow-listed constructors are ever called, and only with values from the file, so the worst
@@ -228,6 +235,22 @@ def _bytes_from_latin1(text: str, encoding: str) -> bytes:
     return text.encode("latin1")
 
 
+def _empty_bytes() -> bytes:
+    """``bytes`` as pickle protocols 0-2 use it: the empty bytes, called with no argument."""
+    return b""
+
+
+def _bytearray(data: bytes | str = b"", encoding: str | None = None) -> bytearray:
+    """``bytearray`` as pickle uses it: from bytes, or from a str with ``"latin-1"`` (0-2)."""
+    if type(data) is str and type(encoding) is str and encoding == "latin-1":
+        return bytearray(data.encode("latin-1"))
+    if type(data) is not bytes or encoding is not None:
+        raise pickle.UnpicklingError(
+            "bytearray is accepted only from bytes or from a str with 'latin-1'"
+        )
+    return bytearray(data)
+
+
 def _geometry_from_wkb(wkb: bytes) -> shapely.Geometry:
     """``shapely.io.from_wkb`` as shapely 2.x pickles geometries: from one bytes argument."""
     if type(wkb) is not bytes:
@@ -266,8 +289,8 @@ _REBUILT: dict[tuple[str, str], object] = {
     ("numpy._core.numeric", "_frombuffer"): _NUMPY_FROMBUFFER,
     ("builtins", "set"): set,
     ("builtins", "frozenset"): frozenset,
-    ("builtins", "bytes"): bytes,
-    ("builtins", "bytearray"): bytearray,
+    ("builtins", "bytes"): _empty_bytes,
+    ("builtins", "bytearray"): _bytearray,
     ("builtins", "complex"): complex,
     ("builtins", "slice"): slice,
     ("builtins", "range"): range,
@@ -331,9 +354,9 @@ def loads_pickle(data: bytes, source: str = "<bytes>") -> object:
         :class:`PickledGlobal` placeholders and :class:`PickledObject` records.
 
     Raises:
-        UnsafePickleError: the pickle references a refused global (or a persistent id).
-        DatasetError: the data are empty, not a pickle, truncated, malformed, or continue after
-            the pickle's STOP opcode.
+        UnsafePickleError: the pickle references a refused global.
+        DatasetError: the data are empty, not a pickle, truncated, malformed, hold a persistent
+            id, or continue after the pickle's STOP opcode.
 
     Example:
         >>> import pickle
@@ -378,7 +401,7 @@ def load_pickle(path: str | os.PathLike[str]) -> object:
         The unpickled object, as :func:`loads_pickle` returns it.
 
     Raises:
-        UnsafePickleError: the pickle references a refused global (or a persistent id).
+        UnsafePickleError: the pickle references a refused global.
         DatasetError: the file cannot be read, is empty, not a pickle, truncated or malformed.
 
     Example:
@@ -400,8 +423,8 @@ def load_pickle(path: str | os.PathLike[str]) -> object:
 def _describe_failure(data: bytes, exc: Exception) -> str:
     """Say in words why unpickling failed: not a pickle, truncated, or malformed."""
     reason = f"{type(exc).__name__}: {exc}"
-    if bytes(data[:1]) != pickle.PROTO:
-        return f"not a pickle (no protocol 2+ header, nor a valid protocol 0-1 pickle: {reason})"
+    if data[:1] != pickle.PROTO:
+        return f"not a pickle, or a malformed protocol 0-1 pickle ({reason})"
     if isinstance(exc, EOFError) or "truncated" in str(exc):
         return f"truncated: the data end before the pickle's STOP opcode ({reason})"
     return f"a malformed or corrupted pickle ({reason})"
