@@ -131,3 +131,17 @@ def test_paper_protocol_counts_scale() -> None:
     assert full["test-sneaky"].antagonists == ("sneaky",)
     small = paper_jobs(seed=0, scale=0.01)
     assert small["training"].splits == (("train", 4), ("validation", 1))
+
+
+def test_a_script_read_from_stdin_can_generate(tmp_path: Path) -> None:
+    script = (
+        "from swarmguard.simulation import ScenarioPreset\n"
+        "from swarmguard.simulation.generate import DatasetJob, generate_dataset\n"
+        "preset = ScenarioPreset(robots=(3, 4), max_steps=3, dynamics='kinematic')\n"
+        f"generate_dataset({str(tmp_path / 'out')!r}, DatasetJob(4, preset, shard_size=2),"
+        " workers=2)\n"
+    )
+    subprocess.run(
+        [sys.executable, "-"], input=script, text=True, check=True, capture_output=True, timeout=120
+    )
+    assert len(read_dataset(tmp_path / "out").runs) == 4

@@ -9,6 +9,7 @@ resumes where it stopped and ends with exactly the dataset an uninterrupted run 
 from __future__ import annotations
 
 import os
+import sys
 import zlib
 from collections.abc import Callable
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
@@ -145,7 +146,8 @@ def generate_dataset(
     Args:
         out: the dataset folder.
         job: what to simulate.
-        workers: processes (default: all cores); the dataset is the same for any number.
+        workers: processes (default: all cores); the dataset is the same for any number. A
+            script run from standard input simulates in its own process.
         progress: called with the number of runs finished each time some finish (first with
             those already on disk).
         overwrite: replace a different dataset already in ``out``.
@@ -164,7 +166,7 @@ def generate_dataset(
     if progress is not None:
         progress(sum(len(job.shard_runs(index)) for index in done))
     n_workers = min(workers or os.cpu_count() or 1, len(todo))
-    if pool is None and n_workers <= 1:
+    if pool is None and (n_workers <= 1 or not _workers_can_start()):
         for index in todo:
             writer.write_shard(index, simulate_shard(job, index))
             if progress is not None:
@@ -182,9 +184,18 @@ def generate_dataset(
     return writer.finish(job.n_shards)
 
 
+def _workers_can_start() -> bool:
+    """Whether worker processes can re-create ``__main__``: not when it was read from a
+    stream (``python - < script``), whose file name is not a file."""
+    main_file = getattr(sys.modules["__main__"], "__file__", None)
+    return main_file is None or Path(main_file).is_file()
+
+
 def worker_pool(workers: int | None = None) -> ProcessPoolExecutor:
     """Worker processes for :func:`generate_dataset` (default: one per core), forked from a
-    server that has imported swarmguard once, so they start in milliseconds."""
+    server that has imported swarmguard once, so they start in milliseconds. As with any
+    multiprocessing, a script that uses them must guard its work with
+    ``if __name__ == "__main__":``."""
     context = get_context("forkserver")
     context.set_forkserver_preload([__name__])
     return ProcessPoolExecutor(workers or os.cpu_count() or 1, mp_context=context)

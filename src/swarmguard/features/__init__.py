@@ -1,0 +1,75 @@
+"""Detector input: context and action encodings, and (context, action) samples of runs.
+
+This package owns what a detector sees (SPEC §5 and §6), as numpy arrays for the caller to turn
+into tensors:
+
+- :mod:`~swarmguard.features.context`: a robot's context at one step as a variable-size set of
+  rows with a padding mask (:class:`ContextSet`): the paper's encoding (:func:`paper_context`),
+  the earlier paper's two sets (:func:`baseline_context`) and the raw relative positions they
+  are built from (:func:`relative_context`);
+- :mod:`~swarmguard.features.actions`: the 3-D action encoding and its inverse, the raw 2-D
+  action, and the log-Jacobians that put both models' densities in m⁻²;
+- :mod:`~swarmguard.features.samples`: one sample per robot per step from a run's arrays or a
+  whole dataset (:class:`Samples`).
+
+It knows the stored data format (:mod:`swarmguard.data`) and the polygon conventions of
+:mod:`swarmguard.geometry`, nothing of the simulation.
+"""
+
+from __future__ import annotations
+
+from swarmguard.features.actions import (
+    A_MAX,
+    MIN_ACTION_NORM,
+    decode_actions_3d,
+    encode_actions_2d,
+    encode_actions_3d,
+    log_jacobian_2d,
+    log_jacobian_3d,
+)
+from swarmguard.features.context import (
+    KIND_EDGE_POINT,
+    KIND_PADDING,
+    KIND_ROBOT,
+    KIND_VERTEX,
+    MAX_DISTANCE_M,
+    MIN_DISTANCE_M,
+    ContextSet,
+    baseline_context,
+    concatenate_contexts,
+    distance_scale,
+    paper_context,
+    relative_context,
+)
+from swarmguard.features.samples import (
+    CONTEXTS,
+    Samples,
+    samples_from_arrays,
+    samples_from_dataset,
+)
+
+__all__ = [
+    "A_MAX",
+    "CONTEXTS",
+    "KIND_EDGE_POINT",
+    "KIND_PADDING",
+    "KIND_ROBOT",
+    "KIND_VERTEX",
+    "MAX_DISTANCE_M",
+    "MIN_ACTION_NORM",
+    "MIN_DISTANCE_M",
+    "ContextSet",
+    "Samples",
+    "baseline_context",
+    "concatenate_contexts",
+    "decode_actions_3d",
+    "distance_scale",
+    "encode_actions_2d",
+    "encode_actions_3d",
+    "log_jacobian_2d",
+    "log_jacobian_3d",
+    "paper_context",
+    "relative_context",
+    "samples_from_arrays",
+    "samples_from_dataset",
+]

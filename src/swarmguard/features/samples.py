@@ -1,0 +1,318 @@
+"""(context, action) samples of runs: what a detector learns from and scores.
+
+One sample per robot per step ``t = 0..T−1``: the context is encoded from the broadcast positions
+at ``t`` and the action is ``broadcast[t + 1] − broadcast[t]`` in metres. Every robot of a run is
+present in every context: a dataset stores only the first step a robot was flagged, not which
+robots a countermeasure excluded at each step, so no robot is left out here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from swarmguard.data import Dataset
+from swarmguard.errors import DatasetError, InputError
+from swarmguard.features.context import (
+    ContextSet,
+    baseline_context,
+    concatenate_contexts,
+    paper_context,
+)
+
+__all__ = ["CONTEXTS", "Samples", "samples_from_arrays", "samples_from_dataset"]
+
+#: Names of the context encodings: :func:`paper_context` and :func:`baseline_context`.
+CONTEXTS = ("paper", "baseline")
+
+#: Samples per encoder call of :func:`samples_from_dataset` (bounds its temporary memory).
+_CHUNK_SAMPLES = 1 << 16
+
+_COUNTS = ("n_robots", "n_steps", "n_vertices")
+
+_Encoder = Callable[..., ContextSet | tuple[ContextSet, ContextSet]]
+
+
+@dataclass(frozen=True, eq=False)
+class Samples:
+    """B (context, action) samples with where each came from.
+
+    Attributes:
+        context: ``"paper"``: one :class:`ContextSet` (rows (B, K, 5) float32);
+            ``"baseline"``: (robots, vertices), two sets of rows (B, K, 2) float32.
+        actions: (B, 2) float64, metres: ``broadcast[t + 1] − broadcast[t]``.
+        run_ids: (B,) int64, the run of each sample.
+        steps: (B,) int32, the step t of each sample.
+        robots: (B,) int32, the robot of each sample within its run.
+        behaviours: (B,) str, the robot's behaviour name.
+    """
+
+    context: ContextSet | tuple[ContextSet, ContextSet]
+    actions: NDArray[np.float64]
+    run_ids: NDArray[np.int64]
+    steps: NDArray[np.int32]
+    robots: NDArray[np.int32]
+    behaviours: NDArray[np.str_]
+
+    def __len__(self) -> int:
+        """Number of samples B."""
+        return int(self.actions.shape[0])
+
+
+def _encoder(context: str) -> _Encoder:
+    if context == "paper":
+        return paper_context
+    if context == "baseline":
+        return baseline_context
+    raise InputError(f"context: expected one of {', '.join(CONTEXTS)}, got {context!r}")
+
+
+def _check_names(name: str, values: object, shape: tuple[int, ...]) -> NDArray[np.str_]:
+    array = np.asarray(values)
+    if array.shape != shape or not (
+        array.dtype.kind == "U"
+        or (array.dtype.kind == "O" and all(isinstance(value, str) for value in array.flat))
+    ):
+        raise InputError(f"{name}: expected {shape} strings, got {array.dtype} {array.shape}")
+    return array.astype(np.str_)
+
+
+def samples_from_arrays(
+    polygon: ArrayLike,
+    broadcast: ArrayLike,
+    behaviours: ArrayLike,
+    run_id: int = 0,
+    *,
+    rng: np.random.Generator | None = None,
+    context: str = "paper",
+) -> Samples:
+    """The samples of one run: B = T · N, ordered by step, then robot.
+
+    Args:
+        polygon: (V, 2) float64, metres; the deployment area, each vertex once.
+        broadcast: (T+1, N, 2) float64, metres; broadcast positions at t = 0..T.
+        behaviours: (N,) str, each robot's behaviour name.
+        run_id: the run id the samples carry.
+        rng: if given, shuffles the rows of each context (see :func:`paper_context`).
+        context: ``"paper"`` or ``"baseline"``.
+
+    Returns:
+        The run's samples.
+
+    Raises:
+        InputError: an unknown context, wrong shapes, NaN or inf positions.
+
+    Example:
+        >>> broadcast = [[[1.0, 1.0], [3.0, 1.0]], [[1.5, 1.0], [3.0, 2.0]]]
+        >>> samples = samples_from_arrays([[0, 0], [4, 0], [4, 4], [0, 4]], broadcast,
+        ...                               ["normal", "normal"])
+        >>> len(samples), samples.context.rows.shape, samples.actions.tolist()
+        (2, (2, 9, 5), [[0.5, 0.0], [0.0, 1.0]])
+    """
+    encode = _encoder(context)
+    positions = np.asarray(broadcast, dtype=np.float64)
+    vertices = np.asarray(polygon, dtype=np.float64)
+    if positions.ndim != 3 or positions.shape[0] < 1 or positions.shape[2] != 2:
+        raise InputError(f"broadcast: expected shape (T+1, N, 2), got {positions.shape}")
+    if vertices.ndim != 2 or vertices.shape[0] < 3 or vertices.shape[1] != 2:
+        raise InputError(f"polygon: expected shape (V >= 3, 2), got {vertices.shape}")
+    T, N = positions.shape[0] - 1, positions.shape[1]
+    names = _check_names("behaviours", behaviours, (N,))
+    if not np.all(np.isfinite(positions)):
+        step, robot = np.argwhere(~np.isfinite(positions).all(axis=-1))[0]
+        raise InputError(f"broadcast: robot {robot} at step {step} is NaN or inf")
+    encoded = encode(
+        positions[:T],
+        np.ones((T, N), dtype=bool),
+        np.broadcast_to(vertices, (T, *vertices.shape)),
+        np.full(T, vertices.shape[0]),
+        rng=rng,
+    )
+    return Samples(
+        context=encoded,
+        actions=np.diff(positions, axis=0).reshape(T * N, 2),
+        run_ids=np.full(T * N, run_id, dtype=np.int64),
+        steps=np.repeat(np.arange(T, dtype=np.int32), N),
+        robots=np.tile(np.arange(N, dtype=np.int32), T),
+        behaviours=np.tile(names, T),
+    )
+
+
+def _selected_runs(dataset: Dataset, runs: Sequence[int] | None) -> NDArray[np.bool_]:
+    """Which rows of the runs table to use."""
+    if dataset.runs is None or dataset.robots is None or dataset.steps is None:
+        raise DatasetError(
+            "samples_from_dataset needs the runs, robots and steps tables: read them all with "
+            f"read_dataset({str(dataset.path)!r})"
+        )
+    run_ids = dataset.runs["run_id"].to_numpy()
+    if runs is None:
+        return np.ones(len(run_ids), dtype=bool)
+    wanted = np.asarray(list(runs))
+    if wanted.ndim != 1 or (wanted.size and not np.issubdtype(wanted.dtype, np.integer)):
+        raise InputError(f"runs: expected a sequence of run ids, got {runs!r}")
+    missing = np.setdiff1d(wanted, run_ids)
+    if missing.size:
+        raise InputError(f"runs: run ids {missing.tolist()} are not in the dataset")
+    return np.isin(run_ids, wanted)
+
+
+def _polygons(
+    xs: NDArray[np.object_], ys: NDArray[np.object_], counts: NDArray[np.int64]
+) -> NDArray[np.float64]:
+    """(R, V_max, 2) vertices from per-run coordinate arrays, padded with the last vertex."""
+    flat = np.stack([np.concatenate([*xs, np.empty(0)]), np.concatenate([*ys, np.empty(0)])], -1)
+    run = np.repeat(np.arange(len(counts)), counts)
+    first = np.cumsum(counts) - counts
+    vertices = np.repeat(flat[first + counts - 1][:, None], int(counts.max(initial=3)), axis=1)
+    vertices[run, np.arange(len(run)) - first[run]] = flat
+    return vertices
+
+
+def _grid(
+    run_ids: NDArray[np.int64], frame_run_ids: NDArray[np.int64]
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Rows of a table whose run is in ``run_ids`` (sorted), and each row's index in it."""
+    rows = np.flatnonzero(np.isin(frame_run_ids, run_ids))
+    return rows, np.searchsorted(run_ids, frame_run_ids[rows])
+
+
+@dataclass(frozen=True, eq=False)
+class _Scenes:
+    """Every step boundary t = 0..T of the R runs used, in (run, step) order, N_max robots."""
+
+    run_ids: NDArray[np.int64]  # (R,)
+    n_steps: NDArray[np.int64]  # (R,)
+    n_vertices: NDArray[np.int64]  # (R,)
+    vertices: NDArray[np.float64]  # (R, V_max, 2) metres
+    names: NDArray[np.str_]  # (R, N_max) behaviour names, "" for padding
+    run: NDArray[np.int64]  # (S,) index into the runs used
+    step: NDArray[np.int64]  # (S,)
+    positions: NDArray[np.float64]  # (S, N_max, 2) metres, NaN for padding
+    present: NDArray[np.bool_]  # (S, N_max)
+
+
+def _scenes(dataset: Dataset, keep: NDArray[np.bool_]) -> _Scenes:
+    """The scenes of the kept runs, built with numpy indexing from the tables' columns."""
+    table, robots, steps = dataset.runs, dataset.robots, dataset.steps
+    run_ids = table["run_id"].to_numpy()[keep]
+    N_r, T_r, V_r = (table[c].to_numpy()[keep].astype(np.int64) for c in _COUNTS)
+    R, N = len(run_ids), int(N_r.max(initial=1))
+    first_scene = np.cumsum(T_r + 1) - (T_r + 1)
+    scene_run = np.repeat(np.arange(R), T_r + 1)
+
+    rows, row_run = _grid(run_ids, steps["run_id"].to_numpy())
+    xy = np.stack([steps[c].to_numpy()[rows] for c in ("broadcast_x", "broadcast_y")], axis=-1)
+    if not np.all(np.isfinite(xy)):
+        bad = rows[np.flatnonzero(~np.isfinite(xy).all(axis=-1))[0]]
+        where = ", ".join(f"{c} {steps[c].iat[bad]}" for c in ("run_id", "step", "robot"))
+        raise InputError(f"dataset broadcasts: {where} is NaN or inf")
+    positions = np.full((len(scene_run), N, 2), np.nan)
+    scene = first_scene[row_run] + steps["step"].to_numpy()[rows]
+    positions[scene, steps["robot"].to_numpy()[rows]] = xy
+
+    rows, row_run = _grid(run_ids, robots["run_id"].to_numpy())
+    names = np.full((R, N), "", dtype=object)
+    names[row_run, robots["robot"].to_numpy()[rows]] = robots["behaviour"].to_numpy()[rows]
+    return _Scenes(
+        run_ids=run_ids,
+        n_steps=T_r,
+        n_vertices=V_r,
+        vertices=_polygons(
+            table["polygon_x"].to_numpy()[keep], table["polygon_y"].to_numpy()[keep], V_r
+        ),
+        names=names.astype(np.str_),
+        run=scene_run,
+        step=np.arange(len(scene_run)) - first_scene[scene_run],
+        positions=positions,
+        present=np.arange(N) < N_r[scene_run][:, None],
+    )
+
+
+def samples_from_dataset(
+    dataset: Dataset,
+    *,
+    runs: Sequence[int] | None = None,
+    behaviours: Sequence[str] | None = None,
+    rng: np.random.Generator | None = None,
+    context: str = "paper",
+) -> Samples:
+    """The samples of many runs of a dataset, encoded together.
+
+    All scenes (run, step) are padded to the largest N and V of the runs used and encoded in
+    chunks of about 65,536 samples, not run by run. Samples are ordered by run id, step, robot:
+    the same as :func:`samples_from_arrays` run by run, concatenated (contexts padded to the
+    largest K; with ``rng`` the shuffles differ).
+
+    Args:
+        dataset: a dataset read with all three tables.
+        runs: the run ids to use (in any order; output stays in run id order); None: all.
+        behaviours: keep only samples of robots with these behaviours, e.g. ``("normal",)``
+            for training; None: all robots. Every robot stays in the others' contexts.
+        rng: if given, shuffles the rows of each context (see :func:`paper_context`).
+        context: ``"paper"`` or ``"baseline"``.
+
+    Returns:
+        The samples.
+
+    Raises:
+        InputError: an unknown context, run id or behaviour name, or NaN/inf broadcasts.
+        DatasetError: a table of the dataset was not read.
+
+    Example:
+        >>> import tempfile
+        >>> from swarmguard.data import DatasetWriter, example_tables, read_dataset
+        >>> with tempfile.TemporaryDirectory() as folder:
+        ...     writer = DatasetWriter(folder, {"command": "example"})
+        ...     writer.write_shard(0, example_tables(n_runs=3, n_robots=2, n_steps=4))
+        ...     samples = samples_from_dataset(read_dataset(writer.finish()), runs=[0, 2])
+        >>> len(samples), samples.run_ids[[0, -1]].tolist(), samples.context.rows.shape[1:]
+        (16, [0, 2], (9, 5))
+    """
+    encode = _encoder(context)
+    if isinstance(behaviours, str):
+        raise InputError(f"behaviours: expected a sequence of names such as ({behaviours!r},)")
+    scenes = _scenes(dataset, _selected_runs(dataset, runs))
+    include = scenes.present
+    if behaviours is not None:
+        wanted = _check_names("behaviours", list(behaviours), (len(behaviours),))
+        unknown = np.setdiff1d(wanted, dataset.robots["behaviour"].to_numpy().astype(np.str_))
+        if unknown.size:
+            raise InputError(f"behaviours: {unknown.tolist()} appear in no run of the dataset")
+        include = include & np.isin(scenes.names, wanted)[scenes.run]
+
+    starts = np.flatnonzero(scenes.step < scenes.n_steps[scenes.run])  # boundaries t < T
+    size = max(1, _CHUNK_SAMPLES // scenes.present.shape[1])
+    chunks = [starts[i : i + size] for i in range(0, max(len(starts), 1), size)]  # >= 1 chunk
+    parts = [
+        encode(
+            scenes.positions[chunk],
+            scenes.present[chunk],
+            scenes.vertices[scenes.run[chunk]],
+            scenes.n_vertices[scenes.run[chunk]],
+            rng=rng,
+            include=include[chunk],
+        )
+        for chunk in chunks
+    ]
+    if context == "paper":
+        encoded = concatenate_contexts(parts)
+    else:
+        encoded = (
+            concatenate_contexts([p[0] for p in parts]),
+            concatenate_contexts([p[1] for p in parts]),
+        )
+    scene, robot = np.nonzero(include[starts])
+    scene = starts[scene]
+    run = scenes.run[scene]
+    return Samples(
+        context=encoded,
+        actions=scenes.positions[scene + 1, robot] - scenes.positions[scene, robot],
+        run_ids=scenes.run_ids[run].astype(np.int64),
+        steps=scenes.step[scene].astype(np.int32),
+        robots=robot.astype(np.int32),
+        behaviours=scenes.names[run, robot],
+    )
