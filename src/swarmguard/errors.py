@@ -11,6 +11,7 @@ __all__ = [
     "DatasetError",
     "GeometryError",
     "InputError",
+    "ModelFileError",
     "SwarmguardError",
     "UnsafePickleError",
 ]
@@ -38,3 +39,7 @@ class DatasetError(InputError):
 
 class UnsafePickleError(DatasetError):
     """A pickle references a global that could run code, so the file was refused unloaded."""
+
+
+class ModelFileError(InputError):
+    """A saved model's weights or sidecar is missing, corrupt, unsafe or of another format."""

@@ -13,8 +13,10 @@ from swarmguard.behaviours import BEHAVIOURS
 from swarmguard.cli.demo import run_demo
 from swarmguard.cli.reference import import_with_progress, replay_with_report
 from swarmguard.cli.simulate import simulate_datasets
+from swarmguard.cli.train import train_with_progress
 from swarmguard.errors import ConfigurationError, SwarmguardError
 from swarmguard.simulation.presets import load_preset, override_preset
+from swarmguard.training import TrainingConfig
 
 __all__ = ["app", "main"]
 
@@ -168,6 +170,36 @@ def replay(
         error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
         raise typer.Exit(code=2) from error
     typer.echo(f"figure: {figure or dataset / 'replay.png'}")
+
+
+@app.command("train")
+def train_command(
+    data: Annotated[Path, typer.Option(help="A dataset of normal runs (swarmguard simulate).")],
+    model: Annotated[str, typer.Option(help="paper, baseline or set.")],
+    out: Annotated[Path, typer.Option(help="The model file to write.")],
+    epochs: Annotated[int, typer.Option(min=1, help="Most passes over the data.")] = 200,
+    batch_size: Annotated[int, typer.Option(min=1, help="Samples per step.")] = 512,
+    lr: Annotated[float, typer.Option(min=0.0, help="Adam's learning rate.")] = 0.009,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of every random choice.")] = 0,
+    patience: Annotated[
+        int, typer.Option(min=1, help="Epochs without improvement before stopping.")
+    ] = 20,
+    max_minutes: Annotated[
+        float | None, typer.Option(min=0.0, help="Stop after this much training time.")
+    ] = None,
+) -> None:
+    """Train a model of normal motion; rerun the same command to resume after an interrupt."""
+    try:
+        config = TrainingConfig(epochs, batch_size, lr, seed, patience, max_minutes)
+        result = train_with_progress(data, model, out, config)
+    except SwarmguardError as error:
+        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
+        raise typer.Exit(code=2) from error
+    typer.echo(f"model: {result.model_path}")
+    typer.echo(
+        f"best epoch {result.best_epoch}: validation log-likelihood "
+        f"{result.best_validation_loglik:.3f} (2-D action, m^-2), {result.weights} weights"
+    )
 
 
 def main() -> None:

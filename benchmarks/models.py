@@ -1,0 +1,74 @@
+"""Model figures: ``python -m benchmarks.models [--data DIR] [--models paper,set,baseline]``.
+
+Trains each model on the normal runs of a training dataset (by default the paper's 475 training
+runs, simulated here with ``--scale``; split 350/125 by run), then prints per model the mean
+validation log-likelihood of the 2-D action (m⁻², the same runs for every model), the number of
+weights, the training time, the batched scoring speed on all cores and the time to score one
+step of a 1000-robot swarm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from swarmguard.features import baseline_context, paper_context
+from swarmguard.models import ModelInput, load_model
+from swarmguard.simulation.generate import generate_dataset, paper_jobs
+from swarmguard.training import TrainingConfig, load_training_data, train
+from swarmguard.training.loop import evaluate
+
+
+def scoring_speed(model_path: Path, data: Path) -> tuple[float, float]:
+    """Robot-steps scored per second (validation samples, batched) and milliseconds for one
+    step of a 1000-robot swarm."""
+    model, _ = load_model(model_path)
+    samples = load_training_data(data, model.context_kind)
+    start = time.perf_counter()
+    evaluate(model, samples.validation_inputs, samples.validation_actions)
+    rate = len(samples.validation_actions) / (time.perf_counter() - start)
+    rng = np.random.default_rng(0)
+    side = np.sqrt(1000 * 10.0)
+    positions = rng.uniform(0, side, size=(1, 1000, 2))
+    square = np.array([[[0, 0], [side, 0], [side, side], [0, side]]], dtype=np.float64)
+    start = time.perf_counter()
+    encode = paper_context if model.context_kind == "paper" else baseline_context
+    context = encode(positions, np.ones((1, 1000), bool), square, np.array([4]))
+    with torch.no_grad():
+        model.log_prob(ModelInput.from_context(context), torch.zeros(1000, 2))
+    milliseconds = 1000 * (time.perf_counter() - start)
+    return rate, milliseconds
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--data", type=Path, help="training dataset (default: simulate one)")
+    parser.add_argument("--scale", type=float, default=1.0, help="of the simulated training set")
+    parser.add_argument("--models", default="paper,set,baseline")
+    parser.add_argument("--epochs", type=int, default=200)
+    parser.add_argument("--max-minutes", type=float, default=15.0)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as folder:
+        data = args.data or generate_dataset(
+            Path(folder) / "training", paper_jobs(0, args.scale)["training"]
+        )
+        for name in args.models.split(","):
+            start = time.perf_counter()
+            config = TrainingConfig(epochs=args.epochs, max_minutes=args.max_minutes)
+            result = train(data, name, Path(folder) / f"{name}.pt", config)
+            minutes = (time.perf_counter() - start) / 60
+            rate, milliseconds = scoring_speed(result.model_path, data)
+            print(f"val_loglik_2d_{name}: {result.best_validation_loglik:.4f} nats/m^2")
+            print(f"weights_{name}: {result.weights} weights")
+            print(f"train_minutes_{name}: {minutes:.1f} min")
+            print(f"score_robot_steps_per_s_{name}: {rate:.0f} robot-steps/s")
+            print(f"score_ms_1000_robots_{name}: {milliseconds:.1f} ms")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,56 @@
+"""Motion models: embedding nets and zuko flows of a robot's action given its context.
+
+Every model (:class:`MotionModel`) takes a batch of contexts (:class:`ModelInput`, built from
+:mod:`swarmguard.features`) and gives the log density of the 2-D action in m⁻² (higher = more
+normal), with a finite floor and a flag for actions outside its support:
+
+- ``"paper"`` (:class:`PaperModel`): the proposed model, a bidirectional LSTM and a 3-D spline
+  flow on the action's 3-D encoding, its density turned into m⁻²;
+- ``"set"`` (:class:`SetModel`): ours, a permutation-invariant set encoder and a 2-D
+  autoregressive spline flow;
+- ``"baseline"`` (:class:`BaselineModel`): the earlier paper's two LSTMs and 2-D flow.
+
+:func:`build_model` makes one by name, :func:`save_model` / :func:`load_model` store it as
+tensors-only weights and a JSON sidecar.
+
+Example:
+    >>> import torch
+    >>> from swarmguard.features import paper_context
+    >>> context = paper_context([[[1.0, 1.0], [3.0, 1.0]]], [[True, True]],
+    ...                         [[[0, 0], [4, 0], [4, 4], [0, 4]]], [4])
+    >>> model = build_model("set")
+    >>> log_density, outside = model.log_prob(ModelInput.from_context(context),
+    ...                                       torch.tensor([[0.1, 0.0], [5.0, 0.0]]))
+    >>> outside.tolist(), log_density[1].item() == LOG_DENSITY_FLOOR
+    ([False, True], True)
+"""
+
+from __future__ import annotations
+
+from swarmguard.models.base import (
+    FILE_FORMAT,
+    LOG_DENSITY_FLOOR,
+    ModelInput,
+    MotionModel,
+    build_model,
+    count_weights,
+    load_model,
+    save_model,
+)
+from swarmguard.models.baseline import BaselineModel
+from swarmguard.models.paper import PaperModel
+from swarmguard.models.set_model import SetModel
+
+__all__ = [
+    "FILE_FORMAT",
+    "LOG_DENSITY_FLOOR",
+    "BaselineModel",
+    "ModelInput",
+    "MotionModel",
+    "PaperModel",
+    "SetModel",
+    "build_model",
+    "count_weights",
+    "load_model",
+    "save_model",
+]

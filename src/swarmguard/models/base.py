@@ -1,0 +1,442 @@
+"""The common interface of the motion models: inputs, log-density with its floor, save/load.
+
+Every model is an ``nn.Module`` that embeds a robot's context (:class:`ModelInput`) into a vector
+``c`` and holds a zuko flow whose ``flow(c)`` is a distribution on a box ``[−1, 1]^D``. A model
+maps the 2-D action (metres) into that box (:meth:`MotionModel.to_box`, with its log-Jacobian),
+so :meth:`MotionModel.log_prob` is always the log density of the **2-D action in m⁻²**: the
+models' log-likelihoods are comparable (SPEC §6). Higher log-likelihood = more normal.
+
+The flows' base is uniform on the box and their splines map the box onto itself (identity
+outside), so an action outside the box (a spoofing jump) has density 0. Instead of −∞ such an
+action gets :data:`LOG_DENSITY_FLOOR` and an out-of-support flag, with finite gradients.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import math
+import os
+import tempfile
+from abc import ABC, abstractmethod
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import ClassVar
+
+import torch
+import zuko
+from torch import nn
+
+from swarmguard import __version__
+from swarmguard.errors import ConfigurationError, InputError, ModelFileError
+from swarmguard.features import ContextSet
+
+__all__ = [
+    "FILE_FORMAT",
+    "LOG_DENSITY_FLOOR",
+    "ModelInput",
+    "MotionModel",
+    "build_model",
+    "count_weights",
+    "load_model",
+    "save_model",
+]
+
+#: log m⁻²: the log density reported for an action outside a model's support (instead of −∞).
+LOG_DENSITY_FLOOR = -50.0
+
+#: The ``format`` field of a model's JSON sidecar.
+FILE_FORMAT = "swarmguard-model"
+
+JSON = None | bool | int | float | str | list["JSON"] | dict[str, "JSON"]
+
+
+@dataclass(frozen=True, eq=False)
+class ModelInput:
+    """A batch of contexts as torch tensors (see :class:`swarmguard.features.ContextSet`).
+
+    Attributes:
+        rows: (B, K, F) float32; a sample's real rows come first, padding rows after them.
+        mask: (B, K) bool, True for real rows.
+        kinds: (B, K) int64, the ``KIND_*`` code of each row (0 for padding).
+        extra: ``()``, or the baseline context's second set (vertices) as
+            ``(rows (B, K_v, F_v) float32, mask (B, K_v) bool)``.
+
+    Raises:
+        InputError: shapes or dtypes that do not match, or padding before a real row.
+
+    Example:
+        >>> from swarmguard.features import paper_context
+        >>> context = paper_context([[[1.0, 1.0], [3.0, 1.0]]], [[True, True]],
+        ...                         [[[0, 0], [4, 0], [4, 4], [0, 4]]], [4])
+        >>> inputs = ModelInput.from_context(context)
+        >>> inputs.rows.shape, inputs.kinds.dtype, len(inputs[1:])
+        (torch.Size([2, 9, 5]), torch.int64, 1)
+    """
+
+    rows: torch.Tensor
+    mask: torch.Tensor
+    kinds: torch.Tensor
+    extra: tuple[torch.Tensor, ...] = ()
+
+    def __post_init__(self) -> None:
+        _check_set("rows", self.rows, self.mask)
+        if self.kinds.shape != self.mask.shape or self.kinds.dtype != torch.int64:
+            raise InputError(
+                f"ModelInput.kinds: expected {tuple(self.mask.shape)} int64, got "
+                f"{tuple(self.kinds.shape)} {self.kinds.dtype}"
+            )
+        if self.extra:
+            if len(self.extra) != 2:
+                raise InputError(f"ModelInput.extra: expected (rows, mask), got {len(self.extra)}")
+            _check_set("extra rows", *self.extra)
+            if self.extra[0].shape[0] != self.rows.shape[0]:
+                raise InputError(
+                    f"ModelInput.extra: {self.extra[0].shape[0]} samples, rows have "
+                    f"{self.rows.shape[0]}"
+                )
+
+    @classmethod
+    def from_context(cls, context: ContextSet | tuple[ContextSet, ContextSet]) -> ModelInput:
+        """Tensors of a paper context, or of a baseline context (robots, vertices).
+
+        Args:
+            context: one :class:`ContextSet`, or the two sets of
+                :func:`swarmguard.features.baseline_context` (the vertices go to ``extra``).
+
+        Returns:
+            The batch on the CPU.
+        """
+        if isinstance(context, tuple):
+            robots, vertices = context
+            extra = (_tensor(vertices.rows, torch.float32), _tensor(vertices.mask, torch.bool))
+        else:
+            robots, extra = context, ()
+        return cls(
+            _tensor(robots.rows, torch.float32),
+            _tensor(robots.mask, torch.bool),
+            _tensor(robots.kinds, torch.int64),
+            extra,
+        )
+
+    def __len__(self) -> int:
+        """Number of samples B."""
+        return int(self.rows.shape[0])
+
+    def __getitem__(self, index: int | slice | torch.Tensor) -> ModelInput:
+        """The samples at ``index`` (a slice, an index tensor or a bool mask) as a batch."""
+        if isinstance(index, int):
+            index = slice(index, index + 1 if index != -1 else None)
+        return ModelInput(
+            self.rows[index],
+            self.mask[index],
+            self.kinds[index],
+            tuple(t[index] for t in self.extra),
+        )
+
+    def to(self, device: torch.device | str) -> ModelInput:
+        """The same batch on ``device``."""
+        return ModelInput(
+            self.rows.to(device),
+            self.mask.to(device),
+            self.kinds.to(device),
+            tuple(t.to(device) for t in self.extra),
+        )
+
+
+def _tensor(array: object, dtype: torch.dtype) -> torch.Tensor:
+    return torch.as_tensor(array).to(dtype)
+
+
+def _check_set(name: str, rows: torch.Tensor, mask: torch.Tensor) -> None:
+    if rows.ndim != 3 or rows.dtype != torch.float32:
+        raise InputError(
+            f"ModelInput.{name}: expected (B, K, F) float32, got {rows.dtype} {tuple(rows.shape)}"
+        )
+    if mask.shape != rows.shape[:2] or mask.dtype != torch.bool:
+        raise InputError(
+            f"ModelInput.{name}: expected mask {tuple(rows.shape[:2])} bool, got "
+            f"{tuple(mask.shape)} {mask.dtype}"
+        )
+    prefix = torch.arange(mask.shape[1], device=mask.device) < mask.sum(dim=1, keepdim=True)
+    if not torch.equal(prefix, mask):
+        raise InputError(f"ModelInput.{name}: each sample's real rows must come before padding")
+
+
+def spline_shapes(bins: int) -> list[tuple[int]]:
+    """Parameter shapes of zuko's rational-quadratic spline with ``bins`` bins."""
+    return [(bins,), (bins,), (bins - 1,)]
+
+
+#: zuko's monotonic rational-quadratic spline on [−1, 1] (identity outside: linear tails).
+box_spline = partial(zuko.transforms.MonotonicRQSTransform, bound=1.0)
+
+
+def box_flow(transforms: Sequence[zuko.flows.LazyTransform], features: int) -> zuko.flows.Flow:
+    """A zuko flow of ``transforms`` on a uniform base on ``[−1, 1]^features``."""
+    base = zuko.flows.UnconditionalDistribution(
+        zuko.distributions.BoxUniform,
+        lower=-torch.ones(features),
+        upper=torch.ones(features),
+        buffer=True,
+    )
+    return zuko.flows.Flow(list(transforms), base)
+
+
+def check_int(name: str, value: object, minimum: int = 1) -> int:
+    """``value`` if it is an int >= ``minimum``, else a :class:`ConfigurationError`."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ConfigurationError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+    return value
+
+
+def check_ints(name: str, value: object) -> list[int]:
+    """``value`` as a list if it is a non-empty sequence of ints >= 1."""
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence) or not value:
+        raise ConfigurationError(f"{name}: expected a non-empty list of integers, got {value!r}")
+    return [check_int(f"{name}[{i}]", v) for i, v in enumerate(value)]
+
+
+class MotionModel(nn.Module, ABC):
+    """A conditional density of a robot's 2-D action given its context.
+
+    Subclasses set :attr:`name`, :attr:`context_kind` and :attr:`row_features`, build
+    ``self.flow`` (a zuko flow on ``[−1, 1]^D``) and implement :meth:`embed`, :meth:`to_box` and
+    :meth:`from_box`; the base class does validation, the floor and sampling.
+
+    Attributes:
+        name: the name :func:`build_model` knows the model by.
+        context_kind: ``"paper"`` or ``"baseline"``: the features context it reads.
+        row_features: F, the width of a context row.
+        hyperparameters: what the model was built with (defaults filled in), JSON-able.
+    """
+
+    name: ClassVar[str]
+    context_kind: ClassVar[str]
+    row_features: ClassVar[int]
+    flow: zuko.flows.Flow
+    registry: ClassVar[dict[str, type[MotionModel]]] = {}
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        super().__init_subclass__(**kwargs)
+        if "name" in cls.__dict__:
+            MotionModel.registry[cls.name] = cls
+
+    def __init__(self, hyperparameters: Mapping[str, JSON]) -> None:
+        super().__init__()
+        self.hyperparameters = json.loads(json.dumps(dict(hyperparameters)))
+
+    @abstractmethod
+    def embed(self, inputs: ModelInput) -> torch.Tensor:
+        """The context embedding ``c``: (B, E) float32."""
+
+    @abstractmethod
+    def to_box(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Actions (B, 2) metres → flow space (B, D) and ``log |det ∂u/∂a|`` (B,), log m⁻²."""
+
+    @abstractmethod
+    def from_box(self, points: torch.Tensor) -> torch.Tensor:
+        """Points (..., D) of the flow space → actions (..., 2), metres."""
+
+    def check_inputs(self, inputs: ModelInput, actions: torch.Tensor | None = None) -> None:
+        """Raise :class:`InputError` unless ``inputs`` (and ``actions``) suit this model."""
+        if not isinstance(inputs, ModelInput):
+            raise InputError(f"inputs: expected a ModelInput, got {type(inputs).__name__}")
+        widths = (inputs.rows.shape[2], *(inputs.extra[0].shape[2:] if inputs.extra else ()))
+        wanted = (self.row_features,) * (2 if self.context_kind == "baseline" else 1)
+        if widths != wanted:
+            raise InputError(
+                f"inputs: model {self.name!r} reads the {self.context_kind!r} context (row "
+                f"widths {wanted}), got row widths {widths}"
+            )
+        if actions is None:
+            return
+        if actions.shape != (len(inputs), 2) or not actions.is_floating_point():
+            raise InputError(
+                f"actions: expected ({len(inputs)}, 2) floats in metres, got "
+                f"{tuple(actions.shape)} {actions.dtype}"
+            )
+        if not torch.isfinite(actions).all():
+            raise InputError("actions: contains NaN or inf; give finite actions in metres")
+
+    def log_prob(
+        self, inputs: ModelInput, actions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Log density of each action given its context, in log m⁻².
+
+        Args:
+            inputs: B contexts of the model's :attr:`context_kind`.
+            actions: (B, 2) float, metres: the raw 2-D actions.
+
+        Returns:
+            log_density: (B,) float32, log m⁻² (higher = more normal); an action outside the
+            support, or one the model gives −∞/NaN, gets :data:`LOG_DENSITY_FLOOR`.
+            out_of_support: (B,) bool, True where the floor was used.
+
+        Raises:
+            InputError: inputs of another context kind, actions of a wrong shape, NaN or inf.
+        """
+        self.check_inputs(inputs, actions)
+        if len(inputs) == 0:
+            return actions.new_zeros(0), torch.zeros(0, dtype=torch.bool, device=actions.device)
+        points, log_jacobian = self.to_box(actions.to(inputs.rows.dtype))
+        z, ladj = self.flow(self.embed(inputs)).transform.call_and_ladj(points)
+        log_density = ladj + log_jacobian - points.shape[-1] * math.log(2.0)
+        outside = (z.abs() > 1.0).any(dim=-1) | (points.abs() > 1.0).any(dim=-1)
+        outside = outside | ~torch.isfinite(log_density)
+        return torch.where(outside, LOG_DENSITY_FLOOR, log_density), outside
+
+    def forward(
+        self, inputs: ModelInput, actions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Same as :meth:`log_prob`."""
+        return self.log_prob(inputs, actions)
+
+    @torch.no_grad()
+    def sample(
+        self, inputs: ModelInput, n: int, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """Draw ``n`` actions for each context.
+
+        Args:
+            inputs: B contexts of the model's :attr:`context_kind`.
+            n: samples per context (>= 1).
+            generator: the source of randomness (on the model's device); None: torch's global.
+
+        Returns:
+            (n, B, 2) float32, metres, within the model's support.
+        """
+        self.check_inputs(inputs)
+        check_int("n", n)
+        if len(inputs) == 0:
+            return inputs.rows.new_zeros(n, 0, 2)
+        c = self.embed(inputs)
+        features = self.flow.base.lower.shape[-1]
+        u = torch.rand((n, len(inputs), features), generator=generator, device=c.device)
+        z = torch.clamp(2.0 * u - 1.0, -1.0, 1.0)
+        return self.from_box(self.flow(c).transform.inv(z))
+
+
+def build_model(name: str, **hyperparameters: JSON) -> MotionModel:
+    """A new, untrained model by name.
+
+    Args:
+        name: ``"paper"``, ``"baseline"`` or ``"set"``.
+        hyperparameters: the model's keyword arguments; omitted ones take their defaults.
+
+    Returns:
+        The model (float32, CPU).
+
+    Raises:
+        ConfigurationError: an unknown name or hyper-parameter, or a bad value.
+
+    Example:
+        >>> build_model("set", bins=8).hyperparameters["bins"]
+        8
+    """
+    if name not in MotionModel.registry:
+        known = ", ".join(sorted(MotionModel.registry))
+        raise ConfigurationError(f"model: expected one of {known}, got {name!r}")
+    cls = MotionModel.registry[name]
+    allowed = set(inspect.signature(cls.__init__).parameters) - {"self"}
+    unknown = sorted(set(hyperparameters) - allowed)
+    if unknown:
+        raise ConfigurationError(
+            f"model {name!r}: unknown hyper-parameters {unknown}; expected some of "
+            f"{sorted(allowed)}"
+        )
+    return cls(**hyperparameters)
+
+
+def count_weights(model: nn.Module) -> int:
+    """Number of trainable weights of ``model``.
+
+    Example:
+        >>> count_weights(torch.nn.Linear(3, 2))
+        8
+    """
+    return sum(p.numel() for p in model.parameters() if p.requires_grad)
+
+
+def _sidecar(path: Path) -> Path:
+    return path.with_name(path.name + ".json")
+
+
+def _write_atomic(path: Path, write: object) -> None:
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    os.close(handle)
+    try:
+        write(temporary)
+        os.replace(temporary, path)
+    finally:
+        if os.path.exists(temporary):
+            os.remove(temporary)
+
+
+def save_model(
+    path: str | os.PathLike[str], model: MotionModel, metadata: Mapping[str, JSON]
+) -> Path:
+    """Write a model's weights to ``path`` and a JSON sidecar to ``<path>.json``, atomically.
+
+    Args:
+        path: the weights file (``torch.save`` of the state dict: tensors only).
+        model: the model. metadata: JSON-able facts to keep with it (data, calibration, ...).
+
+    Returns:
+        The weights path.
+
+    Raises:
+        InputError: ``metadata`` is not JSON-able or ``model`` is not a :class:`MotionModel`.
+    """
+    if not isinstance(model, MotionModel):
+        raise InputError(f"model: expected a MotionModel, got {type(model).__name__}")
+    sidecar = {
+        "format": FILE_FORMAT,
+        "model": model.name,
+        "hyperparameters": model.hyperparameters,
+        "swarmguard_version": __version__,
+        "metadata": dict(metadata),
+    }
+    try:
+        text = json.dumps(sidecar, indent=2, allow_nan=False)
+    except (TypeError, ValueError) as error:
+        raise InputError(f"metadata: expected JSON-able values: {error}") from None
+    path = Path(path)
+    state = {key: value.detach().cpu() for key, value in model.state_dict().items()}
+    _write_atomic(path, lambda temporary: torch.save(state, temporary))
+    _write_atomic(_sidecar(path), lambda temporary: Path(temporary).write_text(text))
+    return path
+
+
+def load_model(path: str | os.PathLike[str]) -> tuple[MotionModel, dict[str, JSON]]:
+    """Read a model written by :func:`save_model`, executing nothing from the files.
+
+    The weights are read with ``torch.load(weights_only=True)``, the sidecar ``<path>.json`` is
+    JSON. Returns the model (CPU, eval mode) and the metadata it was saved with.
+
+    Raises:
+        ModelFileError: a missing or corrupt file, a sidecar of another format, an unknown
+            model name or hyper-parameters, or weights that do not fit the model.
+    """
+    path = Path(path)
+    try:
+        sidecar = json.loads(_sidecar(path).read_text())
+    except (OSError, ValueError) as error:
+        raise ModelFileError(
+            f"{_sidecar(path)}: cannot read the model's sidecar: {error}"
+        ) from None
+    if not isinstance(sidecar, dict) or sidecar.get("format") != FILE_FORMAT:
+        found = sidecar.get("format") if isinstance(sidecar, dict) else type(sidecar).__name__
+        raise ModelFileError(f"{_sidecar(path)}: expected format {FILE_FORMAT!r}, got {found!r}")
+    try:
+        model = build_model(str(sidecar.get("model")), **dict(sidecar.get("hyperparameters", {})))
+    except (ConfigurationError, TypeError) as error:
+        raise ModelFileError(f"{_sidecar(path)}: {error}") from None
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        model.load_state_dict(state)
+    except Exception as error:  # torch raises many kinds for a bad or unsafe file
+        raise ModelFileError(f"{path}: cannot load the weights: {error}") from None
+    return model.eval(), dict(sidecar.get("metadata", {}))

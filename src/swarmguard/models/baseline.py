@@ -1,0 +1,120 @@
+"""The earlier paper's model (SPEC §6): two LSTMs and a masked autoregressive spline flow.
+
+It reads the two sets of :func:`swarmguard.features.baseline_context`: the other robots and the
+polygon's vertices, each ``d / extent``. A unidirectional LSTM per set (robots: hidden 20,
+vertices: hidden 10, 3 layers each) reads the rows in order; the last layer's final states are
+concatenated into the context (30). A masked autoregressive flow of 4 rational-quadratic spline
+layers (10 bins, conditioner hidden 15, alternating order) maps ``u = a / 1.2 m`` to a uniform
+base on [−1, 1]², so the support is the ±1.2 m box and the density is in m⁻²
+(``−2 log 1.2`` for the scaling). zuko's splines are rational-quadratic; the default model has
+16,652 weights where the published one has 19,212 (the LSTMs, 10,960 weights, match; the
+published flow's conditioners are not fully specified).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import ClassVar
+
+import torch
+import zuko
+from torch import nn
+
+from swarmguard.errors import ConfigurationError
+from swarmguard.models.base import (
+    ModelInput,
+    MotionModel,
+    box_flow,
+    box_spline,
+    check_int,
+    check_ints,
+    spline_shapes,
+)
+from swarmguard.models.paper import lstm_summary
+
+__all__ = ["BaselineModel"]
+
+
+class BaselineModel(MotionModel):
+    """The baseline of SPEC §6 on the two-set baseline context, published sizes as defaults.
+
+    Args:
+        robot_hidden: hidden size of the robots' LSTM.
+        vertex_hidden: hidden size of the vertices' LSTM.
+        lstm_layers: layers of each LSTM.
+        transforms: autoregressive spline layers.
+        bins: spline bins.
+        hidden: hidden layer sizes of each layer's conditioner.
+        bound: metres, half the side of the support box of the action.
+
+    Raises:
+        ConfigurationError: a value of the wrong type or out of range.
+
+    Example:
+        >>> from swarmguard.models import build_model, count_weights
+        >>> model = build_model("baseline")
+        >>> count_weights(model), model.context_kind
+        (16652, 'baseline')
+    """
+
+    name: ClassVar[str] = "baseline"
+    context_kind: ClassVar[str] = "baseline"
+    row_features: ClassVar[int] = 2
+
+    def __init__(
+        self,
+        *,
+        robot_hidden: int = 20,
+        vertex_hidden: int = 10,
+        lstm_layers: int = 3,
+        transforms: int = 4,
+        bins: int = 10,
+        hidden: Sequence[int] = (15,),
+        bound: float = 1.2,
+    ) -> None:
+        if isinstance(bound, bool) or not isinstance(bound, int | float) or not bound > 0:
+            raise ConfigurationError(f"bound: expected a positive number of metres, got {bound!r}")
+        hidden = check_ints("hidden", hidden)
+        super().__init__(
+            {
+                "robot_hidden": check_int("robot_hidden", robot_hidden),
+                "vertex_hidden": check_int("vertex_hidden", vertex_hidden),
+                "lstm_layers": check_int("lstm_layers", lstm_layers),
+                "transforms": check_int("transforms", transforms),
+                "bins": check_int("bins", bins, minimum=2),
+                "hidden": hidden,
+                "bound": float(bound),
+            }
+        )
+        self.bound = float(bound)
+        self.robots = nn.LSTM(self.row_features, robot_hidden, lstm_layers, batch_first=True)
+        self.vertices = nn.LSTM(self.row_features, vertex_hidden, lstm_layers, batch_first=True)
+        self.flow = box_flow(
+            [
+                zuko.flows.MaskedAutoregressiveTransform(
+                    2,
+                    robot_hidden + vertex_hidden,
+                    order=torch.arange(2) if i % 2 == 0 else torch.arange(1, -1, -1),
+                    univariate=box_spline,
+                    shapes=spline_shapes(bins),
+                    hidden_features=hidden,
+                )
+                for i in range(transforms)
+            ],
+            2,
+        )
+
+    def embed(self, inputs: ModelInput) -> torch.Tensor:
+        """Final states of both LSTMs, concatenated: (B, robot_hidden + vertex_hidden)."""
+        robots = lstm_summary(self.robots, inputs.rows, inputs.mask)
+        return torch.cat([robots, lstm_summary(self.vertices, *inputs.extra)], dim=-1)
+
+    def to_box(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``u = a / bound``, log-Jacobian ``−2 log bound``."""
+        log_jacobian = torch.full_like(actions[..., 0], -2.0 * math.log(self.bound))
+        return actions / self.bound, log_jacobian
+
+    def from_box(self, points: torch.Tensor) -> torch.Tensor:
+        """``a = bound · u``."""
+        return points * self.bound

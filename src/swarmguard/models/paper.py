@@ -1,0 +1,206 @@
+"""The paper's proposed model (SPEC §6): a bidirectional LSTM and a 3-D spline flow.
+
+The context rows of :func:`swarmguard.features.paper_context` are read as a sequence by a
+bidirectional LSTM (3 layers, hidden 16); the last layer's final forward and backward states go
+through Linear → ReLU to an embedding of 19. The action is encoded in 3-D as
+:func:`swarmguard.features.encode_actions_3d` does, ``e = (a_x/‖a‖, a_y/‖a‖, ‖a‖/A_MAX)``, and
+moved into the base box by ``u = (e_x, e_y, 2 e_z − 1)``. A flow of 3 spline layers (21 bins,
+identity = linear tails outside the box, conditioner MLP with one hidden layer of 20 and a tanh on
+its output) maps ``u`` to a uniform base on ``[−1, 1]³``.
+
+Deviations and facts to know:
+
+- The paper uses piecewise-cubic splines; zuko has rational-quadratic ones, used here. With
+  3 K − 1 parameters per dimension instead of the cubic spline's 2 K + 2, the default model has
+  29,289 weights instead of the published 25,887 (the embedding, 16,371 weights, matches).
+- By default (``factorised=True``), as published, every layer transforms each of the three
+  dimensions from the context alone (zuko's ``ElementWiseTransform``), so the density factorises
+  over ``e_x``, ``e_y``, ``e_z``. ``factorised=False`` uses masked autoregressive layers instead.
+- :meth:`PaperModel.log_prob` is the 2-D action's density in m⁻²: the 3-D density of ``e``
+  (:meth:`PaperModel.log_prob_encoded`, what the paper reports) plus
+  :func:`swarmguard.features.log_jacobian_3d`. The 3-D density integrates to 1 over the box, but
+  the encoded actions lie on a cylinder, and the 3-D density restricted to it is not normalised:
+  the 2-D density integrates to ``∫ p_e`` over the cylinder (π/2 for a uniform ``p_e``), not 1.
+- :meth:`~swarmguard.models.base.MotionModel.sample` draws from the 3-D flow and decodes with
+  the direction normalised (:func:`swarmguard.features.decode_actions_3d`), so samples do not
+  follow the (unnormalised) 2-D density exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import ClassVar
+
+import torch
+import zuko
+from torch import nn
+from torch.nn.utils.rnn import pack_padded_sequence
+
+from swarmguard.errors import ConfigurationError, InputError
+from swarmguard.features import A_MAX, MIN_ACTION_NORM
+from swarmguard.models.base import (
+    ModelInput,
+    MotionModel,
+    box_flow,
+    box_spline,
+    check_int,
+    check_ints,
+    spline_shapes,
+)
+
+__all__ = ["PaperModel", "lstm_summary"]
+
+
+def lstm_summary(lstm: nn.LSTM, rows: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """The last layer's final hidden states of an LSTM over each sample's real rows.
+
+    Padding is skipped with :func:`pack_padded_sequence`; a sample without rows gets zeros.
+
+    Args:
+        lstm: a ``batch_first`` LSTM.
+        rows: (B, K, F) float32. mask: (B, K) bool, real rows first.
+
+    Returns:
+        (B, H) or, bidirectional, (B, 2 H): the forward state, then the backward state.
+    """
+    lengths = mask.sum(dim=1)
+    if rows.shape[0] == 0:
+        return rows.new_zeros(0, lstm.hidden_size * (2 if lstm.bidirectional else 1))
+    if rows.shape[1] == 0:
+        rows = rows.new_zeros(rows.shape[0], 1, rows.shape[2])
+    packed = pack_padded_sequence(
+        rows, lengths.clamp(min=1).cpu(), batch_first=True, enforce_sorted=False
+    )
+    _, (hidden, _) = lstm(packed)
+    last = hidden[-2:] if lstm.bidirectional else hidden[-1:]
+    return torch.where((lengths > 0)[:, None], torch.cat(tuple(last), dim=-1), 0.0)
+
+
+class PaperModel(MotionModel):
+    """The proposed model of SPEC §6, published hyper-parameters as defaults.
+
+    Args:
+        lstm_hidden: hidden size of each LSTM direction.
+        lstm_layers: LSTM layers.
+        embedding: size of the context embedding.
+        transforms: spline layers of the flow.
+        bins: spline bins.
+        hidden: hidden layer sizes of each layer's conditioner MLP.
+        factorised: True: element-wise splines from the context alone (published); False:
+            masked autoregressive splines (the dimensions depend on each other).
+        tanh_output: put a tanh on the conditioners' outputs (published).
+
+    Raises:
+        ConfigurationError: a value of the wrong type or out of range.
+
+    Example:
+        >>> from swarmguard.models import build_model, count_weights
+        >>> model = build_model("paper")
+        >>> count_weights(model), model.context_kind
+        (29289, 'paper')
+    """
+
+    name: ClassVar[str] = "paper"
+    context_kind: ClassVar[str] = "paper"
+    row_features: ClassVar[int] = 5
+
+    def __init__(
+        self,
+        *,
+        lstm_hidden: int = 16,
+        lstm_layers: int = 3,
+        embedding: int = 19,
+        transforms: int = 3,
+        bins: int = 21,
+        hidden: Sequence[int] = (20,),
+        factorised: bool = True,
+        tanh_output: bool = True,
+    ) -> None:
+        for flag, value in (("factorised", factorised), ("tanh_output", tanh_output)):
+            if not isinstance(value, bool):
+                raise ConfigurationError(f"{flag}: expected True or False, got {value!r}")
+        hidden = check_ints("hidden", hidden)
+        super().__init__(
+            {
+                "lstm_hidden": check_int("lstm_hidden", lstm_hidden),
+                "lstm_layers": check_int("lstm_layers", lstm_layers),
+                "embedding": check_int("embedding", embedding),
+                "transforms": check_int("transforms", transforms),
+                "bins": check_int("bins", bins, minimum=2),
+                "hidden": hidden,
+                "factorised": factorised,
+                "tanh_output": tanh_output,
+            }
+        )
+        self.lstm = nn.LSTM(
+            self.row_features, lstm_hidden, lstm_layers, batch_first=True, bidirectional=True
+        )
+        self.project = nn.Sequential(nn.Linear(2 * lstm_hidden, embedding), nn.ReLU())
+        layers = []
+        for i in range(transforms):
+            options = {
+                "univariate": box_spline,
+                "shapes": spline_shapes(bins),
+                "hidden_features": hidden,
+            }
+            if factorised:
+                layer = zuko.flows.ElementWiseTransform(3, embedding, **options)
+            else:
+                order = torch.arange(3) if i % 2 == 0 else torch.arange(2, -1, -1)
+                layer = zuko.flows.MaskedAutoregressiveTransform(
+                    3, embedding, order=order, **options
+                )
+            if tanh_output:
+                layer.hyper.append(nn.Tanh())
+            layers.append(layer)
+        self.flow = box_flow(layers, 3)
+
+    def embed(self, inputs: ModelInput) -> torch.Tensor:
+        """Bidirectional LSTM over the rows → Linear → ReLU: (B, embedding) float32."""
+        return self.project(lstm_summary(self.lstm, inputs.rows, inputs.mask))
+
+    def to_box(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``u = (a_x/‖a‖, a_y/‖a‖, 2 ‖a‖/A_MAX − 1)`` and the log-Jacobian onto the 2-D action.
+
+        ``log 2`` (from ``2 e_z − 1``) plus ``−log A_MAX − log max(‖a‖, MIN_ACTION_NORM)``
+        (:func:`swarmguard.features.log_jacobian_3d`). The zero action encodes to (0, 0, −1).
+        """
+        norm = torch.hypot(actions[..., 0], actions[..., 1])
+        direction = actions / torch.where(norm > 0, norm, 1.0)[..., None]
+        points = torch.cat([direction, (2.0 * norm / A_MAX - 1.0)[..., None]], dim=-1)
+        log_jacobian = math.log(2.0 / A_MAX) - torch.log(norm.clamp(min=MIN_ACTION_NORM))
+        return points, log_jacobian
+
+    def from_box(self, points: torch.Tensor) -> torch.Tensor:
+        """Decode ``u`` as :func:`swarmguard.features.decode_actions_3d` decodes ``e``."""
+        norm = torch.hypot(points[..., 0], points[..., 1])
+        direction = points[..., :2] / torch.where(norm > 0, norm, 1.0)[..., None]
+        length = A_MAX * ((points[..., 2:3] + 1.0) / 2.0).clamp(min=0.0)
+        return direction * length
+
+    def log_prob_encoded(self, inputs: ModelInput, encoded: torch.Tensor) -> torch.Tensor:
+        """Log density of 3-D encoded actions (the space of the paper's published numbers).
+
+        Args:
+            inputs: B paper contexts.
+            encoded: (B, 3) float, ``(e_x, e_y, e_z)`` as :func:`~swarmguard.features.
+                encode_actions_3d` gives, or any point of the box ``[−1, 1]² × [0, 1]``.
+
+        Returns:
+            (B,) float32: log density per unit volume of ``e``; −∞ outside the box.
+
+        Raises:
+            InputError: inputs of another context kind, ``encoded`` of a wrong shape.
+        """
+        self.check_inputs(inputs)
+        if encoded.shape != (len(inputs), 3) or not encoded.is_floating_point():
+            raise InputError(
+                f"encoded: expected ({len(inputs)}, 3) floats, got {tuple(encoded.shape)}"
+            )
+        points = torch.cat([encoded[:, :2], 2.0 * encoded[:, 2:] - 1.0], dim=-1)
+        points = points.to(inputs.rows.dtype)
+        z, ladj = self.flow(self.embed(inputs)).transform.call_and_ladj(points)
+        inside = (z.abs() <= 1.0).all(dim=-1) & (points.abs() <= 1.0).all(dim=-1)
+        # p_e = 2 p_u (from e_z = (u_z + 1) / 2) and p_u = exp(ladj) / 2³ (the uniform base)
+        return torch.where(inside, ladj - 2.0 * math.log(2.0), -math.inf)

@@ -1,0 +1,147 @@
+"""Our model: a permutation-invariant set encoder and a 2-D autoregressive spline flow.
+
+The context rows of :func:`swarmguard.features.paper_context` (with a learned embedding of each
+row's kind, which tells vertices from edge points) go through a per-row MLP, are pooled by a
+masked mean and a masked max, and an MLP maps the pooled vector to the embedding (deep sets):
+the embedding does not depend on the order of the rows or on padding. The flow models the raw
+2-D action, scaled into the box by ``u = a / bound`` with ``bound = 1.3 m`` (a step moves at most
+1.2 m per axis, so normal actions lie inside with a margin); its masked autoregressive spline
+layers (zuko's ``MaskedAutoregressiveTransform`` with rational-quadratic splines on [−1, 1],
+alternating order) model the dependence between ``a_x`` and ``a_y``. The density is in m⁻²: the
+scaling adds ``−2 log bound``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import ClassVar
+
+import torch
+import zuko
+from torch import nn
+
+from swarmguard.errors import ConfigurationError
+from swarmguard.models.base import (
+    ModelInput,
+    MotionModel,
+    box_flow,
+    box_spline,
+    check_int,
+    check_ints,
+    spline_shapes,
+)
+
+__all__ = ["SetModel", "masked_pool"]
+
+#: Number of row kinds (``swarmguard.features.KIND_*``: padding, robot, vertex, edge point).
+_KINDS = 4
+
+
+def masked_pool(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean and max over each sample's real rows; zeros for a sample without rows.
+
+    Args:
+        values: (B, K, H) float. mask: (B, K) bool.
+
+    Returns:
+        (B, 2 H): the masked mean, then the masked max.
+
+    Example:
+        >>> values = torch.tensor([[[1.0], [3.0], [100.0]]])
+        >>> masked_pool(values, torch.tensor([[True, True, False]])).tolist()
+        [[2.0, 3.0]]
+    """
+    weights = mask[..., None].to(values.dtype)
+    count = weights.sum(dim=1)
+    mean = (values * weights).sum(dim=1) / count.clamp(min=1.0)
+    lowest = torch.finfo(values.dtype).min
+    floor = values.new_full((values.shape[0], 1, values.shape[2]), lowest)  # for K = 0
+    largest = torch.cat([torch.where(mask[..., None], values, lowest), floor], dim=1).amax(dim=1)
+    return torch.cat([mean, torch.where(count > 0, largest, 0.0)], dim=-1)
+
+
+class SetModel(MotionModel):
+    """Deep-sets encoder of the paper context and a 2-D spline flow on a ±``bound`` m box.
+
+    Args:
+        kind_embedding: size of the learned embedding of a row's kind.
+        row_hidden: hidden layer sizes of the per-row MLP; its output has the last size.
+        embedding: size of the context embedding.
+        transforms: autoregressive spline layers.
+        bins: spline bins.
+        hidden: hidden layer sizes of each layer's conditioner.
+        bound: metres, half the side of the support box of the action.
+
+    Raises:
+        ConfigurationError: a value of the wrong type or out of range.
+
+    Example:
+        >>> from swarmguard.models import build_model, count_weights
+        >>> count_weights(build_model("set"))
+        52682
+    """
+
+    name: ClassVar[str] = "set"
+    context_kind: ClassVar[str] = "paper"
+    row_features: ClassVar[int] = 5
+
+    def __init__(
+        self,
+        *,
+        kind_embedding: int = 4,
+        row_hidden: Sequence[int] = (64, 64),
+        embedding: int = 32,
+        transforms: int = 3,
+        bins: int = 16,
+        hidden: Sequence[int] = (64, 64),
+        bound: float = 1.3,
+    ) -> None:
+        if isinstance(bound, bool) or not isinstance(bound, int | float) or not bound > 0:
+            raise ConfigurationError(f"bound: expected a positive number of metres, got {bound!r}")
+        row_hidden, hidden = check_ints("row_hidden", row_hidden), check_ints("hidden", hidden)
+        super().__init__(
+            {
+                "kind_embedding": check_int("kind_embedding", kind_embedding),
+                "row_hidden": row_hidden,
+                "embedding": check_int("embedding", embedding),
+                "transforms": check_int("transforms", transforms),
+                "bins": check_int("bins", bins, minimum=2),
+                "hidden": hidden,
+                "bound": float(bound),
+            }
+        )
+        self.bound = float(bound)
+        self.kinds = nn.Embedding(_KINDS, kind_embedding)
+        self.rows = zuko.nn.MLP(
+            self.row_features + kind_embedding, row_hidden[-1], hidden_features=row_hidden[:-1]
+        )
+        self.pooled = zuko.nn.MLP(2 * row_hidden[-1], embedding, hidden_features=row_hidden[-1:])
+        self.flow = box_flow(
+            [
+                zuko.flows.MaskedAutoregressiveTransform(
+                    2,
+                    embedding,
+                    order=torch.arange(2) if i % 2 == 0 else torch.arange(1, -1, -1),
+                    univariate=box_spline,
+                    shapes=spline_shapes(bins),
+                    hidden_features=hidden,
+                )
+                for i in range(transforms)
+            ],
+            2,
+        )
+
+    def embed(self, inputs: ModelInput) -> torch.Tensor:
+        """Per-row MLP → masked mean and max → MLP: (B, embedding), order-invariant."""
+        rows = torch.cat([inputs.rows, self.kinds(inputs.kinds.clamp(0, _KINDS - 1))], dim=-1)
+        return self.pooled(masked_pool(self.rows(rows), inputs.mask))
+
+    def to_box(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``u = a / bound``, log-Jacobian ``−2 log bound``."""
+        log_jacobian = torch.full_like(actions[..., 0], -2.0 * math.log(self.bound))
+        return actions / self.bound, log_jacobian
+
+    def from_box(self, points: torch.Tensor) -> torch.Tensor:
+        """``a = bound · u``."""
+        return points * self.bound

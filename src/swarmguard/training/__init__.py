@@ -1,0 +1,18 @@
+"""Training of the models of normal motion: datasets split by run into training and validation
+samples, the Adam loop with early stopping on the validation likelihood, the best model kept,
+resumable checkpoints and a log of the curves.
+"""
+
+from __future__ import annotations
+
+from swarmguard.training.data import TrainingData, dataset_fingerprint, load_training_data
+from swarmguard.training.loop import TrainingConfig, TrainingResult, train
+
+__all__ = [
+    "TrainingConfig",
+    "TrainingData",
+    "TrainingResult",
+    "dataset_fingerprint",
+    "load_training_data",
+    "train",
+]

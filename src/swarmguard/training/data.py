@@ -1,0 +1,112 @@
+"""Training and validation samples of normal robots, split by run."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from swarmguard.data import Dataset, read_dataset
+from swarmguard.errors import DatasetError
+from swarmguard.features import samples_from_dataset
+from swarmguard.models import ModelInput
+
+__all__ = ["TrainingData", "dataset_fingerprint", "load_training_data"]
+
+#: The paper's split of its 475 training runs: 350 to train on, 125 to validate.
+PAPER_TRAIN_FRACTION = 350 / 475
+
+
+@dataclass(frozen=True)
+class TrainingData:
+    """Samples of normal robots, as tensors, split by run.
+
+    Attributes:
+        train_inputs, validation_inputs: the contexts.
+        train_actions, validation_actions: (B, 2) float32 metres.
+        train_runs, validation_runs: the run ids of each part.
+        fingerprint: identifies the dataset the samples came from.
+    """
+
+    train_inputs: ModelInput
+    train_actions: torch.Tensor
+    validation_inputs: ModelInput
+    validation_actions: torch.Tensor
+    train_runs: tuple[int, ...]
+    validation_runs: tuple[int, ...]
+    fingerprint: str
+
+
+def dataset_fingerprint(dataset: Dataset) -> str:
+    """A short hash of a dataset's manifest (its job and shards), e.g. to record with a model.
+
+    Example:
+        >>> from swarmguard.data import Dataset
+        >>> len(dataset_fingerprint(Dataset(Path("."), {"job": {}}, None, None, None)))
+        16
+    """
+    text = json.dumps(
+        {"job": dataset.manifest.get("job"), "shards": dataset.manifest.get("shards")},
+        sort_keys=True,
+        default=str,
+    )
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def split_runs(dataset: Dataset) -> tuple[list[int], list[int]]:
+    """The training and validation run ids: the dataset's own ``train``/``validation`` split if
+    it has one, else the first 350/475 of the runs (by id) to train and the rest to validate.
+
+    Raises:
+        DatasetError: fewer than two runs.
+    """
+    runs = dataset.runs.sort_values("run_id")
+    splits = set(runs.split)
+    if {"train", "validation"} <= splits:
+        return (
+            runs.run_id[runs.split == "train"].tolist(),
+            runs.run_id[runs.split == "validation"].tolist(),
+        )
+    ids = runs.run_id.tolist()
+    if len(ids) < 2:
+        raise DatasetError(f"{dataset.path}: training needs at least two runs, got {len(ids)}")
+    cut = min(max(1, round(len(ids) * PAPER_TRAIN_FRACTION)), len(ids) - 1)
+    return ids[:cut], ids[cut:]
+
+
+def load_training_data(path: str | Path, context: str, seed: int = 0) -> TrainingData:
+    """Normal robots' samples of the dataset at ``path`` for a model that reads ``context``
+    ("paper" or "baseline"); the training rows are shuffled with ``seed``, as the paper does.
+
+    Raises:
+        DatasetError: the dataset cannot be read or has no normal robot in a part.
+    """
+    dataset = read_dataset(path)
+    train_runs, validation_runs = split_runs(dataset)
+    parts = []
+    for runs, rng in ((train_runs, np.random.default_rng(seed)), (validation_runs, None)):
+        samples = samples_from_dataset(
+            dataset, runs=runs, behaviours=("normal",), rng=rng, context=context
+        )
+        if len(samples) == 0:
+            raise DatasetError(f"{path}: no normal robot-step in runs {runs[:5]}...")
+        parts.append(
+            (
+                ModelInput.from_context(samples.context),
+                torch.as_tensor(samples.actions, dtype=torch.float32),
+            )
+        )
+    (train_inputs, train_actions), (validation_inputs, validation_actions) = parts
+    return TrainingData(
+        train_inputs=train_inputs,
+        train_actions=train_actions,
+        validation_inputs=validation_inputs,
+        validation_actions=validation_actions,
+        train_runs=tuple(train_runs),
+        validation_runs=tuple(validation_runs),
+        fingerprint=dataset_fingerprint(dataset),
+    )

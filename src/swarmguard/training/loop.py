@@ -1,0 +1,272 @@
+"""The training loop: Adam on the negative log-likelihood, early stopping on validation.
+
+After every epoch the loop writes a checkpoint (model, optimiser, random state, curves)
+atomically beside the model file, so an interrupted run resumes where it stopped and ends with
+the model an uninterrupted run would have written; the best model so far (highest validation
+log-likelihood of the 2-D action, m⁻²) is kept in the model file, and the curves go to
+``<model>.history.csv``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import os
+import pickle
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from swarmguard.checks import check_count, check_positive
+from swarmguard.errors import InputError
+from swarmguard.models import ModelInput, MotionModel, build_model, count_weights, save_model
+from swarmguard.training.data import TrainingData, load_training_data
+
+__all__ = ["EpochRecord", "TrainingConfig", "TrainingResult", "train"]
+
+#: Samples per forward pass when evaluating.
+_EVALUATION_BATCH = 8192
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """How to train.
+
+    Args:
+        epochs: at most this many passes over the training samples.
+        batch_size: samples per step (the paper: 512).
+        learning_rate: Adam's step size (the paper: about 0.009).
+        seed: every random choice (initial weights, row shuffling, batch order).
+        patience: stop after this many epochs without a better validation likelihood.
+        max_minutes: stop after this much training time (None: no limit).
+    """
+
+    epochs: int = 200
+    batch_size: int = 512
+    learning_rate: float = 0.009
+    seed: int = 0
+    patience: int = 20
+    max_minutes: float | None = None
+
+    def __post_init__(self) -> None:
+        check_count("epochs", self.epochs)
+        check_count("batch_size", self.batch_size)
+        check_positive("learning_rate", self.learning_rate)
+        check_count("seed", self.seed, minimum=0)
+        check_count("patience", self.patience)
+        if self.max_minutes is not None:
+            check_positive("max_minutes", self.max_minutes)
+
+
+@dataclass(frozen=True)
+class EpochRecord:
+    """One epoch's figures: mean log-likelihoods of the 2-D action (m⁻²) and time."""
+
+    epoch: int
+    train_loglik: float
+    validation_loglik: float
+    validation_out_of_support: float
+    seconds: float
+
+
+@dataclass(frozen=True)
+class TrainingResult:
+    """What a training run produced.
+
+    Attributes:
+        model_path: the best model's file.
+        best_epoch: the epoch it comes from.
+        best_validation_loglik: its mean validation log-likelihood (2-D action, m⁻²).
+        history: every epoch's figures.
+        weights: number of trainable weights.
+    """
+
+    model_path: Path
+    best_epoch: int
+    best_validation_loglik: float
+    history: tuple[EpochRecord, ...]
+    weights: int
+
+
+def train(
+    data: str | Path,
+    model_name: str,
+    out: str | Path,
+    config: TrainingConfig | None = None,
+    hyperparameters: dict | None = None,
+    on_epoch: Callable[[EpochRecord, float], None] | None = None,
+) -> TrainingResult:
+    """Train a model of normal motion on the normal robots of a dataset.
+
+    Args:
+        data: a dataset folder (``swarmguard simulate``), split by run into training and
+            validation (its own split, else the paper's 350/125 proportion).
+        model_name: "paper", "baseline" or "set".
+        out: the model file to write (a checkpoint and the curves go beside it).
+        config: how to train.
+        hyperparameters: the model's, defaults if None.
+        on_epoch: called after every epoch with its record and the best validation figure.
+
+    Returns:
+        The best model and the curves.
+
+    Raises:
+        InputError: a checkpoint beside ``out`` belongs to another training job.
+    """
+    config = config or TrainingConfig()
+    hyperparameters = dict(hyperparameters or {})
+    torch.manual_seed(config.seed)
+    model = build_model(model_name, **hyperparameters)
+    samples = load_training_data(data, model.context_kind, seed=config.seed)
+    target = Path(out)
+    checkpoint_path = target.with_name(target.name + ".checkpoint")
+    job = {
+        "model": model_name,
+        "hyperparameters": hyperparameters,
+        "config": dataclasses.asdict(config),
+        "data": samples.fingerprint,
+    }
+    optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    generator = torch.Generator().manual_seed(config.seed)
+    state = {"epoch": 0, "best_epoch": 0, "best": float("-inf"), "waited": 0, "history": []}
+    if checkpoint_path.exists():
+        state = _resume(checkpoint_path, job, model, optimiser, generator)
+    history = [EpochRecord(**record) for record in state["history"]]
+    started = time.monotonic() - sum(record.seconds for record in history)
+    for epoch in range(int(state["epoch"]) + 1, config.epochs + 1):
+        if state["waited"] >= config.patience:
+            break
+        if config.max_minutes is not None and time.monotonic() - started > 60 * config.max_minutes:
+            break
+        tic = time.monotonic()
+        train_loglik = _train_epoch(model, optimiser, samples, config.batch_size, generator)
+        validation, out_of_support = evaluate(
+            model, samples.validation_inputs, samples.validation_actions
+        )
+        record = EpochRecord(
+            epoch, train_loglik, validation, out_of_support, time.monotonic() - tic
+        )
+        history.append(record)
+        if validation > state["best"]:
+            state.update(best=validation, best_epoch=epoch, waited=0)
+            save_model(target, model, _metadata(job, samples, record))
+        else:
+            state["waited"] += 1
+        state.update(epoch=epoch, history=[dataclasses.asdict(r) for r in history])
+        _write_checkpoint(checkpoint_path, job, model, optimiser, generator, state)
+        _write_history(target, history)
+        if on_epoch is not None:
+            on_epoch(record, float(state["best"]))
+    return TrainingResult(
+        model_path=target,
+        best_epoch=int(state["best_epoch"]),
+        best_validation_loglik=float(state["best"]),
+        history=tuple(history),
+        weights=count_weights(model),
+    )
+
+
+def evaluate(model: MotionModel, inputs: ModelInput, actions: torch.Tensor) -> tuple[float, float]:
+    """Mean log-likelihood (2-D action, m⁻²) and the fraction of out-of-support actions."""
+    model.eval()
+    total, outside = 0.0, 0
+    with torch.no_grad():
+        for start in range(0, len(actions), _EVALUATION_BATCH):
+            chunk = slice(start, start + _EVALUATION_BATCH)
+            log_density, out_of_support = model.log_prob(inputs[chunk], actions[chunk])
+            total += float(log_density.double().sum())
+            outside += int(out_of_support.sum())
+    return total / len(actions), outside / len(actions)
+
+
+def _train_epoch(
+    model: MotionModel,
+    optimiser: torch.optim.Optimizer,
+    samples: TrainingData,
+    batch_size: int,
+    generator: torch.Generator,
+) -> float:
+    model.train()
+    order = torch.randperm(len(samples.train_actions), generator=generator)
+    total = 0.0
+    for start in range(0, len(order), batch_size):
+        batch = order[start : start + batch_size]
+        log_density, _ = model.log_prob(samples.train_inputs[batch], samples.train_actions[batch])
+        loss = -log_density.mean()
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        total += float(log_density.detach().double().sum())
+    return total / len(order)
+
+
+def _metadata(job: dict, samples: TrainingData, record: EpochRecord) -> dict:
+    return {
+        "training": job,
+        "epoch": record.epoch,
+        "validation_loglik_2d": record.validation_loglik,
+        "train_runs": len(samples.train_runs),
+        "validation_runs": len(samples.validation_runs),
+        "train_samples": len(samples.train_actions),
+        "validation_samples": len(samples.validation_actions),
+    }
+
+
+def _write_checkpoint(
+    path: Path,
+    job: dict,
+    model: MotionModel,
+    optimiser: torch.optim.Optimizer,
+    generator: torch.Generator,
+    state: dict,
+) -> None:
+    payload = {
+        "job": json.dumps(job, sort_keys=True),
+        "state": json.dumps(state),
+        "model": model.state_dict(),
+        "optimiser": optimiser.state_dict(),
+        "generator": generator.get_state(),
+        "torch_rng": torch.get_rng_state(),
+    }
+    partial = path.with_name(f".{path.name}.partial")
+    torch.save(payload, partial)
+    os.replace(partial, path)
+
+
+def _resume(
+    path: Path,
+    job: dict,
+    model: MotionModel,
+    optimiser: torch.optim.Optimizer,
+    generator: torch.Generator,
+) -> dict:
+    try:
+        payload = torch.load(path, weights_only=True)
+    except (OSError, EOFError, RuntimeError, ValueError, pickle.UnpicklingError) as error:
+        raise InputError(f"{path} is not a readable checkpoint ({error}); delete it") from error
+    if payload.get("job") != json.dumps(job, sort_keys=True):
+        raise InputError(
+            f"{path} belongs to another training job (model, settings or data differ); "
+            "choose another --out or delete the checkpoint"
+        )
+    model.load_state_dict(payload["model"])
+    optimiser.load_state_dict(payload["optimiser"])
+    generator.set_state(payload["generator"])
+    torch.set_rng_state(payload["torch_rng"])
+    return json.loads(payload["state"])
+
+
+def _write_history(target: Path, history: list[EpochRecord]) -> None:
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=[f.name for f in dataclasses.fields(EpochRecord)])
+    writer.writeheader()
+    writer.writerows(dataclasses.asdict(record) for record in history)
+    path = target.with_name(target.name + ".history.csv")
+    partial = path.with_name(f".{path.name}.partial")
+    partial.write_text(buffer.getvalue(), encoding="utf-8")
+    os.replace(partial, path)

@@ -1,0 +1,110 @@
+"""Training: the best model kept, curves logged, deterministic, resumable after an interrupt."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from swarmguard.cli import app
+from swarmguard.errors import InputError
+from swarmguard.models import load_model
+from swarmguard.simulation import ScenarioPreset
+from swarmguard.simulation.generate import DatasetJob, generate_dataset
+from swarmguard.training import TrainingConfig, load_training_data, train
+from swarmguard.training.loop import evaluate
+
+SMALL = ScenarioPreset(name="small", robots=(3, 5), max_steps=6, dynamics="kinematic")
+CONFIG = TrainingConfig(epochs=3, batch_size=64, learning_rate=0.003, seed=1, patience=5)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("data") / "normal"
+    job = DatasetJob(8, SMALL, seed=4, splits=(("train", 6), ("validation", 2)), shard_size=4)
+    return generate_dataset(folder, job, workers=1)
+
+
+def test_runs_are_split_as_the_dataset_says(dataset: Path) -> None:
+    data = load_training_data(dataset, "paper")
+    assert data.train_runs == tuple(range(6)) and data.validation_runs == (6, 7)
+    assert len(data.train_actions) > len(data.validation_actions) > 0
+
+
+def test_training_keeps_the_best_model_and_logs_the_curves(dataset: Path, tmp_path: Path) -> None:
+    result = train(dataset, "set", tmp_path / "set.pt", CONFIG)
+    assert [r.epoch for r in result.history] == [1, 2, 3]
+    best = max(result.history, key=lambda r: r.validation_loglik)
+    assert (result.best_epoch, result.best_validation_loglik) == (
+        best.epoch,
+        best.validation_loglik,
+    )
+    model, metadata = load_model(result.model_path)
+    assert metadata["epoch"] == best.epoch
+    data = load_training_data(dataset, model.context_kind, seed=CONFIG.seed)
+    again, _ = evaluate(model, data.validation_inputs, data.validation_actions)
+    assert again == pytest.approx(best.validation_loglik, rel=1e-6)
+    with open(tmp_path / "set.pt.history.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [int(r["epoch"]) for r in rows] == [1, 2, 3]
+    assert result.history[-1].train_loglik > result.history[0].train_loglik - 1.0
+
+
+def test_training_is_deterministic_and_resumes_to_the_same_model(
+    dataset: Path, tmp_path: Path
+) -> None:
+    whole = train(dataset, "set", tmp_path / "whole.pt", CONFIG)
+
+    def interrupt(record: object, best: float) -> None:
+        if record.epoch == 2:  # type: ignore[attr-defined]
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(dataset, "set", tmp_path / "resumed.pt", CONFIG, on_epoch=interrupt)
+    resumed = train(dataset, "set", tmp_path / "resumed.pt", CONFIG)
+    assert [r.validation_loglik for r in resumed.history] == [
+        r.validation_loglik for r in whole.history
+    ]
+    first, _ = load_model(whole.model_path)
+    second, _ = load_model(resumed.model_path)
+    for (name, a), (_, b) in zip(
+        first.state_dict().items(), second.state_dict().items(), strict=True
+    ):
+        assert torch.equal(a, b), name
+
+
+def test_a_checkpoint_of_another_job_is_refused(dataset: Path, tmp_path: Path) -> None:
+    train(dataset, "set", tmp_path / "model.pt", TrainingConfig(epochs=1, batch_size=64))
+    with pytest.raises(InputError, match="another training job"):
+        train(dataset, "set", tmp_path / "model.pt", TrainingConfig(epochs=1, batch_size=32))
+
+
+def test_cli_train_end_to_end(dataset: Path, tmp_path: Path) -> None:
+    out = tmp_path / "paper.pt"
+    result = CliRunner().invoke(
+        app,
+        [
+            "train",
+            "--data",
+            str(dataset),
+            "--model",
+            "paper",
+            "--out",
+            str(out),
+            "--epochs",
+            "2",
+            "--batch-size",
+            "64",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert f"model: {out}" in result.output
+    model, _ = load_model(out)
+    assert model.name == "paper"
+    bad = CliRunner().invoke(
+        app, ["train", "--data", str(tmp_path / "missing"), "--model", "paper", "--out", str(out)]
+    )
+    assert bad.exit_code == 2
