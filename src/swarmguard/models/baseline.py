@@ -13,30 +13,26 @@ published flow's conditioners are not fully specified).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import ClassVar
 
 import torch
-import zuko
 from torch import nn
 
 from swarmguard.errors import ConfigurationError
 from swarmguard.models.base import (
     ModelInput,
     MotionModel,
-    box_flow,
-    box_spline,
     check_int,
     check_ints,
-    spline_shapes,
 )
 from swarmguard.models.paper import lstm_summary
+from swarmguard.models.planar import PlanarBox, autoregressive_planar_flow
 
 __all__ = ["BaselineModel"]
 
 
-class BaselineModel(MotionModel):
+class BaselineModel(PlanarBox, MotionModel):
     """The baseline of SPEC §6 on the two-set baseline context, published sizes as defaults.
 
     Args:
@@ -90,31 +86,11 @@ class BaselineModel(MotionModel):
         self.bound = float(bound)
         self.robots = nn.LSTM(self.row_features, robot_hidden, lstm_layers, batch_first=True)
         self.vertices = nn.LSTM(self.row_features, vertex_hidden, lstm_layers, batch_first=True)
-        self.flow = box_flow(
-            [
-                zuko.flows.MaskedAutoregressiveTransform(
-                    2,
-                    robot_hidden + vertex_hidden,
-                    order=torch.arange(2) if i % 2 == 0 else torch.arange(1, -1, -1),
-                    univariate=box_spline,
-                    shapes=spline_shapes(bins),
-                    hidden_features=hidden,
-                )
-                for i in range(transforms)
-            ],
-            2,
+        self.flow = autoregressive_planar_flow(
+            robot_hidden + vertex_hidden, transforms, bins, hidden
         )
 
     def embed(self, inputs: ModelInput) -> torch.Tensor:
         """Final states of both LSTMs, concatenated: (B, robot_hidden + vertex_hidden)."""
         robots = lstm_summary(self.robots, inputs.rows, inputs.mask)
         return torch.cat([robots, lstm_summary(self.vertices, *inputs.extra)], dim=-1)
-
-    def to_box(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``u = a / bound``, log-Jacobian ``−2 log bound``."""
-        log_jacobian = torch.full_like(actions[..., 0], -2.0 * math.log(self.bound))
-        return actions / self.bound, log_jacobian
-
-    def from_box(self, points: torch.Tensor) -> torch.Tensor:
-        """``a = bound · u``."""
-        return points * self.bound

@@ -13,7 +13,6 @@ scaling adds ``−2 log bound``.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import ClassVar
 
@@ -25,12 +24,10 @@ from swarmguard.errors import ConfigurationError
 from swarmguard.models.base import (
     ModelInput,
     MotionModel,
-    box_flow,
-    box_spline,
     check_int,
     check_ints,
-    spline_shapes,
 )
+from swarmguard.models.planar import PlanarBox, autoregressive_planar_flow
 
 __all__ = ["SetModel", "masked_pool"]
 
@@ -61,7 +58,7 @@ def masked_pool(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return torch.cat([mean, torch.where(count > 0, largest, 0.0)], dim=-1)
 
 
-class SetModel(MotionModel):
+class SetModel(PlanarBox, MotionModel):
     """Deep-sets encoder of the paper context and a 2-D spline flow on a ±``bound`` m box.
 
     Args:
@@ -117,31 +114,9 @@ class SetModel(MotionModel):
             self.row_features + kind_embedding, row_hidden[-1], hidden_features=row_hidden[:-1]
         )
         self.pooled = zuko.nn.MLP(2 * row_hidden[-1], embedding, hidden_features=row_hidden[-1:])
-        self.flow = box_flow(
-            [
-                zuko.flows.MaskedAutoregressiveTransform(
-                    2,
-                    embedding,
-                    order=torch.arange(2) if i % 2 == 0 else torch.arange(1, -1, -1),
-                    univariate=box_spline,
-                    shapes=spline_shapes(bins),
-                    hidden_features=hidden,
-                )
-                for i in range(transforms)
-            ],
-            2,
-        )
+        self.flow = autoregressive_planar_flow(embedding, transforms, bins, hidden)
 
     def embed(self, inputs: ModelInput) -> torch.Tensor:
         """Per-row MLP → masked mean and max → MLP: (B, embedding), order-invariant."""
         rows = torch.cat([inputs.rows, self.kinds(inputs.kinds.clamp(0, _KINDS - 1))], dim=-1)
         return self.pooled(masked_pool(self.rows(rows), inputs.mask))
-
-    def to_box(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``u = a / bound``, log-Jacobian ``−2 log bound``."""
-        log_jacobian = torch.full_like(actions[..., 0], -2.0 * math.log(self.bound))
-        return actions / self.bound, log_jacobian
-
-    def from_box(self, points: torch.Tensor) -> torch.Tensor:
-        """``a = bound · u``."""
-        return points * self.bound
