@@ -24,7 +24,7 @@ def test_demo_writes_a_figure_and_a_report(tmp_path: Path) -> None:
     report = (out / "demo.md").read_text()
     assert "| 4 | brute_force | 1 |" in report
     assert report.count("| normal | 0 |") == 4
-    assert not list(out.glob(".*partial"))
+    assert not list(out.glob(".*"))  # no temporary file left
 
 
 def test_demo_is_reproducible_from_its_seed(tmp_path: Path) -> None:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmguard.atomic import write_atomic
 from swarmguard.behaviours import Normal, behaviour_from_name
 from swarmguard.simulation import RunRecord, Scenario, SimulationConfig, random_polygon, simulate
 from swarmguard.viz import save_run_figure
@@ -27,10 +28,8 @@ def run_demo(out: Path, antagonist: str, n_robots: int, seed: int) -> tuple[Path
     run = simulate([scenario], SimulationConfig()).run(0)
     out.mkdir(parents=True, exist_ok=True)
     figure = save_run_figure(run, out / "demo.png")
-    report = out / "demo.md"
-    partial = report.with_name(f".{report.name}.partial")
-    partial.write_text(_report(run, seed), encoding="utf-8")
-    partial.replace(report)
+    text = _report(run, seed)
+    report = write_atomic(out / "demo.md", lambda handle: handle.write(text.encode()))
     return figure, report
 
 

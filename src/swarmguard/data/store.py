@@ -16,15 +16,15 @@ from __future__ import annotations
 import json
 import os
 import re
-import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
-from typing import BinaryIO, TypeAlias
+from typing import TypeAlias
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from swarmguard import __version__
+from swarmguard.atomic import write_atomic
 from swarmguard.data.schema import SCHEMA_VERSION, TABLE_NAMES, DatasetTables
 from swarmguard.errors import DatasetError, InputError
 
@@ -55,37 +55,14 @@ def _part_name(index: int) -> str:
     return f"part-{index:05d}.parquet"
 
 
-def _fsync_folder(folder: Path) -> None:
-    if os.name == "posix":  # folders cannot be opened for fsync on Windows
-        descriptor = os.open(folder, os.O_RDONLY)
-        try:
-            os.fsync(descriptor)
-        finally:
-            os.close(descriptor)
-
-
-def _write_atomic(path: Path, write: Callable[[BinaryIO], None]) -> None:
-    """Write ``path`` through a temporary file in its folder, fsync it and rename it in place."""
-    temporary = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    try:
-        with open(temporary, "wb") as handle:
-            write(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temporary, path)
-    finally:
-        temporary.unlink(missing_ok=True)
-    _fsync_folder(path.parent)
-
-
 def _write_manifest(folder: Path, manifest: dict[str, JSONValue]) -> None:
     text = json.dumps(manifest, indent=2) + "\n"
-    _write_atomic(folder / MANIFEST_NAME, lambda handle: handle.write(text.encode()))
+    write_atomic(folder / MANIFEST_NAME, lambda handle: handle.write(text.encode()))
 
 
 def _write_parquet(path: Path, table: pa.Table) -> None:
     # Same table, same bytes: pyarrow embeds no timestamp, only its own version.
-    _write_atomic(path, lambda handle: pq.write_table(table, handle, compression="zstd"))
+    write_atomic(path, lambda handle: pq.write_table(table, handle, compression="zstd"))
 
 
 def _load_json(folder: Path) -> dict[str, JSONValue]:

@@ -17,7 +17,6 @@ import inspect
 import json
 import math
 import os
-import tempfile
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -30,6 +29,7 @@ import zuko
 from torch import nn
 
 from swarmguard import __version__
+from swarmguard.atomic import write_atomic
 from swarmguard.errors import ConfigurationError, InputError, ModelFileError
 from swarmguard.features import ContextSet
 
@@ -364,17 +364,6 @@ def _sidecar(path: Path) -> Path:
     return path.with_name(path.name + ".json")
 
 
-def _write_atomic(path: Path, write: object) -> None:
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    os.close(handle)
-    try:
-        write(temporary)
-        os.replace(temporary, path)
-    finally:
-        if os.path.exists(temporary):
-            os.remove(temporary)
-
-
 def save_model(
     path: str | os.PathLike[str], model: MotionModel, metadata: Mapping[str, JSON]
 ) -> Path:
@@ -405,8 +394,8 @@ def save_model(
         raise InputError(f"metadata: expected JSON-able values: {error}") from None
     path = Path(path)
     state = {key: value.detach().cpu() for key, value in model.state_dict().items()}
-    _write_atomic(path, lambda temporary: torch.save(state, temporary))
-    _write_atomic(_sidecar(path), lambda temporary: Path(temporary).write_text(text))
+    write_atomic(path, lambda handle: torch.save(state, handle))
+    write_atomic(_sidecar(path), lambda handle: handle.write(text.encode()))
     return path
 
 

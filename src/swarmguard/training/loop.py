@@ -13,7 +13,6 @@ import csv
 import dataclasses
 import io
 import json
-import os
 import pickle
 import time
 from collections.abc import Callable
@@ -22,6 +21,7 @@ from pathlib import Path
 
 import torch
 
+from swarmguard.atomic import write_atomic
 from swarmguard.checks import check_count, check_positive
 from swarmguard.errors import InputError
 from swarmguard.models import ModelInput, MotionModel, build_model, count_weights, save_model
@@ -233,9 +233,7 @@ def _write_checkpoint(
         "generator": generator.get_state(),
         "torch_rng": torch.get_rng_state(),
     }
-    partial = path.with_name(f".{path.name}.partial")
-    torch.save(payload, partial)
-    os.replace(partial, path)
+    write_atomic(path, lambda handle: torch.save(payload, handle))
 
 
 def _resume(
@@ -266,7 +264,5 @@ def _write_history(target: Path, history: list[EpochRecord]) -> None:
     writer = csv.DictWriter(buffer, fieldnames=[f.name for f in dataclasses.fields(EpochRecord)])
     writer.writeheader()
     writer.writerows(dataclasses.asdict(record) for record in history)
-    path = target.with_name(target.name + ".history.csv")
-    partial = path.with_name(f".{path.name}.partial")
-    partial.write_text(buffer.getvalue(), encoding="utf-8")
-    os.replace(partial, path)
+    text = buffer.getvalue()
+    write_atomic(target.with_name(target.name + ".history.csv"), lambda h: h.write(text.encode()))

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from swarmguard.atomic import write_atomic
 from swarmguard.geometry import ConvexPolygon, voronoi_cells
 from swarmguard.simulation import RunRecord
 
@@ -139,13 +140,8 @@ def save_replay_figure(
 def _save(fig: Figure, path: str | Path) -> Path:
     import matplotlib.pyplot as plt
 
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    partial = target.with_name(f".{target.name}.partial")
+    kind = Path(path).suffix.lstrip(".") or "png"
     try:
-        fig.savefig(partial, dpi=130, format=target.suffix.lstrip(".") or "png")
-        partial.replace(target)
+        return write_atomic(path, lambda handle: fig.savefig(handle, dpi=130, format=kind))
     finally:
         plt.close(fig)
-        partial.unlink(missing_ok=True)
-    return target
