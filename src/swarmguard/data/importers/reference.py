@@ -23,6 +23,7 @@ from swarmguard.data.importers.safe_pickle import PickledGlobal, load_pickle
 from swarmguard.data.schema import DatasetTables
 from swarmguard.data.store import DatasetWriter
 from swarmguard.errors import DatasetError
+from swarmguard.geometry import nearest_site_owns
 
 __all__ = ["CLASS_BEHAVIOURS", "ImportReport", "convert_run", "find_sources", "import_reference"]
 
@@ -287,8 +288,7 @@ def _tables(
         [np.asarray(r.get("AOI", [np.nan, np.nan]), dtype=np.float64) for r in robots]
     ).reshape(n_robots, 2)
     antagonist = np.array([b != "normal" for b in behaviours])
-    distance = np.hypot(*(rois[:, None, :] - true[-1][None, :, :]).transpose(2, 0, 1))
-    owns = np.all(distance >= np.diagonal(distance)[:, None], axis=1)
+    owns = nearest_site_owns(rois[None], true[-1][None])[0]
     parameters = [
         json.dumps(
             {
