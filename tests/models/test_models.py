@@ -253,7 +253,11 @@ def test_bad_model_files_are_refused(tmp_path: Path) -> None:
     good = sidecar.read_text()
     with pytest.raises(ModelFileError, match="sidecar"):
         load_model(tmp_path / "missing.pt")
-    for change, message in (({"format": "other"}, "format"), ({"model": "nope"}, "nope")):
+    for change, message in (
+        ({"format": "other"}, "format"),
+        ({"model": "nope"}, "nope"),
+        ({"file_version": 2, "swarmguard_version": "9.0"}, "version 2 .written by swarmguard"),
+    ):
         sidecar.write_text(json.dumps({**json.loads(good), **change}))
         with pytest.raises(ModelFileError, match=message):
             load_model(path)
@@ -347,3 +351,31 @@ def test_model_input_from_contexts_and_slicing() -> None:
     part = baseline[2:4]
     assert len(part) == 2 and torch.equal(part.extra[0], baseline.extra[0][2:4])
     assert torch.equal(baseline[-1].rows, baseline.rows[-1:])
+
+
+def test_lstm_summary_by_length_groups_equals_packed_sequences() -> None:
+    from torch.nn.utils.rnn import pack_padded_sequence
+
+    from swarmguard.models.paper import lstm_summary
+
+    torch.manual_seed(3)
+    lstm = torch.nn.LSTM(5, 4, 2, batch_first=True, bidirectional=True)
+    rows = torch.randn(9, 6, 5)
+    lengths = torch.tensor([6, 1, 3, 3, 0, 6, 2, 5, 1])
+    mask = torch.arange(6) < lengths[:, None]
+    grouped = lstm_summary(lstm, rows, mask)
+    real = lengths > 0
+    packed = pack_padded_sequence(rows[real], lengths[real], batch_first=True, enforce_sorted=False)
+    _, (hidden, _) = lstm(packed)
+    torch.testing.assert_close(grouped[real], torch.cat([hidden[-2], hidden[-1]], dim=-1))
+    assert torch.equal(grouped[~real], torch.zeros(1, 8))
+
+
+def test_slicing_drops_padding_columns_no_sample_needs() -> None:
+    rows = torch.randn(3, 5, 5)
+    mask = torch.arange(5) < torch.tensor([[2], [4], [1]])
+    kinds = mask.to(torch.int64)
+    inputs = ModelInput(rows, mask, kinds)
+    part = inputs[torch.tensor([0, 2])]
+    assert part.rows.shape == (2, 2, 5) and torch.equal(part.rows, rows[[0, 2], :2])
+    assert inputs.lengths().tolist() == [2, 4, 1]

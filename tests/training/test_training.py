@@ -7,15 +7,17 @@ from pathlib import Path
 
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from swarmguard.cli import app
-from swarmguard.errors import InputError
+from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.models import load_model
 from swarmguard.simulation import ScenarioPreset
 from swarmguard.simulation.generate import DatasetJob, generate_dataset
 from swarmguard.training import TrainingConfig, load_training_data, train
-from swarmguard.training.loop import evaluate
+from swarmguard.training.loop import evaluate, length_buckets
 
 SMALL = ScenarioPreset(name="small", robots=(3, 5), max_steps=6, dynamics="kinematic")
 CONFIG = TrainingConfig(epochs=3, batch_size=64, learning_rate=0.003, seed=1, patience=5)
@@ -108,3 +110,23 @@ def test_cli_train_end_to_end(dataset: Path, tmp_path: Path) -> None:
         app, ["train", "--data", str(tmp_path / "missing"), "--model", "paper", "--out", str(out)]
     )
     assert bad.exit_code == 2
+
+
+@given(
+    lengths=st.lists(st.integers(0, 4), min_size=1, max_size=60),
+    batch_size=st.integers(1, 7),
+    seed=st.integers(0, 3),
+)
+@settings(max_examples=50, deadline=None)
+def test_length_buckets_cover_every_sample_once_one_length_per_batch(
+    lengths: list[int], batch_size: int, seed: int
+) -> None:
+    keys = torch.tensor(lengths)
+    batches = length_buckets(keys, batch_size, torch.Generator().manual_seed(seed))
+    assert sorted(torch.cat(batches).tolist()) == list(range(len(lengths)))
+    assert all(len(torch.unique(keys[b])) == 1 and 0 < len(b) <= batch_size for b in batches)
+
+
+def test_unknown_schedule_is_refused() -> None:
+    with pytest.raises(ConfigurationError, match="schedule"):
+        TrainingConfig(schedule="linear")

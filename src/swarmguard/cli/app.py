@@ -187,10 +187,13 @@ def train_command(
     max_minutes: Annotated[
         float | None, typer.Option(min=0.0, help="Stop after this much training time.")
     ] = None,
+    schedule: Annotated[
+        str, typer.Option(help="Learning rate: cosine (decays over --epochs) or constant.")
+    ] = "cosine",
 ) -> None:
     """Train a model of normal motion; rerun the same command to resume after an interrupt."""
     try:
-        config = TrainingConfig(epochs, batch_size, lr, seed, patience, max_minutes)
+        config = TrainingConfig(epochs, batch_size, lr, seed, patience, max_minutes, schedule)
         result = train_with_progress(data, model, out, config)
     except SwarmguardError as error:
         error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)

@@ -7,6 +7,8 @@ seconds. Rows come back sorted by :data:`~swarmguard.data.store.SORT_KEYS`.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -77,6 +79,22 @@ class Dataset:
     runs: pd.DataFrame | None
     robots: pd.DataFrame | None
     steps: pd.DataFrame | None
+
+    @property
+    def fingerprint(self) -> str:
+        """A short hash of the manifest's job and shards: which data this is, e.g. to record
+        with a model trained or a detector calibrated on it.
+
+        Example:
+            >>> len(Dataset(Path("."), {"job": {}}, None, None, None).fingerprint)
+            16
+        """
+        text = json.dumps(
+            {"job": self.manifest.get("job"), "shards": self.manifest.get("shards")},
+            sort_keys=True,
+            default=str,
+        )
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def arrays(self, run_id: int) -> RunArrays:
         """The arrays of one run, for users who prefer numpy to frames.

@@ -50,6 +50,9 @@ LOG_DENSITY_FLOOR = -50.0
 #: The ``format`` field of a model's JSON sidecar.
 FILE_FORMAT = "swarmguard-model"
 
+#: Version of the model file layout; :func:`load_model` reads only this one.
+FILE_VERSION = 1
+
 JSON = None | bool | int | float | str | list["JSON"] | dict[str, "JSON"]
 
 
@@ -126,15 +129,28 @@ class ModelInput:
         return int(self.rows.shape[0])
 
     def __getitem__(self, index: int | slice | torch.Tensor) -> ModelInput:
-        """The samples at ``index`` (a slice, an index tensor or a bool mask) as a batch."""
+        """The samples at ``index`` (a slice, an index tensor or a bool mask) as a batch,
+        without the padding columns that none of them needs."""
         if isinstance(index, int):
             index = slice(index, index + 1 if index != -1 else None)
+        mask = self.mask[index]
+        width = int(mask.sum(dim=1).max()) if len(mask) else 0
+        extra: tuple[torch.Tensor, ...] = ()
+        if self.extra:
+            extra_mask = self.extra[1][index]
+            extra_width = int(extra_mask.sum(dim=1).max()) if len(extra_mask) else 0
+            extra = (self.extra[0][index][:, :extra_width], extra_mask[:, :extra_width])
         return ModelInput(
-            self.rows[index],
-            self.mask[index],
-            self.kinds[index],
-            tuple(t[index] for t in self.extra),
+            self.rows[index][:, :width], mask[:, :width], self.kinds[index][:, :width], extra
         )
+
+    def lengths(self) -> torch.Tensor:
+        """(B,) int64: each sample's number of real rows (of both sets, combined into one key
+        for a model with two), the key that :func:`swarmguard.training.train` buckets by."""
+        lengths = self.mask.sum(dim=1)
+        if self.extra:
+            lengths = lengths * (self.extra[1].shape[1] + 1) + self.extra[1].sum(dim=1)
+        return lengths
 
     def to(self, device: torch.device | str) -> ModelInput:
         """The same batch on ``device``."""
@@ -383,6 +399,7 @@ def save_model(
         raise InputError(f"model: expected a MotionModel, got {type(model).__name__}")
     sidecar = {
         "format": FILE_FORMAT,
+        "file_version": FILE_VERSION,
         "model": model.name,
         "hyperparameters": model.hyperparameters,
         "swarmguard_version": __version__,
@@ -406,8 +423,8 @@ def load_model(path: str | os.PathLike[str]) -> tuple[MotionModel, dict[str, JSO
     JSON. Returns the model (CPU, eval mode) and the metadata it was saved with.
 
     Raises:
-        ModelFileError: a missing or corrupt file, a sidecar of another format, an unknown
-            model name or hyper-parameters, or weights that do not fit the model.
+        ModelFileError: a missing or corrupt file, a sidecar of another format or file
+            version, an unknown model name or hyper-parameters, or weights that do not fit.
     """
     path = Path(path)
     try:
@@ -419,6 +436,12 @@ def load_model(path: str | os.PathLike[str]) -> tuple[MotionModel, dict[str, JSO
     if not isinstance(sidecar, dict) or sidecar.get("format") != FILE_FORMAT:
         found = sidecar.get("format") if isinstance(sidecar, dict) else type(sidecar).__name__
         raise ModelFileError(f"{_sidecar(path)}: expected format {FILE_FORMAT!r}, got {found!r}")
+    if sidecar.get("file_version") != FILE_VERSION:
+        raise ModelFileError(
+            f"{_sidecar(path)}: model file version {sidecar.get('file_version')!r} (written by "
+            f"swarmguard {sidecar.get('swarmguard_version')!r}); this swarmguard "
+            f"{__version__} reads version {FILE_VERSION}: retrain the model or use that release"
+        )
     try:
         model = build_model(str(sidecar.get("model")), **dict(sidecar.get("hyperparameters", {})))
     except (ConfigurationError, TypeError) as error:

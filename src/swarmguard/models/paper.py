@@ -35,7 +35,6 @@ from typing import ClassVar
 import torch
 import zuko
 from torch import nn
-from torch.nn.utils.rnn import pack_padded_sequence
 
 from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.features import A_MAX, MIN_ACTION_NORM
@@ -55,7 +54,9 @@ __all__ = ["PaperModel", "lstm_summary"]
 def lstm_summary(lstm: nn.LSTM, rows: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """The last layer's final hidden states of an LSTM over each sample's real rows.
 
-    Padding is skipped with :func:`pack_padded_sequence`; a sample without rows gets zeros.
+    Samples are grouped by their number of real rows and each group runs unpadded, which is
+    what packing does but several times faster on the CPU (a training batch drawn from one
+    length bucket is a single group); a sample without rows gets zeros.
 
     Args:
         lstm: a ``batch_first`` LSTM.
@@ -63,18 +64,26 @@ def lstm_summary(lstm: nn.LSTM, rows: torch.Tensor, mask: torch.Tensor) -> torch
 
     Returns:
         (B, H) or, bidirectional, (B, 2 H): the forward state, then the backward state.
+
+    Example:
+        >>> lstm = nn.LSTM(2, 3, batch_first=True, bidirectional=True)
+        >>> rows, mask = torch.ones(4, 5, 2), torch.arange(5) < torch.tensor([[5], [2], [2], [0]])
+        >>> summary = lstm_summary(lstm, rows, mask)
+        >>> summary.shape, bool(torch.allclose(summary[1], summary[2]))
+        (torch.Size([4, 6]), True)
+        >>> float(summary[3].abs().sum())
+        0.0
     """
     lengths = mask.sum(dim=1)
-    if rows.shape[0] == 0:
-        return rows.new_zeros(0, lstm.hidden_size * (2 if lstm.bidirectional else 1))
-    if rows.shape[1] == 0:
-        rows = rows.new_zeros(rows.shape[0], 1, rows.shape[2])
-    packed = pack_padded_sequence(
-        rows, lengths.clamp(min=1).cpu(), batch_first=True, enforce_sorted=False
-    )
-    _, (hidden, _) = lstm(packed)
-    last = hidden[-2:] if lstm.bidirectional else hidden[-1:]
-    return torch.where((lengths > 0)[:, None], torch.cat(tuple(last), dim=-1), 0.0)
+    summary = rows.new_zeros(rows.shape[0], lstm.hidden_size * (2 if lstm.bidirectional else 1))
+    for length in torch.unique(lengths).tolist():
+        if length == 0:
+            continue
+        group = torch.nonzero(lengths == length).flatten()
+        _, (hidden, _) = lstm(rows[group, :length])
+        last = hidden[-2:] if lstm.bidirectional else hidden[-1:]
+        summary = summary.index_copy(0, group, torch.cat(tuple(last), dim=-1))
+    return summary
 
 
 class PaperModel(MotionModel):

@@ -5,14 +5,13 @@ resumable checkpoints and a log of the curves.
 
 from __future__ import annotations
 
-from swarmguard.training.data import TrainingData, dataset_fingerprint, load_training_data
+from swarmguard.training.data import TrainingData, load_training_data
 from swarmguard.training.loop import TrainingConfig, TrainingResult, train
 
 __all__ = [
     "TrainingConfig",
     "TrainingData",
     "TrainingResult",
-    "dataset_fingerprint",
     "load_training_data",
     "train",
 ]

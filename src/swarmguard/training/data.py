@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,7 +13,7 @@ from swarmguard.errors import DatasetError
 from swarmguard.features import samples_from_dataset
 from swarmguard.models import ModelInput
 
-__all__ = ["TrainingData", "dataset_fingerprint", "load_training_data"]
+__all__ = ["TrainingData", "load_training_data"]
 
 #: The paper's split of its 475 training runs: 350 to train on, 125 to validate.
 PAPER_TRAIN_FRACTION = 350 / 475
@@ -39,22 +37,6 @@ class TrainingData:
     train_runs: tuple[int, ...]
     validation_runs: tuple[int, ...]
     fingerprint: str
-
-
-def dataset_fingerprint(dataset: Dataset) -> str:
-    """A short hash of a dataset's manifest (its job and shards), e.g. to record with a model.
-
-    Example:
-        >>> from swarmguard.data import Dataset
-        >>> len(dataset_fingerprint(Dataset(Path("."), {"job": {}}, None, None, None)))
-        16
-    """
-    text = json.dumps(
-        {"job": dataset.manifest.get("job"), "shards": dataset.manifest.get("shards")},
-        sort_keys=True,
-        default=str,
-    )
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def split_runs(dataset: Dataset) -> tuple[list[int], list[int]]:
@@ -108,5 +90,5 @@ def load_training_data(path: str | Path, context: str, seed: int = 0) -> Trainin
         validation_actions=validation_actions,
         train_runs=tuple(train_runs),
         validation_runs=tuple(validation_runs),
-        fingerprint=dataset_fingerprint(dataset),
+        fingerprint=dataset.fingerprint,
     )

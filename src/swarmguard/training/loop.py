@@ -13,6 +13,7 @@ import csv
 import dataclasses
 import io
 import json
+import math
 import pickle
 import time
 from collections.abc import Callable
@@ -23,7 +24,7 @@ import torch
 
 from swarmguard.atomic import write_atomic
 from swarmguard.checks import check_count, check_positive
-from swarmguard.errors import InputError
+from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.models import ModelInput, MotionModel, build_model, count_weights, save_model
 from swarmguard.training.data import TrainingData, load_training_data
 
@@ -31,6 +32,9 @@ __all__ = ["EpochRecord", "TrainingConfig", "TrainingResult", "train"]
 
 #: Samples per forward pass when evaluating.
 _EVALUATION_BATCH = 8192
+
+#: The learning-rate schedules of :class:`TrainingConfig`.
+SCHEDULES = ("cosine", "constant")
 
 
 @dataclass(frozen=True)
@@ -44,6 +48,8 @@ class TrainingConfig:
         seed: every random choice (initial weights, row shuffling, batch order).
         patience: stop after this many epochs without a better validation likelihood.
         max_minutes: stop after this much training time (None: no limit).
+        schedule: "cosine": the learning rate decays along a cosine from ``learning_rate`` to
+            1 % of it over ``epochs`` (settles the noisy late epochs); "constant": as published.
     """
 
     epochs: int = 200
@@ -52,8 +58,13 @@ class TrainingConfig:
     seed: int = 0
     patience: int = 20
     max_minutes: float | None = None
+    schedule: str = "cosine"
 
     def __post_init__(self) -> None:
+        if self.schedule not in SCHEDULES:
+            raise ConfigurationError(
+                f"schedule: expected one of {', '.join(SCHEDULES)}, got {self.schedule!r}"
+            )
         check_count("epochs", self.epochs)
         check_count("batch_size", self.batch_size)
         check_positive("learning_rate", self.learning_rate)
@@ -132,10 +143,15 @@ def train(
         "data": samples.fingerprint,
     }
     optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    floor = 0.01 if config.schedule == "cosine" else 1.0
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimiser,
+        lambda epoch: floor + (1 - floor) * (1 + math.cos(math.pi * epoch / config.epochs)) / 2,
+    )
     generator = torch.Generator().manual_seed(config.seed)
     state = {"epoch": 0, "best_epoch": 0, "best": float("-inf"), "waited": 0, "history": []}
     if checkpoint_path.exists():
-        state = _resume(checkpoint_path, job, model, optimiser, generator)
+        state = _resume(checkpoint_path, job, model, optimiser, scheduler, generator)
     history = [EpochRecord(**record) for record in state["history"]]
     started = time.monotonic() - sum(record.seconds for record in history)
     for epoch in range(int(state["epoch"]) + 1, config.epochs + 1):
@@ -145,6 +161,7 @@ def train(
             break
         tic = time.monotonic()
         train_loglik = _train_epoch(model, optimiser, samples, config.batch_size, generator)
+        scheduler.step()
         validation, out_of_support = evaluate(
             model, samples.validation_inputs, samples.validation_actions
         )
@@ -158,7 +175,7 @@ def train(
         else:
             state["waited"] += 1
         state.update(epoch=epoch, history=[dataclasses.asdict(r) for r in history])
-        _write_checkpoint(checkpoint_path, job, model, optimiser, generator, state)
+        _write_checkpoint(checkpoint_path, job, model, optimiser, scheduler, generator, state)
         _write_history(target, history)
         if on_epoch is not None:
             on_epoch(record, float(state["best"]))
@@ -192,17 +209,41 @@ def _train_epoch(
     generator: torch.Generator,
 ) -> float:
     model.train()
-    order = torch.randperm(len(samples.train_actions), generator=generator)
     total = 0.0
-    for start in range(0, len(order), batch_size):
-        batch = order[start : start + batch_size]
+    for batch in length_buckets(samples.train_inputs.lengths(), batch_size, generator):
         log_density, _ = model.log_prob(samples.train_inputs[batch], samples.train_actions[batch])
         loss = -log_density.mean()
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
         total += float(log_density.detach().double().sum())
-    return total / len(order)
+    return total / len(samples.train_actions)
+
+
+def length_buckets(
+    lengths: torch.Tensor, batch_size: int, generator: torch.Generator
+) -> list[torch.Tensor]:
+    """Shuffled batches of sample indices, each batch of samples with one context length.
+
+    Samples are shuffled, grouped by length (stable, so each group stays shuffled), cut into
+    batches of ``batch_size`` (the last of a group may be smaller), and the batches shuffled.
+    An LSTM then runs a batch unpadded, and a set encoder wastes nothing on padding.
+
+    Args:
+        lengths: (N,) int64, a key per sample (:meth:`ModelInput.lengths`).
+
+    Example:
+        >>> batches = length_buckets(torch.tensor([3, 1, 3, 3, 1]), 2, torch.Generator())
+        >>> sorted(len(b) for b in batches), sum(len(b) for b in batches)
+        ([1, 2, 2], 5)
+    """
+    order = torch.randperm(len(lengths), generator=generator)
+    keys, position = torch.sort(lengths[order], stable=True)
+    grouped = order[position]
+    _, counts = torch.unique_consecutive(keys, return_counts=True)
+    groups = torch.split(grouped, counts.tolist())
+    batches = [chunk for group in groups for chunk in group.split(batch_size)]
+    return [batches[i] for i in torch.randperm(len(batches), generator=generator)]
 
 
 def _metadata(job: dict, samples: TrainingData, record: EpochRecord) -> dict:
@@ -222,6 +263,7 @@ def _write_checkpoint(
     job: dict,
     model: MotionModel,
     optimiser: torch.optim.Optimizer,
+    scheduler: torch.optim.lr_scheduler.LRScheduler,
     generator: torch.Generator,
     state: dict,
 ) -> None:
@@ -230,6 +272,7 @@ def _write_checkpoint(
         "state": json.dumps(state),
         "model": model.state_dict(),
         "optimiser": optimiser.state_dict(),
+        "scheduler": scheduler.state_dict(),
         "generator": generator.get_state(),
         "torch_rng": torch.get_rng_state(),
     }
@@ -241,6 +284,7 @@ def _resume(
     job: dict,
     model: MotionModel,
     optimiser: torch.optim.Optimizer,
+    scheduler: torch.optim.lr_scheduler.LRScheduler,
     generator: torch.Generator,
 ) -> dict:
     try:
@@ -254,6 +298,7 @@ def _resume(
         )
     model.load_state_dict(payload["model"])
     optimiser.load_state_dict(payload["optimiser"])
+    scheduler.load_state_dict(payload["scheduler"])
     generator.set_state(payload["generator"])
     torch.set_rng_state(payload["torch_rng"])
     return json.loads(payload["state"])
