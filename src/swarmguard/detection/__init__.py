@@ -1,0 +1,76 @@
+"""Turning per-action log-likelihoods into calibrated decisions: criteria, calibration, p-values.
+
+A criterion (:class:`NaiveCriterion`, :class:`MeanCriterion`, :class:`BinomialCriterion`) turns
+each robot's per-action log-likelihoods (higher = more normal) into a running statistic, lower =
+more anomalous; :func:`calibrate` sets its threshold on held-out normal robots so that a new
+normal robot is flagged with probability at most the target false-positive rate, at any step of
+its run (``mode="anytime"``) or at its last one (``mode="final"``); the :class:`Calibration`
+flags new robots and gives conformal p-values. :func:`score_dataset` gives the per-action
+log-likelihoods of a dataset's robots under a motion model, and a :class:`Detector` (a model and
+a calibration, one file: :func:`save_detector`, :func:`load_detector`) decides on them.
+
+Example:
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> tuning, new = rng.normal(size=(199, 20)), rng.normal(size=(2, 20))
+    >>> calibration = calibrate("mean", tuning, np.ones((199, 20), bool), fpr=0.05)
+    >>> new[1] -= 3.0  # far less likely actions
+    >>> calibration.ever_flagged(new, np.ones((2, 20), bool)).tolist()
+    [False, True]
+"""
+
+from __future__ import annotations
+
+from swarmguard.detection.calibration import (
+    DEFAULT_FPRS,
+    MODES,
+    Calibration,
+    calibrate,
+    calibrated_p_values,
+    conformal_threshold,
+)
+from swarmguard.detection.criteria import (
+    CRITERIA,
+    BinomialCriterion,
+    Criterion,
+    MeanCriterion,
+    NaiveCriterion,
+    check_log_likelihood,
+)
+from swarmguard.detection.detector import (
+    DETECTOR_FORMAT,
+    DETECTOR_VERSION,
+    Decisions,
+    Detector,
+    calibrate_detector,
+    decide,
+    load_detector,
+    save_detector,
+)
+from swarmguard.detection.scores import RobotScores, concatenate_scores, score_dataset
+
+__all__ = [
+    "CRITERIA",
+    "DEFAULT_FPRS",
+    "DETECTOR_FORMAT",
+    "DETECTOR_VERSION",
+    "MODES",
+    "BinomialCriterion",
+    "Calibration",
+    "Criterion",
+    "Decisions",
+    "Detector",
+    "MeanCriterion",
+    "NaiveCriterion",
+    "RobotScores",
+    "calibrate",
+    "calibrate_detector",
+    "calibrated_p_values",
+    "check_log_likelihood",
+    "concatenate_scores",
+    "conformal_threshold",
+    "decide",
+    "load_detector",
+    "save_detector",
+    "score_dataset",
+]

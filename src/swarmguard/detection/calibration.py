@@ -1,0 +1,464 @@
+"""Calibration: thresholds from held-out normal runs that hold a false-positive rate, and p-values.
+
+A criterion (:mod:`swarmguard.detection.criteria`) gives every robot a running statistic, lower =
+more anomalous. :func:`calibrate` reduces each normal tuning robot to one score and takes the
+split-conformal threshold of those scores (:func:`conformal_threshold`), so a new normal robot,
+exchangeable with the tuning robots, is flagged with probability at most ``fpr``, exactly in
+finite samples and whatever the scores' distribution. What "flagged" means is the ``mode``:
+
+- ``"anytime"`` (default): flagged at some step of its run. A robot's score is its worst
+  (lowest) statistic over the steps where it is decided on: re-deciding after every step
+  holds the rate for the whole run;
+- ``"final"``: flagged by the decision after its last action. A robot's score is its statistic
+  then (for the mean criterion, the mean over the whole run, as in SPEC §8). Re-deciding after
+  every step with this threshold flags more normal robots at some step (SPEC §9: 14 % at 5 %).
+
+Robots whose run is too short to be decided on (fewer than ``min_actions`` actions) give no score
+and are never flagged. The :class:`Calibration` keeps its tuning scores, so it can also turn any
+statistic into a conformal p-value (:func:`calibrated_p_values`): p <= fpr exactly where it flags.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from swarmguard.checks import check_count
+from swarmguard.detection.criteria import (
+    CRITERIA,
+    BinomialCriterion,
+    Criterion,
+    NaiveCriterion,
+    check_log_likelihood,
+)
+from swarmguard.errors import ConfigurationError, InputError
+
+__all__ = [
+    "DEFAULT_FPRS",
+    "MODES",
+    "Calibration",
+    "calibrate",
+    "calibrated_p_values",
+    "conformal_threshold",
+]
+
+#: The false-positive rates the paper calibrates for (SPEC §8).
+DEFAULT_FPRS = (0.05, 0.01)
+
+#: Which decisions the false-positive rate holds for: every step of a run, or the last one.
+MODES = ("anytime", "final")
+
+_FIELDS = (
+    "criterion",
+    "mode",
+    "fpr",
+    "threshold",
+    "tuning_scores",
+    "n_tuning_robots",
+    "binomial_level",
+)
+
+
+def _is_number(value: object) -> bool:
+    return not isinstance(value, bool) and isinstance(value, int | float | np.integer | np.floating)
+
+
+def _check_probability(name: str, value: object) -> float:
+    if not (_is_number(value) and 0 < value < 1):  # type: ignore[operator]
+        raise ConfigurationError(f"{name}: expected a probability in (0, 1), got {value!r}")
+    return float(value)  # type: ignore[arg-type]
+
+
+def _check_choice(name: str, value: object, choices: tuple[str, ...] | list[str]) -> str:
+    if not isinstance(value, str) or value not in choices:
+        raise ConfigurationError(f"{name}: expected one of {', '.join(choices)}, got {value!r}")
+    return value
+
+
+def _check_scores(
+    name: str, scores: ArrayLike, error: type[InputError] = InputError
+) -> NDArray[np.float64]:
+    try:
+        values = np.asarray(scores, dtype=np.float64)
+    except (TypeError, ValueError) as reason:
+        raise error(f"{name}: expected numbers of shape (n,): {reason}") from None
+    if values.ndim != 1:
+        raise error(f"{name}: expected shape (n,), got {values.shape}")
+    if not np.all(np.isfinite(values)):
+        raise error(f"{name}: contains NaN or inf; give one finite score per tuning robot")
+    return values
+
+
+def _rank(n: int, fpr: float) -> int:
+    """The largest k <= n with k / (n + 1) <= fpr, evaluated in float64 as the p-values are."""
+    k = min(math.floor(fpr * (n + 1)), n)
+    while k < n and (k + 1) / (n + 1) <= fpr:
+        k += 1
+    while k > 0 and k / (n + 1) > fpr:
+        k -= 1
+    return k
+
+
+def conformal_threshold(scores: ArrayLike, fpr: float) -> float:
+    """The split-conformal threshold h: P(S < h) <= fpr for a new score S exchangeable with these.
+
+    h is the k-th smallest score, k = floor(fpr (n + 1)) (as float64 evaluates k / (n + 1) <= fpr,
+    so that it agrees with :func:`calibrated_p_values`); ties are fine, the flag is strict.
+    Proof: S < h means fewer than k of the n scores are <= S, so S is among the k smallest of
+    the n + 1 exchangeable scores (ties broken at random), which has probability k/(n+1) <= fpr.
+    For continuous scores P(S < h) = k/(n+1) > fpr − 1/(n+1): the bound is tight.
+
+    Args:
+        scores: (n,) float64, one score per normal tuning robot (lower = more anomalous).
+        fpr: target false-positive rate in (0, 1).
+
+    Returns:
+        h, one of the scores; −inf (never flag) when k = 0, i.e. the tuning set is too small
+        for the rate: fewer than ceil(1/fpr) − 1 scores.
+
+    Raises:
+        InputError: ``scores`` not 1-D or not finite.
+        ConfigurationError: ``fpr`` not in (0, 1).
+
+    Example:
+        >>> conformal_threshold([3.0, 1.0, 2.0, 2.0, 5.0, 4.0, 0.0, 6.0, 7.0], fpr=0.2)
+        1.0
+        >>> conformal_threshold([3.0, 1.0], fpr=0.2)
+        -inf
+    """
+    values = np.sort(_check_scores("scores", scores))
+    k = _rank(values.size, _check_probability("fpr", fpr))
+    return float(values[k - 1]) if k > 0 else -math.inf
+
+
+def calibrated_p_values(statistic: ArrayLike, tuning_scores: ArrayLike) -> NDArray[np.float64]:
+    """Conformal p-values p = (1 + #{tuning scores <= s}) / (n + 1) of each statistic s.
+
+    For a new normal robot, exchangeable with the n tuning robots, P(p <= α) <= α for every α;
+    p <= fpr exactly where s < :func:`conformal_threshold` (tuning_scores, fpr).
+
+    Args:
+        statistic: any shape, float64, on the scale of the tuning scores; NaN = no decision.
+        tuning_scores: (n,) float64, one score per normal tuning robot.
+
+    Returns:
+        The shape of ``statistic``, float64 probabilities in [1/(n+1), 1]; NaN where it is NaN.
+
+    Raises:
+        InputError: ``tuning_scores`` not 1-D or not finite, ``statistic`` not numeric.
+
+    Example:
+        >>> calibrated_p_values([[0.5, 2.0, float("nan")]], [1.0, 2.0, 3.0]).tolist()
+        [[0.25, 0.75, nan]]
+    """
+    reference = np.sort(_check_scores("tuning_scores", tuning_scores))
+    try:
+        values = np.asarray(statistic, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise InputError(f"statistic: expected numbers: {error}") from None
+    at_or_below = np.searchsorted(reference, values, side="right")
+    p = (1.0 + at_or_below) / (reference.size + 1.0)
+    return np.where(np.isnan(values), np.nan, p)
+
+
+def _at_last_action(values: NDArray, valid: NDArray[np.bool_], fill: object) -> NDArray:
+    """(N,): each robot's value at its last valid step; ``fill`` for a robot without actions."""
+    last = valid.sum(axis=1) - 1
+    result = np.full(values.shape[0], fill, dtype=values.dtype)
+    has = last >= 0
+    result[has] = values[np.flatnonzero(has), last[has]]
+    return result
+
+
+def _robot_scores(
+    statistic: NDArray[np.float64], valid: NDArray[np.bool_], mode: str
+) -> NDArray[np.float64]:
+    """(N,) float64: each robot's score in ``mode``, NaN for a robot never decided on."""
+    if mode == "final":
+        return _at_last_action(statistic, valid, np.nan)
+    worst = np.min(np.where(np.isnan(statistic), np.inf, statistic), axis=1, initial=np.inf)
+    return np.where(worst == np.inf, np.nan, worst)
+
+
+@dataclass(frozen=True, eq=False)
+class Calibration:
+    """A criterion with its threshold for a false-positive rate, and the scores it came from.
+
+    Made by :func:`calibrate`; stored with :meth:`to_dict`. Equal calibrations have equal
+    :meth:`to_dict`. Every method takes per-action log-likelihoods of new robots as the criteria
+    do (``log_likelihood: (N, T) float64``, log density in m⁻², ``valid: (N, T) bool``).
+
+    Attributes:
+        criterion: one of :data:`~swarmguard.detection.CRITERIA`, every parameter fixed (the
+            naive criterion's ``action_threshold`` is ``threshold``).
+        mode: ``"anytime"`` or ``"final"`` (see the module documentation).
+        fpr: the false-positive rate in (0, 1) it was calibrated for.
+        threshold: a robot is flagged after step t when its statistic is below it; finite.
+        tuning_scores: (n,) float64, ascending, one score per tuning robot decided on.
+        n_tuning_robots: tuning robots given, those too short to decide on included (>= n).
+        binomial_level: None, or the level of the uncalibrated textbook binomial test that set
+            ``threshold`` (then ``threshold`` is the next float above it: p-value <= level).
+
+    Raises:
+        ConfigurationError: a value out of range, or a threshold that does not follow from the
+            tuning scores (the conformal threshold, or the binomial level).
+    """
+
+    criterion: Criterion
+    mode: str
+    fpr: float
+    threshold: float
+    tuning_scores: NDArray[np.float64]
+    n_tuning_robots: int
+    binomial_level: float | None = None
+
+    def __post_init__(self) -> None:
+        if type(self.criterion) not in CRITERIA.values():
+            raise ConfigurationError(
+                f"criterion: expected one of {', '.join(c.__name__ for c in CRITERIA.values())}, "
+                f"got {type(self.criterion).__name__}"
+            )
+        _check_choice("mode", self.mode, MODES)
+        object.__setattr__(self, "fpr", _check_probability("fpr", self.fpr))
+        scores = _check_scores("tuning_scores", self.tuning_scores, ConfigurationError).copy()
+        if scores.size == 0 or np.any(np.diff(scores) < 0):
+            raise ConfigurationError("tuning_scores: expected at least one score, ascending")
+        scores.flags.writeable = False
+        object.__setattr__(self, "tuning_scores", scores)
+        check_count("n_tuning_robots", self.n_tuning_robots, minimum=scores.size)
+        if not (_is_number(self.threshold) and math.isfinite(self.threshold)):
+            raise ConfigurationError(f"threshold: expected a finite number, got {self.threshold!r}")
+        object.__setattr__(self, "threshold", float(self.threshold))
+        if self.binomial_level is None:
+            expected = conformal_threshold(scores, self.fpr)
+            source = f"the conformal threshold of the tuning scores at fpr={self.fpr}"
+        else:
+            if not isinstance(self.criterion, BinomialCriterion):
+                raise ConfigurationError("binomial_level: only the binomial criterion has one")
+            level = _check_probability("binomial_level", self.binomial_level)
+            object.__setattr__(self, "binomial_level", level)
+            expected = float(np.nextafter(level, np.inf))
+            source = f"the next float above binomial_level={level}"
+        if self.threshold != expected:
+            raise ConfigurationError(
+                f"threshold: expected {source}, {expected!r}, got {self.threshold!r}"
+            )
+        criterion = self.criterion
+        if isinstance(criterion, NaiveCriterion) and criterion.action_threshold != self.threshold:
+            raise ConfigurationError(
+                "criterion.action_threshold: the naive criterion flags an action below the "
+                f"threshold, so expected {self.threshold!r}, got {criterion.action_threshold!r}"
+            )
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Calibration):
+            return NotImplemented
+        return self.to_dict() == other.to_dict()
+
+    @property
+    def min_actions(self) -> int:
+        """Actions a robot needs before it is decided on (the criterion's)."""
+        return self.criterion.min_actions
+
+    def statistic(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.float64]:
+        """(N, T) float64: the criterion's running statistic; NaN where not decided on."""
+        return self.criterion.statistic(log_likelihood, valid)
+
+    def flags(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.bool_]:
+        """(N, T) bool: the decision after each step, statistic < threshold; False if undecided.
+
+        Example:
+            >>> calibration = calibrate("mean", [[-1.0] * 3, [0.0] * 3] * 10, [[True] * 3] * 20,
+            ...                         mode="final")
+            >>> calibration.flags([[-1.5, -2.0, 0.0, 0.0]], [[True] * 4]).tolist()
+            [[False, False, True, False]]
+        """
+        return self.statistic(log_likelihood, valid) < self.threshold
+
+    def p_values(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.float64]:
+        """(N, T) float64: conformal p-values of the statistic; <= fpr exactly where flagged
+        (unless ``binomial_level`` set the threshold); NaN where not decided on."""
+        return calibrated_p_values(self.statistic(log_likelihood, valid), self.tuning_scores)
+
+    def first_flag_step(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.int64]:
+        """(N,) int64: the first step after which each robot is flagged; −1 if never."""
+        flags = self.flags(log_likelihood, valid)
+        return np.where(flags.any(axis=1), flags.argmax(axis=1), -1).astype(np.int64)
+
+    def final_flags(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.bool_]:
+        """(N,) bool: the decision after each robot's last action (what ``"final"`` holds)."""
+        flags = self.flags(log_likelihood, valid)
+        return _at_last_action(flags, np.asarray(valid), False)
+
+    def ever_flagged(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.bool_]:
+        """(N,) bool: flagged after some step of the run (what ``"anytime"`` holds)."""
+        return self.flags(log_likelihood, valid).any(axis=1)
+
+    def to_dict(self) -> dict:
+        """Every field as plain JSON values; the criterion as its name and parameters.
+
+        Example:
+            >>> calibration = calibrate("mean", [[0.0, 1.0, 2.0]] * 19, [[True] * 3] * 19)
+            >>> Calibration.from_dict(calibration.to_dict()) == calibration
+            True
+        """
+        return {
+            "criterion": {
+                "name": self.criterion.name,
+                **dataclasses.asdict(self.criterion),  # type: ignore[call-overload]
+            },
+            "mode": self.mode,
+            "fpr": self.fpr,
+            "threshold": self.threshold,
+            "tuning_scores": self.tuning_scores.tolist(),
+            "n_tuning_robots": int(self.n_tuning_robots),
+            "binomial_level": self.binomial_level,
+        }
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, object]) -> Calibration:
+        """The calibration :meth:`to_dict` gave, validated.
+
+        Raises:
+            ConfigurationError: a missing or unknown key, an unknown criterion (the message lists
+                the known ones) or parameter, a value out of range or inconsistent.
+        """
+        if not isinstance(values, Mapping):
+            raise ConfigurationError(f"calibration: expected a mapping, got {type(values)}")
+        _check_keys("calibration", values, _FIELDS)
+        settings = values["criterion"]
+        if not isinstance(settings, Mapping) or "name" not in settings:
+            raise ConfigurationError("criterion: expected a mapping with a name and parameters")
+        kind = CRITERIA[_check_choice("criterion.name", settings["name"], list(CRITERIA))]
+        parameters = {key: value for key, value in settings.items() if key != "name"}
+        _check_keys("criterion", parameters, tuple(f.name for f in dataclasses.fields(kind)))
+        return cls(
+            criterion=kind(**parameters),
+            mode=values["mode"],  # type: ignore[arg-type]
+            fpr=values["fpr"],  # type: ignore[arg-type]
+            threshold=values["threshold"],  # type: ignore[arg-type]
+            tuning_scores=values["tuning_scores"],  # type: ignore[arg-type]
+            n_tuning_robots=values["n_tuning_robots"],  # type: ignore[arg-type]
+            binomial_level=values["binomial_level"],  # type: ignore[arg-type]
+        )
+
+
+def _check_keys(name: str, values: Mapping[str, object], known: tuple[str, ...]) -> None:
+    unknown = sorted(set(values) - set(known))
+    missing = [key for key in known if key not in values]
+    if unknown or missing:
+        raise ConfigurationError(
+            f"{name}: unknown key(s) {unknown}, missing key(s) {missing}; "
+            f"expected exactly: {', '.join(known)}"
+        )
+
+
+def _too_small(what: str, count: int, fpr: float) -> InputError:
+    return InputError(
+        f"log_likelihood: {count} {what} cannot hold fpr={fpr} (no threshold flags with "
+        f"probability <= fpr); give at least {math.ceil(1 / fpr) - 1}, or a larger fpr"
+    )
+
+
+def calibrate(
+    criterion_name: str,
+    log_likelihood: ArrayLike,
+    valid: ArrayLike,
+    fpr: float = 0.05,
+    mode: str = "anytime",
+    min_actions: int | None = None,
+    binomial_level: float | None = None,
+) -> Calibration:
+    """Calibrate a criterion on normal tuning robots (held out from training) for ``fpr``.
+
+    Each tuning robot gives one score (its worst statistic in ``"anytime"`` mode, its last in
+    ``"final"``), and the threshold is their :func:`conformal_threshold`. Per criterion:
+
+    - naive: the running minimum's worst value is its last, so both modes give the same
+      threshold, the conformal quantile of the robots' minimum log p (not of all single
+      actions as in the reference, which holds the rate per action, not per robot);
+    - mean: the running mean of log p;
+    - binomial: two levels. An action is improbable below the conformal ``fpr``-quantile of all
+      valid tuning log p, and ``action_rate = fpr``; the threshold on the test's p-value is then
+      calibrated like the others, which holds ``fpr`` (the uncalibrated test does not: SPEC §9,
+      11 % at 5 %). Both levels use the same robots: the action quantile from thousands of
+      actions adds a small error to the exact bound. With ``binomial_level`` the textbook test
+      is used instead: flag when the p-value is <= ``binomial_level``, uncalibrated.
+
+    Args:
+        criterion_name: ``"naive"``, ``"mean"`` or ``"binomial"``.
+        log_likelihood: (N, T) float64, log density in m⁻² of each tuning robot's actions.
+        valid: (N, T) bool, True where robot n has an action at step t (a prefix of each row).
+        fpr: target false-positive rate per robot, in (0, 1).
+        mode: ``"anytime"`` or ``"final"``.
+        min_actions: actions before a robot is decided on; None = the criterion's default
+            (naive 1, mean 3, binomial 1).
+        binomial_level: binomial criterion only: the textbook test's level in (0, 1).
+
+    Returns:
+        The calibration; robots too short to decide on count in ``n_tuning_robots`` only.
+
+    Raises:
+        ConfigurationError: an unknown criterion or mode (the message lists the known ones),
+            ``fpr`` or ``binomial_level`` not in (0, 1), ``binomial_level`` for another criterion.
+        InputError: bad arrays (see :func:`~swarmguard.detection.check_log_likelihood`), no
+            tuning robot decided on, or too few for ``fpr`` (fewer than ceil(1/fpr) − 1).
+
+    Example:
+        >>> robots = np.linspace(-1.0, 1.0, 19)[:, None] * np.ones((19, 3))  # 19 constant runs
+        >>> calibration = calibrate("mean", robots, np.ones((19, 3), bool), fpr=0.05)
+        >>> calibration.threshold, calibration.n_tuning_robots
+        (-1.0, 19)
+        >>> new = [[-2.0, -2.0, -2.0], [0.5, 0.5, 0.5]]
+        >>> calibration.ever_flagged(new, [[True] * 3] * 2).tolist()
+        [True, False]
+        >>> calibration.p_values(new, [[True] * 3] * 2)[:, -1].tolist()
+        [0.05, 0.75]
+    """
+    name = _check_choice("criterion_name", criterion_name, list(CRITERIA))
+    _check_choice("mode", mode, MODES)
+    fpr = _check_probability("fpr", fpr)
+    if binomial_level is not None:
+        if name != "binomial":
+            raise ConfigurationError(
+                f"binomial_level: only the binomial criterion has one, got criterion {name!r}"
+            )
+        binomial_level = _check_probability("binomial_level", binomial_level)
+    values, mask = check_log_likelihood(log_likelihood, valid)
+    options = {} if min_actions is None else {"min_actions": min_actions}
+    if name == "binomial":
+        action_threshold = conformal_threshold(values[mask], fpr)
+        if math.isinf(action_threshold):
+            raise _too_small("tuning actions", int(mask.sum()), fpr)
+        criterion: Criterion = BinomialCriterion(action_threshold, fpr, **options)
+    else:
+        criterion = CRITERIA[name](**options)  # type: ignore[call-arg]
+    scores = _robot_scores(criterion.statistic(values, mask), mask, mode)
+    scores = np.sort(scores[~np.isnan(scores)])
+    if scores.size == 0:
+        raise InputError(
+            f"log_likelihood: no tuning robot has the {criterion.min_actions} action(s) needed "
+            "for a decision; give longer runs or a smaller min_actions"
+        )
+    if binomial_level is not None:
+        threshold = float(np.nextafter(binomial_level, np.inf))
+    else:
+        threshold = conformal_threshold(scores, fpr)
+        if math.isinf(threshold):
+            raise _too_small("tuning robots decided on", scores.size, fpr)
+    if name == "naive":
+        criterion = NaiveCriterion(threshold, **options)
+    return Calibration(
+        criterion=criterion,
+        mode=mode,
+        fpr=fpr,
+        threshold=threshold,
+        tuning_scores=scores,
+        n_tuning_robots=values.shape[0],
+        binomial_level=binomial_level,
+    )

@@ -1,0 +1,291 @@
+"""Detection criteria: the running statistic that each decision of SPEC §8 compares to a threshold.
+
+Every criterion reads the same input, a robot's per-action log-likelihoods (higher = more normal):
+
+- ``log_likelihood: (N, T) float64``: log p of robot n's action at step t, a density of the 2-D
+  action in m⁻² (finite: the models floor it);
+- ``valid: (N, T) bool``: True where robot n has an action at step t. A robot's actions are
+  contiguous from step 0 (runs differ in length; padding follows, its values are ignored).
+
+and gives ``(N, T) float64``, the statistic that the decision made after step t uses (actions
+0..t only, so it can run online), NaN where no decision is made yet (the step is padding, or the
+robot has fewer than ``min_actions`` actions so far). Lower is more anomalous for every criterion:
+a robot is flagged at step t when its statistic is below the criterion's threshold
+(:mod:`swarmguard.detection.calibration` sets it).
+
+Example:
+    >>> log_p = [[1.0, -2.0, 0.5, 0.0], [0.2, 0.4, 0.0, 0.0]]
+    >>> valid = [[True, True, True, True], [True, True, False, False]]
+    >>> NaiveCriterion().statistic(log_p, valid).tolist()
+    [[1.0, -2.0, -2.0, -2.0], [0.2, 0.2, nan, nan]]
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import bdtrc
+
+from swarmguard.checks import check_count
+from swarmguard.errors import ConfigurationError, InputError
+
+__all__ = [
+    "CRITERIA",
+    "BinomialCriterion",
+    "Criterion",
+    "MeanCriterion",
+    "NaiveCriterion",
+    "check_log_likelihood",
+]
+
+
+def check_log_likelihood(
+    log_likelihood: ArrayLike, valid: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Validate per-action log-likelihoods and their mask, as every criterion reads them.
+
+    Args:
+        log_likelihood: (N, T) float64, log density of each action in m⁻²; padding may hold
+            anything (NaN included).
+        valid: (N, T) bool, True where robot n has an action at step t; each row's True entries
+            come first.
+
+    Returns:
+        The two arrays as float64 and bool.
+
+    Raises:
+        InputError: not 2-D, shapes differ, ``valid`` not boolean or not a prefix in some row,
+            NaN or inf at a valid entry.
+
+    Example:
+        >>> check_log_likelihood([[0.5, 9.9]], [[True, False]])[1].tolist()
+        [[True, False]]
+        >>> check_log_likelihood([[0.5, 9.9]], [[False, True]])
+        Traceback (most recent call last):
+        ...
+        swarmguard.errors.InputError: valid: robot 0 has an action at step 1 after padding; \
+each robot's actions must be contiguous from step 0 (padding only at the end)
+    """
+    try:
+        values = np.asarray(log_likelihood, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise InputError(f"log_likelihood: expected numbers of shape (N, T): {error}") from None
+    mask = np.asarray(valid)
+    if values.ndim != 2:
+        raise InputError(f"log_likelihood: expected shape (N, T), got {values.shape}")
+    if mask.dtype != np.bool_:
+        raise InputError(f"valid: expected booleans (N, T), got dtype {mask.dtype}")
+    if mask.shape != values.shape:
+        raise InputError(
+            f"valid: expected the shape of log_likelihood {values.shape}, got {mask.shape}"
+        )
+    after_padding = mask[:, 1:] & ~mask[:, :-1]
+    if after_padding.any():
+        robot, step = np.argwhere(after_padding)[0]
+        raise InputError(
+            f"valid: robot {robot} has an action at step {step + 1} after padding; each robot's "
+            "actions must be contiguous from step 0 (padding only at the end)"
+        )
+    bad = mask & ~np.isfinite(values)
+    if bad.any():
+        robot, step = np.argwhere(bad)[0]
+        raise InputError(
+            f"log_likelihood: NaN or inf at robot {robot}, step {step}, a valid action; "
+            "floor log densities to a finite value (the models do) or mark the step invalid"
+        )
+    return values, mask
+
+
+@runtime_checkable
+class Criterion(Protocol):
+    """A rule turning per-action log-likelihoods into a running statistic; lower = more anomalous.
+
+    ``name`` identifies the rule (a key of :data:`CRITERIA`); ``min_actions`` is the number of
+    actions a robot needs before it is first decided on.
+    """
+
+    @property
+    def name(self) -> str:
+        """The criterion's key in :data:`CRITERIA`."""
+        ...
+
+    @property
+    def min_actions(self) -> int:
+        """Actions a robot needs before the statistic is defined."""
+        ...
+
+    def statistic(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.float64]:
+        """(N, T) float64: the statistic after each step; NaN where not decidable."""
+        ...
+
+
+def _counts(valid: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """(N, T) int64: actions so far, step t included."""
+    return np.cumsum(valid, axis=1, dtype=np.int64)
+
+
+def _decidable(valid: NDArray[np.bool_], counts: NDArray[np.int64], min_actions: int) -> NDArray:
+    return valid & (counts >= min_actions)
+
+
+def _check_threshold(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ConfigurationError(f"{name}: expected a finite log density, got {value!r}")
+    if not math.isfinite(value):
+        raise ConfigurationError(f"{name}: expected a finite log density, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class NaiveCriterion:
+    """Flag a robot once any of its actions has log p below the threshold (SPEC §8, naive).
+
+    The statistic is the running minimum of log p, so "some action so far below h" is
+    "statistic < h". The statistic does not use ``action_threshold``: it records the h that
+    calibration chose (the same as :attr:`Calibration.threshold
+    <swarmguard.detection.Calibration.threshold>`), None before.
+
+    Args:
+        action_threshold: log density in m⁻², or None while uncalibrated.
+        min_actions: actions before the first decision.
+
+    Raises:
+        ConfigurationError: a non-finite threshold or ``min_actions`` < 1.
+
+    Example:
+        >>> NaiveCriterion().statistic([[0.0, -1.0, 2.0]], [[True, True, True]]).tolist()
+        [[0.0, -1.0, -1.0]]
+    """
+
+    name: ClassVar[str] = "naive"
+    action_threshold: float | None = None
+    min_actions: int = 1
+
+    def __post_init__(self) -> None:
+        if self.action_threshold is not None:
+            threshold = _check_threshold("action_threshold", self.action_threshold)
+            object.__setattr__(self, "action_threshold", threshold)
+        check_count("min_actions", self.min_actions)
+
+    def statistic(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.float64]:
+        """Running minimum of log p.
+
+        Args:
+            log_likelihood: (N, T) float64, log density in m⁻². valid: (N, T) bool.
+
+        Returns:
+            (N, T) float64, log density in m⁻²; NaN at padding and before ``min_actions``.
+        """
+        values, mask = check_log_likelihood(log_likelihood, valid)
+        running = np.minimum.accumulate(np.where(mask, values, np.inf), axis=1)
+        return np.where(_decidable(mask, _counts(mask), self.min_actions), running, np.nan)
+
+
+@dataclass(frozen=True)
+class MeanCriterion:
+    """Flag a robot whose mean log p so far is below the threshold (SPEC §8, mean).
+
+    Args:
+        min_actions: actions before the first decision (the reference waits for 3).
+
+    Raises:
+        ConfigurationError: ``min_actions`` < 1.
+
+    Example:
+        >>> MeanCriterion().statistic([[3.0, 0.0, 0.0, -3.0]], [[True] * 4]).tolist()
+        [[nan, nan, 1.0, 0.0]]
+    """
+
+    name: ClassVar[str] = "mean"
+    min_actions: int = 3
+
+    def __post_init__(self) -> None:
+        check_count("min_actions", self.min_actions)
+
+    def statistic(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.float64]:
+        """Running mean of log p.
+
+        Args:
+            log_likelihood: (N, T) float64, log density in m⁻². valid: (N, T) bool.
+
+        Returns:
+            (N, T) float64, mean log density in m⁻²; NaN at padding and before ``min_actions``.
+        """
+        values, mask = check_log_likelihood(log_likelihood, valid)
+        counts = _counts(mask)
+        mean = np.cumsum(np.where(mask, values, 0.0), axis=1) / np.maximum(counts, 1)
+        return np.where(_decidable(mask, counts, self.min_actions), mean, np.nan)
+
+
+@dataclass(frozen=True)
+class BinomialCriterion:
+    """Flag a robot with too many improbable actions: a one-sided binomial test (SPEC §8).
+
+    Among the n actions so far, k have log p < ``action_threshold``; under normal motion each
+    does so with probability ``action_rate``. The statistic is the test's p-value, the upper
+    tail P(K >= k) for K ~ Binomial(n, action_rate), a plain probability in [0, 1] (it rounds
+    to 0 for counts beyond ~1e-308, which still flags). The reference uses the point
+    probability P(K = k) instead, which is small for every k once n is large.
+
+    Args:
+        action_threshold: log density in m⁻² below which an action counts as improbable.
+        action_rate: probability in (0, 1) of an improbable action under normal motion.
+        min_actions: actions before the first decision.
+
+    Raises:
+        ConfigurationError: a non-finite threshold, a rate outside (0, 1), ``min_actions`` < 1.
+
+    Example:
+        >>> criterion = BinomialCriterion(action_threshold=0.0, action_rate=0.1)
+        >>> criterion.statistic([[-1.0, 2.0, -1.0]], [[True, True, True]]).round(3).tolist()
+        [[0.1, 0.19, 0.028]]
+    """
+
+    name: ClassVar[str] = "binomial"
+    action_threshold: float
+    action_rate: float
+    min_actions: int = 1
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self, "action_threshold", _check_threshold("action_threshold", self.action_threshold)
+        )
+        rate = self.action_rate
+        if (
+            isinstance(rate, bool)
+            or not isinstance(rate, int | float | np.integer | np.floating)
+            or not 0 < rate < 1
+        ):
+            raise ConfigurationError(f"action_rate: expected a probability in (0, 1), got {rate!r}")
+        object.__setattr__(self, "action_rate", float(rate))
+        check_count("min_actions", self.min_actions)
+
+    def statistic(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.float64]:
+        """Upper-tail binomial p-value of the count of improbable actions so far.
+
+        Args:
+            log_likelihood: (N, T) float64, log density in m⁻². valid: (N, T) bool.
+
+        Returns:
+            (N, T) float64, probability in [0, 1]; NaN at padding and before ``min_actions``.
+        """
+        values, mask = check_log_likelihood(log_likelihood, valid)
+        counts = _counts(mask)
+        improbable = np.cumsum(mask & (values < self.action_threshold), axis=1, dtype=np.int64)
+        decidable = _decidable(mask, counts, self.min_actions)
+        statistic = np.full(values.shape, np.nan)
+        # P(K >= k) = P(K > k - 1); bdtrc(-1, n, p) = 1.
+        statistic[decidable] = bdtrc(improbable[decidable] - 1, counts[decidable], self.action_rate)
+        return statistic
+
+
+#: Every criterion by its name.
+CRITERIA: dict[str, type[NaiveCriterion] | type[MeanCriterion] | type[BinomialCriterion]] = {
+    "naive": NaiveCriterion,
+    "mean": MeanCriterion,
+    "binomial": BinomialCriterion,
+}

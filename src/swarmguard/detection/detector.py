@@ -1,0 +1,226 @@
+"""A calibrated detector: a motion model, a criterion with its thresholds, and one file for both.
+
+A detector file is one ``torch.save`` archive of tensors and strings only, read back with
+``torch.load(weights_only=True)`` (nothing in it can run code): the model's weights, and a JSON
+header with the model's name and hyper-parameters, its training metadata, the calibration
+(criterion, mode, target false-positive rate, threshold, the tuning scores for p-values) and the
+fingerprint of the tuning dataset.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from swarmguard import __version__
+from swarmguard.atomic import write_atomic
+from swarmguard.data import Dataset
+from swarmguard.detection.calibration import Calibration, calibrate, calibrated_p_values
+from swarmguard.detection.scores import RobotScores, score_dataset
+from swarmguard.errors import ConfigurationError, InputError, ModelFileError
+from swarmguard.models import MotionModel, build_model
+
+__all__ = [
+    "DETECTOR_FORMAT",
+    "DETECTOR_VERSION",
+    "Decisions",
+    "Detector",
+    "calibrate_detector",
+    "decide",
+    "load_detector",
+    "save_detector",
+]
+
+#: The ``format`` field of a detector file's header.
+DETECTOR_FORMAT = "swarmguard-detector"
+
+#: Version of the detector file layout; :func:`load_detector` reads only this one.
+DETECTOR_VERSION = 1
+
+
+@dataclass(frozen=True, eq=False)
+class Decisions:
+    """What a detector says of each robot, after each step and at the end of its run.
+
+    Attributes:
+        statistic: (robots, steps) float64, the criterion's running statistic (lower = more
+            anomalous); NaN where undecided.
+        p_values: (robots, steps) float64, calibrated p-values of the statistic; NaN where
+            undecided.
+        flags: (robots, steps) bool, flagged by the decision after that step.
+        first_flag_step: (robots,) int64, the first flagged step, -1 if never.
+        final: (robots,) bool, flagged by the decision after the robot's last action.
+        final_statistic: (robots,) float64, the statistic after the last action (NaN if never
+            decided), what a run-level ROC ranks.
+    """
+
+    statistic: NDArray[np.float64]
+    p_values: NDArray[np.float64]
+    flags: NDArray[np.bool_]
+    first_flag_step: NDArray[np.int64]
+    final: NDArray[np.bool_]
+    final_statistic: NDArray[np.float64]
+
+    @property
+    def ever(self) -> NDArray[np.bool_]:
+        """(robots,) bool: flagged after some step."""
+        return self.first_flag_step >= 0
+
+
+@dataclass(frozen=True, eq=False)
+class Detector:
+    """A model of normal motion and a calibrated criterion.
+
+    Attributes:
+        model: the motion model (eval mode).
+        calibration: criterion, mode, target rate, threshold and tuning scores.
+        model_metadata: the model's training facts (data fingerprint, epoch, validation figure).
+        tuning: facts of the tuning data (``fingerprint``, ``runs``, ``robots``).
+    """
+
+    model: MotionModel
+    calibration: Calibration
+    model_metadata: dict
+    tuning: dict
+
+    def score(self, dataset: Dataset, *, name: str | None = None) -> RobotScores:
+        """Log-likelihoods of every robot's actions in ``dataset`` (see :func:`score_dataset`)."""
+        return score_dataset(self.model, dataset, name=name)
+
+    def decide(self, scores: RobotScores) -> Decisions:
+        """Every decision of the calibrated criterion on ``scores``."""
+        return decide(self.calibration, scores)
+
+
+def decide(calibration: Calibration, scores: RobotScores) -> Decisions:
+    """Every decision of ``calibration`` on ``scores``: per step, first flag, at the end.
+
+    Example:
+        >>> from swarmguard.detection import calibrate
+        >>> rng = np.random.default_rng(0)
+        >>> calibration = calibrate("mean", rng.normal(size=(99, 5)), np.ones((99, 5), bool))
+        >>> valid = np.ones((2, 5), bool)
+        >>> scores = RobotScores(np.array(["d", "d"]), np.arange(2), np.arange(2, dtype=np.int32),
+        ...     np.array(["normal", "spoofing"]), np.array([False, True]), np.zeros(2, bool),
+        ...     np.array([[0.0] * 5, [-9.0] * 5]), ~valid, valid)
+        >>> decide(calibration, scores).final.tolist()
+        [False, True]
+    """
+    statistic = calibration.statistic(scores.log_likelihood, scores.valid)
+    flags = statistic < calibration.threshold
+    last = scores.valid.sum(axis=1) - 1
+    has_actions = last >= 0
+    at_last = (np.flatnonzero(has_actions), last[has_actions])
+    final_statistic = np.full(len(statistic), np.nan)
+    final_statistic[has_actions] = statistic[at_last]
+    final = np.zeros(len(statistic), dtype=bool)
+    final[has_actions] = flags[at_last]
+    return Decisions(
+        statistic=statistic,
+        p_values=calibrated_p_values(statistic, calibration.tuning_scores),
+        flags=flags,
+        first_flag_step=np.where(flags.any(axis=1), flags.argmax(axis=1), -1).astype(np.int64),
+        final=final,
+        final_statistic=final_statistic,
+    )
+
+
+def calibrate_detector(
+    model: MotionModel,
+    model_metadata: dict,
+    tuning: Dataset | RobotScores,
+    *,
+    criterion: str = "mean",
+    fpr: float = 0.05,
+    mode: str = "anytime",
+    min_actions: int | None = None,
+    fingerprint: str = "",
+) -> Detector:
+    """Calibrate ``criterion`` on the normal robots of a tuning dataset (or its scores).
+
+    Args:
+        model: a trained model. model_metadata: its training facts (from :func:`load_model`).
+        tuning: held-out normal runs (any antagonists in them are left out), or their scores.
+        criterion: ``"naive"``, ``"binomial"`` or ``"mean"``.
+        fpr: the false-positive rate to hold. mode: ``"anytime"`` or ``"final"``.
+        min_actions: actions before a robot is decided on (None: the criterion's default).
+        fingerprint: identifies the tuning data (taken from a dataset if empty).
+
+    Raises:
+        InputError: no normal robot in the tuning data, or a bad criterion, rate or mode.
+    """
+    if isinstance(tuning, Dataset):
+        fingerprint = fingerprint or tuning.fingerprint
+        tuning = score_dataset(model, tuning)
+    normal = tuning.select(tuning.behaviour == "normal")
+    if len(normal) == 0:
+        raise InputError("tuning: the tuning data has no normal robot to calibrate on")
+    calibration = calibrate(
+        criterion, normal.log_likelihood, normal.valid, fpr=fpr, mode=mode, min_actions=min_actions
+    )
+    facts = {
+        "fingerprint": fingerprint,
+        "runs": len(np.unique(normal.run_id)),
+        "robots": len(normal),
+    }
+    return Detector(model.eval(), calibration, dict(model_metadata), facts)
+
+
+def save_detector(path: str | os.PathLike[str], detector: Detector) -> Path:
+    """Write ``detector`` to one file, atomically; returns its path."""
+    header = {
+        "format": DETECTOR_FORMAT,
+        "file_version": DETECTOR_VERSION,
+        "swarmguard_version": __version__,
+        "model": detector.model.name,
+        "hyperparameters": detector.model.hyperparameters,
+        "model_metadata": detector.model_metadata,
+        "calibration": detector.calibration.to_dict(),
+        "tuning": detector.tuning,
+    }
+    try:
+        text = json.dumps(header, allow_nan=False)
+    except (TypeError, ValueError) as error:
+        raise InputError(f"detector: its facts must be JSON-able: {error}") from None
+    weights = {key: value.detach().cpu() for key, value in detector.model.state_dict().items()}
+    payload = {"header": text, "weights": weights}
+    return write_atomic(Path(path), lambda handle: torch.save(payload, handle))
+
+
+def load_detector(path: str | os.PathLike[str]) -> Detector:
+    """Read a detector file written by :func:`save_detector`, executing nothing from it.
+
+    Raises:
+        ModelFileError: a missing, corrupt or unsafe file, another format or file version, or
+            weights that do not fit the model the header names.
+    """
+    path = Path(path)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+        header = json.loads(payload["header"])
+        weights = payload["weights"]
+    except Exception as error:  # torch and json raise many kinds for a bad or unsafe file
+        raise ModelFileError(f"{path}: not a readable detector file: {error}") from None
+    if not isinstance(header, dict) or header.get("format") != DETECTOR_FORMAT:
+        raise ModelFileError(f"{path}: expected a file of format {DETECTOR_FORMAT!r}")
+    if header.get("file_version") != DETECTOR_VERSION:
+        raise ModelFileError(
+            f"{path}: detector file version {header.get('file_version')!r} (written by "
+            f"swarmguard {header.get('swarmguard_version')!r}); this swarmguard {__version__} "
+            f"reads version {DETECTOR_VERSION}: recalibrate or use that release"
+        )
+    try:
+        model = build_model(str(header["model"]), **dict(header["hyperparameters"]))
+        model.load_state_dict(weights)
+        calibration = Calibration.from_dict(header["calibration"])
+    except (ConfigurationError, InputError, KeyError, TypeError, RuntimeError) as error:
+        raise ModelFileError(f"{path}: {error}") from None
+    return Detector(
+        model.eval(), calibration, dict(header.get("model_metadata", {})), header["tuning"]
+    )

@@ -1,0 +1,174 @@
+"""Per-action log-likelihoods of every robot of a dataset under a motion model.
+
+The scores are what every criterion reads: ``log p(action | context)`` of robot r's action at
+step t, a density of the 2-D action in m⁻² (:meth:`swarmguard.models.MotionModel.log_prob`,
+floored at :data:`swarmguard.models.LOG_DENSITY_FLOOR` with an out-of-support flag), laid out
+as (robots, steps) with the robots of all runs one after another.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, fields
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from swarmguard.data import Dataset
+from swarmguard.errors import InputError
+from swarmguard.features import samples_from_dataset
+from swarmguard.models import ModelInput, MotionModel
+
+__all__ = ["RobotScores", "concatenate_scores", "score_dataset"]
+
+#: Runs encoded and scored together (bounds the memory of their contexts).
+_RUNS_PER_CHUNK = 64
+
+#: Samples per forward pass of the model.
+_SAMPLES_PER_PASS = 8192
+
+
+@dataclass(frozen=True, eq=False)
+class RobotScores:
+    """The log-likelihood of each robot's action at each step, with who the robot is.
+
+    Attributes:
+        dataset: (robots,) str, the name of the dataset each robot comes from.
+        run_id: (robots,) int64. robot: (robots,) int32, the robot's index in its run.
+        behaviour: (robots,) str, e.g. ``"normal"``, ``"spoofing"``.
+        is_antagonist: (robots,) bool. success: (robots,) bool, the behaviour reached its goal.
+        log_likelihood: (robots, steps) float64, log m⁻²; NaN where ``valid`` is False.
+        out_of_support: (robots, steps) bool, the action lay outside the model's support.
+        valid: (robots, steps) bool, the robot made an action at that step (a prefix of steps).
+    """
+
+    dataset: NDArray[np.str_]
+    run_id: NDArray[np.int64]
+    robot: NDArray[np.int32]
+    behaviour: NDArray[np.str_]
+    is_antagonist: NDArray[np.bool_]
+    success: NDArray[np.bool_]
+    log_likelihood: NDArray[np.float64]
+    out_of_support: NDArray[np.bool_]
+    valid: NDArray[np.bool_]
+
+    def __post_init__(self) -> None:
+        robots = len(self.run_id)
+        for field in fields(self):
+            value = getattr(self, field.name)
+            if len(value) != robots:
+                raise InputError(f"RobotScores.{field.name}: {len(value)} rows, expected {robots}")
+        shape = self.valid.shape
+        if self.log_likelihood.shape != shape or self.out_of_support.shape != shape:
+            raise InputError(
+                f"RobotScores: log_likelihood {self.log_likelihood.shape}, out_of_support "
+                f"{self.out_of_support.shape} and valid {shape} must have one shape"
+            )
+
+    def __len__(self) -> int:
+        """Number of robots."""
+        return len(self.run_id)
+
+    def select(self, rows: NDArray[np.bool_] | NDArray[np.int64]) -> RobotScores:
+        """The robots at ``rows``: a bool mask (``scores.behaviour == "normal"``) or indices."""
+        return RobotScores(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})
+
+
+def concatenate_scores(parts: Sequence[RobotScores]) -> RobotScores:
+    """The robots of several score sets, steps padded to the longest (invalid, NaN).
+
+    Example:
+        >>> part = RobotScores(np.array(["a"]), np.array([0]), np.array([0], np.int32),
+        ...     np.array(["normal"]), np.array([False]), np.array([False]), np.zeros((1, 2)),
+        ...     np.zeros((1, 2), bool), np.ones((1, 2), bool))
+        >>> concatenate_scores([part, part.select(np.array([0]))]).valid.shape
+        (2, 2)
+    """
+    if not parts:
+        raise InputError("parts: expected at least one RobotScores")
+    steps = max(part.valid.shape[1] for part in parts)
+
+    def padded(array: NDArray, fill: object) -> NDArray:
+        width = steps - array.shape[1]
+        return np.pad(array, ((0, 0), (0, width)), constant_values=fill)
+
+    return RobotScores(
+        **{
+            f.name: np.concatenate([getattr(p, f.name) for p in parts])
+            for f in fields(RobotScores)
+            if f.name not in ("log_likelihood", "out_of_support", "valid")
+        },
+        log_likelihood=np.concatenate([padded(p.log_likelihood, np.nan) for p in parts]),
+        out_of_support=np.concatenate([padded(p.out_of_support, False) for p in parts]),
+        valid=np.concatenate([padded(p.valid, False) for p in parts]),
+    )
+
+
+def score_dataset(
+    model: MotionModel,
+    dataset: Dataset,
+    *,
+    runs: Sequence[int] | None = None,
+    name: str | None = None,
+    on_runs: Callable[[int], None] | None = None,
+) -> RobotScores:
+    """Score every robot's every action of a dataset's runs, in batches of runs.
+
+    Args:
+        model: a trained model (its context kind decides the encoding).
+        dataset: a dataset read with all three tables.
+        runs: the run ids to score; None: all.
+        name: the dataset name to record for each robot; None: the folder's name.
+        on_runs: called with the number of runs after each batch of runs is scored (progress).
+
+    Returns:
+        One row per robot of the runs, in (run id, robot) order.
+
+    Raises:
+        InputError: an unknown run id (see :func:`swarmguard.features.samples_from_dataset`).
+    """
+    robots = dataset.robots
+    run_table = dataset.runs.set_index("run_id")
+    wanted = run_table.index.to_numpy() if runs is None else np.sort(np.asarray(runs, np.int64))
+    unknown = np.setdiff1d(wanted, run_table.index.to_numpy())
+    if unknown.size:
+        raise InputError(f"runs: {unknown[:5].tolist()} are not runs of {dataset.path}")
+    keep = np.isin(robots["run_id"].to_numpy(), wanted)
+    run_id = robots["run_id"].to_numpy()[keep].astype(np.int64)
+    robot = robots["robot"].to_numpy()[keep].astype(np.int32)
+    n_steps = run_table.loc[wanted, "n_steps"].to_numpy().astype(np.int64)
+    steps = int(n_steps.max(initial=0))
+    first_row = np.cumsum(np.bincount(np.searchsorted(wanted, run_id), minlength=len(wanted)))
+    first_row = np.concatenate([[0], first_row[:-1]])
+    log_likelihood = np.full((len(run_id), steps), np.nan)
+    out_of_support = np.zeros((len(run_id), steps), dtype=bool)
+    valid = np.arange(steps) < n_steps[np.searchsorted(wanted, run_id)][:, None]
+
+    model.eval()
+    for start in range(0, len(wanted), _RUNS_PER_CHUNK):
+        chunk = wanted[start : start + _RUNS_PER_CHUNK]
+        samples = samples_from_dataset(dataset, runs=chunk.tolist(), context=model.context_kind)
+        inputs = ModelInput.from_context(samples.context)
+        actions = torch.as_tensor(samples.actions, dtype=torch.float32)
+        rows = first_row[np.searchsorted(wanted, samples.run_ids)] + samples.robots
+        with torch.no_grad():
+            for first in range(0, len(samples), _SAMPLES_PER_PASS):
+                part = slice(first, first + _SAMPLES_PER_PASS)
+                density, outside = model.log_prob(inputs[part], actions[part])
+                at = (rows[part], samples.steps[part])
+                log_likelihood[at] = density.double().numpy()
+                out_of_support[at] = outside.numpy()
+        if on_runs is not None:
+            on_runs(len(chunk))
+    return RobotScores(
+        dataset=np.full(len(run_id), name or dataset.path.name).astype(np.str_),
+        run_id=run_id,
+        robot=robot,
+        behaviour=robots["behaviour"].to_numpy()[keep].astype(np.str_),
+        is_antagonist=robots["is_antagonist"].to_numpy()[keep].astype(bool),
+        success=robots["success"].to_numpy()[keep].astype(bool),
+        log_likelihood=log_likelihood,
+        out_of_support=out_of_support,
+        valid=valid,
+    )

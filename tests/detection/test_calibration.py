@@ -1,0 +1,271 @@
+"""Calibration: the false-positive rate holds on null draws, p-values agree, files round-trip."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.special import ndtr
+
+from swarmguard.detection import (
+    CRITERIA,
+    DEFAULT_FPRS,
+    BinomialCriterion,
+    Calibration,
+    MeanCriterion,
+    NaiveCriterion,
+    calibrate,
+    calibrated_p_values,
+    conformal_threshold,
+)
+from swarmguard.errors import ConfigurationError, InputError
+
+STEPS = 30
+
+
+def null_runs(rng: np.random.Generator, robots: int) -> tuple[np.ndarray, np.ndarray]:
+    """Normal robots: iid N(0, 1) log p over 30 steps."""
+    return rng.normal(size=(robots, STEPS)), np.ones((robots, STEPS), bool)
+
+
+@pytest.mark.parametrize("n", [199, 150])
+def test_the_conformal_threshold_holds_its_rate_exactly(n: int) -> None:
+    # P(S < h | h) = Φ(h) for a new N(0, 1) score; its mean over repetitions is k / (n + 1).
+    fpr, repetitions = 0.05, 4000
+    rng = np.random.default_rng(n)
+    scores = rng.normal(size=(repetitions, n))
+    h = np.array([conformal_threshold(row, fpr) for row in scores])
+    k = math.floor(fpr * (n + 1))
+    np.testing.assert_array_equal(h, np.sort(scores, axis=1)[:, k - 1])
+    rate = ndtr(h)
+    tolerance = 4 * rate.std() / math.sqrt(repetitions)
+    assert fpr - 1 / (n + 1) - tolerance <= rate.mean() <= fpr + tolerance
+    assert abs(rate.mean() - k / (n + 1)) <= tolerance
+    # The same, counted on new draws.
+    new = rng.normal(size=(repetitions, 50))
+    flagged = (new < h[:, None]).mean()
+    assert fpr - 1 / (n + 1) - 2 * tolerance <= flagged <= fpr + 2 * tolerance
+
+
+def realised_rates(
+    criterion: str, mode: str, rng: np.random.Generator, **options: float
+) -> tuple[float, float]:
+    """Fractions of new normal robots ever flagged and flagged at the end, over repetitions."""
+    ever, final = [], []
+    for _ in range(100):
+        calibration = calibrate(criterion, *null_runs(rng, 199), fpr=0.05, mode=mode, **options)
+        new = null_runs(rng, 100)
+        ever.append(calibration.ever_flagged(*new).mean())
+        final.append(calibration.final_flags(*new).mean())
+    return float(np.mean(ever)), float(np.mean(final))
+
+
+# Over 100 calibrations on 199 robots and 100 new robots each, the standard error of a realised
+# rate near 5 % is about 0.0027; the tolerance is four of those.
+TOLERANCE = 0.011
+
+
+@pytest.mark.parametrize("criterion", ["mean", "binomial"])
+def test_anytime_mode_holds_the_rate_for_the_whole_run(criterion: str) -> None:
+    ever, _ = realised_rates(criterion, "anytime", np.random.default_rng(1))
+    assert 0.05 - 1 / 200 - TOLERANCE <= ever <= 0.05 + TOLERANCE
+
+
+def test_final_mode_holds_the_rate_at_the_end_only() -> None:
+    # The SPEC's 14 %: re-deciding after every step with the end-of-run threshold flags many more.
+    ever, final = realised_rates("mean", "final", np.random.default_rng(2))
+    assert 0.05 - 1 / 200 - TOLERANCE <= final <= 0.05 + TOLERANCE
+    assert ever > 0.2
+
+
+def test_the_uncalibrated_binomial_test_exceeds_the_rate() -> None:
+    ever, _ = realised_rates("binomial", "anytime", np.random.default_rng(3), binomial_level=0.05)
+    assert ever > 0.05 + TOLERANCE
+
+
+def test_naive_thresholds_are_the_same_in_both_modes() -> None:
+    runs = null_runs(np.random.default_rng(4), 40)
+    anytime = calibrate("naive", *runs, mode="anytime")
+    final = calibrate("naive", *runs, mode="final")
+    assert anytime.threshold == final.threshold == conformal_threshold(runs[0].min(axis=1), 0.05)
+    assert anytime.criterion == NaiveCriterion(action_threshold=anytime.threshold)
+
+
+def test_binomial_counts_actions_below_the_conformal_quantile_of_all_actions() -> None:
+    log_p, valid = null_runs(np.random.default_rng(5), 120)
+    valid[:20, 25:] = False
+    calibration = calibrate("binomial", log_p, valid, fpr=0.01)
+    expected = BinomialCriterion(conformal_threshold(log_p[valid], 0.01), action_rate=0.01)
+    assert calibration.criterion == expected
+
+
+@given(
+    st.lists(st.integers(-3, 3), min_size=1, max_size=30),
+    st.floats(0.001, 0.999),
+    st.floats(0.001, 0.999),
+)
+def test_the_conformal_threshold_is_the_largest_that_holds_the_rate(
+    values: list[int], fpr: float, other: float
+) -> None:
+    scores = np.array(values, dtype=float)  # few distinct values: many ties
+    n, h = len(scores), conformal_threshold(scores, fpr)
+    assert h == -math.inf or h in scores
+    assert h <= conformal_threshold(scores, max(fpr, other))
+    # Of the tuning scores themselves, fewer than fpr (n + 1) are flagged; a threshold any
+    # higher would flag at least k = floor(fpr (n + 1)).
+    assert np.sum(scores < h) < fpr * (n + 1)
+    assert np.sum(scores <= h) + 1 > fpr * (n + 1) - 1e-9
+
+
+@given(
+    st.lists(st.integers(-3, 3), min_size=1, max_size=30),
+    st.lists(st.integers(-4, 4), min_size=1, max_size=10),
+    st.floats(0.001, 0.999),
+)
+def test_p_values_flag_exactly_where_the_threshold_does(
+    tuning: list[int], new: list[int], fpr: float
+) -> None:
+    statistic = np.array(new, dtype=float)
+    p = calibrated_p_values(statistic, np.array(tuning, dtype=float))
+    assert np.all((p > 0) & (p <= 1))
+    np.testing.assert_array_equal(p <= fpr, statistic < conformal_threshold(tuning, fpr))
+
+
+@pytest.mark.parametrize("criterion", list(CRITERIA))
+@pytest.mark.parametrize("mode", ["anytime", "final"])
+def test_calibration_p_values_agree_with_its_flags(criterion: str, mode: str) -> None:
+    rng = np.random.default_rng(6)
+    for fpr in DEFAULT_FPRS:
+        calibration = calibrate(criterion, *null_runs(rng, 120), fpr=fpr, mode=mode)
+        log_p, valid = null_runs(rng, 50)
+        log_p[:10] -= 1.0
+        valid[25:, 10:] = False
+        p, flags = calibration.p_values(log_p, valid), calibration.flags(log_p, valid)
+        np.testing.assert_array_equal(np.isnan(p), np.isnan(calibration.statistic(log_p, valid)))
+        np.testing.assert_array_equal(p <= fpr, flags)
+
+
+def test_p_values_keep_nan_and_shape() -> None:
+    p = calibrated_p_values([[math.nan, 0.0], [5.0, -5.0]], [0.0, 1.0, 1.0])
+    np.testing.assert_array_equal(p, [[math.nan, 0.5], [1.0, 0.25]])
+
+
+def test_robot_decisions_read_the_step_flags() -> None:
+    tuning = np.repeat([[0.0], [1.0]], 10, axis=0) * np.ones((20, 3))
+    calibration = calibrate("mean", tuning, np.ones((20, 3), bool), mode="final")
+    assert calibration.threshold == 0.0 and calibration.min_actions == 3
+    log_p = [[-3.0, 0.0, 0.0, 9.0], [1.0, 1.0, 1.0, 1.0], [-1.0, -1.0, -1.0, 9.0], [-9.0] * 4]
+    valid = [[True] * 4, [True] * 4, [True, True, True, False], [True, True, False, False]]
+    np.testing.assert_array_equal(
+        calibration.flags(log_p, valid),
+        [[False, False, True, False], [False] * 4, [False, False, True, False], [False] * 4],
+    )
+    assert calibration.first_flag_step(log_p, valid).tolist() == [2, -1, 2, -1]
+    assert calibration.first_flag_step(log_p, valid).dtype == np.int64
+    assert calibration.final_flags(log_p, valid).tolist() == [False, False, True, False]
+    assert calibration.ever_flagged(log_p, valid).tolist() == [True, False, True, False]
+
+
+def test_robots_too_short_to_decide_on_give_no_score() -> None:
+    log_p, valid = null_runs(np.random.default_rng(7), 30)
+    valid[:5, 2:] = False  # two actions: the mean criterion never decides on these
+    calibration = calibrate("mean", log_p, valid)
+    assert calibration.n_tuning_robots == 30 and calibration.tuning_scores.size == 25
+    assert not calibration.tuning_scores.flags.writeable
+
+
+@pytest.mark.parametrize(
+    ("criterion", "options"),
+    [
+        ("naive", {}),
+        ("mean", {"min_actions": 5}),
+        ("binomial", {}),
+        ("binomial", {"binomial_level": 0.01}),
+    ],
+)
+@pytest.mark.parametrize("mode", ["anytime", "final"])
+def test_round_trip_through_json(criterion: str, options: dict, mode: str) -> None:
+    rng = np.random.default_rng(8)
+    calibration = calibrate(criterion, *null_runs(rng, 60), mode=mode, **options)
+    loaded = Calibration.from_dict(json.loads(json.dumps(calibration.to_dict())))
+    assert loaded == calibration
+    assert loaded.criterion == calibration.criterion and loaded.mode == mode
+    new = null_runs(rng, 20)
+    np.testing.assert_array_equal(loaded.p_values(*new), calibration.p_values(*new))
+
+
+def stored() -> dict:
+    runs = null_runs(np.random.default_rng(9), 30)
+    return calibrate("naive", *runs).to_dict()
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"criterion": {"name": "median"}}, r"criterion\.name: expected one of naive, mean"),
+        ({"criterion": {"name": "mean", "window": 3}}, r"criterion: unknown key\(s\) \['window'\]"),
+        ({"extra": 1}, r"calibration: unknown key\(s\) \['extra'\]"),
+        ({"mode": "sometimes"}, "mode: expected one of anytime, final"),
+        ({"fpr": 0.0}, "fpr: expected a probability in"),
+        ({"threshold": 1.5}, "threshold: expected the conformal threshold"),
+        ({"threshold": None}, "threshold: expected a finite number"),
+        ({"tuning_scores": [2.0, 1.0]}, "tuning_scores: expected at least one score, ascending"),
+        ({"tuning_scores": []}, "tuning_scores: expected at least one score"),
+        ({"n_tuning_robots": 3}, "n_tuning_robots: expected an integer >= 30"),
+        ({"binomial_level": 0.05}, "binomial_level: only the binomial criterion"),
+    ],
+)
+def test_from_dict_refuses_bad_files(change: dict, message: str) -> None:
+    with pytest.raises(ConfigurationError, match=message):
+        Calibration.from_dict({**stored(), **change})
+
+
+def test_from_dict_refuses_missing_keys_and_inconsistent_criteria() -> None:
+    values = stored()
+    del values["fpr"]
+    with pytest.raises(ConfigurationError, match=r"missing key\(s\) \['fpr'\]"):
+        Calibration.from_dict(values)
+    values = stored()
+    values["criterion"]["action_threshold"] += 1.0
+    with pytest.raises(ConfigurationError, match=r"criterion\.action_threshold"):
+        Calibration.from_dict(values)
+    with pytest.raises(ConfigurationError, match="criterion: expected one of NaiveCriterion"):
+        Calibration(MeanCriterion, "final", 0.05, 0.0, np.zeros(30), 30)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    ("arguments", "error", "message"),
+    [
+        ({"fpr": 0.0}, ConfigurationError, "fpr: expected a probability in"),
+        ({"fpr": 1.0}, ConfigurationError, "fpr: expected a probability in"),
+        ({"fpr": math.nan}, ConfigurationError, "fpr: expected a probability in"),
+        ({"fpr": True}, ConfigurationError, "fpr: expected a probability in"),
+        ({"criterion_name": "median"}, ConfigurationError, "criterion_name: expected one of naive"),
+        ({"mode": "always"}, ConfigurationError, "mode: expected one of anytime, final"),
+        ({"binomial_level": 0.05}, ConfigurationError, "binomial_level: only the binomial"),
+        ({"min_actions": 0}, ConfigurationError, "min_actions"),
+        ({"min_actions": STEPS + 1}, InputError, "no tuning robot has the 31 action"),
+        ({"fpr": 0.01}, InputError, "30 tuning robots decided on cannot hold fpr=0.01"),
+    ],
+)
+def test_calibrate_refuses_bad_arguments(arguments: dict, error: type, message: str) -> None:
+    log_p, valid = null_runs(np.random.default_rng(10), 30)
+    call = {"criterion_name": "mean", "log_likelihood": log_p, "valid": valid, **arguments}
+    with pytest.raises(error, match=message):
+        calibrate(**call)
+
+
+def test_calibrate_refuses_bad_tuning_arrays() -> None:
+    log_p, valid = null_runs(np.random.default_rng(11), 30)
+    log_p[3, 4] = math.nan
+    with pytest.raises(InputError, match="log_likelihood: NaN or inf at robot 3, step 4"):
+        calibrate("mean", log_p, valid)
+    valid[3, 4] = False
+    with pytest.raises(InputError, match="valid: robot 3 has an action at step 5 after padding"):
+        calibrate("mean", log_p, valid)
+    valid[3, 4:] = False  # now a valid prefix: the NaN is padding
+    assert calibrate("mean", log_p, valid).n_tuning_robots == 30

@@ -1,0 +1,177 @@
+"""Scoring datasets with a model, calibrated detectors, and their files."""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from swarmguard.data import read_dataset
+from swarmguard.detection import (
+    RobotScores,
+    calibrate,
+    calibrate_detector,
+    concatenate_scores,
+    decide,
+    load_detector,
+    save_detector,
+    score_dataset,
+)
+from swarmguard.errors import InputError, ModelFileError
+from swarmguard.features import samples_from_dataset
+from swarmguard.models import ModelInput, build_model
+from swarmguard.simulation import ScenarioPreset
+from swarmguard.simulation.generate import DatasetJob, generate_dataset
+
+SMALL = ScenarioPreset(name="small", robots=(3, 5), max_steps=6, dynamics="kinematic")
+
+
+@pytest.fixture(scope="module")
+def datasets(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("detection")
+    jobs = {
+        "tuning": DatasetJob(30, SMALL, seed=5, shard_size=15),
+        "spoofing": DatasetJob(6, SMALL, antagonists=("spoofing",), seed=6, shard_size=6),
+    }
+    return {name: generate_dataset(root / name, job, workers=1) for name, job in jobs.items()}
+
+
+def tiny_model(name: str = "set") -> torch.nn.Module:
+    torch.manual_seed(0)
+    if name == "set":
+        return build_model(
+            "set", row_hidden=[8], embedding=4, transforms=1, bins=4, hidden=[8]
+        ).eval()
+    return build_model(name).eval()
+
+
+@pytest.mark.parametrize("name", ["set", "baseline"])
+def test_scores_are_the_models_log_prob_of_every_robot_step(
+    datasets: dict[str, Path], name: str
+) -> None:
+    dataset = read_dataset(datasets["spoofing"])
+    model = tiny_model(name)
+    scores = score_dataset(model, dataset)
+    assert len(scores) == int(dataset.runs.n_robots.sum())
+    n_steps = dataset.runs.set_index("run_id").n_steps[scores.run_id].to_numpy()
+    assert np.array_equal(scores.valid.sum(axis=1), n_steps)
+    assert np.all(np.isfinite(scores.log_likelihood[scores.valid]))
+    assert np.all(np.isnan(scores.log_likelihood[~scores.valid]))
+    assert set(scores.behaviour) == {"normal", "spoofing"} and scores.is_antagonist.sum() == 6
+    samples = samples_from_dataset(dataset, context=model.context_kind)
+    with torch.no_grad():
+        expected, outside = model.log_prob(
+            ModelInput.from_context(samples.context), torch.as_tensor(samples.actions).float()
+        )
+    row = {(r, b): i for i, (r, b) in enumerate(zip(scores.run_id, scores.robot, strict=True))}
+    rows = [row[r, b] for r, b in zip(samples.run_ids, samples.robots, strict=True)]
+    np.testing.assert_allclose(
+        scores.log_likelihood[rows, samples.steps], expected.double().numpy(), rtol=1e-5
+    )
+    assert np.array_equal(scores.out_of_support[rows, samples.steps], outside.numpy())
+
+
+def test_scores_of_chosen_runs_and_unknown_runs(datasets: dict[str, Path]) -> None:
+    dataset = read_dataset(datasets["tuning"])
+    scores = score_dataset(tiny_model(), dataset, runs=[4, 2], name="tune")
+    assert sorted(set(scores.run_id)) == [2, 4] and set(scores.dataset) == {"tune"}
+    with pytest.raises(InputError, match="runs"):
+        score_dataset(tiny_model(), dataset, runs=[999])
+
+
+def test_concatenated_scores_pad_steps(datasets: dict[str, Path]) -> None:
+    dataset = read_dataset(datasets["tuning"])
+    scores = score_dataset(tiny_model(), dataset)
+    short = scores.select(scores.valid.sum(axis=1) == scores.valid.sum(axis=1).min())
+    both = concatenate_scores([short, scores])
+    assert len(both) == len(short) + len(scores) and both.valid.shape[1] == scores.valid.shape[1]
+    assert np.array_equal(both.valid[len(short) :], scores.valid)
+    with pytest.raises(InputError):
+        concatenate_scores([])
+
+
+def test_decisions_agree_with_the_calibration() -> None:
+    rng = np.random.default_rng(1)
+    log_likelihood = rng.normal(size=(200, 6))
+    valid = np.arange(6) < rng.integers(0, 7, size=200)[:, None]
+    log_likelihood[~valid] = np.nan
+    calibration = calibrate("mean", log_likelihood[:150], valid[:150], fpr=0.1)
+    new = RobotScores(
+        np.full(50, "d"), np.arange(50), np.zeros(50, np.int32), np.full(50, "normal"),
+        np.zeros(50, bool), np.zeros(50, bool), log_likelihood[150:], np.zeros((50, 6), bool),
+        valid[150:],
+    )  # fmt: skip
+    decisions = decide(calibration, new)
+    args = (new.log_likelihood, new.valid)
+    assert np.array_equal(decisions.flags, calibration.flags(*args))
+    assert np.array_equal(decisions.first_flag_step, calibration.first_flag_step(*args))
+    assert np.array_equal(decisions.final, calibration.final_flags(*args))
+    assert np.array_equal(decisions.ever, calibration.ever_flagged(*args))
+    np.testing.assert_array_equal(decisions.p_values, calibration.p_values(*args))
+    last = valid[150:].sum(axis=1) - 1
+    decided = (last >= 0) & ~np.isnan(decisions.final_statistic)
+    assert np.array_equal(
+        decisions.final_statistic[decided],
+        decisions.statistic[np.flatnonzero(decided), last[decided]],
+    )
+
+
+def test_a_detector_round_trips_through_its_file(datasets: dict[str, Path], tmp_path: Path) -> None:
+    tuning = read_dataset(datasets["tuning"])
+    detector = calibrate_detector(tiny_model(), {"epoch": 3}, tuning, criterion="mean", fpr=0.1)
+    assert detector.tuning["fingerprint"] == tuning.fingerprint
+    assert detector.tuning["robots"] == int(tuning.runs.n_robots.sum())
+    path = save_detector(tmp_path / "d.detector", detector)
+    loaded = load_detector(path)
+    assert loaded.calibration == detector.calibration and loaded.model_metadata == {"epoch": 3}
+    test = read_dataset(datasets["spoofing"])
+    first, second = detector.decide(detector.score(test)), loaded.decide(loaded.score(test))
+    assert np.array_equal(first.flags, second.flags)
+    np.testing.assert_array_equal(first.p_values, second.p_values)
+
+
+def test_calibrating_needs_normal_robots(datasets: dict[str, Path]) -> None:
+    scores = score_dataset(tiny_model(), read_dataset(datasets["spoofing"]))
+    with pytest.raises(InputError, match="no normal robot"):
+        calibrate_detector(tiny_model(), {}, scores.select(scores.is_antagonist))
+
+
+class _Exploit:
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self) -> tuple[object, tuple[str]]:
+        return os.mkdir, (str(self.marker),)
+
+
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
+def test_bad_detector_files_are_refused(datasets: dict[str, Path], tmp_path: Path) -> None:
+    tuning = read_dataset(datasets["tuning"])
+    path = save_detector(
+        tmp_path / "d.detector", calibrate_detector(tiny_model(), {}, tuning, fpr=0.1)
+    )
+    payload = torch.load(path, weights_only=True)
+    header = json.loads(payload["header"])
+    for change, message in (
+        ({"format": "other"}, "format"),
+        ({"file_version": 9, "swarmguard_version": "9.0"}, "version 9 .written by swarmguard"),
+        ({"hyperparameters": {"bins": 9}}, "d.detector"),
+    ):
+        torch.save({**payload, "header": json.dumps({**header, **change})}, path)
+        with pytest.raises(ModelFileError, match=message):
+            load_detector(path)
+    path.write_bytes(b"corrupt")
+    with pytest.raises(ModelFileError, match="not a readable detector"):
+        load_detector(path)
+    marker = tmp_path / "pwned"
+    path.write_bytes(pickle.dumps(_Exploit(marker)))
+    with pytest.raises(ModelFileError):
+        load_detector(path)
+    assert not marker.exists()
+    with pytest.raises(ModelFileError):
+        load_detector(tmp_path / "missing.detector")
