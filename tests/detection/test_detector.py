@@ -21,6 +21,7 @@ from swarmguard.detection import (
     load_detector,
     save_detector,
     score_dataset,
+    score_run,
 )
 from swarmguard.errors import InputError, ModelFileError
 from swarmguard.features import samples_from_dataset
@@ -103,8 +104,8 @@ def test_decisions_agree_with_the_calibration() -> None:
     calibration = calibrate("mean", log_likelihood[:150], valid[:150], fpr=0.1)
     new = RobotScores(
         np.full(50, "d"), np.arange(50), np.zeros(50, np.int32), np.full(50, "normal"),
-        np.zeros(50, bool), np.zeros(50, bool), log_likelihood[150:], np.zeros((50, 6), bool),
-        valid[150:],
+        np.zeros(50, np.int32), np.zeros(50, bool), np.zeros(50, bool), log_likelihood[150:],
+        np.zeros((50, 6), bool), valid[150:],
     )  # fmt: skip
     decisions = decide(calibration, new)
     args = (new.log_likelihood, new.valid)
@@ -175,3 +176,29 @@ def test_bad_detector_files_are_refused(datasets: dict[str, Path], tmp_path: Pat
     assert not marker.exists()
     with pytest.raises(ModelFileError):
         load_detector(tmp_path / "missing.detector")
+
+
+def test_scoring_one_run_from_arrays_equals_scoring_it_in_its_dataset(
+    datasets: dict[str, Path],
+) -> None:
+    dataset = read_dataset(datasets["spoofing"])
+    model = tiny_model()
+    run = dataset.arrays(3)
+    single = score_run(
+        model,
+        run.polygon,
+        run.broadcast,
+        run.behaviours,
+        labels=run.labels,
+        success=run.success,
+        run_id=3,
+    )
+    whole = score_dataset(model, dataset, runs=[3])
+    np.testing.assert_allclose(
+        single.log_likelihood, whole.log_likelihood[:, : run.broadcast.shape[0] - 1], rtol=1e-5
+    )
+    assert np.array_equal(single.behaviour, whole.behaviour)
+    assert np.array_equal(single.success, whole.success)
+    assert np.array_equal(single.label, whole.label)
+    with pytest.raises(InputError, match="is_antagonist"):
+        score_run(model, run.polygon, run.broadcast, run.behaviours, is_antagonist=[True])

@@ -47,7 +47,13 @@ from swarmguard.detection.detector import (
     load_detector,
     save_detector,
 )
-from swarmguard.detection.scores import RobotScores, concatenate_scores, score_dataset
+from swarmguard.detection.scores import (
+    RobotScores,
+    concatenate_scores,
+    sample_actions,
+    score_dataset,
+    score_run,
+)
 
 __all__ = [
     "CRITERIA",
@@ -71,6 +77,8 @@ __all__ = [
     "conformal_threshold",
     "decide",
     "load_detector",
+    "sample_actions",
     "save_detector",
     "score_dataset",
+    "score_run",
 ]

@@ -107,7 +107,8 @@ def decide(calibration: Calibration, scores: RobotScores) -> Decisions:
         >>> calibration = calibrate("mean", rng.normal(size=(99, 5)), np.ones((99, 5), bool))
         >>> valid = np.ones((2, 5), bool)
         >>> scores = RobotScores(np.array(["d", "d"]), np.arange(2), np.arange(2, dtype=np.int32),
-        ...     np.array(["normal", "spoofing"]), np.array([False, True]), np.zeros(2, bool),
+        ...     np.array(["normal", "spoofing"]), np.array([0, 6], np.int32),
+        ...     np.array([False, True]), np.zeros(2, bool),
         ...     np.array([[0.0] * 5, [-9.0] * 5]), ~valid, valid)
         >>> decide(calibration, scores).final.tolist()
         [False, True]

@@ -13,14 +13,14 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from swarmguard.data import Dataset
 from swarmguard.errors import InputError
-from swarmguard.features import samples_from_dataset
+from swarmguard.features import samples_from_arrays, samples_from_dataset
 from swarmguard.models import ModelInput, MotionModel
 
-__all__ = ["RobotScores", "concatenate_scores", "score_dataset"]
+__all__ = ["RobotScores", "concatenate_scores", "sample_actions", "score_dataset", "score_run"]
 
 #: Runs encoded and scored together (bounds the memory of their contexts).
 _RUNS_PER_CHUNK = 64
@@ -37,6 +37,8 @@ class RobotScores:
         dataset: (robots,) str, the name of the dataset each robot comes from.
         run_id: (robots,) int64. robot: (robots,) int32, the robot's index in its run.
         behaviour: (robots,) str, e.g. ``"normal"``, ``"spoofing"``.
+        label: (robots,) int32, the class label (0: normal; also a sneaky robot that never
+            turned sneaky).
         is_antagonist: (robots,) bool. success: (robots,) bool, the behaviour reached its goal.
         log_likelihood: (robots, steps) float64, log m⁻²; NaN where ``valid`` is False.
         out_of_support: (robots, steps) bool, the action lay outside the model's support.
@@ -47,6 +49,7 @@ class RobotScores:
     run_id: NDArray[np.int64]
     robot: NDArray[np.int32]
     behaviour: NDArray[np.str_]
+    label: NDArray[np.int32]
     is_antagonist: NDArray[np.bool_]
     success: NDArray[np.bool_]
     log_likelihood: NDArray[np.float64]
@@ -80,7 +83,8 @@ def concatenate_scores(parts: Sequence[RobotScores]) -> RobotScores:
 
     Example:
         >>> part = RobotScores(np.array(["a"]), np.array([0]), np.array([0], np.int32),
-        ...     np.array(["normal"]), np.array([False]), np.array([False]), np.zeros((1, 2)),
+        ...     np.array(["normal"]), np.array([0], np.int32), np.array([False]), np.array([False]),
+        ...     np.zeros((1, 2)),
         ...     np.zeros((1, 2), bool), np.ones((1, 2), bool))
         >>> concatenate_scores([part, part.select(np.array([0]))]).valid.shape
         (2, 2)
@@ -166,9 +170,110 @@ def score_dataset(
         run_id=run_id,
         robot=robot,
         behaviour=robots["behaviour"].to_numpy()[keep].astype(np.str_),
+        label=robots["label"].to_numpy()[keep].astype(np.int32),
         is_antagonist=robots["is_antagonist"].to_numpy()[keep].astype(bool),
         success=robots["success"].to_numpy()[keep].astype(bool),
         log_likelihood=log_likelihood,
         out_of_support=out_of_support,
         valid=valid,
     )
+
+
+def score_run(
+    model: MotionModel,
+    polygon: ArrayLike,
+    broadcast: ArrayLike,
+    behaviours: ArrayLike,
+    *,
+    labels: ArrayLike | None = None,
+    is_antagonist: ArrayLike | None = None,
+    success: ArrayLike | None = None,
+    run_id: int = 0,
+    name: str = "run",
+) -> RobotScores:
+    """Score one run given as arrays, e.g. a :class:`swarmguard.simulation.RunRecord`'s.
+
+    Args:
+        model: a trained model.
+        polygon: (V, 2) float64, metres. broadcast: (T + 1, N, 2) float64, metres.
+        behaviours: (N,) str. labels: (N,) int; None: 0 for normal robots, else 1.
+        is_antagonist, success: (N,) bool; None: all False.
+        run_id, name: what the scores record as the run and the dataset.
+
+    Raises:
+        InputError: wrong shapes, NaN or inf positions.
+
+    Example:
+        >>> from swarmguard.models import build_model
+        >>> broadcast = [[[1.0, 1.0], [3.0, 1.0]], [[1.5, 1.0], [3.0, 2.0]]]
+        >>> scores = score_run(build_model("set"), [[0, 0], [4, 0], [4, 4], [0, 4]], broadcast,
+        ...                    ["normal", "normal"])
+        >>> scores.log_likelihood.shape, bool(scores.valid.all())
+        ((2, 1), True)
+    """
+    samples = samples_from_arrays(
+        polygon, broadcast, behaviours, run_id, context=model.context_kind
+    )
+    n_robots = np.asarray(broadcast).shape[1]
+    steps = len(samples) // max(n_robots, 1)
+    model.eval()
+    with torch.no_grad():
+        density, outside = model.log_prob(
+            ModelInput.from_context(samples.context),
+            torch.as_tensor(samples.actions, dtype=torch.float32),
+        )
+    flags = {}
+    for field, value in (("is_antagonist", is_antagonist), ("success", success)):
+        array = np.zeros(n_robots, bool) if value is None else np.asarray(value, dtype=bool)
+        if array.shape != (n_robots,):
+            raise InputError(f"{field}: expected ({n_robots},) bools, got shape {array.shape}")
+        flags[field] = array
+    names = np.asarray(behaviours).astype(np.str_)
+    label = (names != "normal") if labels is None else np.asarray(labels)
+    if label.shape != (n_robots,):
+        raise InputError(f"labels: expected ({n_robots},) integers, got shape {label.shape}")
+    return RobotScores(
+        dataset=np.full(n_robots, name).astype(np.str_),
+        run_id=np.full(n_robots, run_id, dtype=np.int64),
+        robot=np.arange(n_robots, dtype=np.int32),
+        behaviour=names,
+        label=label.astype(np.int32),
+        log_likelihood=density.double().numpy().reshape(steps, n_robots).T.copy(),
+        out_of_support=outside.numpy().reshape(steps, n_robots).T.copy(),
+        valid=np.ones((n_robots, steps), dtype=bool),
+        **flags,
+    )
+
+
+def sample_actions(
+    model: MotionModel, polygon: ArrayLike, positions: ArrayLike, n: int, seed: int = 0
+) -> NDArray[np.float64]:
+    """``n`` actions per robot from the model's p(action | context), for pictures.
+
+    Args:
+        model: a trained model. polygon: (V, 2) float64, metres.
+        positions: (N, 2) float64, metres, the broadcast positions the contexts come from.
+        n: samples per robot. seed: of the draw.
+
+    Returns:
+        (n, N, 2) float64, metres.
+
+    Example:
+        >>> from swarmguard.models import build_model
+        >>> sample_actions(build_model("set"), [[0, 0], [4, 0], [4, 4], [0, 4]],
+        ...                [[1.0, 1.0], [3.0, 1.0]], n=5).shape
+        (5, 2, 2)
+    """
+    here = np.asarray(positions, dtype=np.float64)
+    if here.ndim != 2 or here.shape[1] != 2:
+        raise InputError(f"positions: expected (N, 2) metres, got shape {here.shape}")
+    names = np.full(len(here), "normal")
+    samples = samples_from_arrays(
+        polygon, np.stack([here, here]), names, context=model.context_kind
+    )
+    model.eval()
+    with torch.no_grad():
+        drawn = model.sample(
+            ModelInput.from_context(samples.context), n, torch.Generator().manual_seed(seed)
+        )
+    return drawn.double().numpy()
