@@ -1,15 +1,18 @@
-"""Model figures: ``python -m benchmarks.models [--data DIR] [--models paper,set,baseline]``.
+"""Model figures: ``python -m benchmarks.models [--data DIR] [--work DIR] [--models ...]``.
 
-Trains each model on the normal runs of a training dataset (by default the paper's 475 training
-runs, simulated here with ``--scale``; split 350/125 by run), then prints per model the mean
-validation log-likelihood of the 2-D action (m⁻², the same runs for every model), the number of
-weights, the training time, the batched scoring speed on all cores and the time to score one
-step of a 1000-robot swarm.
+Trains each model with its recommended settings (``swarmguard.training.RECOMMENDED_TRAINING``)
+on the normal runs of a training dataset (by default the paper's 475 training runs, simulated
+here with ``--scale``; split 350/125 by run), then prints per model the mean validation
+log-likelihood of the 2-D action (m⁻², the same runs for every model), the number of weights,
+the training time (the sum of its epochs' times, so a model already trained in ``--work``, e.g.
+by ``swarmguard experiment paper``, is reported as it was trained, not retrained), the batched
+scoring speed on all cores and the time to score one step of a 1000-robot swarm.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tempfile
 import time
 from pathlib import Path
@@ -20,7 +23,7 @@ import torch
 from swarmguard.features import baseline_context, paper_context
 from swarmguard.models import ModelInput, load_model
 from swarmguard.simulation.generate import generate_dataset, paper_jobs
-from swarmguard.training import TrainingConfig, load_training_data, train
+from swarmguard.training import RECOMMENDED_TRAINING, load_training_data, train
 from swarmguard.training.loop import evaluate
 
 
@@ -50,22 +53,25 @@ def main() -> None:
     parser.add_argument("--data", type=Path, help="training dataset (default: simulate one)")
     parser.add_argument("--scale", type=float, default=1.0, help="of the simulated training set")
     parser.add_argument("--models", default="paper,set,baseline")
-    parser.add_argument("--epochs", type=int, default=200)
-    parser.add_argument("--max-minutes", type=float, default=15.0)
+    parser.add_argument("--work", type=Path, help="folder for the models (default: temporary)")
+    parser.add_argument("--max-minutes", type=float, help="override the training time limit")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
         data = args.data or generate_dataset(
             Path(folder) / "training", paper_jobs(0, args.scale)["training"]
         )
+        work = args.work or Path(folder)
         for name in args.models.split(","):
-            start = time.perf_counter()
-            config = TrainingConfig(epochs=args.epochs, max_minutes=args.max_minutes)
-            result = train(data, name, Path(folder) / f"{name}.pt", config)
-            minutes = (time.perf_counter() - start) / 60
+            config = RECOMMENDED_TRAINING[name]
+            if args.max_minutes is not None:
+                config = dataclasses.replace(config, max_minutes=args.max_minutes)
+            result = train(data, name, work / f"{name}.pt", config)
+            minutes = sum(record.seconds for record in result.history) / 60
             rate, milliseconds = scoring_speed(result.model_path, data)
             print(f"val_loglik_2d_{name}: {result.best_validation_loglik:.4f} nats/m^2")
             print(f"weights_{name}: {result.weights} weights")
             print(f"train_minutes_{name}: {minutes:.1f} min")
+            print(f"best_epoch_{name}: {result.best_epoch} of {len(result.history)} epochs")
             print(f"score_robot_steps_per_s_{name}: {rate:.0f} robot-steps/s")
             print(f"score_ms_1000_robots_{name}: {milliseconds:.1f} ms")
 

@@ -12,7 +12,9 @@ from swarmguard.cli import app
 runner = CliRunner()
 
 
-def test_demo_writes_a_figure_and_a_report(tmp_path: Path) -> None:
+def test_demo_detects_with_the_shipped_detector_and_writes_a_figure_and_a_report(
+    tmp_path: Path,
+) -> None:
     out = tmp_path / "demo"
     result = runner.invoke(
         app,
@@ -22,8 +24,10 @@ def test_demo_writes_a_figure_and_a_report(tmp_path: Path) -> None:
     assert f"figure: {out / 'demo.png'}" in result.output
     assert (out / "demo.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     report = (out / "demo.md").read_text()
-    assert "| 4 | brute_force | 1 |" in report
-    assert report.count("| normal | 0 |") == 4
+    assert "| 4 | brute_force |" in report
+    assert report.count("| normal | - |") == 4
+    assert "The antagonist (robot 4) was" in report
+    assert "calibrated on" in report and "false-positive rate of 5%" in report
     assert not list(out.glob(".*"))  # no temporary file left
 
 

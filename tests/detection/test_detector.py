@@ -120,6 +120,19 @@ def test_decisions_agree_with_the_calibration() -> None:
         decisions.final_statistic[decided],
         decisions.statistic[np.flatnonzero(decided), last[decided]],
     )
+    assert np.array_equal(decisions.verdict, decisions.ever)  # anytime: a flag stands
+    assert np.array_equal(
+        decisions.standing[:, -1] | ~valid[150:, -1], decisions.ever | ~valid[150:, -1]
+    )
+    assert not (decisions.standing & ~decisions.flags.cumsum(axis=1).astype(bool)).any()
+    worst = np.nanmin(np.where(np.isnan(decisions.statistic), np.inf, decisions.statistic), 1)
+    ranked = np.isfinite(worst)
+    assert np.array_equal(decisions.run_statistic[ranked], worst[ranked])
+    assert np.array_equal(decisions.verdict, decisions.run_statistic < calibration.threshold)
+    final = calibrate("mean", log_likelihood[:150], valid[:150], fpr=0.1, mode="final")
+    at_end = decide(final, new)
+    assert np.array_equal(at_end.verdict, at_end.final)
+    np.testing.assert_array_equal(at_end.run_statistic, at_end.final_statistic)
 
 
 def test_a_detector_round_trips_through_its_file(datasets: dict[str, Path], tmp_path: Path) -> None:

@@ -11,6 +11,11 @@ from rich.console import Console
 from swarmguard import __version__
 from swarmguard.behaviours import BEHAVIOURS
 from swarmguard.cli.demo import run_demo
+from swarmguard.cli.detect import (
+    calibrate_with_progress,
+    evaluate_with_progress,
+    run_experiment_with_progress,
+)
 from swarmguard.cli.reference import import_with_progress, replay_with_report
 from swarmguard.cli.simulate import simulate_datasets
 from swarmguard.cli.train import train_with_progress
@@ -56,10 +61,14 @@ def demo(
     ] = "spoofing",
     robots: Annotated[int, typer.Option(min=2, max=200, help="Robots in the swarm.")] = 10,
     seed: Annotated[int, typer.Option(help="Seed of every random choice.")] = 0,
+    detector: Annotated[
+        Path | None,
+        typer.Option(help="A detector file (swarmguard calibrate); default: the shipped one."),
+    ] = None,
 ) -> None:
-    """Simulate a swarm with one antagonist and write a figure and a short report."""
+    """Simulate a swarm with one antagonist, detect it, and write a figure and a short report."""
     try:
-        figure, report = run_demo(out, antagonist=antagonist, n_robots=robots, seed=seed)
+        figure, report = run_demo(out, antagonist, robots, seed, detector)
     except SwarmguardError as error:
         error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
         raise typer.Exit(code=2) from error
@@ -203,6 +212,94 @@ def train_command(
         f"best epoch {result.best_epoch}: validation log-likelihood "
         f"{result.best_validation_loglik:.3f} (2-D action, m^-2), {result.weights} weights"
     )
+
+
+@app.command("calibrate")
+def calibrate_command(
+    model: Annotated[Path, typer.Option(help="A trained model file (swarmguard train).")],
+    data: Annotated[Path, typer.Option(help="Normal tuning runs (swarmguard simulate).")],
+    out: Annotated[Path, typer.Option(help="The detector file to write.")],
+    fpr: Annotated[
+        float, typer.Option(help="False-positive rate to hold on normal robots.")
+    ] = 0.05,
+    criterion: Annotated[str, typer.Option(help="naive, binomial or mean.")] = "mean",
+    mode: Annotated[
+        str,
+        typer.Option(
+            help="anytime: the rate holds for flags at any step of a run; final: for the "
+            "decision at the end only."
+        ),
+    ] = "anytime",
+) -> None:
+    """Calibrate a criterion's threshold on normal tuning runs into a detector file."""
+    try:
+        detector = calibrate_with_progress(model, data, criterion, fpr, mode, out)
+    except SwarmguardError as error:
+        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
+        raise typer.Exit(code=2) from error
+    calibration = detector.calibration
+    typer.echo(f"detector: {out}")
+    typer.echo(
+        f"{calibration.criterion.name} criterion, {calibration.mode}, FPR {calibration.fpr:g}: "
+        f"threshold {calibration.threshold:.4g} from {calibration.tuning_scores.size} normal "
+        f"robots of {detector.tuning['runs']} runs"
+    )
+
+
+@app.command("evaluate")
+def evaluate_command(
+    detector: Annotated[
+        list[Path], typer.Option(help="A detector file (swarmguard calibrate); repeatable.")
+    ],
+    data: Annotated[list[Path], typer.Option(help="A test dataset folder; repeatable.")],
+    out: Annotated[Path, typer.Option(help="Folder for metrics.json, report.md and figures.")],
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the bootstrap intervals.")] = 0,
+) -> None:
+    """Measure detectors on test runs: TPR, FPR, PPV with 95 % intervals, per-step rates, ROC."""
+    try:
+        paths = evaluate_with_progress(detector, data, out, seed)
+    except SwarmguardError as error:
+        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
+        raise typer.Exit(code=2) from error
+    typer.echo(f"report: {out / 'report.md'} ({len(paths)} files)")
+
+
+@app.command("experiment")
+def experiment_command(
+    name: Annotated[str, typer.Argument(help="Which experiment: paper.")],
+    out: Annotated[Path, typer.Option(help="Folder for data, models, detectors and the report.")],
+    scale: Annotated[
+        float, typer.Option(min=0.0, help="Multiply every count of the protocol by this.")
+    ] = 1.0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of every random choice.")] = 0,
+    models: Annotated[str, typer.Option(help="Comma-separated models to compare.")] = (
+        "paper,baseline,set"
+    ),
+    workers: Annotated[
+        int | None, typer.Option(min=1, help="Simulation processes (default: 2).")
+    ] = None,
+    max_minutes: Annotated[
+        float | None,
+        typer.Option(min=0.0, help="Training time per model (default: each model's own)."),
+    ] = None,
+) -> None:
+    """Reproduce the paper end to end: simulate, train, calibrate, evaluate, report.
+    Rerun the same command to resume after an interrupt."""
+    try:
+        if name != "paper":
+            raise ConfigurationError(f"experiment: expected 'paper', got {name!r}")
+        report = run_experiment_with_progress(
+            out,
+            scale=scale,
+            seed=seed,
+            models=tuple(m.strip() for m in models.split(",") if m.strip()),
+            workers=workers,
+            max_minutes=max_minutes,
+        )
+    except SwarmguardError as error:
+        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
+        raise typer.Exit(code=2) from error
+    typer.echo(f"report: {report}")
 
 
 def main() -> None:

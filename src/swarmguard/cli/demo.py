@@ -1,4 +1,4 @@
-"""``swarmguard demo``: one simulated swarm with an antagonist, drawn and reported."""
+"""``swarmguard demo``: one simulated swarm with an antagonist, detected, drawn and reported."""
 
 from __future__ import annotations
 
@@ -8,33 +8,75 @@ import numpy as np
 
 from swarmguard.atomic import write_atomic
 from swarmguard.behaviours import Normal, behaviour_from_name
+from swarmguard.detection import Decisions, Detector, load_detector, sample_actions, score_run
+from swarmguard.pretrained import default_detector
 from swarmguard.simulation import RunRecord, Scenario, SimulationConfig, random_polygon, simulate
 from swarmguard.viz import save_run_figure
 
 __all__ = ["run_demo"]
 
+#: Actions drawn from the model per robot for the figure's arrows.
+_SAMPLED_ACTIONS = 30
 
-def run_demo(out: Path, antagonist: str, n_robots: int, seed: int) -> tuple[Path, Path]:
-    """Simulate ``n_robots`` HERA robots, the last one an ``antagonist``; write
-    ``out/demo.png`` and ``out/demo.md``.
+
+def run_demo(
+    out: Path, antagonist: str, n_robots: int, seed: int, detector_path: Path | None = None
+) -> tuple[Path, Path]:
+    """Simulate ``n_robots`` HERA robots, the last one an ``antagonist``, run the detector
+    (the shipped one unless ``detector_path``) on every step, and write ``out/demo.png``
+    (flagged robots drawn as squares, arrows: actions the model expects at the last step)
+    and ``out/demo.md``.
 
     Returns:
         The figure's and the report's paths.
     """
     behaviour = behaviour_from_name(antagonist)
+    detector = default_detector() if detector_path is None else load_detector(detector_path)
     rng = np.random.default_rng(seed)
     polygon = random_polygon(rng, n_robots)
     scenario = Scenario.sample(polygon, [Normal()] * (n_robots - 1) + [behaviour], seed=seed)
     run = simulate([scenario], SimulationConfig()).run(0)
+    vertices = scenario.polygon.vertices
+    scores = score_run(
+        detector.model,
+        vertices,
+        run.broadcast_positions,
+        run.behaviours,
+        labels=run.labels,
+        is_antagonist=run.is_antagonist,
+        success=run.success,
+    )
+    decisions = detector.decide(scores)
+    sampled = sample_actions(
+        detector.model, vertices, run.broadcast_positions[-2], _SAMPLED_ACTIONS, seed
+    )
     out.mkdir(parents=True, exist_ok=True)
-    figure = save_run_figure(run, out / "demo.png")
-    text = _report(run, seed)
+    figure = save_run_figure(run, out / "demo.png", flagged=decisions.ever, sampled_actions=sampled)
+    text = _report(run, seed, detector, decisions, scores.log_likelihood)
     report = write_atomic(out / "demo.md", lambda handle: handle.write(text.encode()))
     return figure, report
 
 
-def _report(run: RunRecord, seed: int) -> str:
-    scenario = run.scenario
+def _report(
+    run: RunRecord,
+    seed: int,
+    detector: Detector,
+    decisions: Decisions,
+    log_likelihood: np.ndarray,
+) -> str:
+    scenario, calibration = run.scenario, detector.calibration
+    antagonists = np.flatnonzero(run.is_antagonist)
+    caught = [robot for robot in antagonists if decisions.ever[robot]]
+    false_alarms = int(decisions.ever[~run.is_antagonist].sum())
+    verdict = (
+        f"The antagonist (robot {', '.join(map(str, antagonists))}) was "
+        + (
+            f"flagged after step {decisions.first_flag_step[caught[0]]}"
+            if caught
+            else "not flagged"
+        )
+        + f"; {false_alarms} of {int((~run.is_antagonist).sum())} normal robots were flagged."
+    )
     lines = [
         "# swarmguard demo",
         "",
@@ -43,18 +85,33 @@ def _report(run: RunRecord, seed: int) -> str:
         f"{run.config.communication_interval:g} s, "
         f"{'converged' if run.converged else 'stopped at the step limit'}.",
         "",
-        "| robot | behaviour | label | start (m) | end, broadcast (m) | ROI (m) | success |",
+        f"Detector: the `{detector.model.name}` model with the {calibration.criterion.name} "
+        f"criterion, calibrated on {detector.tuning['robots']} normal robots for a "
+        f"false-positive rate of {calibration.fpr:.0%} ({calibration.mode}: the chance that a "
+        "normal robot is ever flagged during a run). Decided after every step; a robot is "
+        "flagged once its p-value falls to the rate.",
+        "",
+        f"**{verdict}**",
+        "",
+        "| robot | behaviour | success | mean log p (m⁻²) | lowest p-value | first flagged "
+        "after step | flagged |",
         "|---|---|---|---|---|---|---|",
     ]
     for robot in range(scenario.n_robots):
-        roi = scenario.rois[robot]
-        roi_text = f"({roi[0]:.2f}, {roi[1]:.2f})" if np.all(np.isfinite(roi)) else "-"
-        start, end = run.broadcast_positions[0, robot], run.broadcast_positions[-1, robot]
         success = "yes" if run.success[robot] else ("no" if run.is_antagonist[robot] else "-")
+        valid = np.isfinite(log_likelihood[robot])
+        mean = f"{log_likelihood[robot, valid].mean():.2f}" if valid.any() else "-"
+        p_values = decisions.p_values[robot]
+        decided = np.isfinite(p_values)
+        p_value = f"{p_values[decided].min():.3f}" if decided.any() else "-"
+        first = decisions.first_flag_step[robot]
         lines.append(
-            f"| {robot} | {run.behaviours[robot]} | {run.labels[robot]} "
-            f"| ({start[0]:.2f}, {start[1]:.2f}) | ({end[0]:.2f}, {end[1]:.2f}) "
-            f"| {roi_text} | {success} |"
+            f"| {robot} | {run.behaviours[robot]} | {success} | {mean} | {p_value} "
+            f"| {first if first >= 0 else '-'} | {'yes' if first >= 0 else 'no'} |"
         )
-    lines += ["", "![the run](demo.png)", ""]
+    lines += [
+        "",
+        "![the run: flagged robots as squares, arrows: actions the model expects](demo.png)",
+        "",
+    ]
     return "\n".join(lines)

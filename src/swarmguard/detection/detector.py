@@ -54,18 +54,30 @@ class Decisions:
         p_values: (robots, steps) float64, calibrated p-values of the statistic; NaN where
             undecided.
         flags: (robots, steps) bool, flagged by the decision after that step.
+        standing: (robots, steps) bool, what the detector holds after that step: for
+            ``"anytime"`` flagged after that step or an earlier one (a flag stands), for
+            ``"final"`` the same as ``flags``.
         first_flag_step: (robots,) int64, the first flagged step, -1 if never.
         final: (robots,) bool, flagged by the decision after the robot's last action.
         final_statistic: (robots,) float64, the statistic after the last action (NaN if never
-            decided), what a run-level ROC ranks.
+            decided).
+        run_statistic: (robots,) float64, the statistic the calibration's mode decides a run
+            by, what a run-level ROC ranks: the worst (lowest) over the run for ``"anytime"``,
+            ``final_statistic`` for ``"final"``; NaN if never decided.
+        verdict: (robots,) bool, the detector's verdict on the run: flagged at some step for
+            ``"anytime"`` (a flag stands: the swarm excludes the robot), ``final`` for
+            ``"final"``.
     """
 
     statistic: NDArray[np.float64]
     p_values: NDArray[np.float64]
     flags: NDArray[np.bool_]
+    standing: NDArray[np.bool_]
     first_flag_step: NDArray[np.int64]
     final: NDArray[np.bool_]
     final_statistic: NDArray[np.float64]
+    run_statistic: NDArray[np.float64]
+    verdict: NDArray[np.bool_]
 
     @property
     def ever(self) -> NDArray[np.bool_]:
@@ -122,13 +134,24 @@ def decide(calibration: Calibration, scores: RobotScores) -> Decisions:
     final_statistic[has_actions] = statistic[at_last]
     final = np.zeros(len(statistic), dtype=bool)
     final[has_actions] = flags[at_last]
+    ever = flags.any(axis=1)
+    if calibration.mode == "anytime":
+        decided = ~np.isnan(statistic)
+        worst = np.where(decided, statistic, np.inf).min(axis=1, initial=np.inf)
+        run_statistic, verdict = np.where(decided.any(axis=1), worst, np.nan), ever
+        standing = np.logical_or.accumulate(flags, axis=1) & scores.valid
+    else:
+        run_statistic, verdict, standing = final_statistic, final, flags
     return Decisions(
         statistic=statistic,
         p_values=calibrated_p_values(statistic, calibration.tuning_scores),
         flags=flags,
-        first_flag_step=np.where(flags.any(axis=1), flags.argmax(axis=1), -1).astype(np.int64),
+        standing=standing,
+        first_flag_step=np.where(ever, flags.argmax(axis=1), -1).astype(np.int64),
         final=final,
         final_statistic=final_statistic,
+        run_statistic=run_statistic,
+        verdict=verdict,
     )
 
 

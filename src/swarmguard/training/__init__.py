@@ -6,9 +6,10 @@ resumable checkpoints and a log of the curves.
 from __future__ import annotations
 
 from swarmguard.training.data import TrainingData, load_training_data
-from swarmguard.training.loop import TrainingConfig, TrainingResult, train
+from swarmguard.training.loop import RECOMMENDED_TRAINING, TrainingConfig, TrainingResult, train
 
 __all__ = [
+    "RECOMMENDED_TRAINING",
     "TrainingConfig",
     "TrainingData",
     "TrainingResult",

@@ -28,7 +28,7 @@ from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.models import ModelInput, MotionModel, build_model, count_weights, save_model
 from swarmguard.training.data import TrainingData, load_training_data
 
-__all__ = ["EpochRecord", "TrainingConfig", "TrainingResult", "train"]
+__all__ = ["RECOMMENDED_TRAINING", "EpochRecord", "TrainingConfig", "TrainingResult", "train"]
 
 #: Samples per forward pass when evaluating.
 _EVALUATION_BATCH = 8192
@@ -72,6 +72,15 @@ class TrainingConfig:
         check_count("patience", self.patience)
         if self.max_minutes is not None:
             check_positive("max_minutes", self.max_minutes)
+
+
+#: How each model trains to its best on the paper's 350 training runs in about 15 minutes on
+#: 2 CPU cores (the LSTM models take larger batches: their cost is per sequence step).
+RECOMMENDED_TRAINING: dict[str, TrainingConfig] = {
+    "paper": TrainingConfig(epochs=14, batch_size=1024, patience=14, max_minutes=15.0),
+    "baseline": TrainingConfig(epochs=14, batch_size=1024, patience=14, max_minutes=15.0),
+    "set": TrainingConfig(epochs=30, learning_rate=0.005, patience=30, max_minutes=15.0),
+}
 
 
 @dataclass(frozen=True)

@@ -5,8 +5,9 @@ from __future__ import annotations
 from swarmguard.viz.scenario import (
     plot_run,
     plot_trajectories,
+    save_axes,
     save_replay_figure,
     save_run_figure,
 )
 
-__all__ = ["plot_run", "plot_trajectories", "save_replay_figure", "save_run_figure"]
+__all__ = ["plot_run", "plot_trajectories", "save_axes", "save_replay_figure", "save_run_figure"]

@@ -17,7 +17,13 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-__all__ = ["plot_run", "plot_trajectories", "save_replay_figure", "save_run_figure"]
+__all__ = [
+    "plot_run",
+    "plot_trajectories",
+    "save_axes",
+    "save_replay_figure",
+    "save_run_figure",
+]
 
 #: One colour per behaviour, normal robots in grey.
 BEHAVIOUR_COLOURS = {
@@ -234,6 +240,11 @@ def save_replay_figure(
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title)
     return _save(fig, path)
+
+
+def save_axes(ax: Axes, path: str | Path) -> Path:
+    """Write the figure of ``ax`` to ``path`` (PNG, PDF or SVG) atomically and close it."""
+    return _save(ax.figure, path)
 
 
 def _save(fig: Figure, path: str | Path) -> Path:

@@ -1,0 +1,14 @@
+"""Whole experiments, end to end: the paper's protocol simulated, models trained, detectors
+calibrated and measured, one report beside the published numbers (:func:`run_paper_experiment`).
+"""
+
+from __future__ import annotations
+
+from swarmguard.experiments.paper import (
+    CRITERIA_REPORTED,
+    FPRS_REPORTED,
+    PUBLISHED,
+    run_paper_experiment,
+)
+
+__all__ = ["CRITERIA_REPORTED", "FPRS_REPORTED", "PUBLISHED", "run_paper_experiment"]

@@ -1,0 +1,253 @@
+"""The paper's experiment (SPEC §7–§9): simulate its protocol, train the models, calibrate every
+criterion at 5 % and 1 % on the tuning runs, measure on the test runs, report beside the paper.
+
+Every stage resumes: datasets and training pick up where they stopped, scores are cached per
+model and dataset (recomputed when the model file changes), so rerunning the same command after
+an interrupt finishes the job. Everything follows from one seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import json
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from swarmguard.atomic import write_atomic
+from swarmguard.checks import check_positive
+from swarmguard.data import Dataset, read_dataset
+from swarmguard.detection import (
+    DEFAULT_FPRS,
+    RobotScores,
+    calibrate_detector,
+    concatenate_scores,
+    save_detector,
+    score_dataset,
+)
+from swarmguard.errors import ConfigurationError, InputError
+from swarmguard.evaluation import Metrics, robot_outcomes, summarise, write_report
+from swarmguard.evaluation.scenarios import save_scenario_figures
+from swarmguard.models import MotionModel, load_model
+from swarmguard.simulation.generate import generate_dataset, paper_jobs, worker_pool
+from swarmguard.training import RECOMMENDED_TRAINING, train
+
+__all__ = [
+    "CRITERIA_REPORTED",
+    "FPRS_REPORTED",
+    "PUBLISHED",
+    "detector_plan",
+    "run_paper_experiment",
+]
+
+#: The criteria every model is calibrated and measured with.
+CRITERIA_REPORTED = ("naive", "binomial", "mean")
+
+#: The false-positive rates every criterion is calibrated for.
+FPRS_REPORTED = DEFAULT_FPRS
+
+#: The published model and criteria measured on the published data (SPEC §9): mean criterion,
+#: FPR_max 5 %, decision at the end of each run; FPR 4.5–5.6 % on the test runs, 14 % ever.
+PUBLISHED = {
+    "tpr": {
+        "brute_force": 1.0,
+        "sneaky": 0.96,
+        "weibull": 0.86,
+        "aggressive_weibull": 0.905,
+        "spoofing": 0.92,
+    },
+    "fpr": 0.05,
+    "fpr_ever": 0.14,
+}
+
+#: ``on_progress(stage, advance, total)``: a stage (e.g. "simulate training") advanced.
+Progress = Callable[[str, int, int], None]
+
+
+def _quiet(stage: str, advance: int, total: int) -> None:
+    """The default progress callback: say nothing."""
+
+
+def run_paper_experiment(
+    out: str | Path,
+    *,
+    scale: float = 1.0,
+    seed: int = 0,
+    models: Sequence[str] = ("paper", "baseline", "set"),
+    workers: int | None = None,
+    max_minutes: float | None = None,
+    on_progress: Progress = _quiet,
+) -> Path:
+    """Run the whole experiment into ``out`` and return the report's Markdown file.
+
+    ``out/data`` holds the datasets, ``out/models`` the trained models (with curves),
+    ``out/scores`` cached per-action log-likelihoods, ``out/detectors`` one detector file per
+    model, criterion and rate, and ``out/report`` ``report.md``, ``metrics.json``, the figures,
+    scenario plots and ``timings.json``.
+
+    Args:
+        out: the experiment's folder.
+        scale: multiplies every count of the protocol (e.g. 0.02 for a quick look).
+        seed: of the protocol, the training and the bootstrap.
+        models: which models to train and compare.
+        workers: simulation processes (default: all cores).
+        max_minutes: training time per model (default: each model's recommended limit).
+        on_progress: called as stages advance (for progress bars).
+
+    Raises:
+        ConfigurationError: an unknown model or a bad scale.
+    """
+    check_positive("scale", scale)
+    unknown = sorted(set(models) - set(RECOMMENDED_TRAINING))
+    if unknown or not models:
+        raise ConfigurationError(
+            f"models: expected some of {', '.join(RECOMMENDED_TRAINING)}, got {list(models)}"
+        )
+    root = Path(out)
+    timings: dict[str, float] = {}
+    started = time.monotonic()
+    datasets = _simulate(root / "data", seed, scale, workers, on_progress)
+    timings["simulate_minutes"] = (time.monotonic() - started) / 60
+    model_paths = {}
+    for name in models:
+        config = dataclasses.replace(RECOMMENDED_TRAINING[name], seed=seed)
+        if max_minutes is not None:
+            config = dataclasses.replace(config, max_minutes=max_minutes)
+        stage = f"train {name}"
+        result = train(
+            datasets["training"].path,
+            name,
+            root / "models" / f"{name}.pt",
+            config,
+            on_epoch=lambda record, best, stage=stage, total=config.epochs: on_progress(
+                stage, 1, total
+            ),
+        )
+        model_paths[name] = result.model_path
+        timings[f"train_minutes_{name}"] = sum(r.seconds for r in result.history) / 60
+        timings[f"best_epoch_{name}"] = result.best_epoch
+        timings[f"val_loglik_2d_{name}"] = result.best_validation_loglik
+    started = time.monotonic()
+    report = _evaluate(root, datasets, model_paths, seed, on_progress)
+    timings["evaluate_minutes"] = (time.monotonic() - started) / 60
+    text = json.dumps(timings, indent=2)
+    write_atomic(root / "report" / "timings.json", lambda handle: handle.write(text.encode()))
+    return report
+
+
+def _simulate(
+    folder: Path, seed: int, scale: float, workers: int | None, on_progress: Progress
+) -> dict[str, Dataset]:
+    jobs = paper_jobs(seed, scale)
+    n_workers = workers or 2
+    with worker_pool(n_workers) as pool:
+        for name, job in jobs.items():
+            generate_dataset(
+                folder / name,
+                job,
+                workers=n_workers,
+                pool=pool,
+                progress=lambda n, name=name, total=job.runs: on_progress(
+                    f"simulate {name}", n, total
+                ),
+            )
+    return {name: read_dataset(folder / name) for name in jobs}
+
+
+def detector_plan() -> list[tuple[str, float, str]]:
+    """(criterion, fpr, mode) of every detector measured: each criterion at each rate with
+    anytime calibration, and the mean criterion at 5 % calibrated for the end of the run as
+    the paper decides (for the comparison with the published numbers)."""
+    plan = [(c, fpr, "anytime") for c in CRITERIA_REPORTED for fpr in FPRS_REPORTED]
+    return [*plan, ("mean", 0.05, "final")]
+
+
+def _evaluate(
+    root: Path,
+    datasets: dict[str, Dataset],
+    model_paths: dict[str, Path],
+    seed: int,
+    on_progress: Progress,
+) -> Path:
+    tests = [name for name in datasets if name.startswith("test-")]
+    metrics: dict[str, Metrics] = {}
+    skipped: list[str] = []
+    for model_name, path in model_paths.items():
+        model, metadata = load_model(path)
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+        scores = {}
+        for name in ["tuning", *tests]:
+            stage, total = f"score {model_name} {name}", len(datasets[name].runs)
+            scores[name] = _cached_scores(
+                root / "scores" / model_name / f"{name}.npz",
+                digest,
+                model,
+                datasets[name],
+                lambda n, stage=stage, total=total: on_progress(stage, n, total),
+            )
+        test_scores = concatenate_scores([scores[name] for name in tests])
+        for criterion, fpr, mode in detector_plan():
+            label = f"{model_name} {criterion} {fpr:.0%}" + (" final" if mode == "final" else "")
+            try:
+                detector = calibrate_detector(
+                    model,
+                    metadata,
+                    scores["tuning"],
+                    criterion=criterion,
+                    fpr=fpr,
+                    mode=mode,
+                    fingerprint=datasets["tuning"].fingerprint,
+                )
+            except InputError as error:  # too few tuning robots for the rate
+                skipped.append(f"{label}: {error}")
+                continue
+            save_detector(root / "detectors" / f"{label.replace(' ', '-')}.detector", detector)
+            decisions = detector.decide(test_scores)
+            metrics[label] = summarise(
+                robot_outcomes(test_scores, decisions), target_fpr=fpr, seed=seed
+            )
+            if (criterion, fpr, mode) == ("mean", 0.05, "anytime"):
+                for name in tests:
+                    save_scenario_figures(
+                        detector,
+                        datasets[name],
+                        test_scores,
+                        decisions,
+                        root / "report" / "scenarios" / model_name,
+                    )
+    write_report(
+        metrics,
+        root / "report",
+        title="The paper's experiment (SPEC sections 7-9), reproduced by swarmguard",
+        published=PUBLISHED,
+    )
+    report = root / "report" / "report.md"
+    if skipped:
+        text = report.read_text() + "\n## Not measured\n\n" + "".join(f"- {s}\n" for s in skipped)
+        write_atomic(report, lambda handle: handle.write(text.encode()))
+    return report
+
+
+def _cached_scores(
+    path: Path,
+    digest: str,
+    model: MotionModel,
+    dataset: Dataset,
+    on_runs: Callable[[int], None],
+) -> RobotScores:
+    """The dataset's scores under the model, from ``path`` if it holds this model's."""
+    fields = [field.name for field in dataclasses.fields(RobotScores)]
+    if path.exists():
+        with np.load(path, allow_pickle=False) as stored:
+            if str(stored["model_digest"]) == digest:
+                on_runs(len(dataset.runs))
+                return RobotScores(**{name: stored[name] for name in fields})
+    scores = score_dataset(model, dataset, on_runs=on_runs)
+    buffer = io.BytesIO()
+    np.savez(buffer, model_digest=np.array(digest), **{n: getattr(scores, n) for n in fields})
+    write_atomic(path, lambda handle: handle.write(buffer.getvalue()))
+    return scores

@@ -1,0 +1,91 @@
+"""`swarmguard calibrate`, `evaluate` and `experiment`, end to end on tiny inputs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from swarmguard.cli import app
+from swarmguard.detection import load_detector
+from swarmguard.models import build_model, save_model
+from swarmguard.simulation import ScenarioPreset
+from swarmguard.simulation.generate import DatasetJob, generate_dataset
+
+runner = CliRunner()
+SMALL = ScenarioPreset(name="small", robots=(3, 5), max_steps=6, dynamics="kinematic")
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("cli-detect")
+    jobs = {
+        "tuning": DatasetJob(25, SMALL, seed=1, shard_size=25),
+        "test-spoofing": DatasetJob(4, SMALL, antagonists=("spoofing",), seed=2, shard_size=4),
+        "test-brute_force": DatasetJob(4, SMALL, antagonists=("brute_force",), seed=3),
+    }
+    paths = {name: generate_dataset(root / name, job, workers=1) for name, job in jobs.items()}
+    torch.manual_seed(0)
+    model = build_model("set", row_hidden=[8], embedding=4, transforms=1, bins=4, hidden=[8])
+    paths["model"] = save_model(root / "tiny.pt", model, {"note": "untrained"})
+    return paths
+
+
+def test_calibrate_writes_a_detector(inputs: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "mean.detector"
+    args = ["calibrate", "--model", str(inputs["model"]), "--data", str(inputs["tuning"])]
+    result = runner.invoke(app, [*args, "--out", str(out), "--fpr", "0.1"])
+    assert result.exit_code == 0, result.output
+    assert (
+        f"detector: {out}" in result.output and "mean criterion, anytime, FPR 0.1" in result.output
+    )
+    detector = load_detector(out)
+    assert detector.calibration.fpr == 0.1 and detector.model_metadata == {"note": "untrained"}
+    assert detector.tuning["runs"] == 25
+    bad = runner.invoke(app, [*args, "--out", str(out), "--criterion", "vote"])
+    assert bad.exit_code == 2 and "naive, mean, binomial" in bad.output
+    too_strict = runner.invoke(app, [*args, "--out", str(tmp_path / "x"), "--fpr", "0.001"])
+    assert too_strict.exit_code == 2 and "give at least" in too_strict.output
+
+
+def test_evaluate_writes_the_report_figures_and_scenarios(
+    inputs: dict[str, Path], tmp_path: Path
+) -> None:
+    detector = tmp_path / "mean.detector"
+    runner.invoke(
+        app,
+        ["calibrate", "--model", str(inputs["model"]), "--data", str(inputs["tuning"]),
+         "--out", str(detector), "--fpr", "0.1"],
+    )  # fmt: skip
+    out = tmp_path / "report"
+    data = ["--data", str(inputs["test-spoofing"]), "--data", str(inputs["test-brute_force"])]
+    result = runner.invoke(app, ["evaluate", "--detector", str(detector), *data, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["detectors"]["mean"]["tpr"]) == {"spoofing", "brute_force"}
+    assert "| detector | TPR" in (out / "report.md").read_text()
+    for figure in ("rates.png", "per_step.png", "roc.png"):
+        assert (out / figure).read_bytes()[:4] == b"\x89PNG"
+    scenarios = sorted(p.name for p in (out / "scenarios").glob("*.png"))
+    assert scenarios and all(n.startswith(("test-spoofing-run", "test-brute")) for n in scenarios)
+    missing = runner.invoke(app, ["evaluate", "--detector", str(tmp_path / "none"), *data,
+                                  "--out", str(out)])  # fmt: skip
+    assert missing.exit_code == 2 and "not a readable detector" in missing.output
+
+
+def test_experiment_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
+    out = tmp_path / "experiment"
+    args = ["experiment", "paper", "--out", str(out), "--scale", "0.005", "--models", "set"]
+    result = runner.invoke(app, [*args, "--max-minutes", "0.02", "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    report = (out / "report" / "report.md").read_text()
+    assert "set mean 5%" in report and "Not measured" in report  # 1 % needs more tuning robots
+    assert (out / "models" / "set.pt").exists() and list((out / "detectors").glob("*.detector"))
+    assert json.loads((out / "report" / "timings.json").read_text())["train_minutes_set"] > 0
+    again = runner.invoke(app, [*args, "--max-minutes", "0.02", "--workers", "1"])
+    assert again.exit_code == 0 and (out / "report" / "report.md").read_text() == report
+    unknown = runner.invoke(app, ["experiment", "ablation", "--out", str(out)])
+    assert unknown.exit_code == 2 and "expected 'paper'" in unknown.output
