@@ -379,3 +379,25 @@ def test_slicing_drops_padding_columns_no_sample_needs() -> None:
     part = inputs[torch.tensor([0, 2])]
     assert part.rows.shape == (2, 2, 5) and torch.equal(part.rows, rows[[0, 2], :2])
     assert inputs.lengths().tolist() == [2, 4, 1]
+
+
+def test_set_model_with_neighbours_ignores_robots_beyond_the_nearest() -> None:
+    from swarmguard.features import paper_context
+
+    torch.manual_seed(0)
+    model = build_model("set", neighbours=2, row_hidden=[8], embedding=4, bins=4, hidden=[8])
+    square = [[[0, 0], [40, 0], [40, 40], [0, 40]]]
+    near = [[5.0, 5.0], [6.0, 5.0], [5.0, 6.5]]
+    far = [[35.0, 35.0], [30.0, 36.0]]
+    contexts = [
+        paper_context([positions], [[True] * len(positions)], square, [4])
+        for positions in (near, near + far)
+    ]
+    first, second = (ModelInput.from_context(c)[0] for c in contexts)
+    with torch.no_grad():
+        torch.testing.assert_close(model.embed(first), model.embed(second))
+        assert model.hyperparameters["neighbours"] == 2
+        everyone = build_model("set", row_hidden=[8], embedding=4, bins=4, hidden=[8])
+        assert not torch.allclose(everyone.embed(first), everyone.embed(second))
+    with pytest.raises(ConfigurationError, match="neighbours"):
+        build_model("set", neighbours=0)

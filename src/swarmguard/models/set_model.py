@@ -9,6 +9,9 @@ the embedding does not depend on the order of the rows or on padding. The flow m
 layers (zuko's ``MaskedAutoregressiveTransform`` with rational-quadratic splines on [−1, 1],
 alternating order) model the dependence between ``a_x`` and ``a_y``. The density is in m⁻²: the
 scaling adds ``−2 log bound``.
+
+With ``neighbours=k`` the encoder reads only the k nearest other robots (and every polygon
+row), so its cost per robot stays the same however large the swarm grows.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import zuko
 from torch import nn
 
 from swarmguard.errors import ConfigurationError
+from swarmguard.features import KIND_ROBOT
 from swarmguard.models.base import (
     ModelInput,
     MotionModel,
@@ -29,7 +33,10 @@ from swarmguard.models.base import (
 )
 from swarmguard.models.planar import PlanarBox, autoregressive_planar_flow
 
-__all__ = ["SetModel", "masked_pool"]
+__all__ = ["SetModel", "masked_pool", "nearest_rows"]
+
+#: Column of a paper-context row that holds the log-scaled distance.
+_DISTANCE_COLUMN = 2
 
 #: Number of row kinds (``swarmguard.features.KIND_*``: padding, robot, vertex, edge point).
 _KINDS = 4
@@ -58,6 +65,32 @@ def masked_pool(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return torch.cat([mean, torch.where(count > 0, largest, 0.0)], dim=-1)
 
 
+def nearest_rows(inputs: ModelInput, neighbours: int) -> ModelInput:
+    """The same contexts with only the ``neighbours`` nearest robot rows of each (every
+    polygon row kept), real rows first and the padding no sample needs dropped.
+
+    Example:
+        >>> rows = torch.zeros(1, 4, 5)
+        >>> rows[0, :, 2] = torch.tensor([0.9, 0.1, 0.5, 0.3])
+        >>> kinds = torch.tensor([[1, 1, 1, 2]])
+        >>> kept = nearest_rows(ModelInput(rows, torch.ones(1, 4, dtype=torch.bool), kinds), 1)
+        >>> kept.rows[0, :, 2].tolist(), kept.kinds.tolist()
+        ([0.10000000149011612, 0.30000001192092896], [[1, 2]])
+    """
+    robot = (inputs.kinds == KIND_ROBOT) & inputs.mask
+    distance = torch.where(robot, inputs.rows[..., _DISTANCE_COLUMN], torch.inf)
+    rank = distance.argsort(dim=1, stable=True).argsort(dim=1)
+    keep = inputs.mask & (~robot | (rank < neighbours))
+    order = (~keep).to(torch.int8).argsort(dim=1, stable=True)
+    width = int(keep.sum(dim=1).max()) if len(keep) else 0
+    order = order[:, :width]
+    return ModelInput(
+        inputs.rows.gather(1, order[..., None].expand(-1, -1, inputs.rows.shape[2])),
+        keep.gather(1, order),
+        torch.where(keep.gather(1, order), inputs.kinds.gather(1, order), 0),
+    )
+
+
 class SetModel(PlanarBox, MotionModel):
     """Deep-sets encoder of the paper context and a 2-D spline flow on a ±``bound`` m box.
 
@@ -69,6 +102,7 @@ class SetModel(PlanarBox, MotionModel):
         bins: spline bins.
         hidden: hidden layer sizes of each layer's conditioner.
         bound: metres, half the side of the support box of the action.
+        neighbours: read only this many nearest other robots (None: all).
 
     Raises:
         ConfigurationError: a value of the wrong type or out of range.
@@ -93,6 +127,7 @@ class SetModel(PlanarBox, MotionModel):
         bins: int = 16,
         hidden: Sequence[int] = (64, 64),
         bound: float = 1.3,
+        neighbours: int | None = None,
     ) -> None:
         if isinstance(bound, bool) or not isinstance(bound, int | float) or not bound > 0:
             raise ConfigurationError(f"bound: expected a positive number of metres, got {bound!r}")
@@ -106,9 +141,11 @@ class SetModel(PlanarBox, MotionModel):
                 "bins": check_int("bins", bins, minimum=2),
                 "hidden": hidden,
                 "bound": float(bound),
+                "neighbours": None if neighbours is None else check_int("neighbours", neighbours),
             }
         )
         self.bound = float(bound)
+        self.neighbours = neighbours
         self.kinds = nn.Embedding(_KINDS, kind_embedding)
         self.rows = zuko.nn.MLP(
             self.row_features + kind_embedding, row_hidden[-1], hidden_features=row_hidden[:-1]
@@ -118,5 +155,7 @@ class SetModel(PlanarBox, MotionModel):
 
     def embed(self, inputs: ModelInput) -> torch.Tensor:
         """Per-row MLP → masked mean and max → MLP: (B, embedding), order-invariant."""
+        if self.neighbours is not None:
+            inputs = nearest_rows(inputs, self.neighbours)
         rows = torch.cat([inputs.rows, self.kinds(inputs.kinds.clamp(0, _KINDS - 1))], dim=-1)
         return self.pooled(masked_pool(self.rows(rows), inputs.mask))
