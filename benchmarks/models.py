@@ -21,10 +21,13 @@ import numpy as np
 import torch
 
 from swarmguard.features import baseline_context, paper_context
-from swarmguard.models import ModelInput, load_model
+from swarmguard.models import ModelInput, MotionModel, build_model, load_model
 from swarmguard.simulation.generate import generate_dataset, paper_jobs
 from swarmguard.training import RECOMMENDED_TRAINING, load_training_data, train
 from swarmguard.training.loop import evaluate
+
+#: Nearest robots read by the set model's neighbour-restricted variant.
+NEIGHBOURS = 16
 
 
 def scoring_speed(model_path: Path, data: Path) -> tuple[float, float]:
@@ -35,17 +38,21 @@ def scoring_speed(model_path: Path, data: Path) -> tuple[float, float]:
     start = time.perf_counter()
     evaluate(model, samples.validation_inputs, samples.validation_actions)
     rate = len(samples.validation_actions) / (time.perf_counter() - start)
+    return rate, swarm_step_milliseconds(model)
+
+
+def swarm_step_milliseconds(model: MotionModel, robots: int = 1000) -> float:
+    """Milliseconds to encode and score one step of a swarm of ``robots`` in a square."""
     rng = np.random.default_rng(0)
-    side = np.sqrt(1000 * 10.0)
-    positions = rng.uniform(0, side, size=(1, 1000, 2))
+    side = np.sqrt(robots * 10.0)
+    positions = rng.uniform(0, side, size=(1, robots, 2))
     square = np.array([[[0, 0], [side, 0], [side, side], [0, side]]], dtype=np.float64)
     start = time.perf_counter()
     encode = paper_context if model.context_kind == "paper" else baseline_context
-    context = encode(positions, np.ones((1, 1000), bool), square, np.array([4]))
+    context = encode(positions, np.ones((1, robots), bool), square, np.array([4]))
     with torch.no_grad():
-        model.log_prob(ModelInput.from_context(context), torch.zeros(1000, 2))
-    milliseconds = 1000 * (time.perf_counter() - start)
-    return rate, milliseconds
+        model.log_prob(ModelInput.from_context(context), torch.zeros(robots, 2))
+    return 1000 * (time.perf_counter() - start)
 
 
 def main() -> None:
@@ -74,6 +81,11 @@ def main() -> None:
             print(f"best_epoch_{name}: {result.best_epoch} of {len(result.history)} epochs")
             print(f"score_robot_steps_per_s_{name}: {rate:.0f} robot-steps/s")
             print(f"score_ms_1000_robots_{name}: {milliseconds:.1f} ms")
+        nearest = build_model("set", neighbours=NEIGHBOURS).eval()
+        print(
+            f"score_ms_1000_robots_set_{NEIGHBOURS}_neighbours: "
+            f"{swarm_step_milliseconds(nearest):.1f} ms (speed only: weights untrained)"
+        )
 
 
 if __name__ == "__main__":
