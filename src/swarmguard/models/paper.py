@@ -71,7 +71,7 @@ def lstm_summary(lstm: nn.LSTM, rows: torch.Tensor, mask: torch.Tensor) -> torch
         >>> summary = lstm_summary(lstm, rows, mask)
         >>> summary.shape, bool(torch.allclose(summary[1], summary[2]))
         (torch.Size([4, 6]), True)
-        >>> float(summary[3].abs().sum())
+        >>> float(summary[3].detach().abs().sum())
         0.0
     """
     lengths = mask.sum(dim=1)
