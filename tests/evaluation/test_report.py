@@ -49,6 +49,10 @@ def test_writes_every_file_and_json_round_trips(tmp_path: Path) -> None:
         assert stored["detectors"][name] == value.to_dict()
 
 
+def _cell_text(rate: object) -> str:
+    return f"{rate.value:.3f} [{rate.low:.3f}, {rate.high:.3f}]"
+
+
 def test_markdown_tables_hold_the_numbers(tmp_path: Path) -> None:
     mean = metrics([True, True, False, False, False, True])
     write_report({"mean": mean}, tmp_path, title="Simulation", published=PUBLISHED)
@@ -61,8 +65,10 @@ def test_markdown_tables_hold_the_numbers(tmp_path: Path) -> None:
     assert "| mean | 0.500 [" in text  # brute force: 1 of 2
     assert "| mean | hardware |" in text and "| mean | sim |" in text
     assert "## Per step" in text and "| step | FPR | TPR brute force | TPR sneaky |" in text
-    assert "| quantity | paper | ours: mean |" in text
-    assert "| tpr brute force | 1.000 |" in text and "| fpr | 0.048 |" in text
+    assert "## Ours beside the paper" in text
+    assert "| detector | tpr brute force (paper 1.000) |" in text and "fpr (paper 0.048)" in text
+    beside = text.split("## Ours beside the paper")[1]
+    assert f"| mean | {_cell_text(mean.tpr['brute_force'])}" in beside
     assert "![roc](roc.png)" in text
 
 

@@ -275,23 +275,30 @@ def _per_step_section(detectors: list[tuple[str, Metrics]]) -> list[str]:
 def _published_section(
     detectors: list[tuple[str, Metrics]], paper: dict[str, float | dict[str, float]]
 ) -> list[str]:
-    rows = []
-    outside = False
-    for key, value in paper.items():
-        entries = value.items() if isinstance(value, dict) else [("", value)]
-        for item, reference in entries:
-            cells = [f"{_label(key)} {_label(item)}".strip(), f"{reference:.3f}"]
-            for _, metrics in detectors:
-                attribute = getattr(metrics, key)
-                rate = attribute.get(item) if isinstance(attribute, Mapping) else attribute
-                cell = _cell(rate)
-                if rate is not None and rate.total and not rate.low <= reference <= rate.high:
-                    cell += " *"
-                    outside = True
-                cells.append(cell)
-            rows.append(cells)
+    """One row per detector, one column per published quantity (its value in the header)."""
+    quantities = [
+        (key, item, reference)
+        for key, value in paper.items()
+        for item, reference in (value.items() if isinstance(value, dict) else [("", value)])
+    ]
+    header = ["detector"] + [
+        f"{_label(key)} {_label(item)}".strip() + f" (paper {reference:.3f})"
+        for key, item, reference in quantities
+    ]
+    rows, outside = [], False
+    for name, metrics in detectors:
+        cells = [name]
+        for key, item, reference in quantities:
+            attribute = getattr(metrics, key)
+            rate = attribute.get(item) if isinstance(attribute, Mapping) else attribute
+            cell = _cell(rate)
+            if rate is not None and rate.total and not rate.low <= reference <= rate.high:
+                cell += " *"
+                outside = True
+            cells.append(cell)
+        rows.append(cells)
     lines = ["## Ours beside the paper", ""]
-    lines += _table(["quantity", "paper", *(f"ours: {name}" for name, _ in detectors)], rows)
+    lines += _table(header, rows)
     if outside:
         lines += ["\\* the paper's value lies outside our interval.", ""]
     return lines
