@@ -276,7 +276,7 @@ def experiment_command(
         "paper,baseline,set"
     ),
     workers: Annotated[
-        int | None, typer.Option(min=1, help="Simulation processes (default: 2).")
+        int | None, typer.Option(min=1, help="Simulation processes (default: all cores).")
     ] = None,
     max_minutes: Annotated[
         float | None,

@@ -12,6 +12,7 @@ import dataclasses
 import hashlib
 import io
 import json
+import os
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -87,7 +88,8 @@ def run_paper_experiment(
     ``out/data`` holds the datasets, ``out/models`` the trained models (with curves),
     ``out/scores`` cached per-action log-likelihoods, ``out/detectors`` one detector file per
     model, criterion and rate, and ``out/report`` ``report.md``, ``metrics.json``, the figures,
-    scenario plots and ``timings.json``.
+    scenario plots and ``timings.json`` (the minutes this invocation spent on each stage, and
+    each model's whole training time and best epoch, however many invocations it took).
 
     Args:
         out: the experiment's folder.
@@ -143,7 +145,7 @@ def _simulate(
     folder: Path, seed: int, scale: float, workers: int | None, on_progress: Progress
 ) -> dict[str, Dataset]:
     jobs = paper_jobs(seed, scale)
-    n_workers = workers or 2
+    n_workers = workers or os.cpu_count() or 1
     with worker_pool(n_workers) as pool:
         for name, job in jobs.items():
             generate_dataset(
