@@ -42,9 +42,12 @@ __all__ = [
     "DEFAULT_FPRS",
     "MODES",
     "Calibration",
+    "at_last_action",
     "calibrate",
     "calibrated_p_values",
     "conformal_threshold",
+    "first_flag_steps",
+    "robot_scores",
 ]
 
 #: The false-positive rates the paper calibrates for (SPEC §8).
@@ -166,7 +169,7 @@ def calibrated_p_values(statistic: ArrayLike, tuning_scores: ArrayLike) -> NDArr
     return np.where(np.isnan(values), np.nan, p)
 
 
-def _at_last_action(values: NDArray, valid: NDArray[np.bool_], fill: object) -> NDArray:
+def at_last_action(values: NDArray, valid: NDArray[np.bool_], fill: object) -> NDArray:
     """(N,): each robot's value at its last valid step; ``fill`` for a robot without actions."""
     last = valid.sum(axis=1) - 1
     result = np.full(values.shape[0], fill, dtype=values.dtype)
@@ -175,12 +178,17 @@ def _at_last_action(values: NDArray, valid: NDArray[np.bool_], fill: object) -> 
     return result
 
 
-def _robot_scores(
+def first_flag_steps(flags: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """(N,) int64: the first step of each row of (N, T) ``flags`` that is True; −1 if none."""
+    return np.where(flags.any(axis=1), flags.argmax(axis=1), -1).astype(np.int64)
+
+
+def robot_scores(
     statistic: NDArray[np.float64], valid: NDArray[np.bool_], mode: str
 ) -> NDArray[np.float64]:
     """(N,) float64: each robot's score in ``mode``, NaN for a robot never decided on."""
     if mode == "final":
-        return _at_last_action(statistic, valid, np.nan)
+        return at_last_action(statistic, valid, np.nan)
     worst = np.min(np.where(np.isnan(statistic), np.inf, statistic), axis=1, initial=np.inf)
     return np.where(worst == np.inf, np.nan, worst)
 
@@ -287,13 +295,12 @@ class Calibration:
 
     def first_flag_step(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.int64]:
         """(N,) int64: the first step after which each robot is flagged; −1 if never."""
-        flags = self.flags(log_likelihood, valid)
-        return np.where(flags.any(axis=1), flags.argmax(axis=1), -1).astype(np.int64)
+        return first_flag_steps(self.flags(log_likelihood, valid))
 
     def final_flags(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.bool_]:
         """(N,) bool: the decision after each robot's last action (what ``"final"`` holds)."""
         flags = self.flags(log_likelihood, valid)
-        return _at_last_action(flags, np.asarray(valid), False)
+        return at_last_action(flags, np.asarray(valid), False)
 
     def ever_flagged(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.bool_]:
         """(N,) bool: flagged after some step of the run (what ``"anytime"`` holds)."""
@@ -438,7 +445,7 @@ def calibrate(
         criterion: Criterion = BinomialCriterion(action_threshold, fpr, **options)
     else:
         criterion = CRITERIA[name](**options)  # type: ignore[call-arg]
-    scores = _robot_scores(criterion.statistic(values, mask), mask, mode)
+    scores = robot_scores(criterion.statistic(values, mask), mask, mode)
     scores = np.sort(scores[~np.isnan(scores)])
     if scores.size == 0:
         raise InputError(

@@ -21,7 +21,14 @@ from numpy.typing import NDArray
 from swarmguard import __version__
 from swarmguard.atomic import write_atomic
 from swarmguard.data import Dataset
-from swarmguard.detection.calibration import Calibration, calibrate, calibrated_p_values
+from swarmguard.detection.calibration import (
+    Calibration,
+    at_last_action,
+    calibrate,
+    calibrated_p_values,
+    first_flag_steps,
+    robot_scores,
+)
 from swarmguard.detection.scores import RobotScores, score_dataset
 from swarmguard.errors import ConfigurationError, InputError, ModelFileError
 from swarmguard.models import MotionModel, build_model
@@ -127,30 +134,21 @@ def decide(calibration: Calibration, scores: RobotScores) -> Decisions:
     """
     statistic = calibration.statistic(scores.log_likelihood, scores.valid)
     flags = statistic < calibration.threshold
-    last = scores.valid.sum(axis=1) - 1
-    has_actions = last >= 0
-    at_last = (np.flatnonzero(has_actions), last[has_actions])
-    final_statistic = np.full(len(statistic), np.nan)
-    final_statistic[has_actions] = statistic[at_last]
-    final = np.zeros(len(statistic), dtype=bool)
-    final[has_actions] = flags[at_last]
-    ever = flags.any(axis=1)
+    final = at_last_action(flags, scores.valid, False)
     if calibration.mode == "anytime":
-        decided = ~np.isnan(statistic)
-        worst = np.where(decided, statistic, np.inf).min(axis=1, initial=np.inf)
-        run_statistic, verdict = np.where(decided.any(axis=1), worst, np.nan), ever
+        verdict = flags.any(axis=1)
         standing = np.logical_or.accumulate(flags, axis=1) & scores.valid
     else:
-        run_statistic, verdict, standing = final_statistic, final, flags
+        verdict, standing = final, flags
     return Decisions(
         statistic=statistic,
         p_values=calibrated_p_values(statistic, calibration.tuning_scores),
         flags=flags,
         standing=standing,
-        first_flag_step=np.where(ever, flags.argmax(axis=1), -1).astype(np.int64),
+        first_flag_step=first_flag_steps(flags),
         final=final,
-        final_statistic=final_statistic,
-        run_statistic=run_statistic,
+        final_statistic=at_last_action(statistic, scores.valid, np.nan),
+        run_statistic=robot_scores(statistic, scores.valid, calibration.mode),
         verdict=verdict,
     )
 
