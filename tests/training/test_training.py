@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
+import time
 from pathlib import Path
 
 import pytest
@@ -76,6 +78,22 @@ def test_training_is_deterministic_and_resumes_to_the_same_model(
         first.state_dict().items(), second.state_dict().items(), strict=True
     ):
         assert torch.equal(a, b), name
+
+
+def test_a_run_stopped_by_its_time_limit_stays_stopped_when_rerun(
+    dataset: Path, tmp_path: Path
+) -> None:
+    config = dataclasses.replace(CONFIG, epochs=50, patience=50, max_minutes=1 / 60)
+
+    def slow_bookkeeping(record: object, best: float) -> None:
+        time.sleep(1.5)  # wall time the epochs' own seconds do not count
+
+    first = train(dataset, "set", tmp_path / "timed.pt", config, on_epoch=slow_bookkeeping)
+    assert 1 <= len(first.history) < 50
+    weights = (tmp_path / "timed.pt").read_bytes()
+    again = train(dataset, "set", tmp_path / "timed.pt", config)
+    assert again.history == first.history and again.best_epoch == first.best_epoch
+    assert (tmp_path / "timed.pt").read_bytes() == weights
 
 
 def test_a_checkpoint_of_another_job_is_refused(dataset: Path, tmp_path: Path) -> None:

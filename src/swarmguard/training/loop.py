@@ -164,9 +164,12 @@ def train(
     history = [EpochRecord(**record) for record in state["history"]]
     started = time.monotonic() - sum(record.seconds for record in history)
     for epoch in range(int(state["epoch"]) + 1, config.epochs + 1):
-        if state["waited"] >= config.patience:
+        if state["waited"] >= config.patience or state.get("out_of_time"):
             break
         if config.max_minutes is not None and time.monotonic() - started > 60 * config.max_minutes:
+            # kept in the checkpoint: a rerun must not train on where this run stopped
+            state["out_of_time"] = True
+            _write_checkpoint(checkpoint_path, job, model, optimiser, scheduler, generator, state)
             break
         tic = time.monotonic()
         train_loglik = _train_epoch(model, optimiser, samples, config.batch_size, generator)
