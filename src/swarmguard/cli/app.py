@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
@@ -33,6 +35,16 @@ app = typer.Typer(
 )
 console = Console()
 error_console = Console(stderr=True)
+
+
+@contextmanager
+def _exit_on_error() -> Iterator[None]:
+    """Report a :class:`SwarmguardError` in red on standard error and exit with status 2."""
+    try:
+        yield
+    except SwarmguardError as error:
+        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
+        raise typer.Exit(code=2) from error
 
 
 def _version(show: bool) -> None:
@@ -67,11 +79,8 @@ def demo(
     ] = None,
 ) -> None:
     """Simulate a swarm with one antagonist, detect it, and write a figure and a short report."""
-    try:
+    with _exit_on_error():
         figure, report = run_demo(out, antagonist, robots, seed, detector)
-    except SwarmguardError as error:
-        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
-        raise typer.Exit(code=2) from error
     typer.echo(f"figure: {figure}")
     typer.echo(f"report: {report}")
 
@@ -116,7 +125,7 @@ def simulate(
     ] = None,
 ) -> None:
     """Simulate seeded runs into Parquet datasets; rerun the same command to resume."""
-    try:
+    with _exit_on_error():
         if paper == (runs is not None):
             raise ConfigurationError("give either --runs N or --paper")
         kinds = (
@@ -136,9 +145,6 @@ def simulate(
             paper=paper,
             scale=scale,
         )
-    except SwarmguardError as error:
-        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
-        raise typer.Exit(code=2) from error
     for folder in folders:
         typer.echo(f"dataset: {folder}")
 
@@ -151,11 +157,8 @@ def import_reference_command(
     out: Annotated[Path, typer.Argument(help="Folder for the datasets (one per source folder).")],
 ) -> None:
     """Convert the published AntagonisticAgents runs into swarmguard datasets, safely."""
-    try:
+    with _exit_on_error():
         report = import_with_progress(src, out)
-    except SwarmguardError as error:
-        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
-        raise typer.Exit(code=2) from error
     for name, folder in report.datasets.items():
         typer.echo(f"dataset: {folder} ({report.runs[name]} runs)")
     for path, reason in report.errors.items():
@@ -173,11 +176,8 @@ def replay(
     ] = None,
 ) -> None:
     """Re-simulate imported published runs and print how far ours deviate from theirs."""
-    try:
+    with _exit_on_error():
         replay_with_report(dataset, figure or dataset / "replay.png", console)
-    except SwarmguardError as error:
-        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
-        raise typer.Exit(code=2) from error
     typer.echo(f"figure: {figure or dataset / 'replay.png'}")
 
 
@@ -201,12 +201,9 @@ def train_command(
     ] = "cosine",
 ) -> None:
     """Train a model of normal motion; rerun the same command to resume after an interrupt."""
-    try:
+    with _exit_on_error():
         config = TrainingConfig(epochs, batch_size, lr, seed, patience, max_minutes, schedule)
         result = train_with_progress(data, model, out, config)
-    except SwarmguardError as error:
-        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
-        raise typer.Exit(code=2) from error
     typer.echo(f"model: {result.model_path}")
     typer.echo(
         f"best epoch {result.best_epoch}: validation log-likelihood "
@@ -232,11 +229,8 @@ def calibrate_command(
     ] = "anytime",
 ) -> None:
     """Calibrate a criterion's threshold on normal tuning runs into a detector file."""
-    try:
+    with _exit_on_error():
         detector = calibrate_with_progress(model, data, criterion, fpr, mode, out)
-    except SwarmguardError as error:
-        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
-        raise typer.Exit(code=2) from error
     calibration = detector.calibration
     typer.echo(f"detector: {out}")
     typer.echo(
@@ -256,11 +250,8 @@ def evaluate_command(
     seed: Annotated[int, typer.Option(min=0, help="Seed of the bootstrap intervals.")] = 0,
 ) -> None:
     """Measure detectors on test runs: TPR, FPR, PPV with 95 % intervals, per-step rates, ROC."""
-    try:
+    with _exit_on_error():
         paths = evaluate_with_progress(detector, data, out, seed)
-    except SwarmguardError as error:
-        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
-        raise typer.Exit(code=2) from error
     typer.echo(f"report: {out / 'report.md'} ({len(paths)} files)")
 
 
@@ -285,7 +276,7 @@ def experiment_command(
 ) -> None:
     """Reproduce the paper end to end: simulate, train, calibrate, evaluate, report.
     Rerun the same command to resume after an interrupt."""
-    try:
+    with _exit_on_error():
         if name != "paper":
             raise ConfigurationError(f"experiment: expected 'paper', got {name!r}")
         report = run_experiment_with_progress(
@@ -296,9 +287,6 @@ def experiment_command(
             workers=workers,
             max_minutes=max_minutes,
         )
-    except SwarmguardError as error:
-        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
-        raise typer.Exit(code=2) from error
     typer.echo(f"report: {report}")
 
 
