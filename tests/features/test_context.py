@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+import shapely
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
@@ -13,8 +14,10 @@ from scipy.optimize import linear_sum_assignment
 
 from swarmguard.errors import InputError
 from swarmguard.features import (
+    A_MAX,
     KIND_EDGE_POINT,
     KIND_ROBOT,
+    KIND_TARGET,
     KIND_VERTEX,
     MAX_DISTANCE_M,
     MIN_DISTANCE_M,
@@ -22,6 +25,8 @@ from swarmguard.features import (
     baseline_context,
     concatenate_contexts,
     distance_scale,
+    lloyd_context,
+    lloyd_targets,
     paper_context,
     relative_context,
 )
@@ -307,3 +312,78 @@ def test_bad_inputs_are_refused(change: dict, message: str) -> None:
     } | change
     with pytest.raises(InputError, match=message):
         paper_context(**arguments)
+
+
+# --- the Lloyd target ---------------------------------------------------------------------------
+
+
+def shapely_cell(sites: np.ndarray, robot: int, polygon: np.ndarray) -> shapely.Polygon:
+    """The robot's Voronoi cell clipped to the polygon, by intersecting half-planes in shapely."""
+    cell = shapely.Polygon(polygon)
+    for other, site in enumerate(sites):
+        if other == robot:
+            continue
+        normal = (site - sites[robot]) / np.linalg.norm(site - sites[robot])
+        tangent, middle, far = np.array([-normal[1], normal[0]]), (site + sites[robot]) / 2, 1e4
+        half = [middle + far * tangent, middle - far * tangent]
+        half += [half[1] - far * normal, half[0] - far * normal]
+        cell = cell.intersection(shapely.Polygon(half))
+    return cell
+
+
+@settings(max_examples=40, deadline=None)
+@given(scene=scenes())
+def test_lloyd_targets_are_the_centroids_of_the_clipped_voronoi_cells(scene: Scene) -> None:
+    positions, present, vertices, counts = scene
+    for s in range(len(counts)):  # coincident robots are split by a rule shapely cannot know
+        sites = positions[s][present[s]]
+        assume(len(np.unique(sites, axis=0)) == len(sites))
+    include = np.ones_like(present)
+    targets = lloyd_targets(positions, present, vertices, counts, include=include)
+    sample = 0
+    for s in range(len(counts)):
+        polygon = vertices[s, : counts[s]]
+        for robot in range(present.shape[1]):
+            others = present[s] & (np.arange(present.shape[1]) != robot)
+            sites = np.concatenate([positions[s, robot][None], positions[s][others]])
+            if len(np.unique(sites, axis=0)) < len(sites):  # an absent robot on a present one
+                sample += 1
+                continue
+            cell = shapely_cell(sites, 0, polygon)
+            expected = (
+                np.array(cell.centroid.coords[0]) - positions[s, robot]
+                if cell.area > 1e-12
+                else np.zeros(2)
+            )
+            np.testing.assert_allclose(targets[sample], expected, atol=1e-7)
+            sample += 1
+
+
+def test_lloyd_targets_do_not_depend_on_the_polygons_orientation() -> None:
+    positions, present = np.array([[[1.0, 0.5], [3.0, 2.5], [0.5, 3.0]]]), np.ones((1, 3), bool)
+    clockwise = SQUARE[:, ::-1]
+    np.testing.assert_allclose(
+        lloyd_targets(positions, present, clockwise, [4]),
+        lloyd_targets(positions, present, SQUARE, [4]),
+        atol=1e-12,
+    )
+
+
+@settings(max_examples=20, deadline=None)
+@given(scene=scenes(), seed=st.integers(0, 2**31 - 1))
+def test_the_lloyd_context_is_the_paper_context_and_one_target_row(scene: Scene, seed: int) -> None:
+    lloyd = lloyd_context(*scene)
+    paper = paper_context(*scene)
+    targets = lloyd_targets(*scene)
+    count = paper.mask.sum(axis=1)
+    np.testing.assert_array_equal(lloyd.mask.sum(axis=1), count + 1)
+    K = paper.rows.shape[1]
+    np.testing.assert_array_equal(lloyd.rows[:, :K][paper.mask, :5], paper.rows[paper.mask])
+    assert not lloyd.rows[:, :K][paper.mask, 5:].any()
+    target = lloyd.rows[np.arange(len(count)), count]
+    assert (lloyd.kinds[np.arange(len(count)), count] == KIND_TARGET).all()
+    np.testing.assert_allclose(target[:, 5:], np.clip(targets / A_MAX, -2, 2), atol=1e-6)
+    np.testing.assert_allclose(target[:, 2], distance_scale(np.hypot(*targets.T)), atol=1e-6)
+    shuffled = lloyd_context(*scene, rng=np.random.default_rng(seed))
+    assert_same_multisets(shuffled, lloyd, atol=0.0)
+    np.testing.assert_array_equal(np.sort(shuffled.kinds, axis=1), np.sort(lloyd.kinds, axis=1))

@@ -153,7 +153,7 @@ def test_bad_runs_are_refused(arguments: dict, message: str) -> None:
 # --- a dataset ----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("context", ["paper", "baseline"])
+@pytest.mark.parametrize("context", ["paper", "baseline", "lloyd"])
 def test_a_dataset_gives_the_samples_of_its_runs_one_by_one(dataset: Dataset, context: str) -> None:
     together = samples_from_dataset(dataset, context=context)
     runs = [per_run(dataset, run_id, context) for run_id in range(4)]

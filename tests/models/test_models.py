@@ -19,6 +19,7 @@ from swarmguard.features import (
     A_MAX,
     baseline_context,
     encode_actions_3d,
+    lloyd_context,
     log_jacobian_3d,
     paper_context,
 )
@@ -37,6 +38,7 @@ from swarmguard.models import (
 TINY = {
     "paper": {"lstm_hidden": 4, "lstm_layers": 2, "embedding": 5, "bins": 6, "hidden": [7]},
     "set": {"row_hidden": [8, 8], "embedding": 6, "transforms": 2, "bins": 6, "hidden": [8]},
+    "lloyd": {"row_hidden": [8, 8], "embedding": 6, "transforms": 2, "bins": 6, "hidden": [8]},
     "baseline": {"robot_hidden": 4, "vertex_hidden": 3, "lstm_layers": 2, "bins": 6, "hidden": [5]},
 }
 NAMES = sorted(TINY)
@@ -53,7 +55,9 @@ def inputs_for(model: MotionModel, scenes: int = 1) -> ModelInput:
     positions = rng.uniform(0.5, 3.5, size=(scenes, 3, 2))
     present = np.ones((scenes, 3), dtype=bool)
     polygon = np.broadcast_to([[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]], (scenes, 4, 2))
-    encode = paper_context if model.context_kind == "paper" else baseline_context
+    encode = {"paper": paper_context, "lloyd": lloyd_context, "baseline": baseline_context}[
+        model.context_kind
+    ]
     return ModelInput.from_context(encode(positions, present, polygon, np.full(scenes, 4)))
 
 
@@ -92,7 +96,7 @@ def test_log_prob_shapes_dtypes_and_flags(name: str) -> None:
     assert torch.equal(model(inputs, actions)[0], log_density)
 
 
-@pytest.mark.parametrize(("name", "half"), [("set", 1.3), ("baseline", 1.3)])
+@pytest.mark.parametrize(("name", "half"), [("set", 1.3), ("lloyd", 1.3), ("baseline", 1.3)])
 def test_2d_density_integrates_to_one(name: str, half: float) -> None:
     model = embed_once(tiny(name))
     assert plane_integral(model, inputs_for(model), half, 120) == pytest.approx(1.0, rel=0.05)
@@ -138,10 +142,17 @@ def test_paper_log_prob_is_the_3d_density_plus_the_features_jacobian() -> None:
     torch.testing.assert_close(log_density, expected.float(), rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize(
+    ("name", "options"),
+    [("set", {}), ("lloyd", {}), ("paper", {"row_order": "nearest_first"})],
+)
 @settings(max_examples=20, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1))
-def test_set_model_is_permutation_invariant(seed: int) -> None:
-    model = tiny("set")
+def test_order_invariant_models_are_permutation_invariant(
+    name: str, options: dict, seed: int
+) -> None:
+    torch.manual_seed(0)
+    model = build_model(name, **{**TINY[name], **options})
     inputs = inputs_for(model)
     order = torch.stack(
         [
@@ -194,7 +205,7 @@ def test_padding_rows_change_nothing(name: str) -> None:
 def test_out_of_support_gets_the_floor_and_finite_gradients(name: str) -> None:
     model = tiny(name)
     inputs = repeat(inputs_for(model), 4)
-    beyond = {"paper": A_MAX + 0.01, "set": 1.31, "baseline": 1.21}[name]
+    beyond = {"paper": A_MAX + 0.01, "set": 1.31, "lloyd": 1.31, "baseline": 1.21}[name]
     actions = torch.tensor([[5.0, 0.0], [0.1, 0.2], [0.0, beyond], [-0.3, 0.0]])
     log_density, outside = model.log_prob(inputs, actions)
     assert outside.tolist() == [True, False, True, False]
@@ -225,7 +236,7 @@ def test_samples_are_in_metres_within_the_support_and_reproducible(name: str) ->
     if name == "paper":
         assert samples.norm(dim=-1).max() <= A_MAX + 1e-5
     else:
-        assert samples.abs().max() <= {"set": 1.3, "baseline": 1.2}[name] + 1e-5
+        assert samples.abs().max() <= {"set": 1.3, "lloyd": 1.3, "baseline": 1.2}[name] + 1e-5
     _, outside = model.log_prob(repeat(inputs, 50)[:0], samples[:0, 0])  # empty batch works
     assert outside.shape == (0,)
     flat = samples.transpose(0, 1).reshape(-1, 2)
@@ -245,6 +256,25 @@ def test_save_load_round_trip(name: str, tmp_path: Path) -> None:
     inputs, actions = inputs_for(model), torch.tensor([[0.1, 0.2], [-0.3, 0.05], [0.0, 0.0]])
     assert torch.equal(loaded.log_prob(inputs, actions)[0], model.log_prob(inputs, actions)[0])
     assert sorted(os.listdir(tmp_path)) == ["model.pt", "model.pt.json"]  # no temporary files
+
+
+def test_a_file_from_before_an_option_existed_loads_as_it_was_trained(tmp_path: Path) -> None:
+    """Paper files written before ``activation`` and ``row_order`` existed hold a ReLU model
+    that read its rows as given: they must not load with today's defaults (ELU, nearest first)."""
+    published = {"activation": "relu", "row_order": "given"}
+    torch.manual_seed(0)
+    model = build_model("paper", **{**TINY["paper"], **published})
+    path = save_model(tmp_path / "model.pt", model, {})
+    sidecar = tmp_path / "model.pt.json"
+    written = json.loads(sidecar.read_text())
+    for key in published:
+        del written["hyperparameters"][key]
+    sidecar.write_text(json.dumps(written))
+    loaded, _ = load_model(path)
+    assert {key: loaded.hyperparameters[key] for key in published} == published
+    inputs, actions = inputs_for(model), torch.tensor([[0.1, 0.2], [-0.3, 0.05], [0.0, 0.0]])
+    assert torch.equal(loaded.log_prob(inputs, actions)[0], model.log_prob(inputs, actions)[0])
+    assert build_model("paper").hyperparameters["activation"] == "elu"
 
 
 def test_bad_model_files_are_refused(tmp_path: Path) -> None:
@@ -300,11 +330,18 @@ def test_metadata_must_be_json(tmp_path: Path) -> None:
 
 
 def test_build_model_refuses_unknown_names_parameters_and_values() -> None:
-    with pytest.raises(ConfigurationError, match="expected one of baseline, paper, set"):
+    with pytest.raises(ConfigurationError, match="expected one of baseline, lloyd, paper, set"):
         build_model("transformer")
     with pytest.raises(ConfigurationError, match="unknown hyper-parameters"):
         build_model("paper", bin=3)
-    for bad in ({"bins": 1}, {"hidden": []}, {"embedding": 2.5}, {"factorised": 1}):
+    for bad in (
+        {"bins": 1},
+        {"hidden": []},
+        {"embedding": 2.5},
+        {"factorised": 1},
+        {"activation": "gelu"},
+        {"row_order": "random"},
+    ):
         with pytest.raises(ConfigurationError):
             build_model("paper", **bad)
     with pytest.raises(ConfigurationError, match="bound"):
@@ -315,7 +352,7 @@ def test_weight_counts() -> None:
     """Paper: rational-quadratic splines (3 K − 1 parameters per dimension, the paper's cubic
     splines 2 K + 2) give 29,289 weights, 13 % above the published 25,887."""
     counts = {name: count_weights(build_model(name)) for name in NAMES}
-    assert counts == {"paper": 29289, "set": 52682, "baseline": 16652}
+    assert counts == {"paper": 29289, "set": 52682, "lloyd": 52814, "baseline": 16652}
     assert counts["paper"] == pytest.approx(25887, rel=0.15)
     lstm = build_model("paper").lstm
     assert count_weights(lstm) + count_weights(build_model("paper").project) == 16371

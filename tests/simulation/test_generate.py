@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -131,6 +132,20 @@ def test_paper_protocol_counts_scale() -> None:
     assert full["test-sneaky"].antagonists == ("sneaky",)
     small = paper_jobs(seed=0, scale=0.01)
     assert small["training"].splits == (("train", 4), ("validation", 1))
+
+
+def test_paper_training_runs_take_the_published_training_layout() -> None:
+    """SPEC §2: training runs stop after 10 steps or a 5 cm step; the others as the preset."""
+    jobs = paper_jobs(seed=0)
+    training, sim = jobs["training"].preset, PRESETS["sim"]
+    assert (training.max_steps, training.convergence_threshold) == (10, 0.05)
+    assert training.name == "sim+paper-training"
+    assert (
+        dataclasses.replace(training, name="sim", max_steps=50, convergence_threshold=0.075) == sim
+    )
+    assert all(job.preset == sim for name, job in jobs.items() if name != "training")
+    short = dataclasses.replace(sim, max_steps=4)
+    assert paper_jobs(seed=0, preset=short)["training"].preset.max_steps == 4
 
 
 def test_a_script_read_from_stdin_can_generate(tmp_path: Path) -> None:

@@ -184,7 +184,7 @@ def replay(
 @app.command("train")
 def train_command(
     data: Annotated[Path, typer.Option(help="A dataset of normal runs (swarmguard simulate).")],
-    model: Annotated[str, typer.Option(help="paper, baseline or set.")],
+    model: Annotated[str, typer.Option(help="paper, baseline, set or lloyd.")],
     out: Annotated[Path, typer.Option(help="The model file to write.")],
     epochs: Annotated[int, typer.Option(min=1, help="Most passes over the data.")] = 200,
     batch_size: Annotated[int, typer.Option(min=1, help="Samples per step.")] = 512,
@@ -264,7 +264,7 @@ def experiment_command(
     ] = 1.0,
     seed: Annotated[int, typer.Option(min=0, help="Seed of every random choice.")] = 0,
     models: Annotated[str, typer.Option(help="Comma-separated models to compare.")] = (
-        "paper,baseline,set"
+        "paper,baseline,set,lloyd"
     ),
     workers: Annotated[
         int | None, typer.Option(min=1, help="Simulation processes (default: all cores).")

@@ -93,7 +93,7 @@ def _report(
         "",
         f"**{verdict}**",
         "",
-        "| robot | behaviour | success | mean log p (m⁻²) | lowest p-value | first flagged "
+        "| robot | behaviour | success | mean log p | lowest p-value | first flagged "
         "after step | flagged |",
         "|---|---|---|---|---|---|---|",
     ]

@@ -199,7 +199,7 @@ class Calibration:
 
     Made by :func:`calibrate`; stored with :meth:`to_dict`. Equal calibrations have equal
     :meth:`to_dict`. Every method takes per-action log-likelihoods of new robots as the criteria
-    do (``log_likelihood: (N, T) float64``, log density in m⁻², ``valid: (N, T) bool``).
+    do (``log_likelihood: (N, T) float64``, ``valid: (N, T) bool``).
 
     Attributes:
         criterion: one of :data:`~swarmguard.detection.CRITERIA`, every parameter fixed (the
@@ -399,7 +399,7 @@ def calibrate(
 
     Args:
         criterion_name: ``"naive"``, ``"mean"`` or ``"binomial"``.
-        log_likelihood: (N, T) float64, log density in m⁻² of each tuning robot's actions.
+        log_likelihood: (N, T) float64, log-likelihood of each tuning robot's actions.
         valid: (N, T) bool, True where robot n has an action at step t (a prefix of each row).
         fpr: target false-positive rate per robot, in (0, 1).
         mode: ``"anytime"`` or ``"final"``.

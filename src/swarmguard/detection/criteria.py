@@ -2,8 +2,8 @@
 
 Every criterion reads the same input, a robot's per-action log-likelihoods (higher = more normal):
 
-- ``log_likelihood: (N, T) float64``: log p of robot n's action at step t, a density of the 2-D
-  action in m⁻² (finite: the models floor it);
+- ``log_likelihood: (N, T) float64``: log p of robot n's action at step t, a model's
+  :meth:`~swarmguard.models.MotionModel.log_score` (finite: the models floor it);
 - ``valid: (N, T) bool``: True where robot n has an action at step t. A robot's actions are
   contiguous from step 0 (runs differ in length; padding follows, its values are ignored).
 
@@ -49,8 +49,8 @@ def check_log_likelihood(
     """Validate per-action log-likelihoods and their mask, as every criterion reads them.
 
     Args:
-        log_likelihood: (N, T) float64, log density of each action in m⁻²; padding may hold
-            anything (NaN included).
+        log_likelihood: (N, T) float64, log-likelihood of each action (a model's
+            ``log_score``); padding may hold anything (NaN included).
         valid: (N, T) bool, True where robot n has an action at step t; each row's True entries
             come first.
 
@@ -150,7 +150,7 @@ class NaiveCriterion:
     <swarmguard.detection.Calibration.threshold>`), None before.
 
     Args:
-        action_threshold: log density in m⁻², or None while uncalibrated.
+        action_threshold: log-likelihood, or None while uncalibrated.
         min_actions: actions before the first decision.
 
     Raises:
@@ -175,10 +175,10 @@ class NaiveCriterion:
         """Running minimum of log p.
 
         Args:
-            log_likelihood: (N, T) float64, log density in m⁻². valid: (N, T) bool.
+            log_likelihood: (N, T) float64, log-likelihood. valid: (N, T) bool.
 
         Returns:
-            (N, T) float64, log density in m⁻²; NaN at padding and before ``min_actions``.
+            (N, T) float64, log-likelihood; NaN at padding and before ``min_actions``.
         """
         values, mask = check_log_likelihood(log_likelihood, valid)
         running = np.minimum.accumulate(np.where(mask, values, np.inf), axis=1)
@@ -210,10 +210,10 @@ class MeanCriterion:
         """Running mean of log p.
 
         Args:
-            log_likelihood: (N, T) float64, log density in m⁻². valid: (N, T) bool.
+            log_likelihood: (N, T) float64, log-likelihood. valid: (N, T) bool.
 
         Returns:
-            (N, T) float64, mean log density in m⁻²; NaN at padding and before ``min_actions``.
+            (N, T) float64, mean log-likelihood; NaN at padding and before ``min_actions``.
         """
         values, mask = check_log_likelihood(log_likelihood, valid)
         counts = _counts(mask)
@@ -232,7 +232,7 @@ class BinomialCriterion:
     probability P(K = k) instead, which is small for every k once n is large.
 
     Args:
-        action_threshold: log density in m⁻² below which an action counts as improbable.
+        action_threshold: log-likelihood below which an action counts as improbable.
         action_rate: probability in (0, 1) of an improbable action under normal motion.
         min_actions: actions before the first decision.
 
@@ -268,7 +268,7 @@ class BinomialCriterion:
         """Upper-tail binomial p-value of the count of improbable actions so far.
 
         Args:
-            log_likelihood: (N, T) float64, log density in m⁻². valid: (N, T) bool.
+            log_likelihood: (N, T) float64, log-likelihood. valid: (N, T) bool.
 
         Returns:
             (N, T) float64, probability in [0, 1]; NaN at padding and before ``min_actions``.

@@ -31,7 +31,7 @@ from swarmguard.detection.calibration import (
 )
 from swarmguard.detection.scores import RobotScores, score_dataset
 from swarmguard.errors import ConfigurationError, InputError, ModelFileError
-from swarmguard.models import MotionModel, build_model
+from swarmguard.models import MotionModel, build_saved_model
 
 __all__ = [
     "DETECTOR_FORMAT",
@@ -238,7 +238,7 @@ def load_detector(path: str | os.PathLike[str]) -> Detector:
             f"reads version {DETECTOR_VERSION}: recalibrate or use that release"
         )
     try:
-        model = build_model(str(header["model"]), **dict(header["hyperparameters"]))
+        model = build_saved_model(str(header["model"]), header["hyperparameters"])
         model.load_state_dict(weights)
         calibration = Calibration.from_dict(header["calibration"])
     except (ConfigurationError, InputError, KeyError, TypeError, RuntimeError) as error:

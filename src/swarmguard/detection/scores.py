@@ -1,9 +1,10 @@
 """Per-action log-likelihoods of every robot of a dataset under a motion model.
 
 The scores are what every criterion reads: ``log p(action | context)`` of robot r's action at
-step t, a density of the 2-D action in m⁻² (:meth:`swarmguard.models.MotionModel.log_prob`,
-floored at :data:`swarmguard.models.LOG_DENSITY_FLOOR` with an out-of-support flag), laid out
-as (robots, steps) with the robots of all runs one after another.
+step t (:meth:`swarmguard.models.MotionModel.log_score`: a density of the 2-D action in m⁻²,
+or for the paper model of its 3-D encoding, as the paper scores; floored at
+:data:`swarmguard.models.LOG_DENSITY_FLOOR` with an out-of-support flag), laid out as
+(robots, steps) with the robots of all runs one after another.
 """
 
 from __future__ import annotations
@@ -40,7 +41,8 @@ class RobotScores:
         label: (robots,) int32, the class label (0: normal; also a sneaky robot that never
             turned sneaky).
         is_antagonist: (robots,) bool. success: (robots,) bool, the behaviour reached its goal.
-        log_likelihood: (robots, steps) float64, log m⁻²; NaN where ``valid`` is False.
+        log_likelihood: (robots, steps) float64, the model's :meth:`~swarmguard.models.
+            MotionModel.log_score`; NaN where ``valid`` is False.
         out_of_support: (robots, steps) bool, the action lay outside the model's support.
         valid: (robots, steps) bool, the robot made an action at that step (a prefix of steps).
     """
@@ -159,7 +161,7 @@ def score_dataset(
         with torch.no_grad():
             for first in range(0, len(samples), _SAMPLES_PER_PASS):
                 part = slice(first, first + _SAMPLES_PER_PASS)
-                density, outside = model.log_prob(inputs[part], actions[part])
+                density, outside = model.log_score(inputs[part], actions[part])
                 at = (rows[part], samples.steps[part])
                 log_likelihood[at] = density.double().numpy()
                 out_of_support[at] = outside.numpy()
@@ -218,7 +220,7 @@ def score_run(
     steps = len(samples) // max(n_robots, 1)
     model.eval()
     with torch.no_grad():
-        density, outside = model.log_prob(
+        density, outside = model.log_score(
             ModelInput.from_context(samples.context),
             torch.as_tensor(samples.actions, dtype=torch.float32),
         )

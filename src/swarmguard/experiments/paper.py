@@ -78,7 +78,7 @@ def run_paper_experiment(
     *,
     scale: float = 1.0,
     seed: int = 0,
-    models: Sequence[str] = ("paper", "baseline", "set"),
+    models: Sequence[str] = ("paper", "baseline", "set", "lloyd"),
     workers: int | None = None,
     max_minutes: float | None = None,
     on_progress: Progress = _quiet,

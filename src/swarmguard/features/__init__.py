@@ -5,8 +5,9 @@ into tensors:
 
 - :mod:`~swarmguard.features.context`: a robot's context at one step as a variable-size set of
   rows with a padding mask (:class:`ContextSet`): the paper's encoding (:func:`paper_context`),
-  the earlier paper's two sets (:func:`baseline_context`) and the raw relative positions they
-  are built from (:func:`relative_context`);
+  the earlier paper's two sets (:func:`baseline_context`), ours with the robot's Lloyd target
+  (:func:`lloyd_context`) and the raw relative positions they are built from
+  (:func:`relative_context`);
 - :mod:`~swarmguard.features.actions`: the 3-D action encoding and its inverse, the raw 2-D
   action, and the log-Jacobians that put both models' densities in m⁻²;
 - :mod:`~swarmguard.features.samples`: one sample per robot per step from a run's arrays or a
@@ -31,6 +32,7 @@ from swarmguard.features.context import (
     KIND_EDGE_POINT,
     KIND_PADDING,
     KIND_ROBOT,
+    KIND_TARGET,
     KIND_VERTEX,
     MAX_DISTANCE_M,
     MIN_DISTANCE_M,
@@ -38,6 +40,8 @@ from swarmguard.features.context import (
     baseline_context,
     concatenate_contexts,
     distance_scale,
+    lloyd_context,
+    lloyd_targets,
     paper_context,
     relative_context,
 )
@@ -54,6 +58,7 @@ __all__ = [
     "KIND_EDGE_POINT",
     "KIND_PADDING",
     "KIND_ROBOT",
+    "KIND_TARGET",
     "KIND_VERTEX",
     "MAX_DISTANCE_M",
     "MIN_ACTION_NORM",
@@ -66,6 +71,8 @@ __all__ = [
     "distance_scale",
     "encode_actions_2d",
     "encode_actions_3d",
+    "lloyd_context",
+    "lloyd_targets",
     "log_jacobian_2d",
     "log_jacobian_3d",
     "paper_context",

@@ -5,7 +5,9 @@ For each robot to encode, the entities of its context are every other present ro
 polygon vertex and, for every polygon edge, the edge's point closest to the robot. Their
 positions relative to the robot (``d = entity − p_i``, metres) are the raw context
 (:func:`relative_context`); :func:`paper_context` encodes them as the paper proposes (SPEC §5)
-and :func:`baseline_context` as the earlier paper did (SPEC §6).
+and :func:`baseline_context` as the earlier paper did (SPEC §6). :func:`lloyd_context` (ours)
+adds one row: the robot's Lloyd target, the centroid of its Voronoi cell that a normal robot
+drives to (:func:`lloyd_targets`).
 
 A context is a true set of variable size (no cap on the swarm size, no padding to 20 robots):
 samples are batched into a :class:`ContextSet` with a padding mask. Every step is vectorised over
@@ -22,11 +24,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarmguard.errors import InputError
+from swarmguard.features.actions import A_MAX
+from swarmguard.geometry import cell_centroids, voronoi_cells
 
 __all__ = [
     "KIND_EDGE_POINT",
     "KIND_PADDING",
     "KIND_ROBOT",
+    "KIND_TARGET",
     "KIND_VERTEX",
     "MAX_DISTANCE_M",
     "MIN_DISTANCE_M",
@@ -34,12 +39,14 @@ __all__ = [
     "baseline_context",
     "concatenate_contexts",
     "distance_scale",
+    "lloyd_context",
+    "lloyd_targets",
     "paper_context",
     "relative_context",
 ]
 
 #: Codes of :attr:`ContextSet.kinds`.
-KIND_PADDING, KIND_ROBOT, KIND_VERTEX, KIND_EDGE_POINT = 0, 1, 2, 3
+KIND_PADDING, KIND_ROBOT, KIND_VERTEX, KIND_EDGE_POINT, KIND_TARGET = 0, 1, 2, 3, 4
 
 #: Metres: distances at or below this scale to 0 (SPEC §5).
 MIN_DISTANCE_M = 0.145
@@ -298,6 +305,104 @@ def paper_context(
     rows[..., 3] = kinds >= KIND_VERTEX
     rows[..., 4] = kinds == KIND_ROBOT
     return ContextSet(rows=rows, mask=relative.mask, kinds=kinds)
+
+
+def lloyd_targets(
+    positions: ArrayLike,
+    present: ArrayLike,
+    polygon_vertices: ArrayLike,
+    polygon_counts: ArrayLike,
+    *,
+    include: ArrayLike | None = None,
+) -> NDArray[np.float64]:
+    """Where a normal robot would drive: each included robot's Lloyd target relative to it.
+
+    The target is the centroid of the robot's Voronoi cell among the present robots, clipped to
+    the polygon (SPEC §1), computed from exactly what a detector sees; a robot that is not
+    present gets the cell it would have among the present ones; a robot with an empty cell
+    (outside the polygon, beyond the others) gets offset (0, 0). Arguments as
+    :func:`paper_context`.
+
+    Returns:
+        (B, 2) float64, metres, ``centroid − p_i``, in row-major order of ``include``.
+
+    Example:
+        >>> lloyd_targets([[[1.0, 1.0], [3.0, 1.0]]], [[True, True]],
+        ...               [[[0, 0], [4, 0], [4, 4], [0, 4]]], [4]).tolist()
+        [[0.0, 1.0], [0.0, 1.0]]
+    """
+    pos, present, verts, counts, include = _check_scenes(
+        positions, present, polygon_vertices, polygon_counts, include, None
+    )
+    slot = np.arange(verts.shape[1])
+    real = slot < counts[:, None]
+    following = np.where(slot + 1 < counts[:, None], slot + 1, 0)
+    ahead = np.take_along_axis(verts, following[..., None], axis=1)
+    doubled_area = np.sum(verts[..., 0] * ahead[..., 1] - ahead[..., 0] * verts[..., 1], axis=1)
+    # the cells need counter-clockwise polygons, padded by repeating the last vertex
+    order = np.where(real & (doubled_area < 0)[:, None], counts[:, None] - 1 - slot, slot)
+    verts = np.take_along_axis(verts, order[..., None], axis=1)
+    last = verts[np.arange(len(counts)), counts - 1]
+    cells = voronoi_cells(pos, np.where(real[..., None], verts, last[:, None, :]), present)
+    offsets = cell_centroids(cells, pos) - pos
+    return offsets[include]
+
+
+def lloyd_context(
+    positions: ArrayLike,
+    present: ArrayLike,
+    polygon_vertices: ArrayLike,
+    polygon_counts: ArrayLike,
+    *,
+    rng: np.random.Generator | None = None,
+    include: ArrayLike | None = None,
+) -> ContextSet:
+    """The paper's context plus one row for the robot's Lloyd target (:func:`lloyd_targets`).
+
+    Every row of :func:`paper_context` gets two more columns, zero; then a row of kind
+    :data:`KIND_TARGET` is added for the target offset ``d``: ``(d_x/‖d‖, d_y/‖d‖, s(‖d‖), 0,
+    0, d_x/A, d_y/A)`` with ``A`` = :data:`~swarmguard.features.A_MAX` and the last two
+    clipped to ``[−2, 2]`` (they resolve the centimetres a settled robot moves, which
+    ``s`` clips away below 0.145 m). With ``rng`` the target row is shuffled in with the others.
+    Arguments as :func:`paper_context`.
+
+    Returns:
+        rows (B, K + 1, 7) float32, with mask and kinds.
+
+    Example:
+        >>> context = lloyd_context([[[1.0, 1.0], [3.0, 1.0]]], [[True, True]],
+        ...                         [[[0, 0], [4, 0], [4, 4], [0, 4]]], [4])
+        >>> context.rows.shape, context.kinds[0, -1].item() == KIND_TARGET
+        ((2, 10, 7), True)
+        >>> context.rows[0, -1].astype(float).round(4).tolist()  # the centroid (1, 2): 1 m north
+        [0.0, 1.0, 0.3177, 0.0, 0.0, 0.0, 0.5893]
+    """
+    paper = paper_context(positions, present, polygon_vertices, polygon_counts, include=include)
+    targets = lloyd_targets(positions, present, polygon_vertices, polygon_counts, include=include)
+    count = paper.mask.sum(axis=1)
+    B, K = paper.mask.shape
+    rows = np.zeros((B, K + 1, 7), dtype=np.float32)
+    rows[:, :K, :5] = paper.rows
+    kinds = np.concatenate([paper.kinds, np.zeros((B, 1), np.int8)], axis=1)
+    mask = np.arange(K + 1) <= count[:, None]
+    distance = np.hypot(targets[:, 0], targets[:, 1])
+    target_rows = np.zeros((B, 7))
+    target_rows[:, :2] = targets / np.where(distance > 0, distance, 1.0)[:, None]
+    target_rows[:, 2] = distance_scale(distance)
+    target_rows[:, 5:] = np.clip(targets / A_MAX, -2.0, 2.0)
+    rows[np.arange(B), count] = target_rows
+    kinds[np.arange(B), count] = KIND_TARGET
+    context = ContextSet(rows=rows, mask=mask, kinds=kinds)
+    if rng is None:
+        return context
+    if not isinstance(rng, np.random.Generator):
+        raise InputError(f"rng: expected a numpy.random.Generator or None, got {type(rng)}")
+    order = np.argsort(np.where(mask, rng.random(mask.shape), 2.0), axis=1)
+    return ContextSet(
+        rows=np.take_along_axis(rows, order[..., None], axis=1),
+        mask=mask,
+        kinds=np.take_along_axis(kinds, order, axis=1),
+    )
 
 
 def baseline_context(

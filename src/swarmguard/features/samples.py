@@ -20,13 +20,15 @@ from swarmguard.features.context import (
     ContextSet,
     baseline_context,
     concatenate_contexts,
+    lloyd_context,
     paper_context,
 )
 
 __all__ = ["CONTEXTS", "Samples", "samples_from_arrays", "samples_from_dataset"]
 
-#: Names of the context encodings: :func:`paper_context` and :func:`baseline_context`.
-CONTEXTS = ("paper", "baseline")
+#: Names of the context encodings: :func:`paper_context`, :func:`baseline_context` and
+#: :func:`lloyd_context`.
+CONTEXTS = ("paper", "baseline", "lloyd")
 
 #: Samples per encoder call of :func:`samples_from_dataset` (bounds its temporary memory).
 _CHUNK_SAMPLES = 1 << 16
@@ -41,8 +43,9 @@ class Samples:
     """B (context, action) samples with where each came from.
 
     Attributes:
-        context: ``"paper"``: one :class:`ContextSet` (rows (B, K, 5) float32);
-            ``"baseline"``: (robots, vertices), two sets of rows (B, K, 2) float32.
+        context: ``"paper"``: one :class:`ContextSet` (rows (B, K, 5) float32); ``"lloyd"``:
+            one (rows (B, K, 7) float32); ``"baseline"``: (robots, vertices), two sets of rows
+            (B, K, 2) float32.
         actions: (B, 2) float64, metres: ``broadcast[t + 1] − broadcast[t]``.
         run_ids: (B,) int64, the run of each sample.
         steps: (B,) int32, the step t of each sample.
@@ -67,6 +70,8 @@ def _encoder(context: str) -> _Encoder:
         return paper_context
     if context == "baseline":
         return baseline_context
+    if context == "lloyd":
+        return lloyd_context
     raise InputError(f"context: expected one of {', '.join(CONTEXTS)}, got {context!r}")
 
 
@@ -97,7 +102,7 @@ def samples_from_arrays(
         behaviours: (N,) str, each robot's behaviour name.
         run_id: the run id the samples carry.
         rng: if given, shuffles the rows of each context (see :func:`paper_context`).
-        context: ``"paper"`` or ``"baseline"``.
+        context: ``"paper"``, ``"baseline"`` or ``"lloyd"``.
 
     Returns:
         The run's samples.
@@ -253,7 +258,7 @@ def samples_from_dataset(
         behaviours: keep only samples of robots with these behaviours, e.g. ``("normal",)``
             for training; None: all robots. Every robot stays in the others' contexts.
         rng: if given, shuffles the rows of each context (see :func:`paper_context`).
-        context: ``"paper"`` or ``"baseline"``.
+        context: ``"paper"``, ``"baseline"`` or ``"lloyd"``.
 
     Returns:
         The samples.
@@ -298,7 +303,7 @@ def samples_from_dataset(
         )
         for chunk in chunks
     ]
-    if context == "paper":
+    if context != "baseline":
         encoded = concatenate_contexts(parts)
     else:
         encoded = (

@@ -2,12 +2,15 @@
 
 Every model (:class:`MotionModel`) takes a batch of contexts (:class:`ModelInput`, built from
 :mod:`swarmguard.features`) and gives the log density of the 2-D action in m⁻² (higher = more
-normal), with a finite floor and a flag for actions outside its support:
+normal), with a finite floor and a flag for actions outside its support; detection reads
+:meth:`MotionModel.log_score`, the same except for the paper model (its 3-D density):
 
 - ``"paper"`` (:class:`PaperModel`): the proposed model, a bidirectional LSTM and a 3-D spline
   flow on the action's 3-D encoding, its density turned into m⁻²;
 - ``"set"`` (:class:`SetModel`): ours, a permutation-invariant set encoder and a 2-D
   autoregressive spline flow;
+- ``"lloyd"`` (:class:`LloydModel`): ours, the set model told the robot's Lloyd target (the
+  centroid a normal robot drives to);
 - ``"baseline"`` (:class:`BaselineModel`): the earlier paper's two LSTMs and 2-D flow.
 
 :func:`build_model` makes one by name, :func:`save_model` / :func:`load_model` store it as
@@ -33,23 +36,26 @@ from swarmguard.models.base import (
     ModelInput,
     MotionModel,
     build_model,
+    build_saved_model,
     count_weights,
     load_model,
     save_model,
 )
 from swarmguard.models.baseline import BaselineModel
 from swarmguard.models.paper import PaperModel
-from swarmguard.models.set_model import SetModel
+from swarmguard.models.set_model import LloydModel, SetModel
 
 __all__ = [
     "FILE_FORMAT",
     "LOG_DENSITY_FLOOR",
     "BaselineModel",
+    "LloydModel",
     "ModelInput",
     "MotionModel",
     "PaperModel",
     "SetModel",
     "build_model",
+    "build_saved_model",
     "count_weights",
     "load_model",
     "save_model",

@@ -232,6 +232,9 @@ class MotionModel(nn.Module, ABC):
     name: ClassVar[str]
     context_kind: ClassVar[str]
     row_features: ClassVar[int]
+    #: Hyper-parameters added after files of this model were first written, with the value
+    #: such a file was built with (a saved file names every hyper-parameter it knew of).
+    added_hyperparameters: ClassVar[dict[str, JSON]] = {}
     flow: zuko.flows.Flow
     registry: ClassVar[dict[str, type[MotionModel]]] = {}
 
@@ -304,6 +307,16 @@ class MotionModel(nn.Module, ABC):
         outside = outside | ~torch.isfinite(log_density)
         return torch.where(outside, LOG_DENSITY_FLOOR, log_density), outside
 
+    def log_score(
+        self, inputs: ModelInput, actions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The log-likelihood detection thresholds: the density of each action in the space
+        the model's flow lives in. This is :meth:`log_prob` (log m⁻²) unless a model encodes
+        actions in another space (the paper model: the 3-D encoding, as the paper scores).
+        Arguments, returns and errors as :meth:`log_prob`.
+        """
+        return self.log_prob(inputs, actions)
+
     def forward(
         self, inputs: ModelInput, actions: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -364,6 +377,20 @@ def build_model(name: str, **hyperparameters: JSON) -> MotionModel:
             f"{sorted(allowed)}"
         )
     return cls(**hyperparameters)
+
+
+def build_saved_model(name: str, hyperparameters: Mapping[str, JSON]) -> MotionModel:
+    """The model a saved file describes: as :func:`build_model`, but a hyper-parameter the file
+    does not name (it predates it) takes the value files were built with then, not today's
+    default.
+
+    Example:
+        >>> build_saved_model("paper", {}).hyperparameters["activation"]
+        'relu'
+    """
+    cls = MotionModel.registry.get(name)
+    added = cls.added_hyperparameters if cls is not None else {}
+    return build_model(name, **{**added, **dict(hyperparameters)})
 
 
 def count_weights(model: nn.Module) -> int:
@@ -443,7 +470,7 @@ def load_model(path: str | os.PathLike[str]) -> tuple[MotionModel, dict[str, JSO
             f"{__version__} reads version {FILE_VERSION}: retrain the model or use that release"
         )
     try:
-        model = build_model(str(sidecar.get("model")), **dict(sidecar.get("hyperparameters", {})))
+        model = build_saved_model(str(sidecar.get("model")), sidecar.get("hyperparameters", {}))
     except (ConfigurationError, TypeError) as error:
         raise ModelFileError(f"{_sidecar(path)}: {error}") from None
     try:

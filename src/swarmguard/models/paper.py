@@ -2,13 +2,21 @@
 
 The context rows of :func:`swarmguard.features.paper_context` are read as a sequence by a
 bidirectional LSTM (3 layers, hidden 16); the last layer's final forward and backward states go
-through Linear → ReLU to an embedding of 19. The action is encoded in 3-D as
+through Linear → ELU (published: ReLU) to an embedding of 19. The action is encoded in 3-D as
 :func:`swarmguard.features.encode_actions_3d` does, ``e = (a_x/‖a‖, a_y/‖a‖, ‖a‖/A_MAX)``, and
 moved into the base box by ``u = (e_x, e_y, 2 e_z − 1)``. A flow of 3 spline layers (21 bins,
 identity = linear tails outside the box, conditioner MLP with one hidden layer of 20 and a tanh on
 its output) maps ``u`` to a uniform base on ``[−1, 1]³``.
 
 Deviations and facts to know:
+
+- Two defaults differ from the published model, because they let it learn in the minutes of CPU
+  training it gets here (the published one trained for 647 epochs): the LSTM reads the rows
+  nearest entity first (``row_order="nearest_first"``; published: shuffled rows, read as they
+  come), and the embedding ends in an ELU (``activation="elu"``; published: ReLU, with which
+  12 of the 19 units of our trained models were dead, zero for every context). Both published
+  choices remain: ``build_model("paper", activation="relu", row_order="given")``. Model files
+  written before these options existed load as they were trained (ReLU, rows as given).
 
 - The paper uses piecewise-cubic splines; zuko has rational-quadratic ones, used here. With
   3 K − 1 parameters per dimension instead of the cubic spline's 2 K + 2, the default model has
@@ -39,6 +47,7 @@ from torch import nn
 from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.features import A_MAX, MIN_ACTION_NORM
 from swarmguard.models.base import (
+    LOG_DENSITY_FLOOR,
     ModelInput,
     MotionModel,
     box_flow,
@@ -49,6 +58,15 @@ from swarmguard.models.base import (
 )
 
 __all__ = ["PaperModel", "lstm_summary"]
+
+#: Column of a paper-context row that holds the log-scaled distance.
+_DISTANCE_COLUMN = 2
+
+#: How the LSTM may read the rows.
+_ROW_ORDERS = ("given", "nearest_first")
+
+#: Activations the embedding may end with.
+_ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "elu": nn.ELU}
 
 
 def lstm_summary(lstm: nn.LSTM, rows: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -99,6 +117,9 @@ class PaperModel(MotionModel):
         factorised: True: element-wise splines from the context alone (published); False:
             masked autoregressive splines (the dimensions depend on each other).
         tanh_output: put a tanh on the conditioners' outputs (published).
+        activation: the embedding's activation: ``"elu"`` or ``"relu"`` (published).
+        row_order: ``"nearest_first"``: the LSTM reads the rows sorted by distance, the
+            nearest entity first; ``"given"``: as they come (published: shuffled).
 
     Raises:
         ConfigurationError: a value of the wrong type or out of range.
@@ -113,6 +134,7 @@ class PaperModel(MotionModel):
     name: ClassVar[str] = "paper"
     context_kind: ClassVar[str] = "paper"
     row_features: ClassVar[int] = 5
+    added_hyperparameters: ClassVar[dict[str, str]] = {"activation": "relu", "row_order": "given"}
 
     def __init__(
         self,
@@ -125,10 +147,20 @@ class PaperModel(MotionModel):
         hidden: Sequence[int] = (20,),
         factorised: bool = True,
         tanh_output: bool = True,
+        activation: str = "elu",
+        row_order: str = "nearest_first",
     ) -> None:
         for flag, value in (("factorised", factorised), ("tanh_output", tanh_output)):
             if not isinstance(value, bool):
                 raise ConfigurationError(f"{flag}: expected True or False, got {value!r}")
+        if activation not in _ACTIVATIONS:
+            raise ConfigurationError(
+                f"activation: expected one of {', '.join(_ACTIVATIONS)}, got {activation!r}"
+            )
+        if row_order not in _ROW_ORDERS:
+            raise ConfigurationError(
+                f"row_order: expected one of {', '.join(_ROW_ORDERS)}, got {row_order!r}"
+            )
         hidden = check_ints("hidden", hidden)
         super().__init__(
             {
@@ -140,12 +172,16 @@ class PaperModel(MotionModel):
                 "hidden": hidden,
                 "factorised": factorised,
                 "tanh_output": tanh_output,
+                "activation": activation,
+                "row_order": row_order,
             }
         )
         self.lstm = nn.LSTM(
             self.row_features, lstm_hidden, lstm_layers, batch_first=True, bidirectional=True
         )
-        self.project = nn.Sequential(nn.Linear(2 * lstm_hidden, embedding), nn.ReLU())
+        self.project = nn.Sequential(
+            nn.Linear(2 * lstm_hidden, embedding), _ACTIVATIONS[activation]()
+        )
         layers = []
         for i in range(transforms):
             options = {
@@ -167,7 +203,12 @@ class PaperModel(MotionModel):
 
     def embed(self, inputs: ModelInput) -> torch.Tensor:
         """Bidirectional LSTM over the rows → Linear → ReLU: (B, embedding) float32."""
-        return self.project(lstm_summary(self.lstm, inputs.rows, inputs.mask))
+        rows = inputs.rows
+        if self.hyperparameters["row_order"] == "nearest_first":
+            distance = torch.where(inputs.mask, rows[..., _DISTANCE_COLUMN], torch.inf)
+            order = distance.argsort(dim=1, stable=True)
+            rows = rows.gather(1, order[..., None].expand(-1, -1, rows.shape[2]))
+        return self.project(lstm_summary(self.lstm, rows, inputs.mask))
 
     def to_box(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``u = (a_x/‖a‖, a_y/‖a‖, 2 ‖a‖/A_MAX − 1)`` and the log-Jacobian onto the 2-D action.
@@ -187,6 +228,33 @@ class PaperModel(MotionModel):
         direction = points[..., :2] / torch.where(norm > 0, norm, 1.0)[..., None]
         length = A_MAX * ((points[..., 2:3] + 1.0) / 2.0).clamp(min=0.0)
         return direction * length
+
+    def log_score(
+        self, inputs: ModelInput, actions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The 3-D density of the encoded actions (:meth:`log_prob_encoded`), as the paper
+        thresholds it, floored as :meth:`log_prob` floors.
+
+        The 2-D density adds ``−log ‖a‖`` (the encoding's Jacobian), which makes every tiny
+        action very probable whatever the context: a robot that has stopped where a normal
+        robot would not stop looks more normal, not less.
+
+        Example:
+            >>> from swarmguard.features import paper_context
+            >>> from swarmguard.models import build_model
+            >>> model = build_model("paper", lstm_hidden=2, embedding=3, bins=4, hidden=[4])
+            >>> inputs = ModelInput.from_context(paper_context(
+            ...     [[[1.0, 1.0], [3.0, 1.0]]], [[True, True]], [[[0, 0], [4, 0], [4, 4]]], [3]))
+            >>> actions = torch.tensor([[0.001, 0.0], [0.5, 0.5]])
+            >>> with torch.no_grad():
+            ...     gap = model.log_prob(inputs, actions)[0] - model.log_score(inputs, actions)[0]
+            >>> [round(value, 3) for value in gap.tolist()]  # log(2 / (A_MAX ‖a‖)) − log 2
+            [6.379, -0.182]
+        """
+        density, outside = self.log_prob(inputs, actions)
+        _, log_jacobian = self.to_box(actions.to(inputs.rows.dtype))
+        score = density - log_jacobian + math.log(2.0)
+        return torch.where(outside, LOG_DENSITY_FLOOR, score), outside
 
     def log_prob_encoded(self, inputs: ModelInput, encoded: torch.Tensor) -> torch.Tensor:
         """Log density of 3-D encoded actions (the space of the paper's published numbers).

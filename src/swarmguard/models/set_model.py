@@ -33,13 +33,10 @@ from swarmguard.models.base import (
 )
 from swarmguard.models.planar import PlanarBox, autoregressive_planar_flow
 
-__all__ = ["SetModel", "masked_pool", "nearest_rows"]
+__all__ = ["LloydModel", "SetModel", "masked_pool", "nearest_rows"]
 
 #: Column of a paper-context row that holds the log-scaled distance.
 _DISTANCE_COLUMN = 2
-
-#: Number of row kinds (``swarmguard.features.KIND_*``: padding, robot, vertex, edge point).
-_KINDS = 4
 
 
 def masked_pool(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -116,6 +113,9 @@ class SetModel(PlanarBox, MotionModel):
     name: ClassVar[str] = "set"
     context_kind: ClassVar[str] = "paper"
     row_features: ClassVar[int] = 5
+    #: Row kinds the context holds (``swarmguard.features.KIND_*``: padding, robot, vertex,
+    #: edge point).
+    row_kinds: ClassVar[int] = 4
 
     def __init__(
         self,
@@ -146,7 +146,7 @@ class SetModel(PlanarBox, MotionModel):
         )
         self.bound = float(bound)
         self.neighbours = neighbours
-        self.kinds = nn.Embedding(_KINDS, kind_embedding)
+        self.kinds = nn.Embedding(self.row_kinds, kind_embedding)
         self.rows = zuko.nn.MLP(
             self.row_features + kind_embedding, row_hidden[-1], hidden_features=row_hidden[:-1]
         )
@@ -157,5 +157,29 @@ class SetModel(PlanarBox, MotionModel):
         """Per-row MLP → masked mean and max → MLP: (B, embedding), order-invariant."""
         if self.neighbours is not None:
             inputs = nearest_rows(inputs, self.neighbours)
-        rows = torch.cat([inputs.rows, self.kinds(inputs.kinds.clamp(0, _KINDS - 1))], dim=-1)
+        rows = torch.cat(
+            [inputs.rows, self.kinds(inputs.kinds.clamp(0, self.row_kinds - 1))], dim=-1
+        )
         return self.pooled(masked_pool(self.rows(rows), inputs.mask))
+
+
+class LloydModel(SetModel):
+    """The set model reading :func:`swarmguard.features.lloyd_context`: the paper context plus
+    the robot's Lloyd target, the centroid of its Voronoi cell that a normal robot drives to.
+
+    Told where a normal robot would go, the model only has to learn how it gets there (speed
+    limit, wheel dynamics) and how much that varies, so an antagonist that drives anywhere else
+    (a weighted centroid, an ROI) stands out by the distance between where it went and where
+    its target was. Arguments as :class:`SetModel`.
+
+    Example:
+        >>> from swarmguard.models import build_model, count_weights
+        >>> model = build_model("lloyd")
+        >>> model.context_kind, count_weights(model)
+        ('lloyd', 52814)
+    """
+
+    name: ClassVar[str] = "lloyd"
+    context_kind: ClassVar[str] = "lloyd"
+    row_features: ClassVar[int] = 7
+    row_kinds: ClassVar[int] = 5

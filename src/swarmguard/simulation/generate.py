@@ -8,6 +8,7 @@ resumes where it stopped and ends with exactly the dataset an uninterrupted run 
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 import zlib
@@ -29,6 +30,7 @@ from swarmguard.simulation.presets import PRESETS, ScenarioPreset
 
 __all__ = [
     "PAPER_PROTOCOL",
+    "PAPER_TRAINING_LAYOUT",
     "DatasetJob",
     "generate_dataset",
     "paper_jobs",
@@ -45,6 +47,11 @@ PAPER_PROTOCOL: tuple[tuple[str, int, tuple[str, ...], tuple[tuple[str, int], ..
         for kind in ("brute_force", "sneaky", "weibull", "aggressive_weibull", "spoofing")
     ),
 )
+
+#: How the published training runs differ from its other runs (SPEC §2): at most 10 steps and a
+#: 5 cm stop. (Their steps had 14 control intervals; ours keep the preset's, so the training
+#: runs move as the tuning and test runs do.)
+PAPER_TRAINING_LAYOUT = {"max_steps": 10, "convergence_threshold": 0.05}
 
 
 @dataclass(frozen=True)
@@ -207,7 +214,9 @@ def paper_jobs(seed: int = 0, scale: float = 1.0, preset: ScenarioPreset | None 
     Args:
         seed: the protocol's seed.
         scale: multiplies every count (at least one run per split), for quick work.
-        preset: how runs are drawn; ``sim`` by default.
+        preset: how runs are drawn; ``sim`` by default. The training runs take the published
+            training layout (:data:`PAPER_TRAINING_LAYOUT`, never more steps than the
+            preset's).
 
     Returns:
         dict of dataset name → :class:`DatasetJob`.
@@ -216,15 +225,23 @@ def paper_jobs(seed: int = 0, scale: float = 1.0, preset: ScenarioPreset | None 
         >>> jobs = paper_jobs(scale=0.01)
         >>> {name: job.runs for name, job in jobs.items()}["training"], len(jobs)
         (5, 7)
+        >>> jobs["training"].preset.max_steps, jobs["tuning"].preset.max_steps
+        (10, 50)
     """
     check_positive("scale", scale)
     preset = preset or PRESETS["sim"]
+    training = dataclasses.replace(
+        preset,
+        name=f"{preset.name}+paper-training",
+        max_steps=min(preset.max_steps, PAPER_TRAINING_LAYOUT["max_steps"]),
+        convergence_threshold=PAPER_TRAINING_LAYOUT["convergence_threshold"],
+    )
     jobs = {}
     for name, _, antagonists, splits in PAPER_PROTOCOL:
         scaled = tuple((split, max(1, round(count * scale))) for split, count in splits)
         jobs[name] = DatasetJob(
             runs=sum(count for _, count in scaled),
-            preset=preset,
+            preset=training if name == "training" else preset,
             antagonists=antagonists,
             seed=int(
                 np.random.SeedSequence([seed, zlib.crc32(name.encode())]).generate_state(1)[0]

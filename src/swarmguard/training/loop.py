@@ -74,12 +74,14 @@ class TrainingConfig:
             check_positive("max_minutes", self.max_minutes)
 
 
-#: How each model trains to its best on the paper's 350 training runs in about 15 minutes on
-#: 2 CPU cores (the LSTM models take larger batches: their cost is per sequence step).
+#: How each model trains on the paper's 350 training runs (published layout: at most 10 steps)
+#: within 15 minutes on 2 CPU cores: on an idle machine an epoch takes about 5.5 s (paper),
+#: 3 s (set, lloyd) at batch 512.
 RECOMMENDED_TRAINING: dict[str, TrainingConfig] = {
-    "paper": TrainingConfig(epochs=14, batch_size=1024, patience=14, max_minutes=15.0),
-    "baseline": TrainingConfig(epochs=14, batch_size=1024, patience=14, max_minutes=15.0),
-    "set": TrainingConfig(epochs=30, learning_rate=0.005, patience=30, max_minutes=15.0),
+    "paper": TrainingConfig(epochs=120, patience=120, max_minutes=15.0),
+    "baseline": TrainingConfig(epochs=60, patience=60, max_minutes=15.0),
+    "set": TrainingConfig(epochs=100, learning_rate=0.005, patience=100, max_minutes=15.0),
+    "lloyd": TrainingConfig(epochs=100, learning_rate=0.005, patience=100, max_minutes=15.0),
 }
 
 
