@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from swarmguard.features import baseline_context, paper_context
+from swarmguard.features import CONTEXT_ENCODERS
 from swarmguard.models import ModelInput, MotionModel, build_model, load_model
 from swarmguard.simulation.generate import generate_dataset, paper_jobs
 from swarmguard.training import RECOMMENDED_TRAINING, load_training_data, train
@@ -48,8 +48,9 @@ def swarm_step_milliseconds(model: MotionModel, robots: int = 1000) -> float:
     positions = rng.uniform(0, side, size=(1, robots, 2))
     square = np.array([[[0, 0], [side, 0], [side, side], [0, side]]], dtype=np.float64)
     start = time.perf_counter()
-    encode = paper_context if model.context_kind == "paper" else baseline_context
-    context = encode(positions, np.ones((1, robots), bool), square, np.array([4]))
+    context = CONTEXT_ENCODERS[model.context_kind](
+        positions, np.ones((1, robots), bool), square, np.array([4])
+    )
     with torch.no_grad():
         model.log_prob(ModelInput.from_context(context), torch.zeros(robots, 2))
     return 1000 * (time.perf_counter() - start)
@@ -59,7 +60,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--data", type=Path, help="training dataset (default: simulate one)")
     parser.add_argument("--scale", type=float, default=1.0, help="of the simulated training set")
-    parser.add_argument("--models", default="paper,set,baseline")
+    parser.add_argument("--models", default="paper,set,lloyd,baseline")
     parser.add_argument("--work", type=Path, help="folder for the models (default: temporary)")
     parser.add_argument("--max-minutes", type=float, help="override the training time limit")
     args = parser.parse_args()

@@ -9,11 +9,11 @@ def test_the_shipped_detector_is_small_and_as_documented() -> None:
     assert default_detector_path().stat().st_size < 1_000_000
     detector = default_detector()
     calibration = detector.calibration
-    assert detector.model.name == "set" and not detector.model.training
+    assert detector.model.name == "lloyd" and not detector.model.training
     assert (calibration.criterion.name, calibration.mode, calibration.fpr) == (
         "mean",
         "anytime",
         0.05,
     )
     assert detector.tuning["runs"] == 100 and detector.tuning["robots"] == 1170
-    assert detector.model_metadata["validation_loglik_2d"] > 4.0
+    assert detector.model_metadata["validation_loglik_2d"] > 10.0

@@ -26,7 +26,7 @@ def test_demo_detects_with_the_shipped_detector_and_writes_a_figure_and_a_report
     report = (out / "demo.md").read_text()
     assert "| 4 | brute_force |" in report
     assert report.count("| normal | - |") == 4
-    assert "The antagonist (robot 4) was" in report
+    assert "The antagonist (robot 4) was flagged after step" in report
     assert "calibrated on" in report and "false-positive rate of 5%" in report
     assert not list(out.glob(".*"))  # no temporary file left
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from collections.abc import Callable
 
 import numpy as np
 import pyarrow as pa
@@ -47,16 +48,6 @@ EXPECTED = {
 }  # fmt: skip
 
 
-def assert_tables_equal(actual: pa.Table, expected: pa.Table) -> None:
-    """Equal schemas (metadata included) and values, NaN equal to NaN."""
-    assert actual.schema.equals(expected.schema, check_metadata=True)
-    for name in expected.column_names:
-        if pa.types.is_floating(expected.schema.field(name).type):
-            np.testing.assert_array_equal(actual[name].to_numpy(), expected[name].to_numpy())
-        else:
-            assert actual[name].to_pylist() == expected[name].to_pylist(), name
-
-
 def columns_of(tables: DatasetTables) -> dict[str, dict[str, list]]:
     """Plain Python columns of each table, to edit and rebuild."""
     return {name: getattr(tables, name).to_pydict() for name in ("runs", "robots", "steps")}
@@ -88,7 +79,9 @@ def test_units_are_si() -> None:
     assert units["run_id"] == units["label"] == b""
 
 
-def test_from_columns_rebuilds_the_same_tables_with_exact_types() -> None:
+def test_from_columns_rebuilds_the_same_tables_with_exact_types(
+    assert_tables_equal: Callable[[pa.Table, pa.Table], None],
+) -> None:
     tables = example_tables(n_runs=3, n_robots=4, n_steps=2)
     again = rebuild(columns_of(tables))
     for name in ("runs", "robots", "steps"):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,16 +30,6 @@ from swarmguard.data import store as store_module
 from swarmguard.errors import DatasetError, InputError
 
 JOB = {"command": "generate", "n_runs": 4, "seed": 1, "presets": ["small"]}
-
-
-def assert_tables_equal(actual: pa.Table, expected: pa.Table) -> None:
-    """Equal schemas (metadata included) and values, NaN equal to NaN."""
-    assert actual.schema.equals(expected.schema, check_metadata=True)
-    for name in expected.column_names:
-        if pa.types.is_floating(expected.schema.field(name).type):
-            np.testing.assert_array_equal(actual[name].to_numpy(), expected[name].to_numpy())
-        else:
-            assert actual[name].to_pylist() == expected[name].to_pylist(), name
 
 
 def write(folder: Path, shards: list[DatasetTables], job: dict = JOB) -> Path:
@@ -161,7 +152,12 @@ def tables_of(runs: list[Run], rng: np.random.Generator) -> DatasetTables:
 
 @settings(max_examples=20, deadline=None)
 @given(runs=made_up_runs(), seed=st.integers(0, 2**16), n_shards=st.integers(1, 4))
-def test_round_trip(runs: list[Run], seed: int, n_shards: int) -> None:
+def test_round_trip(
+    runs: list[Run],
+    seed: int,
+    n_shards: int,
+    assert_tables_equal: Callable[[pa.Table, pa.Table], None],
+) -> None:
     rng = np.random.default_rng(seed)
     groups = [g for g in np.array_split(np.arange(len(runs)), n_shards) if len(g)]
     shards = [tables_of([runs[i] for i in group], rng) for group in groups]

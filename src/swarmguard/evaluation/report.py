@@ -42,6 +42,8 @@ PUBLISHABLE = {
 _STEP_ROWS = 20
 #: Panels per row of the per-step and ROC figures.
 _PANEL_COLUMNS = 3
+#: Detectors per row of the bar chart.
+_GROUPS_PER_ROW = 7
 _COLOURS = {name: f"C{index}" for index, name in enumerate(BEHAVIOURS)}
 _FIGURES = ("rates.png", "per_step.png", "roc.png")
 
@@ -311,6 +313,8 @@ def _error_bars(rates: list[Rate]) -> np.ndarray:
 
 
 def _rates_figure(metrics_by_detector: Mapping[str, Metrics], title: str) -> Figure:
+    """The paper's bar chart: specificity, sensitivity per behaviour and precision of each
+    detector, :data:`_GROUPS_PER_ROW` detectors to a row of panels."""
     from matplotlib.figure import Figure
 
     detectors = list(metrics_by_detector.items())
@@ -318,28 +322,32 @@ def _rates_figure(metrics_by_detector: Mapping[str, Metrics], title: str) -> Fig
     bars = ["specificity", *behaviours, "precision"]
     colours = ["#bbbbbb", *(_COLOURS[name] for name in behaviours), "#333333"]
     width = 0.8 / len(bars)
-    fig = Figure(figsize=(max(6.0, 1.2 + len(detectors) * len(bars) * 0.35), 4.5))
-    ax = fig.add_subplot()
-    for index, (bar, colour) in enumerate(zip(bars, colours, strict=True)):
-        positions, rates = [], []
-        for group, (_, metrics) in enumerate(detectors):
-            if bar == "specificity":
-                fpr = metrics.fpr
-                rate = Rate(1 - fpr.value, 1 - fpr.high, 1 - fpr.low, fpr.count, fpr.total)
-            else:
-                rate = metrics.ppv if bar == "precision" else metrics.tpr.get(bar)
-            if rate is not None and rate.total:
-                positions.append(group + (index - (len(bars) - 1) / 2) * width)
-                rates.append(rate)
-        label = bar if bar in ("specificity", "precision") else f"sensitivity {_label(bar)}"
-        if rates:
-            values = [rate.value for rate in rates]
-            ax.bar(positions, values, width, color=colour, label=label, yerr=_error_bars(rates))
-    ax.set_xticks(range(len(detectors)), [name for name, _ in detectors])
-    ax.set_ylim(0, 1.05)
-    ax.set_ylabel("rate at the end of the run")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
-    ax.set_title(title)
+    rows = [detectors[i : i + _GROUPS_PER_ROW] for i in range(0, len(detectors), _GROUPS_PER_ROW)]
+    groups = len(rows[0])
+    fig = Figure(figsize=(max(6.0, 1.2 + groups * len(bars) * 0.3), 3.6 * len(rows)))
+    axes = fig.subplots(len(rows), 1, squeeze=False).ravel()
+    for ax, row in zip(axes, rows, strict=True):
+        for index, (bar, colour) in enumerate(zip(bars, colours, strict=True)):
+            positions, rates = [], []
+            for group, (_, metrics) in enumerate(row):
+                if bar == "specificity":
+                    fpr = metrics.fpr
+                    rate = Rate(1 - fpr.value, 1 - fpr.high, 1 - fpr.low, fpr.count, fpr.total)
+                else:
+                    rate = metrics.ppv if bar == "precision" else metrics.tpr.get(bar)
+                if rate is not None and rate.total:
+                    positions.append(group + (index - (len(bars) - 1) / 2) * width)
+                    rates.append(rate)
+            label = bar if bar in ("specificity", "precision") else f"sensitivity {_label(bar)}"
+            if rates:
+                values = [rate.value for rate in rates]
+                ax.bar(positions, values, width, color=colour, label=label, yerr=_error_bars(rates))
+        ax.set_xticks(range(len(row)), [name for name, _ in row], fontsize=8)
+        ax.set_xlim(-0.5, groups - 0.5)
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel("rate at the end of the run")
+    axes[0].legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
+    axes[0].set_title(title)
     fig.set_layout_engine("constrained")
     return fig
 

@@ -46,6 +46,7 @@ from swarmguard.features.context import (
     relative_context,
 )
 from swarmguard.features.samples import (
+    CONTEXT_ENCODERS,
     CONTEXTS,
     Samples,
     samples_from_arrays,
@@ -55,6 +56,7 @@ from swarmguard.features.samples import (
 __all__ = [
     "A_MAX",
     "CONTEXTS",
+    "CONTEXT_ENCODERS",
     "KIND_EDGE_POINT",
     "KIND_PADDING",
     "KIND_ROBOT",

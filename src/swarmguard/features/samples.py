@@ -24,11 +24,17 @@ from swarmguard.features.context import (
     paper_context,
 )
 
-__all__ = ["CONTEXTS", "Samples", "samples_from_arrays", "samples_from_dataset"]
+__all__ = ["CONTEXTS", "CONTEXT_ENCODERS", "Samples", "samples_from_arrays", "samples_from_dataset"]
 
-#: Names of the context encodings: :func:`paper_context`, :func:`baseline_context` and
-#: :func:`lloyd_context`.
-CONTEXTS = ("paper", "baseline", "lloyd")
+#: The context encodings by name.
+CONTEXT_ENCODERS: dict[str, Callable[..., ContextSet | tuple[ContextSet, ContextSet]]] = {
+    "paper": paper_context,
+    "baseline": baseline_context,
+    "lloyd": lloyd_context,
+}
+
+#: Names of the context encodings.
+CONTEXTS = tuple(CONTEXT_ENCODERS)
 
 #: Samples per encoder call of :func:`samples_from_dataset` (bounds its temporary memory).
 _CHUNK_SAMPLES = 1 << 16
@@ -66,12 +72,8 @@ class Samples:
 
 
 def _encoder(context: str) -> _Encoder:
-    if context == "paper":
-        return paper_context
-    if context == "baseline":
-        return baseline_context
-    if context == "lloyd":
-        return lloyd_context
+    if context in CONTEXT_ENCODERS:
+        return CONTEXT_ENCODERS[context]
     raise InputError(f"context: expected one of {', '.join(CONTEXTS)}, got {context!r}")
 
 

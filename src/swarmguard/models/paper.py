@@ -242,6 +242,7 @@ class PaperModel(MotionModel):
         Example:
             >>> from swarmguard.features import paper_context
             >>> from swarmguard.models import build_model
+            >>> _ = torch.manual_seed(0)
             >>> model = build_model("paper", lstm_hidden=2, embedding=3, bins=4, hidden=[4])
             >>> inputs = ModelInput.from_context(paper_context(
             ...     [[[1.0, 1.0], [3.0, 1.0]]], [[True, True]], [[[0, 0], [4, 0], [4, 4]]], [3]))

@@ -1,8 +1,9 @@
 """The detector that ships with swarmguard, so detection works without training first.
 
 ``default.detector`` is a calibrated detector file (:func:`swarmguard.detection.load_detector`):
-the model that won the comparison of issue 5 (see ``docs/pretrained.md`` for how it was trained
-and calibrated, command by command, with the seeds), trained on our own simulated normal runs.
+the ``lloyd`` model with the mean criterion, the best detector of the paper's experiment (see
+``docs/pretrained.md`` for how it was trained and calibrated, command by command, with the
+seeds), trained on our own simulated normal runs.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ def default_detector() -> Detector:
 
     Example:
         >>> detector = default_detector()
-        >>> detector.calibration.fpr, detector.model.name in ("paper", "set", "baseline")
-        (0.05, True)
+        >>> detector.calibration.fpr, detector.model.name
+        (0.05, 'lloyd')
     """
     return load_detector(default_detector_path())
