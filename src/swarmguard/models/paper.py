@@ -29,6 +29,9 @@ Deviations and facts to know:
   :func:`swarmguard.features.log_jacobian_3d`. The 3-D density integrates to 1 over the box, but
   the encoded actions lie on a cylinder, and the 3-D density restricted to it is not normalised:
   the 2-D density integrates to ``∫ p_e`` over the cylinder (π/2 for a uniform ``p_e``), not 1.
+- Detection reads :meth:`PaperModel.log_score`, the 3-D density, as the paper does: the 2-D
+  density's Jacobian ``1/‖a‖`` makes tiny actions look probable in any context (with it, a
+  brute-force robot that has stopped at its ROI looks more normal than a normal robot).
 - :meth:`~swarmguard.models.base.MotionModel.sample` draws from the 3-D flow and decodes with
   the direction normalised (:func:`swarmguard.features.decode_actions_3d`), so samples do not
   follow the (unnormalised) 2-D density exactly.
