@@ -210,11 +210,18 @@ def _compact(
     compact[mask] = rows[valid]  # both in row-major order: entity order is kept
     compact_kinds = np.zeros(mask.shape, dtype=np.int8)
     compact_kinds[mask] = kinds[valid]
-    if rng is not None:  # a random order of the real rows, padding (key 2) last
-        order = np.argsort(np.where(mask, rng.random(mask.shape), 2.0), axis=1)
-        compact = np.take_along_axis(compact, order[..., None], axis=1)
-        compact_kinds = np.take_along_axis(compact_kinds, order, axis=1)
-    return ContextSet(rows=compact, mask=mask, kinds=compact_kinds)
+    context = ContextSet(rows=compact, mask=mask, kinds=compact_kinds)
+    return context if rng is None else _shuffled(context, rng)
+
+
+def _shuffled(context: ContextSet, rng: np.random.Generator) -> ContextSet:
+    """Each sample's real rows in a random order, padding (sort key 2) still last."""
+    order = np.argsort(np.where(context.mask, rng.random(context.mask.shape), 2.0), axis=1)
+    return ContextSet(
+        rows=np.take_along_axis(context.rows, order[..., None], axis=1),
+        mask=context.mask,
+        kinds=np.take_along_axis(context.kinds, order, axis=1),
+    )
 
 
 def relative_context(
@@ -397,12 +404,7 @@ def lloyd_context(
         return context
     if not isinstance(rng, np.random.Generator):
         raise InputError(f"rng: expected a numpy.random.Generator or None, got {type(rng)}")
-    order = np.argsort(np.where(mask, rng.random(mask.shape), 2.0), axis=1)
-    return ContextSet(
-        rows=np.take_along_axis(rows, order[..., None], axis=1),
-        mask=mask,
-        kinds=np.take_along_axis(kinds, order, axis=1),
-    )
+    return _shuffled(context, rng)
 
 
 def baseline_context(
