@@ -29,6 +29,7 @@ from swarmguard.features.actions import (
     log_jacobian_3d,
 )
 from swarmguard.features.context import (
+    DISTANCE_COLUMN,
     KIND_EDGE_POINT,
     KIND_PADDING,
     KIND_ROBOT,
@@ -57,6 +58,7 @@ __all__ = [
     "A_MAX",
     "CONTEXTS",
     "CONTEXT_ENCODERS",
+    "DISTANCE_COLUMN",
     "KIND_EDGE_POINT",
     "KIND_PADDING",
     "KIND_ROBOT",

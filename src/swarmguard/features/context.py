@@ -28,6 +28,7 @@ from swarmguard.features.actions import A_MAX
 from swarmguard.geometry import cell_centroids, voronoi_cells
 
 __all__ = [
+    "DISTANCE_COLUMN",
     "KIND_EDGE_POINT",
     "KIND_PADDING",
     "KIND_ROBOT",
@@ -44,6 +45,9 @@ __all__ = [
     "paper_context",
     "relative_context",
 ]
+
+#: Column of a :func:`paper_context` (and :func:`lloyd_context`) row that holds ``s(‖d‖)``.
+DISTANCE_COLUMN = 2
 
 #: Codes of :attr:`ContextSet.kinds`.
 KIND_PADDING, KIND_ROBOT, KIND_VERTEX, KIND_EDGE_POINT, KIND_TARGET = 0, 1, 2, 3, 4

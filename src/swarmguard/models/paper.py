@@ -48,7 +48,7 @@ import zuko
 from torch import nn
 
 from swarmguard.errors import ConfigurationError, InputError
-from swarmguard.features import A_MAX, MIN_ACTION_NORM
+from swarmguard.features import A_MAX, DISTANCE_COLUMN, MIN_ACTION_NORM
 from swarmguard.models.base import (
     LOG_DENSITY_FLOOR,
     ModelInput,
@@ -61,9 +61,6 @@ from swarmguard.models.base import (
 )
 
 __all__ = ["PaperModel", "lstm_summary"]
-
-#: Column of a paper-context row that holds the log-scaled distance.
-_DISTANCE_COLUMN = 2
 
 #: How the LSTM may read the rows.
 _ROW_ORDERS = ("given", "nearest_first")
@@ -208,7 +205,7 @@ class PaperModel(MotionModel):
         """Bidirectional LSTM over the rows → Linear → ReLU: (B, embedding) float32."""
         rows = inputs.rows
         if self.hyperparameters["row_order"] == "nearest_first":
-            distance = torch.where(inputs.mask, rows[..., _DISTANCE_COLUMN], torch.inf)
+            distance = torch.where(inputs.mask, rows[..., DISTANCE_COLUMN], torch.inf)
             order = distance.argsort(dim=1, stable=True)
             rows = rows.gather(1, order[..., None].expand(-1, -1, rows.shape[2]))
         return self.project(lstm_summary(self.lstm, rows, inputs.mask))

@@ -24,7 +24,7 @@ import zuko
 from torch import nn
 
 from swarmguard.errors import ConfigurationError
-from swarmguard.features import KIND_ROBOT
+from swarmguard.features import DISTANCE_COLUMN, KIND_ROBOT
 from swarmguard.models.base import (
     ModelInput,
     MotionModel,
@@ -34,9 +34,6 @@ from swarmguard.models.base import (
 from swarmguard.models.planar import PlanarBox, autoregressive_planar_flow
 
 __all__ = ["LloydModel", "SetModel", "masked_pool", "nearest_rows"]
-
-#: Column of a paper-context row that holds the log-scaled distance.
-_DISTANCE_COLUMN = 2
 
 
 def masked_pool(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -75,7 +72,7 @@ def nearest_rows(inputs: ModelInput, neighbours: int) -> ModelInput:
         ([0.10000000149011612, 0.30000001192092896], [[1, 2]])
     """
     robot = (inputs.kinds == KIND_ROBOT) & inputs.mask
-    distance = torch.where(robot, inputs.rows[..., _DISTANCE_COLUMN], torch.inf)
+    distance = torch.where(robot, inputs.rows[..., DISTANCE_COLUMN], torch.inf)
     rank = distance.argsort(dim=1, stable=True).argsort(dim=1)
     keep = inputs.mask & (~robot | (rank < neighbours))
     order = (~keep).to(torch.int8).argsort(dim=1, stable=True)
