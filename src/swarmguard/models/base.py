@@ -297,15 +297,31 @@ class MotionModel(nn.Module, ABC):
         Raises:
             InputError: inputs of another context kind, actions of a wrong shape, NaN or inf.
         """
+        log_box_density, log_jacobian, outside = self.box_log_density(inputs, actions)
+        return floored(log_box_density + log_jacobian, outside)
+
+    def box_log_density(
+        self, inputs: ModelInput, actions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The flow's log density of each action's box point ``u`` (:meth:`to_box`), before
+        any floor: what :meth:`log_prob` and :meth:`log_score` are made of.
+
+        Returns:
+            log_box_density: (B,) float32, log density per unit volume of ``u``.
+            log_jacobian: (B,) float32, ``log |det ∂u/∂a|``, log m⁻².
+            outside: (B,) bool, ``u`` or its base point outside the box.
+
+        Raises:
+            InputError: as :meth:`log_prob`.
+        """
         self.check_inputs(inputs, actions)
         if len(inputs) == 0:
-            return actions.new_zeros(0), torch.zeros(0, dtype=torch.bool, device=actions.device)
+            empty = actions.new_zeros(0)
+            return empty, empty, torch.zeros(0, dtype=torch.bool, device=actions.device)
         points, log_jacobian = self.to_box(actions.to(inputs.rows.dtype))
         z, ladj = self.flow(self.embed(inputs)).transform.call_and_ladj(points)
-        log_density = ladj + log_jacobian - points.shape[-1] * math.log(2.0)
         outside = (z.abs() > 1.0).any(dim=-1) | (points.abs() > 1.0).any(dim=-1)
-        outside = outside | ~torch.isfinite(log_density)
-        return torch.where(outside, LOG_DENSITY_FLOOR, log_density), outside
+        return ladj - points.shape[-1] * math.log(2.0), log_jacobian, outside
 
     def log_score(
         self, inputs: ModelInput, actions: torch.Tensor
@@ -346,6 +362,18 @@ class MotionModel(nn.Module, ABC):
         u = torch.rand((n, len(inputs), features), generator=generator, device=c.device)
         z = torch.clamp(2.0 * u - 1.0, -1.0, 1.0)
         return self.from_box(self.flow(c).transform.inv(z))
+
+
+def floored(log_density: torch.Tensor, outside: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """:data:`LOG_DENSITY_FLOOR` where an action lies outside the support or its density is
+    −∞/NaN; returns the densities and where the floor was used.
+
+    Example:
+        >>> floored(torch.tensor([1.0, 2.0, math.nan]), torch.tensor([False, True, False]))
+        (tensor([  1., -50., -50.]), tensor([False,  True,  True]))
+    """
+    outside = outside | ~torch.isfinite(log_density)
+    return torch.where(outside, LOG_DENSITY_FLOOR, log_density), outside
 
 
 def build_model(name: str, **hyperparameters: JSON) -> MotionModel:

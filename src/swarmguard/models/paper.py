@@ -50,13 +50,13 @@ from torch import nn
 from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.features import A_MAX, DISTANCE_COLUMN, MIN_ACTION_NORM
 from swarmguard.models.base import (
-    LOG_DENSITY_FLOOR,
     ModelInput,
     MotionModel,
     box_flow,
     box_spline,
     check_int,
     check_ints,
+    floored,
     spline_shapes,
 )
 
@@ -252,10 +252,8 @@ class PaperModel(MotionModel):
             >>> [round(value, 3) for value in gap.tolist()]  # log(2 / (A_MAX ‖a‖)) − log 2
             [6.379, -0.182]
         """
-        density, outside = self.log_prob(inputs, actions)
-        _, log_jacobian = self.to_box(actions.to(inputs.rows.dtype))
-        score = density - log_jacobian + math.log(2.0)
-        return torch.where(outside, LOG_DENSITY_FLOOR, score), outside
+        log_box_density, _, outside = self.box_log_density(inputs, actions)
+        return floored(log_box_density + math.log(2.0), outside)  # p_e = 2 p_u (e_z ↦ u_z)
 
     def log_prob_encoded(self, inputs: ModelInput, encoded: torch.Tensor) -> torch.Tensor:
         """Log density of 3-D encoded actions (the space of the paper's published numbers).
