@@ -168,6 +168,15 @@ def _check_scenes(
     return pos, present, verts, counts, include
 
 
+def _following_vertices(
+    verts: NDArray[np.float64], counts: NDArray[np.int_]
+) -> NDArray[np.float64]:
+    """(S, V, 2): for each vertex slot k, vertex k + 1 of its polygon (the last wraps to 0)."""
+    slot = np.arange(verts.shape[1])
+    following = np.where(slot + 1 < counts[:, None], slot + 1, 0)
+    return np.take_along_axis(verts, following[..., None], axis=1)
+
+
 def _entities(
     pos: NDArray[np.float64],
     present: NDArray[np.bool_],
@@ -182,10 +191,9 @@ def _entities(
     others = present[scene] & (np.arange(N) != robot[:, None])  # (B, N)
     slot = np.arange(V)
     real = slot < counts[:, None]  # (S, V)
-    following = np.where(slot + 1 < counts[:, None], slot + 1, 0)
     # edge k runs from vertex k to vertex k + 1 (cyclic), the same arithmetic as
     # swarmguard.geometry.closest_points_on_segments, batched per scene
-    direction = np.take_along_axis(verts, following[..., None], axis=1) - verts  # (S, V, 2)
+    direction = _following_vertices(verts, counts) - verts  # (S, V, 2)
     length_sq = np.sum(direction**2, axis=-1)
     length_sq = np.where(length_sq > 0, length_sq, 1.0)  # a zero-length edge: fraction 0
     start, direction = verts[scene], direction[scene]  # (B, V, 2)
@@ -347,8 +355,7 @@ def lloyd_targets(
     )
     slot = np.arange(verts.shape[1])
     real = slot < counts[:, None]
-    following = np.where(slot + 1 < counts[:, None], slot + 1, 0)
-    ahead = np.take_along_axis(verts, following[..., None], axis=1)
+    ahead = _following_vertices(verts, counts)
     doubled_area = np.sum(verts[..., 0] * ahead[..., 1] - ahead[..., 0] * verts[..., 1], axis=1)
     # the cells need counter-clockwise polygons, padded by repeating the last vertex
     order = np.where(real & (doubled_area < 0)[:, None], counts[:, None] - 1 - slot, slot)
