@@ -79,10 +79,13 @@ def test_evaluate_writes_the_report_figures_and_scenarios(
 def test_experiment_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
     out = tmp_path / "experiment"
     args = ["experiment", "paper", "--out", str(out), "--scale", "0.005", "--models", "set"]
+    args += ["--train-runs", "600"]
     result = runner.invoke(app, [*args, "--max-minutes", "0.02", "--workers", "1"])
     assert result.exit_code == 0, result.output
     report = (out / "report" / "report.md").read_text()
     assert "set mean 5%" in report and "Not measured" in report  # 1 % needs more tuning robots
+    assert "| training | train | 3 | 350 |" in report  # 600 × 0.005 runs, beside the paper's
+    assert "| test-spoofing | test | 5 | 1000 |" in report
     assert (out / "models" / "set.pt").exists() and list((out / "detectors").glob("*.detector"))
     assert json.loads((out / "report" / "timings.json").read_text())["train_minutes_set"] > 0
     again = runner.invoke(app, [*args, "--max-minutes", "0.02", "--workers", "1"])

@@ -95,3 +95,23 @@ def test_refuses_bad_arguments_before_writing(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="metrics_by_detector"):
         write_report({}, tmp_path / "c", title="x")
     assert sorted(path.name for path in tmp_path.iterdir()) == ["taken"]
+
+
+def test_roc_figure_draws_coinciding_curves_once_with_one_legend() -> None:
+    """The ROC depends on the statistic, not the rate: "mean 5 %" and "mean 1 %" are one curve."""
+    from swarmguard.evaluation.report import _roc_figure
+
+    same = metrics([True, True, False, False, False, True])
+    other = metrics([True, True, False, False, False, True])
+    other.roc["sneaky"] = other.roc["brute_force"]
+    figure = _roc_figure({"mean 5 %": same, "mean 1 %": same, "naive": other}, "ROC")
+    panels = [ax for ax in figure.axes if ax.get_title()]
+    assert [ax.get_title() for ax in panels] == ["brute force", "sneaky"]
+    for ax in panels:  # the diagonal, then one line per distinct detector
+        assert [line.get_label() for line in ax.get_lines()[1:]] == [
+            "mean 5 % = mean 1 %",
+            "naive",
+        ]
+        assert ax.get_legend() is None
+    (legend,) = figure.legends
+    assert [text.get_text() for text in legend.get_texts()] == ["mean 5 % = mean 1 %", "naive"]

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from swarmguard.data import read_dataset, read_tables
-from swarmguard.errors import DatasetError
+from swarmguard.errors import ConfigurationError, DatasetError
 from swarmguard.simulation import PRESETS, ScenarioPreset, SimulationConfig, simulate
 from swarmguard.simulation.export import result_tables
 from swarmguard.simulation.generate import DatasetJob, generate_dataset, paper_jobs
@@ -132,6 +132,11 @@ def test_paper_protocol_counts_scale() -> None:
     assert full["test-sneaky"].antagonists == ("sneaky",)
     small = paper_jobs(seed=0, scale=0.01)
     assert small["training"].splits == (("train", 4), ("validation", 1))
+    more = paper_jobs(seed=0, scale=0.5, train_runs=1400)
+    assert more["training"].splits == (("train", 700), ("validation", 62))
+    assert more["training"].runs == 762 and more["tuning"].runs == 50
+    with pytest.raises(ConfigurationError, match="train_runs"):
+        paper_jobs(train_runs=0)
 
 
 def test_paper_training_runs_take_the_published_training_layout() -> None:

@@ -22,6 +22,8 @@ from swarmguard.cli.reference import import_with_progress, replay_with_report
 from swarmguard.cli.simulate import simulate_datasets
 from swarmguard.cli.train import train_with_progress
 from swarmguard.errors import ConfigurationError, SwarmguardError
+from swarmguard.experiments import EXPERIMENT_TRAIN_RUNS
+from swarmguard.simulation.generate import PAPER_TRAIN_RUNS
 from swarmguard.simulation.presets import load_preset, override_preset
 from swarmguard.training import TrainingConfig
 
@@ -112,6 +114,9 @@ def simulate(
     scale: Annotated[
         float, typer.Option(min=0.0, help="With --paper: multiply every count by this.")
     ] = 1.0,
+    train_runs: Annotated[
+        int, typer.Option(min=1, help="With --paper: runs to train on (the paper: 350).")
+    ] = PAPER_TRAIN_RUNS,
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Replace a different dataset in OUT.")
     ] = False,
@@ -144,6 +149,7 @@ def simulate(
             per_run=per_run,
             paper=paper,
             scale=scale,
+            train_runs=train_runs,
         )
     for folder in folders:
         typer.echo(f"dataset: {folder}")
@@ -263,6 +269,10 @@ def experiment_command(
         float, typer.Option(min=0.0, help="Multiply every count of the protocol by this.")
     ] = 1.0,
     seed: Annotated[int, typer.Option(min=0, help="Seed of every random choice.")] = 0,
+    train_runs: Annotated[
+        int,
+        typer.Option(min=1, help="Normal runs to train on, before --scale (the paper: 350)."),
+    ] = EXPERIMENT_TRAIN_RUNS,
     models: Annotated[str, typer.Option(help="Comma-separated models to compare.")] = (
         "paper,baseline,set,lloyd"
     ),
@@ -283,6 +293,7 @@ def experiment_command(
             out,
             scale=scale,
             seed=seed,
+            train_runs=train_runs,
             models=tuple(m.strip() for m in models.split(",") if m.strip()),
             workers=workers,
             max_minutes=max_minutes,

@@ -18,7 +18,13 @@ from rich.progress import (
 )
 from rich.text import Text
 
-from swarmguard.simulation.generate import DatasetJob, generate_dataset, paper_jobs, worker_pool
+from swarmguard.simulation.generate import (
+    PAPER_TRAIN_RUNS,
+    DatasetJob,
+    generate_dataset,
+    paper_jobs,
+    worker_pool,
+)
 from swarmguard.simulation.presets import ScenarioPreset
 
 __all__ = ["simulate_datasets"]
@@ -54,11 +60,13 @@ def simulate_datasets(
     per_run: int = 1,
     paper: bool = False,
     scale: float = 1.0,
+    train_runs: int = PAPER_TRAIN_RUNS,
 ) -> list[Path]:
     """Write one dataset (``runs`` runs) or, with ``paper``, the paper's protocol (one dataset per
     role under ``out``); returns the dataset folders."""
     if paper:
-        jobs = {out / name: job for name, job in paper_jobs(seed, scale, preset).items()}
+        protocol = paper_jobs(seed, scale, preset, train_runs)
+        jobs = {out / name: job for name, job in protocol.items()}
     else:
         jobs = {out: DatasetJob(runs, preset, antagonists, per_run, seed)}  # type: ignore[arg-type]
     written = []

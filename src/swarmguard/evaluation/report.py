@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -393,28 +393,56 @@ def _per_step_figure(metrics_by_detector: Mapping[str, Metrics], title: str) -> 
 
 
 def _roc_figure(metrics_by_detector: Mapping[str, Metrics], title: str) -> Figure:
+    """One panel per behaviour and one legend: detectors whose curves coincide in every panel
+    (the same criterion calibrated for another rate) are drawn once, named together."""
     from matplotlib.figure import Figure
 
     detectors = list(metrics_by_detector.items())
     behaviours = _ordered({name for _, metrics in detectors for name in metrics.roc})
+    groups: dict[tuple[bytes, ...], list[str]] = {}
+    for name, metrics in detectors:
+        curves = [metrics.roc.get(behaviour) for behaviour in behaviours]
+        key = tuple(
+            b"" if curve is None else curve.fpr.tobytes() + b"|" + curve.tpr.tobytes()
+            for curve in curves
+        )
+        groups.setdefault(key, []).append(name)
     fig = Figure()
     axes = _panels(fig, len(behaviours), width=3.8, height=4.0)
+    styles = _roc_styles(len(groups))
     for ax, behaviour in zip(axes, behaviours, strict=True):
         ax.plot([0, 1], [0, 1], color="#bbbbbb", linewidth=0.8)
-        for index, (name, metrics) in enumerate(detectors):
-            curve = metrics.roc.get(behaviour)
+        for (colour, style), names in zip(styles, groups.values(), strict=True):
+            curve = metrics_by_detector[names[0]].roc.get(behaviour)
             if curve is not None:
-                label = f"{name} (AUROC {_number(curve.auroc)})"
-                ax.plot(curve.fpr, curve.tpr, color=f"C{index}", label=label)
+                label = " = ".join(names)
+                ax.plot(curve.fpr, curve.tpr, color=colour, linestyle=style, label=label)
         ax.set_title(_label(behaviour))
         ax.set_xlabel("FPR")
         ax.set_aspect("equal")
-        ax.legend(loc="lower right", fontsize=7)
     for ax in axes[::_PANEL_COLUMNS]:
         ax.set_ylabel("TPR")
+    handles, labels = _legend_entries(axes)
+    legend = {"loc": "outside right upper", "fontsize": 7, "title": "AUROC values: report.md"}
+    fig.legend(handles, labels, **legend)
     fig.suptitle(title)
     fig.set_layout_engine("constrained")
     return fig
+
+
+def _roc_styles(count: int) -> list[tuple[str, str]]:
+    """``count`` distinguishable (colour, line style) pairs: matplotlib's ten colours, solid,
+    then dashed, then dotted."""
+    return [(f"C{index % 10}", ("-", "--", ":")[index // 10 % 3]) for index in range(count)]
+
+
+def _legend_entries(axes: Sequence[Axes]) -> tuple[list[object], list[str]]:
+    """Each label once, in the order the panels first drew it."""
+    entries: dict[str, object] = {}
+    for ax in axes:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            entries.setdefault(label, handle)
+    return list(entries.values()), list(entries)
 
 
 def _save(fig: Figure, path: Path) -> Path:

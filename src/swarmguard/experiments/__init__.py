@@ -6,9 +6,16 @@ from __future__ import annotations
 
 from swarmguard.experiments.paper import (
     CRITERIA_REPORTED,
+    EXPERIMENT_TRAIN_RUNS,
     FPRS_REPORTED,
     PUBLISHED,
     run_paper_experiment,
 )
 
-__all__ = ["CRITERIA_REPORTED", "FPRS_REPORTED", "PUBLISHED", "run_paper_experiment"]
+__all__ = [
+    "CRITERIA_REPORTED",
+    "EXPERIMENT_TRAIN_RUNS",
+    "FPRS_REPORTED",
+    "PUBLISHED",
+    "run_paper_experiment",
+]

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmguard.atomic import write_atomic
-from swarmguard.checks import check_positive
+from swarmguard.checks import check_count, check_positive
 from swarmguard.data import Dataset, read_dataset
 from swarmguard.detection import (
     DEFAULT_FPRS,
@@ -34,16 +34,28 @@ from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.evaluation import Metrics, robot_outcomes, summarise, write_report
 from swarmguard.evaluation.scenarios import save_scenario_figures
 from swarmguard.models import MotionModel, load_model
-from swarmguard.simulation.generate import generate_dataset, paper_jobs, worker_pool
+from swarmguard.simulation.generate import (
+    PAPER_PROTOCOL,
+    generate_dataset,
+    paper_jobs,
+    worker_pool,
+)
 from swarmguard.training import RECOMMENDED_TRAINING, train
 
 __all__ = [
     "CRITERIA_REPORTED",
+    "EXPERIMENT_TRAIN_RUNS",
     "FPRS_REPORTED",
     "PUBLISHED",
     "detector_plan",
     "run_paper_experiment",
 ]
+
+#: Training runs the experiment simulates by default: four times the paper's 350. Simulation is
+#: cheap and the models overfit 350 runs: the ``paper`` model's validation log-likelihood is
+#: 0.65 below its training figure after its recommended epochs on 350 runs, and detection
+#: follows (docs/detection.md). ``train_runs=350`` is the published protocol.
+EXPERIMENT_TRAIN_RUNS = 1400
 
 #: The criteria every model is calibrated and measured with.
 CRITERIA_REPORTED = ("naive", "binomial", "mean")
@@ -78,6 +90,7 @@ def run_paper_experiment(
     *,
     scale: float = 1.0,
     seed: int = 0,
+    train_runs: int = EXPERIMENT_TRAIN_RUNS,
     models: Sequence[str] = ("paper", "baseline", "set", "lloyd"),
     workers: int | None = None,
     max_minutes: float | None = None,
@@ -95,15 +108,18 @@ def run_paper_experiment(
         out: the experiment's folder.
         scale: multiplies every count of the protocol (e.g. 0.02 for a quick look).
         seed: of the protocol, the training and the bootstrap.
+        train_runs: normal runs to train on, before ``scale`` (the paper: 350); the
+            validation, tuning and test datasets are the paper's.
         models: which models to train and compare.
         workers: simulation processes (default: all cores).
         max_minutes: training time per model (default: each model's recommended limit).
         on_progress: called as stages advance (for progress bars).
 
     Raises:
-        ConfigurationError: an unknown model or a bad scale.
+        ConfigurationError: an unknown model, a bad scale or a bad ``train_runs``.
     """
     check_positive("scale", scale)
+    check_count("train_runs", train_runs)
     unknown = sorted(set(models) - set(RECOMMENDED_TRAINING))
     if unknown or not models:
         raise ConfigurationError(
@@ -112,7 +128,7 @@ def run_paper_experiment(
     root = Path(out)
     timings: dict[str, float] = {}
     started = time.monotonic()
-    datasets = _simulate(root / "data", seed, scale, workers, on_progress)
+    datasets = _simulate(root / "data", seed, scale, train_runs, workers, on_progress)
     timings["simulate_minutes"] = (time.monotonic() - started) / 60
     model_paths = {}
     for name in models:
@@ -142,9 +158,14 @@ def run_paper_experiment(
 
 
 def _simulate(
-    folder: Path, seed: int, scale: float, workers: int | None, on_progress: Progress
+    folder: Path,
+    seed: int,
+    scale: float,
+    train_runs: int,
+    workers: int | None,
+    on_progress: Progress,
 ) -> dict[str, Dataset]:
-    jobs = paper_jobs(seed, scale)
+    jobs = paper_jobs(seed, scale, train_runs=train_runs)
     n_workers = workers or os.cpu_count() or 1
     with worker_pool(n_workers) as pool:
         for name, job in jobs.items():
@@ -228,10 +249,29 @@ def _evaluate(
         published=PUBLISHED,
     )
     report = root / "report" / "report.md"
+    text = report.read_text() + _protocol_section(datasets)
     if skipped:
-        text = report.read_text() + "\n## Not measured\n\n" + "".join(f"- {s}\n" for s in skipped)
-        write_atomic(report, lambda handle: handle.write(text.encode()))
+        text += "\n## Not measured\n\n" + "".join(f"- {s}\n" for s in skipped)
+    write_atomic(report, lambda handle: handle.write(text.encode()))
     return report
+
+
+def _protocol_section(datasets: dict[str, Dataset]) -> str:
+    """The report's table of the datasets measured on, with the paper's counts beside ours."""
+    published = {name: dict(splits) for name, _, _, splits in PAPER_PROTOCOL}
+    lines = [
+        "",
+        "## Protocol",
+        "",
+        "| dataset | split | runs | the paper |",
+        "| --- | --- | --- | --- |",
+    ]
+    for name, dataset in datasets.items():
+        counts = dataset.runs.split.value_counts()
+        for split in sorted(counts.index):
+            paper = published.get(name, {}).get(split, "—")
+            lines.append(f"| {name} | {split} | {counts[split]} | {paper} |")
+    return "\n".join(lines) + "\n"
 
 
 def _cached_scores(

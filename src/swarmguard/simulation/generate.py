@@ -31,6 +31,7 @@ from swarmguard.simulation.presets import PRESETS, ScenarioPreset
 __all__ = [
     "PAPER_PROTOCOL",
     "PAPER_TRAINING_LAYOUT",
+    "PAPER_TRAIN_RUNS",
     "DatasetJob",
     "generate_dataset",
     "paper_jobs",
@@ -47,6 +48,9 @@ PAPER_PROTOCOL: tuple[tuple[str, int, tuple[str, ...], tuple[tuple[str, int], ..
         for kind in ("brute_force", "sneaky", "weibull", "aggressive_weibull", "spoofing")
     ),
 )
+
+#: Runs the paper trains on (the ``train`` split of its training dataset).
+PAPER_TRAIN_RUNS = 350
 
 #: How the published training runs differ from its other runs (SPEC §2): at most 10 steps and a
 #: 5 cm stop. (Their steps had 14 control intervals; ours keep the preset's, so the training
@@ -208,7 +212,12 @@ def worker_pool(workers: int | None = None) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(workers or os.cpu_count() or 1, mp_context=context)
 
 
-def paper_jobs(seed: int = 0, scale: float = 1.0, preset: ScenarioPreset | None = None) -> dict:
+def paper_jobs(
+    seed: int = 0,
+    scale: float = 1.0,
+    preset: ScenarioPreset | None = None,
+    train_runs: int = PAPER_TRAIN_RUNS,
+) -> dict:
     """The paper's data protocol (SPEC §7) as one job per dataset, each with its own seed.
 
     Args:
@@ -217,9 +226,14 @@ def paper_jobs(seed: int = 0, scale: float = 1.0, preset: ScenarioPreset | None 
         preset: how runs are drawn; ``sim`` by default. The training runs take the published
             training layout (:data:`PAPER_TRAINING_LAYOUT`, never more steps than the
             preset's).
+        train_runs: runs of the training dataset's ``train`` split before scaling (the paper:
+            350); its validation split keeps the paper's 125.
 
     Returns:
         dict of dataset name → :class:`DatasetJob`.
+
+    Raises:
+        ConfigurationError: a scale that is not positive or ``train_runs`` below 1.
 
     Example:
         >>> jobs = paper_jobs(scale=0.01)
@@ -227,8 +241,11 @@ def paper_jobs(seed: int = 0, scale: float = 1.0, preset: ScenarioPreset | None 
         (5, 7)
         >>> jobs["training"].preset.max_steps, jobs["tuning"].preset.max_steps
         (10, 50)
+        >>> paper_jobs(train_runs=1400)["training"].splits
+        (('train', 1400), ('validation', 125))
     """
     check_positive("scale", scale)
+    check_count("train_runs", train_runs)
     preset = preset or PRESETS["sim"]
     training = dataclasses.replace(
         preset,
@@ -238,7 +255,8 @@ def paper_jobs(seed: int = 0, scale: float = 1.0, preset: ScenarioPreset | None 
     )
     jobs = {}
     for name, _, antagonists, splits in PAPER_PROTOCOL:
-        scaled = tuple((split, max(1, round(count * scale))) for split, count in splits)
+        counts = ((s, train_runs if s == "train" else count) for s, count in splits)
+        scaled = tuple((split, max(1, round(count * scale))) for split, count in counts)
         jobs[name] = DatasetJob(
             runs=sum(count for _, count in scaled),
             preset=training if name == "training" else preset,

@@ -74,14 +74,15 @@ class TrainingConfig:
             check_positive("max_minutes", self.max_minutes)
 
 
-#: How each model trains on the paper's 350 training runs (published layout: at most 10 steps)
-#: within 15 minutes on 2 CPU cores: on an idle machine an epoch takes about 5.5 s (paper),
-#: 3 s (set, lloyd) at batch 512.
+#: How each model trains on the experiment's training runs (1,400 runs of at most 10 steps, about
+#: 170,000 samples: :data:`swarmguard.experiments.EXPERIMENT_TRAIN_RUNS`) within 15 minutes on
+#: 2 CPU cores: on an idle machine an epoch takes about 20–28 s (paper), 16 s (set, lloyd) and
+#: 19 s (baseline) at batch 512. On the paper's 350 runs, four times as many epochs fit.
 RECOMMENDED_TRAINING: dict[str, TrainingConfig] = {
-    "paper": TrainingConfig(epochs=120, patience=120, max_minutes=15.0),
-    "baseline": TrainingConfig(epochs=60, patience=60, max_minutes=15.0),
-    "set": TrainingConfig(epochs=100, learning_rate=0.005, patience=100, max_minutes=15.0),
-    "lloyd": TrainingConfig(epochs=100, learning_rate=0.005, patience=100, max_minutes=15.0),
+    "paper": TrainingConfig(epochs=36, patience=36, max_minutes=15.0),
+    "baseline": TrainingConfig(epochs=40, patience=40, max_minutes=15.0),
+    "set": TrainingConfig(epochs=50, learning_rate=0.005, patience=50, max_minutes=15.0),
+    "lloyd": TrainingConfig(epochs=50, learning_rate=0.005, patience=50, max_minutes=15.0),
 }
 
 
