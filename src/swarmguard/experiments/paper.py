@@ -45,6 +45,7 @@ from swarmguard.training import RECOMMENDED_TRAINING, train
 __all__ = [
     "CRITERIA_REPORTED",
     "EXPERIMENT_TRAIN_RUNS",
+    "EXPERIMENT_TUNING_RUNS",
     "FPRS_REPORTED",
     "PUBLISHED",
     "detector_plan",
@@ -56,6 +57,12 @@ __all__ = [
 #: 0.65 below its training figure after its recommended epochs on 350 runs, and detection
 #: follows (docs/detection.md). ``train_runs=350`` is the published protocol.
 EXPERIMENT_TRAIN_RUNS = 1400
+
+#: Tuning runs the experiment calibrates on by default: four times the paper's 100. A threshold
+#: drawn from 100 runs (about 1,170 normal robots) meets its rate only on average: calibrated on
+#: five such sets, the ``paper`` model's mean criterion at 5 % flagged 3.9–6.0 % of the normal
+#: test robots (docs/detection.md). ``tuning_runs=100`` is the published protocol.
+EXPERIMENT_TUNING_RUNS = 400
 
 #: The criteria every model is calibrated and measured with.
 CRITERIA_REPORTED = ("naive", "binomial", "mean")
@@ -91,6 +98,7 @@ def run_paper_experiment(
     scale: float = 1.0,
     seed: int = 0,
     train_runs: int = EXPERIMENT_TRAIN_RUNS,
+    tuning_runs: int = EXPERIMENT_TUNING_RUNS,
     models: Sequence[str] = ("paper", "baseline", "set", "lloyd"),
     workers: int | None = None,
     max_minutes: float | None = None,
@@ -109,17 +117,19 @@ def run_paper_experiment(
         scale: multiplies every count of the protocol (e.g. 0.02 for a quick look).
         seed: of the protocol, the training and the bootstrap.
         train_runs: normal runs to train on, before ``scale`` (the paper: 350); the
-            validation, tuning and test datasets are the paper's.
+            validation and test datasets are the paper's.
+        tuning_runs: normal runs to calibrate on, before ``scale`` (the paper: 100).
         models: which models to train and compare.
         workers: simulation processes (default: all cores).
         max_minutes: training time per model (default: each model's recommended limit).
         on_progress: called as stages advance (for progress bars).
 
     Raises:
-        ConfigurationError: an unknown model, a bad scale or a bad ``train_runs``.
+        ConfigurationError: an unknown model, a bad scale or a bad run count.
     """
     check_positive("scale", scale)
     check_count("train_runs", train_runs)
+    check_count("tuning_runs", tuning_runs)
     unknown = sorted(set(models) - set(RECOMMENDED_TRAINING))
     if unknown or not models:
         raise ConfigurationError(
@@ -128,7 +138,9 @@ def run_paper_experiment(
     root = Path(out)
     timings: dict[str, float] = {}
     started = time.monotonic()
-    datasets = _simulate(root / "data", seed, scale, train_runs, workers, on_progress)
+    datasets = _simulate(
+        root / "data", seed, scale, (train_runs, tuning_runs), workers, on_progress
+    )
     timings["simulate_minutes"] = (time.monotonic() - started) / 60
     model_paths = {}
     for name in models:
@@ -161,11 +173,12 @@ def _simulate(
     folder: Path,
     seed: int,
     scale: float,
-    train_runs: int,
+    train_and_tuning_runs: tuple[int, int],
     workers: int | None,
     on_progress: Progress,
 ) -> dict[str, Dataset]:
-    jobs = paper_jobs(seed, scale, train_runs=train_runs)
+    train_runs, tuning_runs = train_and_tuning_runs
+    jobs = paper_jobs(seed, scale, train_runs=train_runs, tuning_runs=tuning_runs)
     n_workers = workers or os.cpu_count() or 1
     with worker_pool(n_workers) as pool:
         for name, job in jobs.items():
@@ -281,15 +294,25 @@ def _cached_scores(
     dataset: Dataset,
     on_runs: Callable[[int], None],
 ) -> RobotScores:
-    """The dataset's scores under the model, from ``path`` if it holds this model's."""
+    """The dataset's scores under the model, from ``path`` if it holds this model's scores of
+    this dataset (a rerun with other runs, say ``tuning_runs``, must not reuse them)."""
     fields = [field.name for field in dataclasses.fields(RobotScores)]
     if path.exists():
         with np.load(path, allow_pickle=False) as stored:
-            if str(stored["model_digest"]) == digest:
+            if (
+                str(stored["model_digest"]) == digest
+                and "dataset_fingerprint" in stored
+                and str(stored["dataset_fingerprint"]) == dataset.fingerprint
+            ):
                 on_runs(len(dataset.runs))
                 return RobotScores(**{name: stored[name] for name in fields})
     scores = score_dataset(model, dataset, on_runs=on_runs)
     buffer = io.BytesIO()
-    np.savez(buffer, model_digest=np.array(digest), **{n: getattr(scores, n) for n in fields})
+    np.savez(
+        buffer,
+        model_digest=np.array(digest),
+        dataset_fingerprint=np.array(dataset.fingerprint),
+        **{n: getattr(scores, n) for n in fields},
+    )
     write_atomic(path, lambda handle: handle.write(buffer.getvalue()))
     return scores
