@@ -86,6 +86,7 @@ def test_experiment_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
     assert "set mean 5%" in report and "Not measured" in report  # 1 % needs more tuning robots
     assert "| training | train | 3 | 350 |" in report  # 600 × 0.005 runs, beside the paper's
     assert "| test-spoofing | test | 5 | 1000 |" in report
+    assert "| tuning | tuning | 2 | 100 |" in report  # 400 × 0.005: four times the paper's
     assert (out / "models" / "set.pt").exists() and list((out / "detectors").glob("*.detector"))
     assert json.loads((out / "report" / "timings.json").read_text())["train_minutes_set"] > 0
     again = runner.invoke(app, [*args, "--max-minutes", "0.02", "--workers", "1"])

@@ -67,6 +67,10 @@ def test_simulate_paper_writes_every_dataset(tmp_path: Path) -> None:
             "hardware",
             "--workers",
             "1",
+            "--train-runs",
+            "1500",
+            "--tuning-runs",
+            "1000",
         ],
     )
     assert result.exit_code == 0, result.output
@@ -83,7 +87,8 @@ def test_simulate_paper_writes_every_dataset(tmp_path: Path) -> None:
         ]
     )
     training = read_dataset(tmp_path / "training")
-    assert training.runs.split.tolist() == ["train", "validation"]
+    assert training.runs.split.tolist() == ["train"] * 3 + ["validation"]  # 1500 × 0.002
+    assert read_dataset(tmp_path / "tuning").runs.split.tolist() == ["tuning"] * 2  # 1000 × 0.002
 
 
 def test_simulate_reports_bad_arguments(tmp_path: Path) -> None:

@@ -135,8 +135,14 @@ def test_paper_protocol_counts_scale() -> None:
     more = paper_jobs(seed=0, scale=0.5, train_runs=1400)
     assert more["training"].splits == (("train", 700), ("validation", 62))
     assert more["training"].runs == 762 and more["tuning"].runs == 50
+    calibrated = paper_jobs(seed=0, scale=0.5, tuning_runs=400)
+    assert calibrated["tuning"].splits == (("tuning", 200),)
+    assert calibrated["tuning"].seed == more["tuning"].seed  # the same runs, more of them
+    assert calibrated["training"] == paper_jobs(seed=0, scale=0.5)["training"]
     with pytest.raises(ConfigurationError, match="train_runs"):
         paper_jobs(train_runs=0)
+    with pytest.raises(ConfigurationError, match="tuning_runs"):
+        paper_jobs(tuning_runs=0)
 
 
 def test_paper_training_runs_take_the_published_training_layout() -> None:

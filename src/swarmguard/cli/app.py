@@ -22,8 +22,8 @@ from swarmguard.cli.reference import import_with_progress, replay_with_report
 from swarmguard.cli.simulate import simulate_datasets
 from swarmguard.cli.train import train_with_progress
 from swarmguard.errors import ConfigurationError, SwarmguardError
-from swarmguard.experiments import EXPERIMENT_TRAIN_RUNS
-from swarmguard.simulation.generate import PAPER_TRAIN_RUNS
+from swarmguard.experiments import EXPERIMENT_TRAIN_RUNS, EXPERIMENT_TUNING_RUNS
+from swarmguard.simulation.generate import PAPER_TRAIN_RUNS, PAPER_TUNING_RUNS
 from swarmguard.simulation.presets import load_preset, override_preset
 from swarmguard.training import TrainingConfig
 
@@ -117,6 +117,9 @@ def simulate(
     train_runs: Annotated[
         int, typer.Option(min=1, help="With --paper: runs to train on (the paper: 350).")
     ] = PAPER_TRAIN_RUNS,
+    tuning_runs: Annotated[
+        int, typer.Option(min=1, help="With --paper: runs to calibrate on (the paper: 100).")
+    ] = PAPER_TUNING_RUNS,
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Replace a different dataset in OUT.")
     ] = False,
@@ -150,6 +153,7 @@ def simulate(
             paper=paper,
             scale=scale,
             train_runs=train_runs,
+            tuning_runs=tuning_runs,
         )
     for folder in folders:
         typer.echo(f"dataset: {folder}")
@@ -273,6 +277,10 @@ def experiment_command(
         int,
         typer.Option(min=1, help="Normal runs to train on, before --scale (the paper: 350)."),
     ] = EXPERIMENT_TRAIN_RUNS,
+    tuning_runs: Annotated[
+        int,
+        typer.Option(min=1, help="Normal runs to calibrate on, before --scale (the paper: 100)."),
+    ] = EXPERIMENT_TUNING_RUNS,
     models: Annotated[str, typer.Option(help="Comma-separated models to compare.")] = (
         "paper,baseline,set,lloyd"
     ),
@@ -294,6 +302,7 @@ def experiment_command(
             scale=scale,
             seed=seed,
             train_runs=train_runs,
+            tuning_runs=tuning_runs,
             models=tuple(m.strip() for m in models.split(",") if m.strip()),
             workers=workers,
             max_minutes=max_minutes,

@@ -20,6 +20,7 @@ from rich.text import Text
 
 from swarmguard.simulation.generate import (
     PAPER_TRAIN_RUNS,
+    PAPER_TUNING_RUNS,
     DatasetJob,
     generate_dataset,
     paper_jobs,
@@ -61,11 +62,12 @@ def simulate_datasets(
     paper: bool = False,
     scale: float = 1.0,
     train_runs: int = PAPER_TRAIN_RUNS,
+    tuning_runs: int = PAPER_TUNING_RUNS,
 ) -> list[Path]:
     """Write one dataset (``runs`` runs) or, with ``paper``, the paper's protocol (one dataset per
     role under ``out``); returns the dataset folders."""
     if paper:
-        protocol = paper_jobs(seed, scale, preset, train_runs)
+        protocol = paper_jobs(seed, scale, preset, train_runs, tuning_runs)
         jobs = {out / name: job for name, job in protocol.items()}
     else:
         jobs = {out: DatasetJob(runs, preset, antagonists, per_run, seed)}  # type: ignore[arg-type]

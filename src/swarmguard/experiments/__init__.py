@@ -7,6 +7,7 @@ from __future__ import annotations
 from swarmguard.experiments.paper import (
     CRITERIA_REPORTED,
     EXPERIMENT_TRAIN_RUNS,
+    EXPERIMENT_TUNING_RUNS,
     FPRS_REPORTED,
     PUBLISHED,
     run_paper_experiment,
@@ -15,6 +16,7 @@ from swarmguard.experiments.paper import (
 __all__ = [
     "CRITERIA_REPORTED",
     "EXPERIMENT_TRAIN_RUNS",
+    "EXPERIMENT_TUNING_RUNS",
     "FPRS_REPORTED",
     "PUBLISHED",
     "run_paper_experiment",

@@ -32,6 +32,7 @@ __all__ = [
     "PAPER_PROTOCOL",
     "PAPER_TRAINING_LAYOUT",
     "PAPER_TRAIN_RUNS",
+    "PAPER_TUNING_RUNS",
     "DatasetJob",
     "generate_dataset",
     "paper_jobs",
@@ -51,6 +52,9 @@ PAPER_PROTOCOL: tuple[tuple[str, int, tuple[str, ...], tuple[tuple[str, int], ..
 
 #: Runs the paper trains on (the ``train`` split of its training dataset).
 PAPER_TRAIN_RUNS = 350
+
+#: Normal runs the paper calibrates its criteria on (its tuning dataset).
+PAPER_TUNING_RUNS = 100
 
 #: How the published training runs differ from its other runs (SPEC §2): at most 10 steps and a
 #: 5 cm stop. (Their steps had 14 control intervals; ours keep the preset's, so the training
@@ -217,6 +221,7 @@ def paper_jobs(
     scale: float = 1.0,
     preset: ScenarioPreset | None = None,
     train_runs: int = PAPER_TRAIN_RUNS,
+    tuning_runs: int = PAPER_TUNING_RUNS,
 ) -> dict:
     """The paper's data protocol (SPEC §7) as one job per dataset, each with its own seed.
 
@@ -228,12 +233,14 @@ def paper_jobs(
             preset's).
         train_runs: runs of the training dataset's ``train`` split before scaling (the paper:
             350); its validation split keeps the paper's 125.
+        tuning_runs: runs of the tuning dataset before scaling (the paper: 100).
 
     Returns:
         dict of dataset name → :class:`DatasetJob`.
 
     Raises:
-        ConfigurationError: a scale that is not positive or ``train_runs`` below 1.
+        ConfigurationError: a scale that is not positive, or ``train_runs`` or ``tuning_runs``
+            below 1.
 
     Example:
         >>> jobs = paper_jobs(scale=0.01)
@@ -243,9 +250,13 @@ def paper_jobs(
         (10, 50)
         >>> paper_jobs(train_runs=1400)["training"].splits
         (('train', 1400), ('validation', 125))
+        >>> paper_jobs(tuning_runs=400)["tuning"].runs
+        400
     """
     check_positive("scale", scale)
     check_count("train_runs", train_runs)
+    check_count("tuning_runs", tuning_runs)
+    runs_by_split = {"train": train_runs, "tuning": tuning_runs}
     preset = preset or PRESETS["sim"]
     training = dataclasses.replace(
         preset,
@@ -255,7 +266,7 @@ def paper_jobs(
     )
     jobs = {}
     for name, _, antagonists, splits in PAPER_PROTOCOL:
-        counts = ((s, train_runs if s == "train" else count) for s, count in splits)
+        counts = ((s, runs_by_split.get(s, count)) for s, count in splits)
         scaled = tuple((split, max(1, round(count * scale))) for split, count in counts)
         jobs[name] = DatasetJob(
             runs=sum(count for _, count in scaled),
