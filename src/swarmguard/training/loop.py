@@ -75,11 +75,13 @@ class TrainingConfig:
 
 
 #: How each model trains on the experiment's training runs (1,400 runs of at most 10 steps, about
-#: 170,000 samples: :data:`swarmguard.experiments.EXPERIMENT_TRAIN_RUNS`) within 15 minutes on
-#: 2 CPU cores: on an idle machine an epoch takes about 20–28 s (paper), 16 s (set, lloyd) and
-#: 19 s (baseline) at batch 512. On the paper's 350 runs, four times as many epochs fit.
+#: 170,000 samples: :data:`swarmguard.experiments.EXPERIMENT_TRAIN_RUNS`) on 2 CPU cores: on an
+#: idle machine an epoch takes about 22 s (paper), 9–10 s (set, lloyd) and 14 s (baseline) at
+#: batch 512, so the epochs, not the time limits, end each training. ``paper`` still gains at 36
+#: epochs (validation 5.35 m⁻² there, 6.07 at 72). On the paper's 350 runs, four times as many
+#: epochs fit.
 RECOMMENDED_TRAINING: dict[str, TrainingConfig] = {
-    "paper": TrainingConfig(epochs=36, patience=36, max_minutes=15.0),
+    "paper": TrainingConfig(epochs=72, patience=72, max_minutes=35.0),
     "baseline": TrainingConfig(epochs=40, patience=40, max_minutes=15.0),
     "set": TrainingConfig(epochs=50, learning_rate=0.005, patience=50, max_minutes=15.0),
     "lloyd": TrainingConfig(epochs=50, learning_rate=0.005, patience=50, max_minutes=15.0),
