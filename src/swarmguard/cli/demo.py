@@ -68,6 +68,7 @@ def _report(
     antagonists = np.flatnonzero(run.is_antagonist)
     caught = [robot for robot in antagonists if decisions.ever[robot]]
     false_alarms = int(decisions.ever[~run.is_antagonist].sum())
+    normal = int((~run.is_antagonist).sum())
     verdict = (
         f"The antagonist (robot {', '.join(map(str, antagonists))}) was "
         + (
@@ -75,7 +76,8 @@ def _report(
             if caught
             else "not flagged"
         )
-        + f"; {false_alarms} of {int((~run.is_antagonist).sum())} normal robots were flagged."
+        + f"; normal robots flagged: {false_alarms} of {normal} (at this rate, "
+        + f"{calibration.fpr * normal:.1f} on average)."
     )
     lines = [
         "# swarmguard demo",
