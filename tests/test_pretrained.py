@@ -15,5 +15,5 @@ def test_the_shipped_detector_is_small_and_as_documented() -> None:
         "anytime",
         0.05,
     )
-    assert detector.tuning["runs"] == 100 and detector.tuning["robots"] == 1170
+    assert detector.tuning["runs"] == 400 and detector.tuning["robots"] == 4449
     assert detector.model_metadata["validation_loglik_2d"] > 10.0
