@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 
 from swarmguard.atomic import write_atomic
-from swarmguard.checks import check_count, check_positive
 from swarmguard.data import Dataset, read_dataset
 from swarmguard.detection import (
     DEFAULT_FPRS,
@@ -36,6 +35,7 @@ from swarmguard.evaluation.scenarios import save_scenario_figures
 from swarmguard.models import MotionModel, load_model
 from swarmguard.simulation.generate import (
     PAPER_PROTOCOL,
+    DatasetJob,
     generate_dataset,
     paper_jobs,
     worker_pool,
@@ -127,9 +127,7 @@ def run_paper_experiment(
     Raises:
         ConfigurationError: an unknown model, a bad scale or a bad run count.
     """
-    check_positive("scale", scale)
-    check_count("train_runs", train_runs)
-    check_count("tuning_runs", tuning_runs)
+    jobs = paper_jobs(seed, scale, train_runs=train_runs, tuning_runs=tuning_runs)
     unknown = sorted(set(models) - set(RECOMMENDED_TRAINING))
     if unknown or not models:
         raise ConfigurationError(
@@ -138,9 +136,7 @@ def run_paper_experiment(
     root = Path(out)
     timings: dict[str, float] = {}
     started = time.monotonic()
-    datasets = _simulate(
-        root / "data", seed, scale, (train_runs, tuning_runs), workers, on_progress
-    )
+    datasets = _simulate(root / "data", jobs, workers, on_progress)
     timings["simulate_minutes"] = (time.monotonic() - started) / 60
     model_paths = {}
     for name in models:
@@ -170,15 +166,8 @@ def run_paper_experiment(
 
 
 def _simulate(
-    folder: Path,
-    seed: int,
-    scale: float,
-    train_and_tuning_runs: tuple[int, int],
-    workers: int | None,
-    on_progress: Progress,
+    folder: Path, jobs: dict[str, DatasetJob], workers: int | None, on_progress: Progress
 ) -> dict[str, Dataset]:
-    train_runs, tuning_runs = train_and_tuning_runs
-    jobs = paper_jobs(seed, scale, train_runs=train_runs, tuning_runs=tuning_runs)
     n_workers = workers or os.cpu_count() or 1
     with worker_pool(n_workers) as pool:
         for name, job in jobs.items():
