@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from scipy import stats
 from scipy.special import ndtr
 
 from swarmguard.detection import (
@@ -49,6 +50,33 @@ def test_the_conformal_threshold_holds_its_rate_exactly(n: int) -> None:
     new = rng.normal(size=(repetitions, 50))
     flagged = (new < h[:, None]).mean()
     assert fpr - 1 / (n + 1) - 2 * tolerance <= flagged <= fpr + 2 * tolerance
+
+
+@pytest.mark.parametrize(("n", "confidence"), [(199, 0.9), (1000, 0.9), (500, 0.5)])
+def test_a_confident_threshold_exceeds_its_rate_as_often_as_its_rank_says(
+    n: int, confidence: float
+) -> None:
+    # Given the tuning set, the realised rate P(S < h) of a new uniform score is h itself.
+    fpr, repetitions = 0.05, 4000
+    tuning_sets = np.random.default_rng(n).uniform(size=(repetitions, n))
+    h = np.array([conformal_threshold(row, fpr, confidence) for row in tuning_sets])
+    plain = np.array([conformal_threshold(row, fpr) for row in tuning_sets[:200]])
+    assert (h[:200] <= plain).all()
+    k = int(np.searchsorted(np.sort(tuning_sets[0]), h[0])) + 1  # the same rank in every set
+    exceeded = float(stats.beta.sf(fpr, k, n + 1 - k))  # P(realised rate > fpr), exactly
+    assert exceeded <= 1 - confidence
+    tolerance = 4 * math.sqrt(exceeded * (1 - exceeded) / repetitions)
+    assert abs((h > fpr).mean() - exceeded) <= tolerance
+
+
+def test_the_confident_rank_is_the_largest_that_holds_with_that_probability() -> None:
+    n, fpr, confidence = 1000, 0.05, 0.9
+    values = np.arange(float(n))
+    k = int(conformal_threshold(values, fpr, confidence)) + 1  # the threshold is values[k - 1]
+    assert stats.beta.cdf(fpr, k, n + 1 - k) >= confidence > stats.beta.cdf(fpr, k + 1, n - k)
+    assert conformal_threshold(values[:30], fpr, confidence) == -math.inf  # too few robots
+    with pytest.raises(ConfigurationError, match="confidence: expected a probability"):
+        conformal_threshold(values, fpr, confidence=1.0)
 
 
 def realised_rates(
@@ -185,6 +213,7 @@ def test_robots_too_short_to_decide_on_give_no_score() -> None:
         ("mean", {"min_actions": 5}),
         ("binomial", {}),
         ("binomial", {"binomial_level": 0.01}),
+        ("mean", {"confidence": 0.8}),
     ],
 )
 @pytest.mark.parametrize("mode", ["anytime", "final"])
@@ -217,11 +246,19 @@ def stored() -> dict:
         ({"tuning_scores": []}, "tuning_scores: expected at least one score"),
         ({"n_tuning_robots": 3}, "n_tuning_robots: expected an integer >= 30"),
         ({"binomial_level": 0.05}, "binomial_level: only the binomial criterion"),
+        ({"confidence": 0.9}, "threshold: expected the conformal threshold"),
+        ({"confidence": 2.0}, "confidence: expected a probability"),
     ],
 )
 def test_from_dict_refuses_bad_files(change: dict, message: str) -> None:
     with pytest.raises(ConfigurationError, match=message):
         Calibration.from_dict({**stored(), **change})
+
+
+def test_from_dict_reads_files_written_before_confidence_existed() -> None:
+    values = stored()
+    del values["confidence"]
+    assert Calibration.from_dict(values).confidence is None
 
 
 def test_from_dict_refuses_missing_keys_and_inconsistent_criteria() -> None:
@@ -250,6 +287,8 @@ def test_from_dict_refuses_missing_keys_and_inconsistent_criteria() -> None:
         ({"min_actions": 0}, ConfigurationError, "min_actions"),
         ({"min_actions": STEPS + 1}, InputError, "no tuning robot has the 31 action"),
         ({"fpr": 0.01}, InputError, "30 tuning robots decided on cannot hold fpr=0.01"),
+        ({"fpr": 0.1, "confidence": 0.99}, InputError, "cannot hold fpr=0.1 with confidence"),
+        ({"confidence": 0.0}, ConfigurationError, "confidence: expected a probability"),
     ],
 )
 def test_calibrate_refuses_bad_arguments(arguments: dict, error: type, message: str) -> None:

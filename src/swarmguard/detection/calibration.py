@@ -16,6 +16,11 @@ finite samples and whatever the scores' distribution. What "flagged" means is th
 Robots whose run is too short to be decided on (fewer than ``min_actions`` actions) give no score
 and are never flagged. The :class:`Calibration` keeps its tuning scores, so it can also turn any
 statistic into a conformal p-value (:func:`calibrated_p_values`): p <= fpr exactly where it flags.
+
+The bound above holds on average over tuning sets; the rate one calibration realises is itself a
+random draw around it (about ±0.5 points at 5 % from 4,000 robots). With ``confidence`` the
+threshold is the conservative one instead: the realised rate exceeds ``fpr`` with probability at
+most ``1 − confidence`` over tuning sets (:func:`conformal_threshold`).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import stats
 
 from swarmguard.checks import check_count
 from swarmguard.detection.criteria import (
@@ -64,7 +70,11 @@ _FIELDS = (
     "tuning_scores",
     "n_tuning_robots",
     "binomial_level",
+    "confidence",
 )
+
+#: Keys a calibration file may lack (written before they existed), with the value they mean.
+_OPTIONAL_FIELDS = {"confidence": None}
 
 
 def _is_number(value: object) -> bool:
@@ -97,17 +107,23 @@ def _check_scores(
     return values
 
 
-def _rank(n: int, fpr: float) -> int:
-    """The largest k <= n with k / (n + 1) <= fpr, evaluated in float64 as the p-values are."""
+def _rank(n: int, fpr: float, confidence: float | None = None) -> int:
+    """The largest k <= n with k / (n + 1) <= fpr, evaluated in float64 as the p-values are;
+    with ``confidence``, the largest such k whose realised rate, Beta(k, n + 1 − k), is at most
+    ``fpr`` with probability >= ``confidence``."""
     k = min(math.floor(fpr * (n + 1)), n)
     while k < n and (k + 1) / (n + 1) <= fpr:
         k += 1
     while k > 0 and k / (n + 1) > fpr:
         k -= 1
-    return k
+    if confidence is None or k == 0:
+        return k
+    ranks = np.arange(1, k + 1)
+    held = ranks[stats.beta.cdf(fpr, ranks, n + 1 - ranks) >= confidence]
+    return int(held.max()) if held.size else 0
 
 
-def conformal_threshold(scores: ArrayLike, fpr: float) -> float:
+def conformal_threshold(scores: ArrayLike, fpr: float, confidence: float | None = None) -> float:
     """The split-conformal threshold h: P(S < h) <= fpr for a new score S exchangeable with these.
 
     h is the k-th smallest score, k = floor(fpr (n + 1)) (as float64 evaluates k / (n + 1) <= fpr,
@@ -116,26 +132,39 @@ def conformal_threshold(scores: ArrayLike, fpr: float) -> float:
     the n + 1 exchangeable scores (ties broken at random), which has probability k/(n+1) <= fpr.
     For continuous scores P(S < h) = k/(n+1) > fpr − 1/(n+1): the bound is tight.
 
+    That probability is an average over tuning sets. Given the tuning set, the realised rate
+    F(h) of continuous scores is the k-th smallest of n uniforms, Beta(k, n + 1 − k); with
+    ``confidence`` k is the largest rank with P(F(h) <= fpr) >= ``confidence``, so that the rate
+    this one threshold realises exceeds ``fpr`` with probability at most ``1 − confidence``
+    (robots independent; robots of one run are not quite, so count on it loosely).
+
     Args:
         scores: (n,) float64, one score per normal tuning robot (lower = more anomalous).
         fpr: target false-positive rate in (0, 1).
+        confidence: None (the rate holds on average), or a probability in (0, 1).
 
     Returns:
         h, one of the scores; −inf (never flag) when k = 0, i.e. the tuning set is too small
-        for the rate: fewer than ceil(1/fpr) − 1 scores.
+        for the rate: fewer than ceil(1/fpr) − 1 scores (more with ``confidence``).
 
     Raises:
         InputError: ``scores`` not 1-D or not finite.
-        ConfigurationError: ``fpr`` not in (0, 1).
+        ConfigurationError: ``fpr`` or ``confidence`` not in (0, 1).
 
     Example:
         >>> conformal_threshold([3.0, 1.0, 2.0, 2.0, 5.0, 4.0, 0.0, 6.0, 7.0], fpr=0.2)
         1.0
         >>> conformal_threshold([3.0, 1.0], fpr=0.2)
         -inf
+        >>> conformal_threshold(np.arange(1000.0), fpr=0.05), conformal_threshold(
+        ...     np.arange(1000.0), fpr=0.05, confidence=0.9)
+        (49.0, 40.0)
     """
     values = np.sort(_check_scores("scores", scores))
-    k = _rank(values.size, _check_probability("fpr", fpr))
+    fpr = _check_probability("fpr", fpr)
+    if confidence is not None:
+        confidence = _check_probability("confidence", confidence)
+    k = _rank(values.size, fpr, confidence)
     return float(values[k - 1]) if k > 0 else -math.inf
 
 
@@ -211,6 +240,8 @@ class Calibration:
         n_tuning_robots: tuning robots given, those too short to decide on included (>= n).
         binomial_level: None, or the level of the uncalibrated textbook binomial test that set
             ``threshold`` (then ``threshold`` is the next float above it: p-value <= level).
+        confidence: None, or the probability that the rate realised stays at most ``fpr``
+            (:func:`conformal_threshold`); then robots are flagged below a smaller p-value.
 
     Raises:
         ConfigurationError: a value out of range, or a threshold that does not follow from the
@@ -224,6 +255,7 @@ class Calibration:
     tuning_scores: NDArray[np.float64]
     n_tuning_robots: int
     binomial_level: float | None = None
+    confidence: float | None = None
 
     def __post_init__(self) -> None:
         if type(self.criterion) not in CRITERIA.values():
@@ -242,10 +274,21 @@ class Calibration:
         if not (_is_number(self.threshold) and math.isfinite(self.threshold)):
             raise ConfigurationError(f"threshold: expected a finite number, got {self.threshold!r}")
         object.__setattr__(self, "threshold", float(self.threshold))
+        if self.confidence is not None:
+            object.__setattr__(
+                self, "confidence", _check_probability("confidence", self.confidence)
+            )
         if self.binomial_level is None:
-            expected = conformal_threshold(scores, self.fpr)
-            source = f"the conformal threshold of the tuning scores at fpr={self.fpr}"
+            expected = conformal_threshold(scores, self.fpr, self.confidence)
+            source = (
+                f"the conformal threshold of the tuning scores at fpr={self.fpr}, "
+                f"confidence={self.confidence}"
+            )
         else:
+            if self.confidence is not None:
+                raise ConfigurationError(
+                    "confidence: the uncalibrated binomial test (binomial_level) has none"
+                )
             if not isinstance(self.criterion, BinomialCriterion):
                 raise ConfigurationError("binomial_level: only the binomial criterion has one")
             level = _check_probability("binomial_level", self.binomial_level)
@@ -290,7 +333,8 @@ class Calibration:
 
     def p_values(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.float64]:
         """(N, T) float64: conformal p-values of the statistic; <= fpr exactly where flagged
-        (unless ``binomial_level`` set the threshold); NaN where not decided on."""
+        (unless ``binomial_level`` or ``confidence`` set the threshold: then flags need a smaller
+        p-value); NaN where not decided on."""
         return calibrated_p_values(self.statistic(log_likelihood, valid), self.tuning_scores)
 
     def first_flag_step(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.int64]:
@@ -325,6 +369,7 @@ class Calibration:
             "tuning_scores": self.tuning_scores.tolist(),
             "n_tuning_robots": int(self.n_tuning_robots),
             "binomial_level": self.binomial_level,
+            "confidence": self.confidence,
         }
 
     @classmethod
@@ -337,6 +382,7 @@ class Calibration:
         """
         if not isinstance(values, Mapping):
             raise ConfigurationError(f"calibration: expected a mapping, got {type(values)}")
+        values = {**_OPTIONAL_FIELDS, **values}
         _check_keys("calibration", values, _FIELDS)
         settings = values["criterion"]
         if not isinstance(settings, Mapping) or "name" not in settings:
@@ -352,6 +398,7 @@ class Calibration:
             tuning_scores=values["tuning_scores"],  # type: ignore[arg-type]
             n_tuning_robots=values["n_tuning_robots"],  # type: ignore[arg-type]
             binomial_level=values["binomial_level"],  # type: ignore[arg-type]
+            confidence=values["confidence"],  # type: ignore[arg-type]
         )
 
 
@@ -365,7 +412,12 @@ def _check_keys(name: str, values: Mapping[str, object], known: tuple[str, ...])
         )
 
 
-def _too_small(what: str, count: int, fpr: float) -> InputError:
+def _too_small(what: str, count: int, fpr: float, confidence: float | None = None) -> InputError:
+    if confidence is not None:
+        return InputError(
+            f"log_likelihood: {count} {what} cannot hold fpr={fpr} with confidence={confidence} "
+            "(no threshold does); give more tuning runs, a larger fpr or a lower confidence"
+        )
     return InputError(
         f"log_likelihood: {count} {what} cannot hold fpr={fpr} (no threshold flags with "
         f"probability <= fpr); give at least {math.ceil(1 / fpr) - 1}, or a larger fpr"
@@ -380,6 +432,7 @@ def calibrate(
     mode: str = "anytime",
     min_actions: int | None = None,
     binomial_level: float | None = None,
+    confidence: float | None = None,
 ) -> Calibration:
     """Calibrate a criterion on normal tuning robots (held out from training) for ``fpr``.
 
@@ -406,13 +459,17 @@ def calibrate(
         min_actions: actions before a robot is decided on; None = the criterion's default
             (naive 1, mean 3, binomial 1).
         binomial_level: binomial criterion only: the textbook test's level in (0, 1).
+        confidence: None: the rate holds on average over tuning sets; a probability in (0, 1):
+            the rate this calibration realises exceeds ``fpr`` with at most ``1 − confidence``
+            (a lower threshold; :func:`conformal_threshold`).
 
     Returns:
         The calibration; robots too short to decide on count in ``n_tuning_robots`` only.
 
     Raises:
         ConfigurationError: an unknown criterion or mode (the message lists the known ones),
-            ``fpr`` or ``binomial_level`` not in (0, 1), ``binomial_level`` for another criterion.
+            ``fpr``, ``binomial_level`` or ``confidence`` not in (0, 1), ``binomial_level`` for
+            another criterion or with ``confidence``.
         InputError: bad arrays (see :func:`~swarmguard.detection.check_log_likelihood`), no
             tuning robot decided on, or too few for ``fpr`` (fewer than ceil(1/fpr) − 1).
 
@@ -436,6 +493,12 @@ def calibrate(
                 f"binomial_level: only the binomial criterion has one, got criterion {name!r}"
             )
         binomial_level = _check_probability("binomial_level", binomial_level)
+        if confidence is not None:
+            raise ConfigurationError(
+                "confidence: the uncalibrated binomial test (binomial_level) has none"
+            )
+    if confidence is not None:
+        confidence = _check_probability("confidence", confidence)
     values, mask = check_log_likelihood(log_likelihood, valid)
     options = {} if min_actions is None else {"min_actions": min_actions}
     if name == "binomial":
@@ -455,9 +518,9 @@ def calibrate(
     if binomial_level is not None:
         threshold = float(np.nextafter(binomial_level, np.inf))
     else:
-        threshold = conformal_threshold(scores, fpr)
+        threshold = conformal_threshold(scores, fpr, confidence)
         if math.isinf(threshold):
-            raise _too_small("tuning robots decided on", scores.size, fpr)
+            raise _too_small("tuning robots decided on", scores.size, fpr, confidence)
     if name == "naive":
         criterion = NaiveCriterion(threshold, **options)
     return Calibration(
@@ -468,4 +531,5 @@ def calibrate(
         tuning_scores=scores,
         n_tuning_robots=values.shape[0],
         binomial_level=binomial_level,
+        confidence=confidence,
     )

@@ -162,6 +162,7 @@ def calibrate_detector(
     fpr: float = 0.05,
     mode: str = "anytime",
     min_actions: int | None = None,
+    confidence: float | None = None,
     fingerprint: str = "",
 ) -> Detector:
     """Calibrate ``criterion`` on the normal robots of a tuning dataset (or its scores).
@@ -172,6 +173,8 @@ def calibrate_detector(
         criterion: ``"naive"``, ``"binomial"`` or ``"mean"``.
         fpr: the false-positive rate to hold. mode: ``"anytime"`` or ``"final"``.
         min_actions: actions before a robot is decided on (None: the criterion's default).
+        confidence: None (the rate holds on average over tuning sets), or the probability that
+            the rate this detector realises stays at most ``fpr`` (see :func:`calibrate`).
         fingerprint: identifies the tuning data (taken from a dataset if empty).
 
     Raises:
@@ -184,7 +187,13 @@ def calibrate_detector(
     if len(normal) == 0:
         raise InputError("tuning: the tuning data has no normal robot to calibrate on")
     calibration = calibrate(
-        criterion, normal.log_likelihood, normal.valid, fpr=fpr, mode=mode, min_actions=min_actions
+        criterion,
+        normal.log_likelihood,
+        normal.valid,
+        fpr=fpr,
+        mode=mode,
+        min_actions=min_actions,
+        confidence=confidence,
     )
     facts = {
         "fingerprint": fingerprint,
