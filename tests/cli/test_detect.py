@@ -49,6 +49,15 @@ def test_calibrate_writes_a_detector(inputs: dict[str, Path], tmp_path: Path) ->
     assert bad.exit_code == 2 and "naive, mean, binomial" in bad.output
     too_strict = runner.invoke(app, [*args, "--out", str(tmp_path / "x"), "--fpr", "0.001"])
     assert too_strict.exit_code == 2 and "give at least" in too_strict.output
+    sure_out = tmp_path / "sure.detector"
+    sure_args = ["--out", str(sure_out), "--fpr", "0.1", "--confidence", "0.9"]
+    sure = runner.invoke(app, [*args, *sure_args])
+    assert sure.exit_code == 0 and "FPR 0.1 (90% sure)" in sure.output, sure.output
+    conservative = load_detector(sure_out).calibration
+    assert conservative.confidence == 0.9
+    assert conservative.threshold < detector.calibration.threshold  # a lower bar to be flagged
+    unsure = runner.invoke(app, [*args, "--out", str(tmp_path / "y"), "--confidence", "1.5"])
+    assert unsure.exit_code == 2 and "confidence" in unsure.output
 
 
 def test_evaluate_writes_the_report_figures_and_scenarios(
@@ -84,6 +93,7 @@ def test_experiment_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     report = (out / "report" / "report.md").read_text()
     assert "set mean 5%" in report and "Not measured" in report  # 1 % needs more tuning robots
+    assert "- set mean 5% 90% sure: " in report  # so does being sure of 5 % with ~24 robots
     assert "| training | train | 3 | 350 |" in report  # 600 × 0.005 runs, beside the paper's
     assert "| test-spoofing | test | 5 | 1000 |" in report
     assert "| tuning | tuning | 2 | 100 |" in report  # 400 × 0.005: four times the paper's

@@ -221,6 +221,13 @@ def train_command(
     )
 
 
+def _probability_or_none(value: float | None) -> float | None:
+    """Refuse a probability outside (0, 1) before any work is done."""
+    if value is not None and not 0.0 < value < 1.0:
+        raise typer.BadParameter(f"expected a probability in (0, 1), got {value}")
+    return value
+
+
 @app.command("calibrate")
 def calibrate_command(
     model: Annotated[Path, typer.Option(help="A trained model file (swarmguard train).")],
@@ -237,14 +244,24 @@ def calibrate_command(
             "decision at the end only."
         ),
     ] = "anytime",
+    confidence: Annotated[
+        float | None,
+        typer.Option(
+            callback=_probability_or_none,
+            help="How sure to be that the realised rate is at most --fpr (e.g. 0.9); default: "
+            "the rate holds on average over tuning sets.",
+        ),
+    ] = None,
 ) -> None:
     """Calibrate a criterion's threshold on normal tuning runs into a detector file."""
     with _exit_on_error():
-        detector = calibrate_with_progress(model, data, criterion, fpr, mode, out)
+        detector = calibrate_with_progress(model, data, criterion, fpr, mode, out, confidence)
     calibration = detector.calibration
+    sure = "" if calibration.confidence is None else f" ({calibration.confidence:.0%} sure)"
     typer.echo(f"detector: {out}")
     typer.echo(
-        f"{calibration.criterion.name} criterion, {calibration.mode}, FPR {calibration.fpr:g}: "
+        f"{calibration.criterion.name} criterion, {calibration.mode}, "
+        f"FPR {calibration.fpr:g}{sure}: "
         f"threshold {calibration.threshold:.4g} from {calibration.tuning_scores.size} normal "
         f"robots of {detector.tuning['runs']} runs"
     )

@@ -45,7 +45,13 @@ def scoring_progress() -> Progress:
 
 
 def calibrate_with_progress(
-    model_path: Path, data: Path, criterion: str, fpr: float, mode: str, out: Path
+    model_path: Path,
+    data: Path,
+    criterion: str,
+    fpr: float,
+    mode: str,
+    out: Path,
+    confidence: float | None = None,
 ) -> Detector:
     """Calibrate ``criterion`` for ``fpr`` on the normal robots of ``data``; write ``out``."""
     model, metadata = load_model(model_path)
@@ -59,6 +65,7 @@ def calibrate_with_progress(
         criterion=criterion,
         fpr=fpr,
         mode=mode,
+        confidence=confidence,
         fingerprint=dataset.fingerprint,
     )
     save_detector(out, detector)

@@ -5,6 +5,7 @@ calibrated and measured, one report beside the published numbers (:func:`run_pap
 from __future__ import annotations
 
 from swarmguard.experiments.paper import (
+    CONFIDENCE_REPORTED,
     CRITERIA_REPORTED,
     EXPERIMENT_TRAIN_RUNS,
     EXPERIMENT_TUNING_RUNS,
@@ -14,6 +15,7 @@ from swarmguard.experiments.paper import (
 )
 
 __all__ = [
+    "CONFIDENCE_REPORTED",
     "CRITERIA_REPORTED",
     "EXPERIMENT_TRAIN_RUNS",
     "EXPERIMENT_TUNING_RUNS",

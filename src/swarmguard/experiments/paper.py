@@ -43,6 +43,7 @@ from swarmguard.simulation.generate import (
 from swarmguard.training import RECOMMENDED_TRAINING, train
 
 __all__ = [
+    "CONFIDENCE_REPORTED",
     "CRITERIA_REPORTED",
     "EXPERIMENT_TRAIN_RUNS",
     "EXPERIMENT_TUNING_RUNS",
@@ -69,6 +70,11 @@ CRITERIA_REPORTED = ("naive", "binomial", "mean")
 
 #: The false-positive rates every criterion is calibrated for.
 FPRS_REPORTED = DEFAULT_FPRS
+
+#: How sure the confidence-bounded detector is that its realised rate holds (see
+#: :func:`swarmguard.detection.conformal_threshold`): the headline needs a realised FPR <= 5 %,
+#: which a threshold that holds its rate only on average misses half the time.
+CONFIDENCE_REPORTED = 0.9
 
 #: The published model and criteria measured on the published data (SPEC §9): mean criterion,
 #: FPR_max 5 %, decision at the end of each run; FPR 4.5–5.6 % on the test runs, 14 % ever.
@@ -183,12 +189,13 @@ def _simulate(
     return {name: read_dataset(folder / name) for name in jobs}
 
 
-def detector_plan() -> list[tuple[str, float, str]]:
-    """(criterion, fpr, mode) of every detector measured: each criterion at each rate with
-    anytime calibration, and the mean criterion at 5 % calibrated for the end of the run as
-    the paper decides (for the comparison with the published numbers)."""
-    plan = [(c, fpr, "anytime") for c in CRITERIA_REPORTED for fpr in FPRS_REPORTED]
-    return [*plan, ("mean", 0.05, "final")]
+def detector_plan() -> list[tuple[str, float, str, float | None]]:
+    """(criterion, fpr, mode, confidence) of every detector measured: each criterion at each
+    rate with anytime calibration; the mean criterion at 5 % calibrated for the end of the run
+    as the paper decides (for the comparison with the published numbers); and the mean criterion
+    at 5 %, anytime, :data:`CONFIDENCE_REPORTED` sure that its realised rate is at most 5 %."""
+    plan = [(c, fpr, "anytime", None) for c in CRITERIA_REPORTED for fpr in FPRS_REPORTED]
+    return [*plan, ("mean", 0.05, "final", None), ("mean", 0.05, "anytime", CONFIDENCE_REPORTED)]
 
 
 def _evaluate(
@@ -215,8 +222,9 @@ def _evaluate(
                 lambda n, stage=stage, total=total: on_progress(stage, n, total),
             )
         test_scores = concatenate_scores([scores[name] for name in tests])
-        for criterion, fpr, mode in detector_plan():
+        for criterion, fpr, mode, confidence in detector_plan():
             label = f"{model_name} {criterion} {fpr:.0%}" + (" final" if mode == "final" else "")
+            label += "" if confidence is None else f" {confidence:.0%} sure"
             try:
                 detector = calibrate_detector(
                     model,
@@ -225,6 +233,7 @@ def _evaluate(
                     criterion=criterion,
                     fpr=fpr,
                     mode=mode,
+                    confidence=confidence,
                     fingerprint=datasets["tuning"].fingerprint,
                 )
             except InputError as error:  # too few tuning robots for the rate
@@ -235,7 +244,7 @@ def _evaluate(
             metrics[label] = summarise(
                 robot_outcomes(test_scores, decisions), target_fpr=fpr, seed=seed
             )
-            if (criterion, fpr, mode) == ("mean", 0.05, "anytime"):
+            if (criterion, fpr, mode, confidence) == ("mean", 0.05, "anytime", None):
                 for name in tests:
                     save_scenario_figures(
                         detector,
