@@ -12,7 +12,7 @@ import numpy as np
 
 from swarmguard.errors import ConfigurationError
 
-__all__ = ["check_count", "check_non_negative", "check_positive"]
+__all__ = ["check_count", "check_non_negative", "check_positive", "check_probability"]
 
 
 def _is_number(value: object) -> bool:
@@ -44,6 +44,22 @@ def check_non_negative(name: str, value: object) -> None:
     """
     if not (_is_number(value) and math.isfinite(value) and value >= 0):  # type: ignore[arg-type]
         raise ConfigurationError(f"{name}: expected a finite value >= 0, got {value!r}")
+
+
+def check_probability(name: str, value: object) -> float:
+    """Require a number strictly between 0 and 1; return it as a float.
+
+    Example:
+        >>> check_probability("fpr", 0.05)
+        0.05
+        >>> check_probability("fpr", 1.0)
+        Traceback (most recent call last):
+        ...
+        swarmguard.errors.ConfigurationError: fpr: expected a probability in (0, 1), got 1.0
+    """
+    if not (_is_number(value) and 0 < value < 1):  # type: ignore[operator]
+        raise ConfigurationError(f"{name}: expected a probability in (0, 1), got {value!r}")
+    return float(value)  # type: ignore[arg-type]
 
 
 def check_count(name: str, value: object, minimum: int = 1) -> None:

@@ -12,6 +12,7 @@ from rich.console import Console
 
 from swarmguard import __version__
 from swarmguard.behaviours import BEHAVIOURS
+from swarmguard.checks import check_probability
 from swarmguard.cli.demo import run_demo
 from swarmguard.cli.detect import (
     calibrate_with_progress,
@@ -221,10 +222,13 @@ def train_command(
     )
 
 
-def _probability_or_none(value: float | None) -> float | None:
-    """Refuse a probability outside (0, 1) before any work is done."""
-    if value is not None and not 0.0 < value < 1.0:
-        raise typer.BadParameter(f"expected a probability in (0, 1), got {value}")
+def _confidence_or_none(value: float | None) -> float | None:
+    """Refuse a confidence outside (0, 1) before any work is done."""
+    if value is not None:
+        try:
+            check_probability("confidence", value)
+        except ConfigurationError as error:
+            raise typer.BadParameter(str(error)) from error
     return value
 
 
@@ -247,7 +251,7 @@ def calibrate_command(
     confidence: Annotated[
         float | None,
         typer.Option(
-            callback=_probability_or_none,
+            callback=_confidence_or_none,
             help="How sure to be that the realised rate is at most --fpr (e.g. 0.9); default: "
             "the rate holds on average over tuning sets.",
         ),

@@ -18,9 +18,9 @@ and are never flagged. The :class:`Calibration` keeps its tuning scores, so it c
 statistic into a conformal p-value (:func:`calibrated_p_values`): p <= fpr exactly where it flags.
 
 The bound above holds on average over tuning sets; the rate one calibration realises is itself a
-random draw around it (about ±0.5 points at 5 % from 4,000 robots). With ``confidence`` the
-threshold is the conservative one instead: the realised rate exceeds ``fpr`` with probability at
-most ``1 − confidence`` over tuning sets (:func:`conformal_threshold`).
+random draw around it (standard deviation about 0.3 points at 5 % from 4,000 robots). With
+``confidence`` the threshold is the conservative one instead: the realised rate exceeds ``fpr``
+with probability at most ``1 − confidence`` over tuning sets (:func:`conformal_threshold`).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
-from swarmguard.checks import check_count
+from swarmguard.checks import check_count, check_probability
 from swarmguard.detection.criteria import (
     CRITERIA,
     BinomialCriterion,
@@ -79,12 +79,6 @@ _OPTIONAL_FIELDS = {"confidence": None}
 
 def _is_number(value: object) -> bool:
     return not isinstance(value, bool) and isinstance(value, int | float | np.integer | np.floating)
-
-
-def _check_probability(name: str, value: object) -> float:
-    if not (_is_number(value) and 0 < value < 1):  # type: ignore[operator]
-        raise ConfigurationError(f"{name}: expected a probability in (0, 1), got {value!r}")
-    return float(value)  # type: ignore[arg-type]
 
 
 def _check_choice(name: str, value: object, choices: tuple[str, ...] | list[str]) -> str:
@@ -161,9 +155,9 @@ def conformal_threshold(scores: ArrayLike, fpr: float, confidence: float | None 
         (49.0, 40.0)
     """
     values = np.sort(_check_scores("scores", scores))
-    fpr = _check_probability("fpr", fpr)
+    fpr = check_probability("fpr", fpr)
     if confidence is not None:
-        confidence = _check_probability("confidence", confidence)
+        confidence = check_probability("confidence", confidence)
     k = _rank(values.size, fpr, confidence)
     return float(values[k - 1]) if k > 0 else -math.inf
 
@@ -264,7 +258,7 @@ class Calibration:
                 f"got {type(self.criterion).__name__}"
             )
         _check_choice("mode", self.mode, MODES)
-        object.__setattr__(self, "fpr", _check_probability("fpr", self.fpr))
+        object.__setattr__(self, "fpr", check_probability("fpr", self.fpr))
         scores = _check_scores("tuning_scores", self.tuning_scores, ConfigurationError).copy()
         if scores.size == 0 or np.any(np.diff(scores) < 0):
             raise ConfigurationError("tuning_scores: expected at least one score, ascending")
@@ -275,9 +269,7 @@ class Calibration:
             raise ConfigurationError(f"threshold: expected a finite number, got {self.threshold!r}")
         object.__setattr__(self, "threshold", float(self.threshold))
         if self.confidence is not None:
-            object.__setattr__(
-                self, "confidence", _check_probability("confidence", self.confidence)
-            )
+            object.__setattr__(self, "confidence", check_probability("confidence", self.confidence))
         if self.binomial_level is None:
             expected = conformal_threshold(scores, self.fpr, self.confidence)
             source = (
@@ -291,7 +283,7 @@ class Calibration:
                 )
             if not isinstance(self.criterion, BinomialCriterion):
                 raise ConfigurationError("binomial_level: only the binomial criterion has one")
-            level = _check_probability("binomial_level", self.binomial_level)
+            level = check_probability("binomial_level", self.binomial_level)
             object.__setattr__(self, "binomial_level", level)
             expected = float(np.nextafter(level, np.inf))
             source = f"the next float above binomial_level={level}"
@@ -486,19 +478,19 @@ def calibrate(
     """
     name = _check_choice("criterion_name", criterion_name, list(CRITERIA))
     _check_choice("mode", mode, MODES)
-    fpr = _check_probability("fpr", fpr)
+    fpr = check_probability("fpr", fpr)
     if binomial_level is not None:
         if name != "binomial":
             raise ConfigurationError(
                 f"binomial_level: only the binomial criterion has one, got criterion {name!r}"
             )
-        binomial_level = _check_probability("binomial_level", binomial_level)
+        binomial_level = check_probability("binomial_level", binomial_level)
         if confidence is not None:
             raise ConfigurationError(
                 "confidence: the uncalibrated binomial test (binomial_level) has none"
             )
     if confidence is not None:
-        confidence = _check_probability("confidence", confidence)
+        confidence = check_probability("confidence", confidence)
     values, mask = check_log_likelihood(log_likelihood, valid)
     options = {} if min_actions is None else {"min_actions": min_actions}
     if name == "binomial":
