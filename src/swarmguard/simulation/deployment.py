@@ -16,12 +16,12 @@ bit-for-bit the same whatever batch it is simulated in.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, fields, replace
-from typing import TypeVar
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from swarmguard.batched import put_rows, take_rows
 from swarmguard.behaviours import Behaviour, BehaviourMemory, BroadcastContext, PlanContext
 from swarmguard.dynamics import limit_speed
 from swarmguard.errors import InputError
@@ -34,13 +34,11 @@ from swarmguard.geometry import (
     voronoi_cells,
 )
 from swarmguard.simulation.config import SimulationConfig
-from swarmguard.simulation.realism import BroadcastChannel
+from swarmguard.simulation.realism import BroadcastChannel, MotionPerturbation
 from swarmguard.simulation.result import SimulationResult
 from swarmguard.simulation.scenario import Scenario
 
 __all__ = ["StepHook", "StepView", "simulate"]
-
-_ArrayState = TypeVar("_ArrayState")
 
 
 @dataclass(frozen=True)
@@ -130,6 +128,7 @@ def simulate(
     channel = BroadcastChannel(
         config.realism, [s.seed for s in scenarios], n_robots, config.control_intervals_per_step
     )
+    motion = MotionPerturbation(config.realism, [s.seed for s in scenarios], n_robots)
     keeps_intervals = config.realism.broadcast_delay_max > 0
     true_positions = _padded(scenarios, width, lambda s: s.start_positions, np.nan, np.float64)
     true_positions = np.where(present[..., None], true_positions, polygon_vertices[:, :1])
@@ -159,7 +158,7 @@ def simulate(
         rows = np.flatnonzero(running)
         broadcast_record[rows, step] = broadcast[rows]
         true_record[rows, step] = true_positions[rows]
-        run_memory = _take(memory, rows)
+        run_memory = take_rows(memory, rows)
         run_broadcast, run_present = broadcast[rows], present[rows]
         participating = run_present & ~excluded[rows]
         cells = voronoi_cells(run_broadcast, polygon_vertices[rows], participating)
@@ -181,7 +180,8 @@ def simulate(
         robot_run = np.nonzero(moving)[0]
         robot_polygons, robot_counts = polygon_vertices[robot_run], polygon_counts[robot_run]
         robot_targets, robot_drives = targets[run_present], drives[moving]
-        robot_state = _take(state, moving)
+        robot_state = take_rows(state, moving)
+        start_positions = true_positions[rows].copy()
         interval_positions = [model.positions(robot_state)]
         for _ in range(config.control_intervals_per_step):
             positions = model.positions(robot_state)
@@ -199,8 +199,13 @@ def simulate(
             )
             if keeps_intervals:
                 interval_positions.append(model.positions(robot_state))
-        _put(state, moving, robot_state)
+        put_rows(state, moving, robot_state)
         true_positions[moving] = model.positions(robot_state)
+        if config.realism.perturbs_motion:
+            true_positions[rows] = motion.perturb(
+                rows, step, start_positions, true_positions[rows], run_present
+            )
+            model.positions(state)[moving] = true_positions[moving]
 
         sent = _broadcast(
             table,
@@ -217,7 +222,7 @@ def simulate(
             else None,
             run_broadcast,
         )
-        _put(memory, rows, run_memory)
+        put_rows(memory, rows, run_memory)
         actions = new_broadcast - run_broadcast
         still = np.all(
             (np.abs(actions) < config.convergence_threshold) | ~run_present[..., None], axis=(1, 2)
@@ -371,17 +376,3 @@ def _interval_grid(
     grid = np.repeat(positions[:, None], len(interval_positions), axis=1)
     grid.transpose(1, 0, 2, 3)[:, present] = np.stack(interval_positions)
     return grid
-
-
-def _take(arrays: _ArrayState, rows: NDArray[np.int64] | NDArray[np.bool_]) -> _ArrayState:
-    """A copy of a dataclass of arrays restricted to some runs (an index of the leading
-    dimension) or some robots (a boolean mask of the leading (R, N) dimensions)."""
-    return replace(arrays, **{f.name: getattr(arrays, f.name)[rows] for f in fields(arrays)})
-
-
-def _put(
-    arrays: _ArrayState, rows: NDArray[np.int64] | NDArray[np.bool_], part: _ArrayState
-) -> None:
-    """Write a restricted copy back where :func:`_take` took it."""
-    for item in fields(arrays):
-        getattr(arrays, item.name)[rows] = getattr(part, item.name)

@@ -34,7 +34,7 @@ from swarmguard.simulation.config import SimulationConfig
 from swarmguard.simulation.realism import Realism
 from swarmguard.simulation.scenario import Scenario, random_polygon
 
-__all__ = ["PRESETS", "ScenarioPreset", "load_preset", "override_preset"]
+__all__ = ["PRESETS", "ScenarioPreset", "load_preset", "override_preset", "preset_toml"]
 
 #: Spawn key of the polygon stream of a run's seed (the scenario uses the seed itself).
 _POLYGON_STREAM = 2
@@ -300,6 +300,39 @@ def load_preset(name_or_path: str | Path) -> ScenarioPreset:
     if not isinstance(settings, Mapping):
         raise ConfigurationError(f"preset file {path}: expected a table of settings")
     return ScenarioPreset.from_mapping(settings)
+
+
+def preset_toml(preset: ScenarioPreset, base: str, comment: str = "") -> str:
+    """``preset`` as the text of a TOML preset file over the named preset ``base``: only the
+    fields that differ from it, ``comment`` as leading ``#`` lines; :func:`load_preset` reads it
+    back as ``preset``.
+
+    Raises:
+        ConfigurationError: an unknown ``base``.
+
+    Example:
+        >>> lab = override_preset(PRESETS["hardware"], ["name='lab'", "realism.slip_std=0.02"])
+        >>> print(preset_toml(lab, "hardware"))
+        preset = "hardware"
+        name = "lab"
+        <BLANKLINE>
+        [realism]
+        slip_std = 0.02
+        <BLANKLINE>
+    """
+    values, defaults = preset.to_dict(), PRESETS[_known("preset", base, PRESETS)].to_dict()
+    realism, base_realism = values.pop("realism"), defaults.pop("realism")
+    lines = [f"# {line}".rstrip() for line in comment.splitlines()]
+    lines.append(f"preset = {json.dumps(base)}")
+    lines += [
+        f"{key} = {json.dumps(value)}" for key, value in values.items() if value != defaults[key]
+    ]
+    changed = {key: value for key, value in realism.items() if value != base_realism[key]}
+    if changed:
+        lines += ["", "[realism]"] + [
+            f"{key} = {json.dumps(value)}" for key, value in changed.items()
+        ]
+    return "\n".join(lines) + "\n"
 
 
 #: The named presets.

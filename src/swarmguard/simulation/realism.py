@@ -2,10 +2,13 @@
 
 The detector learns from simulation but must hold on real robots, so a simulation can add what a
 lab adds: motion-capture jitter on broadcast positions, broadcasts that arrive late or not at all
-(receivers keep the last position they got), and robots that differ from one another (speed
-limit, wheel-controller gains, a weak wheel). All are off by default. Per-robot differences are
-drawn once per run when the scenario is sampled; broadcast perturbations are drawn step by step
-from a stream of the run's own seed, so a run's result never depends on its batch.
+(receivers keep the last position they got), robots that differ from one another (speed
+limit, wheel-controller gains, a weak wheel), and steps that land off the model's prediction
+(:class:`MotionPerturbation`: a step too long or short, turned, a noise floor, rough first
+steps, bumps when robots come close, rare large slips, and labs or runs noisier than others).
+All are off by default. Per-robot differences are drawn once per run when the scenario is
+sampled; broadcast and motion perturbations are drawn step by step from streams of the run's own
+seed, so a run's result never depends on its batch.
 """
 
 from __future__ import annotations
@@ -18,10 +21,17 @@ from numpy.typing import NDArray
 from swarmguard.checks import check_non_negative
 from swarmguard.errors import ConfigurationError, InputError
 
-__all__ = ["BroadcastChannel", "Realism", "RobotVariation"]
+__all__ = ["BroadcastChannel", "MotionPerturbation", "Realism", "RobotVariation"]
 
 #: Spawn key of the broadcast stream of a run's seed (the scenario uses the seed itself).
 _CHANNEL_STREAM = 1
+
+#: Spawn key of the motion stream of a run's seed.
+_MOTION_STREAM = 3
+
+#: Standard normal draws per robot and step of the motion stream (length, heading, floor x/y,
+#: first-step x/y, contact x/y, slip x/y) and uniforms (slip or not).
+_MOTION_NORMALS = 10
 
 
 @dataclass(frozen=True)
@@ -40,6 +50,20 @@ class Realism:
         weak_wheel_probability: chance that a robot has one weak wheel.
         weak_wheel_factor: (low, high): a weak wheel reaches a factor uniform in this range of
             its desired rate.
+        step_length_spread: relative standard deviation of each step's length (the step the
+            model drove is scaled by 1 + spread·z).
+        heading_error_std_deg: degrees: standard deviation of each step's turn off its course.
+        motion_noise_std: metres, per axis: Gaussian noise on where each step ends (the floor
+            of wheels and motion capture).
+        first_step_noise_std: metres, per axis: extra noise on a run's first step (wheels that
+            start from rest, yaw not yet settled).
+        contact_noise_std: metres, per axis: extra noise on a step that starts with another
+            robot closer than ``contact_distance`` (robots that touch push each other).
+        contact_distance: metres between robot centres below which ``contact_noise_std`` adds.
+        slip_probability: chance that a step slips: ``slip_std`` of extra noise.
+        slip_std: metres, per axis, of a slip (rare large errors: a bump, a tracking glitch).
+        run_noise_spread: log-normal spread of a per-run factor on every motion perturbation
+            above (one run, or one lab, is noisier than another); 0: every run alike.
 
     Example:
         >>> Realism().enabled, Realism(broadcast_noise_std=0.004).enabled
@@ -53,6 +77,15 @@ class Realism:
     gain_spread: float = 0.0
     weak_wheel_probability: float = 0.0
     weak_wheel_factor: tuple[float, float] = (0.8, 0.95)
+    step_length_spread: float = 0.0
+    heading_error_std_deg: float = 0.0
+    motion_noise_std: float = 0.0
+    first_step_noise_std: float = 0.0
+    contact_noise_std: float = 0.0
+    contact_distance: float = 0.6
+    slip_probability: float = 0.0
+    slip_std: float = 0.0
+    run_noise_spread: float = 0.0
 
     def __post_init__(self) -> None:
         for name in (
@@ -62,9 +95,15 @@ class Realism:
             "speed_limit_spread",
             "gain_spread",
             "weak_wheel_probability",
+            *_MOTION_FIELDS,
         ):
             check_non_negative(f"realism.{name}", getattr(self, name))
-        for name in ("broadcast_loss_probability", "broadcast_delay_max", "weak_wheel_probability"):
+        for name in (
+            "broadcast_loss_probability",
+            "broadcast_delay_max",
+            "weak_wheel_probability",
+            "slip_probability",
+        ):
             if getattr(self, name) >= 1.0:
                 raise ConfigurationError(
                     f"realism.{name}: expected a value below 1, got {getattr(self, name)!r}"
@@ -79,7 +118,20 @@ class Realism:
     @property
     def enabled(self) -> bool:
         """Whether any perturbation is on."""
-        return self.perturbs_broadcasts or self.varies_robots
+        return self.perturbs_broadcasts or self.varies_robots or self.perturbs_motion
+
+    @property
+    def perturbs_motion(self) -> bool:
+        """Whether steps land off the model's prediction (see :class:`MotionPerturbation`)."""
+        spreads = (
+            self.step_length_spread,
+            self.heading_error_std_deg,
+            self.motion_noise_std,
+            self.first_step_noise_std,
+            self.contact_noise_std,
+            self.slip_probability * self.slip_std,
+        )
+        return any(value > 0 for value in spreads)
 
     @property
     def perturbs_broadcasts(self) -> bool:
@@ -95,6 +147,20 @@ class Realism:
         """Whether robots differ from one another."""
         spreads = (self.speed_limit_spread, self.gain_spread, self.weak_wheel_probability)
         return any(value > 0 for value in spreads)
+
+
+#: The fields of :class:`Realism` that perturb motion.
+_MOTION_FIELDS = (
+    "step_length_spread",
+    "heading_error_std_deg",
+    "motion_noise_std",
+    "first_step_noise_std",
+    "contact_noise_std",
+    "contact_distance",
+    "slip_probability",
+    "slip_std",
+    "run_noise_spread",
+)
 
 
 @dataclass(frozen=True)
@@ -228,3 +294,114 @@ class BroadcastChannel:
         if last_received is not None:
             received = np.where(lost[..., None], last_received, received)
         return received
+
+
+class MotionPerturbation:
+    """Moves where each step of the model ends, as real robots land off the prediction.
+
+    A robot that the model drove by d during a step instead ends at
+
+        start + (1 + f·ℓ·z₁) R(f·θ·z₂) d + f·σ·(z₃, z₄)
+
+    where ℓ is ``step_length_spread``, θ ``heading_error_std_deg``, f the run's noise factor
+    (``exp(run_noise_spread · z)``, one draw per run) and σ² the sum of the variances that
+    apply: ``motion_noise_std``² always, ``first_step_noise_std``² on step 0,
+    ``contact_noise_std``² when another robot was within ``contact_distance`` at the start of the
+    step, ``slip_std``² with probability ``slip_probability``. Every robot of every step uses a
+    fixed number of draws from its run's own stream, so a run's result never depends on its
+    batch, and turning one perturbation on does not change the draws of the others.
+
+    Args:
+        realism: the perturbations.
+        seeds: the runs' seeds.
+        n_robots: (R,) robots per run.
+
+    Raises:
+        InputError: motion is perturbed but a run has no seed.
+
+    Example:
+        >>> motion = MotionPerturbation(Realism(motion_noise_std=0.01), [0], np.array([2]))
+        >>> start = np.array([[[0.0, 0.0], [3.0, 0.0]]])
+        >>> moved = motion.perturb(np.array([0]), 0, start, start + [1.0, 0.0],
+        ...                        np.ones((1, 2), bool))
+        >>> bool(np.all(np.abs(moved - start - [1.0, 0.0]) < 0.05)), bool(np.all(moved != 1.0))
+        (True, True)
+    """
+
+    def __init__(
+        self, realism: Realism, seeds: list[int | None], n_robots: NDArray[np.int64]
+    ) -> None:
+        if realism.perturbs_motion and any(seed is None for seed in seeds):
+            raise InputError(
+                "scenarios need a seed when motion is perturbed: use Scenario.sample or give seed="
+            )
+        self.realism = realism
+        self.n_robots = n_robots
+        self.streams = [
+            np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_MOTION_STREAM,)))
+            if realism.perturbs_motion
+            else None
+            for seed in seeds
+        ]
+        self.run_factors = np.array(
+            [
+                np.exp(realism.run_noise_spread * stream.standard_normal())
+                if stream is not None
+                else 1.0
+                for stream in self.streams
+            ]
+        )
+
+    def perturb(
+        self,
+        rows: NDArray[np.int64],
+        step: int,
+        start: NDArray[np.float64],
+        end: NDArray[np.float64],
+        present: NDArray[np.bool_],
+    ) -> NDArray[np.float64]:
+        """Where the robots of runs ``rows`` really end the step ``step``.
+
+        Args:
+            rows: (K,) the runs concerned.
+            step: the step's index (0 = the run's first).
+            start: (K, N, 2) float64, metres: true positions at the start of the step.
+            end: (K, N, 2) float64, metres: where the model's dynamics ended it.
+            present: (K, N) bool: real robots (padding is left as it is).
+
+        Returns:
+            (K, N, 2) float64, metres.
+        """
+        if not self.realism.perturbs_motion:
+            return end
+        realism = self.realism
+        width = start.shape[1]
+        normals = np.zeros((len(rows), width, _MOTION_NORMALS))
+        slips = np.ones((len(rows), width))
+        for k, run in enumerate(rows):
+            n = int(self.n_robots[run])
+            stream = self.streams[run]
+            normals[k, :n] = stream.standard_normal((n, _MOTION_NORMALS))
+            slips[k, :n] = stream.uniform(size=n)
+        factor = self.run_factors[rows][:, None]
+        length = 1.0 + factor * realism.step_length_spread * normals[..., 0]
+        turn = np.radians(factor * realism.heading_error_std_deg * normals[..., 1])
+        drive = end - start
+        cos, sin = np.cos(turn), np.sin(turn)
+        turned = np.stack(
+            [cos * drive[..., 0] - sin * drive[..., 1], sin * drive[..., 0] + cos * drive[..., 1]],
+            axis=-1,
+        )
+        noise = realism.motion_noise_std * normals[..., 2:4]
+        if step == 0:
+            noise = noise + realism.first_step_noise_std * normals[..., 4:6]
+        gaps = np.linalg.norm(start[:, :, None] - start[:, None], axis=-1)
+        others = present[:, None, :] & ~np.eye(width, dtype=bool)
+        close = np.any(others & (gaps < realism.contact_distance), axis=-1)
+        noise = (
+            noise + np.where(close, realism.contact_noise_std, 0.0)[..., None] * normals[..., 6:8]
+        )
+        slipped = slips < realism.slip_probability
+        noise = noise + np.where(slipped, realism.slip_std, 0.0)[..., None] * normals[..., 8:10]
+        moved = start + length[..., None] * turned + factor[..., None] * noise
+        return np.where(present[..., None], moved, end)

@@ -1,0 +1,20 @@
+"""System identification: how far real robots are from our simulator, and the perturbations that
+close the gap.
+
+:mod:`~swarmguard.identification.residuals` measures one-step residuals (the recorded next
+position against the simulator's prediction from the same measured state, SPEC §11) of real or
+simulated runs alike; :mod:`~swarmguard.identification.fit` fits the simulator's motion
+perturbations (:class:`swarmguard.simulation.Realism`) so that simulated residuals match the
+real ones, and writes them as a preset file.
+"""
+
+from __future__ import annotations
+
+from swarmguard.identification.residuals import (
+    Residuals,
+    one_step_residuals,
+    residuals_from_arrays,
+    run_variants,
+)
+
+__all__ = ["Residuals", "one_step_residuals", "residuals_from_arrays", "run_variants"]

@@ -1,0 +1,236 @@
+"""One-step residuals: how far each robot's real next position is from our simulator's prediction.
+
+For every normal robot and step t of a run, the simulator starts from what was measured — every
+robot at its broadcast position at t, the wheels' state carried on from the previous step's
+prediction — plans the Lloyd target of SPEC §2 from the broadcast positions, drives one step
+with the HERA model (SPEC §3) and predicts the broadcast position at t + 1. The residual is the
+recorded position minus that prediction (SPEC §11). The same function measures real runs and
+simulated ones, so identification can compare the two like for like.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, fields
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from swarmguard.batched import put_rows, take_rows
+from swarmguard.data import Dataset
+from swarmguard.dynamics import limit_speed
+from swarmguard.errors import InputError
+from swarmguard.geometry import (
+    ConvexPolygon,
+    cell_centroids,
+    pad_polygons,
+    points_in_polygons,
+    voronoi_cells,
+)
+from swarmguard.simulation.config import SimulationConfig
+
+__all__ = ["Residuals", "one_step_residuals", "residuals_from_arrays", "run_variants"]
+
+
+@dataclass(frozen=True, eq=False)
+class Residuals:
+    """One row per normal robot-step: the real and the predicted action and what frames it.
+
+    Attributes:
+        run_id: (K,) int64. robot: (K,) int32. step: (K,) int32, the step t (0 = first).
+        variant: (K,) str, the run's layout (``hardware-full``, ``hardware-legacy``, a preset).
+        nearest_neighbour_m: (K,) float64, metres, distance to the nearest other robot at t.
+        predicted_action: (K, 2) float64, metres: the model's step from the measured state.
+        real_action: (K, 2) float64, metres: the recorded step.
+    """
+
+    run_id: NDArray[np.int64]
+    robot: NDArray[np.int32]
+    step: NDArray[np.int32]
+    variant: NDArray[np.str_]
+    nearest_neighbour_m: NDArray[np.float64]
+    predicted_action: NDArray[np.float64]
+    real_action: NDArray[np.float64]
+
+    def __len__(self) -> int:
+        """Number of robot-steps."""
+        return len(self.run_id)
+
+    @property
+    def residual(self) -> NDArray[np.float64]:
+        """(K, 2) float64, metres: real − predicted next position."""
+        return self.real_action - self.predicted_action
+
+    @property
+    def error_m(self) -> NDArray[np.float64]:
+        """(K,) float64, metres: the residual's length."""
+        return np.hypot(*self.residual.T)
+
+    def select(self, rows: NDArray[np.bool_] | NDArray[np.int64]) -> Residuals:
+        """The robot-steps at ``rows`` (a mask or indices)."""
+        return Residuals(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})
+
+    def of_runs(self, run_ids: NDArray[np.int64] | list[int]) -> Residuals:
+        """The robot-steps of some runs."""
+        return self.select(np.isin(self.run_id, np.asarray(run_ids, dtype=np.int64)))
+
+
+def run_variants(dataset: Dataset) -> dict[int, str]:
+    """Each run's variant: the layout an importer recorded (``hardware-full``,
+    ``hardware-legacy``), else the run's preset name."""
+    variants = {}
+    for run_id, preset, parameters in dataset.runs[
+        ["run_id", "preset", "parameters_json"]
+    ].itertuples(index=False):
+        layout = json.loads(parameters).get("layout") if parameters else None
+        variants[int(run_id)] = str(layout or preset)
+    return variants
+
+
+def one_step_residuals(
+    dataset: Dataset, config: SimulationConfig | None = None, *, runs: list[int] | None = None
+) -> Residuals:
+    """The one-step residuals of every normal robot of a dataset's runs (SPEC §11).
+
+    Args:
+        dataset: a dataset read with all three tables (real runs or simulated ones).
+        config: the model that predicts; None: the timing, speed and dynamics the dataset
+            recorded for its first run (HERA for real runs).
+        runs: run ids to measure; None: all.
+
+    Returns:
+        One row per normal robot-step (see :func:`residuals_from_arrays`).
+
+    Raises:
+        InputError: no run to measure, or an unknown run id.
+
+    Example:
+        >>> import tempfile
+        >>> from swarmguard.data import read_dataset
+        >>> from swarmguard.simulation import PRESETS
+        >>> from swarmguard.simulation.generate import DatasetJob, generate_dataset
+        >>> with tempfile.TemporaryDirectory() as folder:
+        ...     job = DatasetJob(runs=2, preset=PRESETS["hardware"])
+        ...     residuals = one_step_residuals(read_dataset(generate_dataset(folder, job, 1)))
+        >>> bool(residuals.error_m.max() < 1e-9)  # our own runs: the model predicts exactly
+        True
+    """
+    table = dataset.runs.set_index("run_id")
+    wanted = table.index.to_numpy() if runs is None else np.asarray(runs, dtype=np.int64)
+    unknown = np.setdiff1d(wanted, table.index.to_numpy())
+    if unknown.size:
+        raise InputError(f"runs: {unknown[:5].tolist()} are not runs of {dataset.path}")
+    if wanted.size == 0:
+        raise InputError(f"runs: {dataset.path} has no run to measure")
+    config = config or _dataset_config(table.loc[wanted[0]])
+    arrays = [dataset.arrays(int(run_id)) for run_id in wanted]
+    variants = run_variants(dataset)
+    width = max(run.broadcast.shape[1] for run in arrays)
+    horizon = max(run.broadcast.shape[0] - 1 for run in arrays)
+    broadcast = np.full((len(arrays), horizon + 1, width, 2), np.nan)
+    normal = np.zeros((len(arrays), width), dtype=bool)
+    for k, run in enumerate(arrays):
+        steps, robots = run.broadcast.shape[:2]
+        broadcast[k, :steps, :robots] = run.broadcast
+        normal[k, :robots] = run.behaviours == "normal"
+    return residuals_from_arrays(
+        broadcast,
+        np.array([run.broadcast.shape[0] - 1 for run in arrays]),
+        np.array([run.broadcast.shape[1] for run in arrays]),
+        normal,
+        [ConvexPolygon(run.polygon) for run in arrays],
+        config,
+        run_ids=wanted,
+        variants=[variants[int(run_id)] for run_id in wanted],
+    )
+
+
+def residuals_from_arrays(
+    broadcast: NDArray[np.float64],
+    n_steps: NDArray[np.int64],
+    n_robots: NDArray[np.int64],
+    normal: NDArray[np.bool_],
+    polygons: list[ConvexPolygon],
+    config: SimulationConfig,
+    *,
+    run_ids: NDArray[np.int64] | None = None,
+    variants: list[str] | None = None,
+) -> Residuals:
+    """The one-step residuals of the normal robots of R runs given as padded arrays.
+
+    All runs advance together, one step at a time: the robots start each step at their
+    broadcast positions, the wheels' state carried on from the previous step's prediction, and
+    drive to their Lloyd targets with ``config``'s dynamics, timing and speed limit.
+
+    Args:
+        broadcast: (R, T + 1, N, 2) float64, metres, padded with anything past each run's
+            steps and robots.
+        n_steps: (R,) steps of each run. n_robots: (R,) robots of each run.
+        normal: (R, N) bool: the robots to report (normal ones).
+        polygons: the R runs' polygons.
+        config: the model that predicts.
+        run_ids: (R,) ids to report (default 0..R-1). variants: R names (default "").
+
+    Returns:
+        One row per normal robot-step, ordered by (step, run, robot).
+    """
+    n_runs, _, width = broadcast.shape[:3]
+    run_ids = np.arange(n_runs) if run_ids is None else np.asarray(run_ids, dtype=np.int64)
+    variant_names = np.asarray(variants if variants is not None else [""] * n_runs, dtype=np.str_)
+    present = np.arange(width) < np.asarray(n_robots)[:, None]
+    broadcast = np.where(present[:, None, :, None], broadcast, 0.0)
+    vertices, counts = pad_polygons(polygons)
+    model = config.dynamics_model()
+    state = model.initial_state(broadcast[:, 0])
+    speed_limits = np.full(present.shape, config.max_speed_per_axis)
+    off_diagonal = ~np.eye(width, dtype=bool)
+    parts: dict[str, list[NDArray]] = {f.name: [] for f in fields(Residuals)}
+    for step in range(int(np.max(n_steps, initial=0))):
+        rows = np.flatnonzero(step < np.asarray(n_steps))
+        here = broadcast[rows, step]
+        cells = voronoi_cells(here, vertices[rows], present[rows])
+        targets = cell_centroids(cells, here)
+        moving = np.zeros(present.shape, dtype=bool)
+        moving[rows] = present[rows]
+        robot_run = np.nonzero(moving)[0]
+        robot_state = take_rows(state, moving)
+        model.positions(robot_state)[:] = broadcast[:, step][moving]
+        robot_targets = targets[present[rows]]
+        for _ in range(config.control_intervals_per_step):
+            positions = model.positions(robot_state)
+            inside = points_in_polygons(
+                positions[:, None], vertices[robot_run], counts[robot_run], strict=True
+            )[:, 0]
+            commands = np.where(inside[:, None], robot_targets - positions, 0.0)
+            robot_state = model.advance(
+                robot_state, limit_speed(commands, speed_limits[moving]), config.control_interval
+            )
+        put_rows(state, moving, robot_state)
+        gaps = np.linalg.norm(here[:, :, None] - here[:, None], axis=-1)
+        others = present[rows][:, None, :] & off_diagonal
+        nearest = np.full(present.shape, np.inf)
+        nearest[rows] = np.min(np.where(others, gaps, np.inf), axis=-1)
+        keep = normal[moving]
+        start = broadcast[:, step][moving][keep]
+        parts["run_id"].append(run_ids[robot_run[keep]])
+        parts["robot"].append(np.nonzero(moving)[1][keep].astype(np.int32))
+        parts["step"].append(np.full(int(keep.sum()), step, dtype=np.int32))
+        parts["variant"].append(variant_names[robot_run[keep]])
+        parts["nearest_neighbour_m"].append(nearest[moving][keep])
+        parts["predicted_action"].append(model.positions(robot_state)[keep] - start)
+        parts["real_action"].append(broadcast[:, step + 1][moving][keep] - start)
+    if not parts["run_id"]:
+        raise InputError("broadcast: no run has a step to measure")
+    return Residuals(**{name: np.concatenate(values) for name, values in parts.items()})
+
+
+def _dataset_config(run: pd.Series) -> SimulationConfig:
+    """The loop settings a dataset recorded for one of its runs (HERA unless kinematic)."""
+    return SimulationConfig(
+        communication_interval=float(run["communication_interval_s"]),
+        control_intervals_per_step=int(run["control_intervals_per_step"]),
+        control_interval=float(run["control_interval_s"]),
+        max_speed_per_axis=float(run["max_speed_mps"]),
+        dynamics="kinematic" if str(run["dynamics"]) == "kinematic" else "hera",
+    )
