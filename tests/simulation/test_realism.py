@@ -9,7 +9,7 @@ from swarmguard.behaviours import Normal, Spoofing
 from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.geometry import ConvexPolygon, cell_centroids, voronoi_cells
 from swarmguard.simulation import Scenario, SimulationConfig, random_polygon, simulate
-from swarmguard.simulation.realism import Realism, RobotVariation
+from swarmguard.simulation.realism import MotionPerturbation, Realism, RobotVariation
 
 AREA = ConvexPolygon([[0.0, 0.0], [12.0, 0.0], [12.0, 9.0], [0.0, 9.0]])
 
@@ -134,3 +134,105 @@ def test_variation_draws_do_not_depend_on_which_perturbations_are_on() -> None:
     both = RobotVariation.sample(np.random.default_rng(4), 5, Realism(0, 0, 0, 0.1, 0.1))
     gains_only = RobotVariation.sample(np.random.default_rng(4), 5, Realism(gain_spread=0.1))
     np.testing.assert_array_equal(both.gain_scales, gains_only.gain_scales)
+
+
+def _one_step(realism: Realism, n_runs: int = 40, start_gap: float = 2.0):
+    """Robots far apart driven for one step, with and without ``realism``: (plain, perturbed)
+    true positions after the step, as (runs × robots, 2) arrays."""
+    starts = [[2.0, 2.0], [2.0 + start_gap, 2.0], [2.0, 2.0 + start_gap]]
+    scenarios = [
+        Scenario.sample(AREA, 3, seed=seed, start_positions=starts, realism=realism)
+        for seed in range(n_runs)
+    ]
+    results = [
+        simulate(scenarios, SimulationConfig(dynamics="kinematic", max_steps=2, realism=r))
+        for r in (Realism(), realism)
+    ]
+    return [result.true_positions[:, 1].reshape(-1, 2) for result in results], [
+        result.true_positions[:, 2].reshape(-1, 2) for result in results
+    ]
+
+
+def test_motion_noise_has_the_stated_spread_on_every_step() -> None:
+    (plain, perturbed), _ = _one_step(Realism(motion_noise_std=0.01), n_runs=200)
+    error = perturbed - plain
+    np.testing.assert_allclose(error.std(axis=0), 0.01, rtol=0.12)
+    np.testing.assert_allclose(error.mean(axis=0), 0.0, atol=0.002)
+
+
+def test_first_step_noise_moves_only_the_first_step() -> None:
+    realism = Realism(first_step_noise_std=0.05)
+    (plain, perturbed), _ = _one_step(realism, n_runs=100)
+    assert np.std(perturbed - plain) > 0.03
+    motion = MotionPerturbation(realism, [0, 1], np.array([3, 3]))
+    start = np.zeros((2, 3, 2)) + np.array([[[0.0], [2.0], [4.0]]])
+    end = start + 0.5
+    present = np.ones((2, 3), bool)
+    assert np.all(motion.perturb(np.arange(2), 0, start, end, present) != end)
+    np.testing.assert_array_equal(motion.perturb(np.arange(2), 1, start, end, present), end)
+
+
+def test_contact_noise_needs_a_neighbour_within_the_contact_distance() -> None:
+    realism = Realism(contact_noise_std=0.05, contact_distance=0.6)
+    (plain, perturbed), _ = _one_step(realism, n_runs=50, start_gap=2.0)
+    np.testing.assert_array_equal(perturbed, plain)
+    (plain, perturbed), _ = _one_step(realism, n_runs=50, start_gap=0.3)
+    assert np.std(perturbed - plain) > 0.03
+
+
+def test_step_length_and_heading_errors_scale_with_the_step() -> None:
+    (plain, perturbed), _ = _one_step(
+        Realism(step_length_spread=0.1, heading_error_std_deg=5.0), n_runs=200
+    )
+    start = np.tile([[2.0, 2.0], [4.0, 2.0], [2.0, 4.0]], (200, 1))
+    drive, real = plain - start, perturbed - start
+    ratio = np.linalg.norm(real, axis=1) / np.linalg.norm(drive, axis=1)
+    turn = np.degrees(
+        np.arctan2(
+            drive[:, 0] * real[:, 1] - drive[:, 1] * real[:, 0], np.sum(drive * real, axis=1)
+        )
+    )
+    assert 0.08 < ratio.std() < 0.12 and abs(ratio.mean() - 1) < 0.02
+    assert 4.0 < turn.std() < 6.0
+
+
+def test_slips_happen_at_the_stated_rate() -> None:
+    (plain, perturbed), _ = _one_step(Realism(slip_probability=0.2, slip_std=0.1), n_runs=300)
+    moved = np.linalg.norm(perturbed - plain, axis=1) > 0
+    assert 0.15 < moved.mean() < 0.25
+
+
+def test_run_noise_spread_makes_some_runs_noisier_than_others() -> None:
+    realism = Realism(motion_noise_std=0.01, run_noise_spread=1.0)
+    (plain, perturbed), _ = _one_step(realism, n_runs=60)
+    per_run = np.linalg.norm(perturbed - plain, axis=1).reshape(60, 3).mean(axis=1)
+    assert per_run.max() / per_run.min() > 5
+
+
+def test_motion_perturbations_do_not_depend_on_the_batch() -> None:
+    realism = Realism(motion_noise_std=0.01, slip_probability=0.1, slip_std=0.05)
+    scenarios = [
+        Scenario.sample(AREA, n, seed=seed, realism=realism) for seed, n in ((0, 4), (1, 7), (2, 5))
+    ]
+    config = SimulationConfig(dynamics="hera", max_steps=4, realism=realism)
+    together = simulate(scenarios, config)
+    alone = simulate(scenarios[1:2], config)
+    np.testing.assert_array_equal(
+        together.broadcast_positions[1, :, :7], alone.broadcast_positions[0]
+    )
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("motion_noise_std", -0.1), ("slip_probability", 1.0), ("run_noise_spread", -1.0)],
+)
+def test_bad_motion_perturbations_are_refused(field: str, value: float) -> None:
+    with pytest.raises(ConfigurationError, match=field):
+        Realism(**{field: value})
+
+
+def test_perturbed_motion_needs_seeds() -> None:
+    realism = Realism(motion_noise_std=0.01)
+    scenario = Scenario(AREA, [[1.0, 1.0], [3.0, 3.0]], [Normal(), Normal()])
+    with pytest.raises(InputError, match="seed"):
+        simulate([scenario], SimulationConfig(dynamics="kinematic", max_steps=2, realism=realism))

@@ -19,7 +19,9 @@ from swarmguard.cli.detect import (
     evaluate_with_progress,
     run_experiment_with_progress,
 )
+from swarmguard.cli.identify import identify_with_report
 from swarmguard.cli.reference import import_with_progress, replay_with_report
+from swarmguard.cli.shipped import shipped_detector_table
 from swarmguard.cli.simulate import simulate_datasets
 from swarmguard.cli.train import train_with_progress
 from swarmguard.errors import ConfigurationError, SwarmguardError
@@ -77,8 +79,11 @@ def demo(
     robots: Annotated[int, typer.Option(min=2, max=200, help="Robots in the swarm.")] = 10,
     seed: Annotated[int, typer.Option(help="Seed of every random choice.")] = 0,
     detector: Annotated[
-        Path | None,
-        typer.Option(help="A detector file (swarmguard calibrate); default: the shipped one."),
+        str | None,
+        typer.Option(
+            help="A shipped detector's name (swarmguard detectors) or a detector file; "
+            "default: default."
+        ),
     ] = None,
 ) -> None:
     """Simulate a swarm with one antagonist, detect it, and write a figure and a short report."""
@@ -192,6 +197,60 @@ def replay(
     typer.echo(f"figure: {figure or dataset / 'replay.png'}")
 
 
+@app.command("identify")
+def identify_command(
+    data: Annotated[
+        Path, typer.Option(help="Real runs: a dataset from import-reference (their normal robots).")
+    ],
+    out: Annotated[Path, typer.Option(help="The preset file (.toml) to write.")],
+    base: Annotated[
+        str, typer.Option(help="Preset whose scenes and loop settings simulate the runs.")
+    ] = "hardware",
+    holdout: Annotated[
+        float,
+        typer.Option(
+            min=0.0, max=0.95, help="Fraction of the runs held out of the fit and reported on."
+        ),
+    ] = 0.5,
+    trials: Annotated[int, typer.Option(min=1, help="Candidates the optimiser tries.")] = 250,
+    replicates: Annotated[
+        int, typer.Option(min=1, help="Simulated copies of each fitted run per candidate.")
+    ] = 4,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the split and the search.")] = 0,
+) -> None:
+    """Fit the simulator's motion perturbations to real runs and write them as a preset."""
+    with _exit_on_error():
+        result = identify_with_report(
+            data,
+            out,
+            base,
+            holdout,
+            trials,
+            replicates,
+            seed,
+            console,
+            [
+                "swarmguard",
+                "identify",
+                "--data",
+                str(data),
+                "--out",
+                str(out),
+                "--base",
+                base,
+                "--holdout",
+                f"{holdout:g}",
+                "--trials",
+                str(trials),
+                "--replicates",
+                str(replicates),
+                "--seed",
+                str(seed),
+            ],
+        )
+    typer.echo(f"preset: {out} (fitted on {result.fit_runs.size} runs)")
+
+
 @app.command("train")
 def train_command(
     data: Annotated[Path, typer.Option(help="A dataset of normal runs (swarmguard simulate).")],
@@ -274,7 +333,11 @@ def calibrate_command(
 @app.command("evaluate")
 def evaluate_command(
     detector: Annotated[
-        list[Path], typer.Option(help="A detector file (swarmguard calibrate); repeatable.")
+        list[str],
+        typer.Option(
+            help="A shipped detector's name (swarmguard detectors) or a detector file "
+            "(swarmguard calibrate); repeatable."
+        ),
     ],
     data: Annotated[list[Path], typer.Option(help="A test dataset folder; repeatable.")],
     out: Annotated[Path, typer.Option(help="Folder for metrics.json, report.md and figures.")],
@@ -284,6 +347,14 @@ def evaluate_command(
     with _exit_on_error():
         paths = evaluate_with_progress(detector, data, out, seed)
     typer.echo(f"report: {out / 'report.md'} ({len(paths)} files)")
+
+
+@app.command("detectors")
+def detectors_command() -> None:
+    """List the detectors that ship with swarmguard and how each was made."""
+    with _exit_on_error():
+        table = shipped_detector_table()
+    console.print(table)
 
 
 @app.command("experiment")

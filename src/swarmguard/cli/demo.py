@@ -8,8 +8,8 @@ import numpy as np
 
 from swarmguard.atomic import write_atomic
 from swarmguard.behaviours import Normal, behaviour_from_name
-from swarmguard.detection import Decisions, Detector, load_detector, sample_actions, score_run
-from swarmguard.pretrained import default_detector
+from swarmguard.detection import Decisions, Detector, sample_actions, score_run
+from swarmguard.pretrained import default_detector, load_named_detector
 from swarmguard.simulation import RunRecord, Scenario, SimulationConfig, random_polygon, simulate
 from swarmguard.viz import save_run_figure
 
@@ -20,7 +20,7 @@ _SAMPLED_ACTIONS = 30
 
 
 def run_demo(
-    out: Path, antagonist: str, n_robots: int, seed: int, detector_path: Path | None = None
+    out: Path, antagonist: str, n_robots: int, seed: int, detector_path: str | None = None
 ) -> tuple[Path, Path]:
     """Simulate ``n_robots`` HERA robots, the last one an ``antagonist``, run the detector
     (the shipped one unless ``detector_path``) on every step, and write ``out/demo.png``
@@ -31,7 +31,7 @@ def run_demo(
         The figure's and the report's paths.
     """
     behaviour = behaviour_from_name(antagonist)
-    detector = default_detector() if detector_path is None else load_detector(detector_path)
+    detector = default_detector() if detector_path is None else load_named_detector(detector_path)
     rng = np.random.default_rng(seed)
     polygon = random_polygon(rng, n_robots)
     scenario = Scenario.sample(polygon, [Normal()] * (n_robots - 1) + [behaviour], seed=seed)

@@ -13,7 +13,6 @@ from swarmguard.detection import (
     RobotScores,
     calibrate_detector,
     concatenate_scores,
-    load_detector,
     save_detector,
     score_dataset,
 )
@@ -22,6 +21,7 @@ from swarmguard.evaluation import robot_outcomes, summarise, write_report
 from swarmguard.evaluation.scenarios import save_scenario_figures
 from swarmguard.experiments import run_paper_experiment
 from swarmguard.models import MotionModel, load_model
+from swarmguard.pretrained import SHIPPED_DETECTORS, load_named_detector
 
 __all__ = [
     "calibrate_with_progress",
@@ -73,7 +73,7 @@ def calibrate_with_progress(
 
 
 def evaluate_with_progress(
-    detectors: list[Path], data: list[Path], out: Path, seed: int = 0
+    detectors: list[str], data: list[Path], out: Path, seed: int = 0
 ) -> list[Path]:
     """Measure each detector on the test datasets; write the report, its figures and, for the
     first detector, scenario plots of caught and missed antagonists under ``out/scenarios``.
@@ -83,7 +83,7 @@ def evaluate_with_progress(
     """
     if not detectors or not data:
         raise InputError("evaluate: give at least one --detector and one --data folder")
-    names = [path.stem for path in detectors]
+    names = [name if name in SHIPPED_DETECTORS else Path(name).stem for name in detectors]
     if len(set(names)) != len(names):
         raise InputError(f"--detector: file names must differ, got {names}")
     datasets = [read_dataset(path) for path in data]
@@ -92,7 +92,7 @@ def evaluate_with_progress(
     metrics, written = {}, []
     with scoring_progress() as progress:
         for index, (name, path) in enumerate(zip(names, detectors, strict=True)):
-            detector = load_detector(path)
+            detector = load_named_detector(path)
             scores = concatenate_scores(
                 [score_with_progress(detector.model, dataset, progress) for dataset in datasets]
             )

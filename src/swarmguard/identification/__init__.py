@@ -5,11 +5,21 @@ close the gap.
 position against the simulator's prediction from the same measured state, SPEC §11) of real or
 simulated runs alike; :mod:`~swarmguard.identification.fit` fits the simulator's motion
 perturbations (:class:`swarmguard.simulation.Realism`) so that simulated residuals match the
-real ones, and writes them as a preset file.
+real ones.
 """
 
 from __future__ import annotations
 
+from swarmguard.identification.fit import (
+    QUANTILES,
+    REPORT_STRATA,
+    SEARCH_SPACE,
+    Identification,
+    identify,
+    residual_quantiles,
+    simulate_residuals,
+    split_runs,
+)
 from swarmguard.identification.residuals import (
     Residuals,
     one_step_residuals,
@@ -17,4 +27,17 @@ from swarmguard.identification.residuals import (
     run_variants,
 )
 
-__all__ = ["Residuals", "one_step_residuals", "residuals_from_arrays", "run_variants"]
+__all__ = [
+    "QUANTILES",
+    "REPORT_STRATA",
+    "SEARCH_SPACE",
+    "Identification",
+    "Residuals",
+    "identify",
+    "one_step_residuals",
+    "residual_quantiles",
+    "residuals_from_arrays",
+    "run_variants",
+    "simulate_residuals",
+    "split_runs",
+]

@@ -141,8 +141,24 @@ def residual_quantiles(
     return table
 
 
+#: Quantiles of each robot's largest residual over its run that are matched (what decides
+#: whether a single bad step flags a normal robot).
+ROBOT_MAXIMUM_QUANTILES = (0.5, 0.75, 0.9, 0.95)
+
+
+def robot_maxima(residuals: Residuals) -> NDArray[np.float64]:
+    """(robots,) float64, metres: each robot's largest residual over its run."""
+    robots, inverse = np.unique(
+        np.stack([residuals.run_id, residuals.robot]), axis=1, return_inverse=True
+    )
+    maxima = np.zeros(robots.shape[1])
+    np.maximum.at(maxima, inverse.reshape(-1), residuals.error_m)
+    return maxima
+
+
 def _loss(real: Residuals, simulated: Residuals) -> float:
-    """Weighted squared differences of log quantiles, per stratum and of the run spread."""
+    """Weighted squared differences of log quantiles: per stratum, of each robot's largest
+    residual, and of the run spread."""
     real_table = residual_quantiles(real)
     simulated_table = residual_quantiles(simulated)
     total, weights = 0.0, 0.0
@@ -159,6 +175,13 @@ def _loss(real: Residuals, simulated: Residuals) -> float:
         weight = math.sqrt(count)
         total += weight * float(np.mean(difference**2))
         weights += weight
+    real_maxima, simulated_maxima = robot_maxima(real), robot_maxima(simulated)
+    difference = np.log(
+        np.maximum(np.quantile(simulated_maxima, ROBOT_MAXIMUM_QUANTILES), _FLOOR_M)
+    ) - np.log(np.maximum(np.quantile(real_maxima, ROBOT_MAXIMUM_QUANTILES), _FLOOR_M))
+    weight = math.sqrt(len(real_maxima)) * 2.0
+    total += weight * float(np.mean(difference**2))
+    weights += weight
     spread = np.log(_run_spread(simulated)) - np.log(_run_spread(real))
     weight = math.sqrt(len(np.unique(real.run_id))) * 2.0
     total += weight * float(np.mean(spread**2))

@@ -1,32 +1,123 @@
-"""The detector that ships with swarmguard, so detection works without training first.
+"""The detectors that ship with swarmguard, so detection works without training first.
 
-``default.detector`` is a calibrated detector file (:func:`swarmguard.detection.load_detector`):
-the ``lloyd`` model with the mean criterion, the best detector of the paper's experiment (see
-``docs/pretrained.md`` for how it was trained and calibrated, command by command, with the
-seeds), trained on our own simulated normal runs.
+Each is a calibrated detector file (:func:`swarmguard.detection.load_detector`) inside this
+package, known by a name that every ``--detector`` option accepts as well as a file:
+
+- ``default``: the ``lloyd`` model with the mean criterion, the best detector of the paper's
+  simulated experiment, trained and calibrated on our own simulated normal runs;
+- ``hera-lab``: for the HERA lab's real robots, trained and calibrated on simulation only, on
+  the ``hera-lab`` preset (the lab's scenes and the perturbations identified on its
+  development runs).
+
+``docs/pretrained.md`` says how each was made, command by command, with the seeds.
 """
 
 from __future__ import annotations
 
+import os
+from dataclasses import dataclass
 from importlib.resources import as_file, files
 from pathlib import Path
 
 from swarmguard.detection import Detector, load_detector
+from swarmguard.errors import ModelFileError
 
-__all__ = ["DEFAULT_DETECTOR_NAME", "default_detector", "default_detector_path"]
+__all__ = [
+    "DEFAULT_DETECTOR_NAME",
+    "SHIPPED_DETECTORS",
+    "ShippedDetector",
+    "default_detector",
+    "default_detector_path",
+    "detector_path",
+    "load_named_detector",
+]
 
-#: The file name of the shipped detector inside this package.
-DEFAULT_DETECTOR_NAME = "default.detector"
+
+@dataclass(frozen=True)
+class ShippedDetector:
+    """A detector file inside the package.
+
+    Attributes:
+        name: what ``--detector`` accepts. file: the file's name in this package.
+        summary: what it is for, one line. made: how it was made, one line (the commands are in
+            ``docs/pretrained.md``).
+    """
+
+    name: str
+    file: str
+    summary: str
+    made: str
 
 
-def default_detector_path() -> Path:
-    """Where the shipped detector file lies (inside the installed package)."""
-    with as_file(files(__name__) / DEFAULT_DETECTOR_NAME) as path:
+#: Every shipped detector by name.
+SHIPPED_DETECTORS: dict[str, ShippedDetector] = {
+    "default": ShippedDetector(
+        "default",
+        "default.detector",
+        "simulated swarms (the paper's scenes): lloyd model, mean criterion, 5 %, anytime",
+        "swarmguard experiment paper --seed 0 (1,400 training / 400 tuning simulated runs)",
+    ),
+    "hera-lab": ShippedDetector(
+        "hera-lab",
+        "hera-lab.detector",
+        "the HERA lab's real robots: lloyd model trained and calibrated on the hera-lab preset",
+        "swarmguard identify on 36 development runs, then simulate/train/calibrate on hera-lab",
+    ),
+}
+
+#: The file name of the default detector inside this package.
+DEFAULT_DETECTOR_NAME = SHIPPED_DETECTORS["default"].file
+
+
+def _packaged(file: str) -> Path:
+    with as_file(files(__name__) / file) as path:
         return Path(path)
 
 
+def default_detector_path() -> Path:
+    """Where the default detector file lies (inside the installed package)."""
+    return _packaged(DEFAULT_DETECTOR_NAME)
+
+
+def detector_path(name_or_path: str | os.PathLike[str]) -> Path:
+    """The file of a shipped detector's name, or the path given.
+
+    Raises:
+        ModelFileError: neither a shipped name nor an existing file (the message lists the
+            names).
+
+    Example:
+        >>> detector_path("hera-lab").name
+        'hera-lab.detector'
+    """
+    text = os.fspath(name_or_path)
+    if text in SHIPPED_DETECTORS:
+        return _packaged(SHIPPED_DETECTORS[text].file)
+    path = Path(text)
+    if not path.is_file():
+        raise ModelFileError(
+            f"detector {text!r}: no such file, and not a shipped detector "
+            f"({', '.join(SHIPPED_DETECTORS)}; `swarmguard detectors` lists them)"
+        )
+    return path
+
+
+def load_named_detector(name_or_path: str | os.PathLike[str]) -> Detector:
+    """A shipped detector by name (``"default"``, ``"hera-lab"``) or a detector file, loaded
+    weights-only (nothing in the file can run code).
+
+    Raises:
+        ModelFileError: an unknown name, a missing or unreadable file.
+
+    Example:
+        >>> load_named_detector("hera-lab").model.name
+        'lloyd'
+    """
+    return load_detector(detector_path(name_or_path))
+
+
 def default_detector() -> Detector:
-    """The shipped detector, loaded (weights-only; nothing in the file can run code).
+    """The default shipped detector, loaded.
 
     Example:
         >>> detector = default_detector()
