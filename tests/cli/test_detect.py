@@ -82,7 +82,7 @@ def test_evaluate_writes_the_report_figures_and_scenarios(
     assert scenarios and all(n.startswith(("test-spoofing-run", "test-brute")) for n in scenarios)
     missing = runner.invoke(app, ["evaluate", "--detector", str(tmp_path / "none"), *data,
                                   "--out", str(out)])  # fmt: skip
-    assert missing.exit_code == 2 and "not a readable detector" in missing.output
+    assert missing.exit_code == 2 and "no such file, and not a shipped detector" in missing.output
 
 
 def test_experiment_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
@@ -103,3 +103,22 @@ def test_experiment_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
     assert again.exit_code == 0 and (out / "report" / "report.md").read_text() == report
     unknown = runner.invoke(app, ["experiment", "ablation", "--out", str(out)])
     assert unknown.exit_code == 2 and "expected 'paper'" in unknown.output
+
+
+def test_calibrate_and_evaluate_on_some_runs_only(inputs: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "part.detector"
+    args = ["calibrate", "--model", str(inputs["model"]), "--data", str(inputs["tuning"])]
+    result = runner.invoke(app, [*args, "--out", str(out), "--fpr", "0.2", "--runs", "0-11"])
+    assert result.exit_code == 0, result.output
+    assert load_detector(out).tuning["runs"] == 12
+    again = runner.invoke(app, ["calibrate", "--model", str(out), "--data", str(inputs["tuning"]),
+                                "--out", str(tmp_path / "re.detector"), "--fpr", "0.2"])  # fmt: skip
+    assert again.exit_code == 0, again.output  # a detector's model, recalibrated
+    report = tmp_path / "report"
+    result = runner.invoke(app, ["evaluate", "--detector", str(out), "--data",
+                                 str(inputs["tuning"]), "--out", str(report), "--runs", "12-24"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    metrics = json.loads((report / "metrics.json").read_text())
+    assert metrics["detectors"]["part"]["fpr"]["total"] < 60
+    bad = runner.invoke(app, [*args, "--out", str(out), "--runs", "5-x"])
+    assert bad.exit_code == 2 and "--runs" in bad.output

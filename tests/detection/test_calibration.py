@@ -168,7 +168,8 @@ def test_p_values_flag_exactly_where_the_threshold_does(
 def test_calibration_p_values_agree_with_its_flags(criterion: str, mode: str) -> None:
     rng = np.random.default_rng(6)
     for fpr in DEFAULT_FPRS:
-        calibration = calibrate(criterion, *null_runs(rng, 120), fpr=fpr, mode=mode)
+        tuning = 240 if criterion == "joint" else 120  # joint: half set its references
+        calibration = calibrate(criterion, *null_runs(rng, tuning), fpr=fpr, mode=mode)
         log_p, valid = null_runs(rng, 50)
         log_p[:10] -= 1.0
         valid[25:, 10:] = False
@@ -308,3 +309,34 @@ def test_calibrate_refuses_bad_tuning_arrays() -> None:
         calibrate("mean", log_p, valid)
     valid[3, 4:] = False  # now a valid prefix: the NaN is padding
     assert calibrate("mean", log_p, valid).n_tuning_robots == 30
+
+
+def test_the_joint_criterion_holds_its_rate_on_new_normal_robots() -> None:
+    rates = []
+    for seed in range(30):
+        rng = np.random.default_rng(100 + seed)
+        calibration = calibrate("joint", rng.normal(size=(600, 8)), np.ones((600, 8), bool))
+        test = rng.normal(size=(2000, 8))
+        rates.append(calibration.ever_flagged(test, np.ones_like(test, bool)).mean())
+    assert 0.035 < np.mean(rates) <= 0.05 + 2 * np.std(rates) / np.sqrt(len(rates))
+
+
+def test_the_joint_criterion_catches_a_jump_and_a_bias_that_one_part_misses() -> None:
+    rng = np.random.default_rng(3)
+    tuning = rng.normal(size=(2000, 10))
+    joint = calibrate("joint", tuning, np.ones_like(tuning, bool))
+    mean = calibrate("mean", tuning, np.ones_like(tuning, bool))
+    naive = calibrate("naive", tuning, np.ones_like(tuning, bool))
+    jump = rng.normal(size=(200, 10))
+    jump[:, 5] = -12.0  # one far-off step
+    bias = rng.normal(size=(200, 10)) - 1.2  # every step a little off
+    valid = np.ones((200, 10), bool)
+    assert joint.ever_flagged(jump, valid).mean() > 0.99
+    assert joint.ever_flagged(bias, valid).mean() > 0.6
+    assert mean.ever_flagged(jump, valid).mean() < joint.ever_flagged(jump, valid).mean()
+    assert naive.ever_flagged(bias, valid).mean() < joint.ever_flagged(bias, valid).mean()
+
+
+def test_the_joint_criterion_needs_enough_tuning_robots() -> None:
+    with pytest.raises(InputError, match="at least 4 tuning robots"):
+        calibrate("joint", np.zeros((3, 5)), np.ones((3, 5), bool))

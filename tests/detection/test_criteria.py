@@ -14,6 +14,7 @@ from swarmguard.detection import (
     CRITERIA,
     BinomialCriterion,
     Criterion,
+    JointCriterion,
     MeanCriterion,
     NaiveCriterion,
 )
@@ -115,7 +116,12 @@ def test_vectorised_statistics_match_the_definition(
 
 
 def test_every_criterion_follows_the_protocol() -> None:
-    made = [NaiveCriterion(), MeanCriterion(), BinomialCriterion(0.0, 0.05)]
+    made = [
+        NaiveCriterion(),
+        MeanCriterion(),
+        BinomialCriterion(0.0, 0.05),
+        JointCriterion([0.0], [0.0]),
+    ]
     assert [criterion.name for criterion in made] == list(CRITERIA)
     assert all(isinstance(criterion, Criterion) for criterion in made)
 
@@ -146,8 +152,42 @@ def test_bad_input_is_refused_with_the_argument_named(
         (lambda: MeanCriterion(min_actions=0), "min_actions"),
         (lambda: BinomialCriterion(0.0, action_rate=1.0), "action_rate"),
         (lambda: BinomialCriterion(math.inf, action_rate=0.1), "action_threshold"),
+        (lambda: JointCriterion([NAN], [0.0]), "minimum_reference"),
+        (lambda: JointCriterion([0.0], [0.0], skip_actions=-1), "skip_actions"),
     ],
 )
 def test_bad_parameters_are_refused(make: object, message: str) -> None:
     with pytest.raises(ConfigurationError, match=message):
         make()  # type: ignore[operator]
+
+
+def test_joint_statistic_is_the_smaller_p_value_of_its_parts() -> None:
+    rng = np.random.default_rng(2)
+    criterion = JointCriterion(rng.normal(size=50) - 2, rng.normal(size=50), skip_actions=1)
+    log_p = rng.normal(size=(20, 6))
+    valid = np.ones((20, 6), bool)
+    valid[10:, 4:] = False
+    minimum, mean = criterion.parts(log_p, valid)
+    np.testing.assert_array_equal(
+        minimum[:, 1:], NaiveCriterion().statistic(log_p[:, 1:], valid[:, 1:])
+    )
+    assert np.isnan(minimum[:, 0]).all() and np.isnan(mean[:, :3]).all()
+    reference_min = np.sort(criterion.minimum_reference)
+    p_min = (1 + np.searchsorted(reference_min, minimum, side="right")) / 51
+    reference_mean = np.sort(criterion.mean_reference)
+    p_mean = (1 + np.searchsorted(reference_mean, mean, side="right")) / 51
+    expected = np.fmin(
+        np.where(np.isnan(minimum), np.nan, p_min), np.where(np.isnan(mean), np.nan, p_mean)
+    )
+    np.testing.assert_array_equal(criterion.statistic(log_p, valid), expected)
+
+
+def test_joint_statistic_leaves_the_first_actions_out() -> None:
+    criterion = JointCriterion([-1.0, 0.0], [-1.0, 0.0], skip_actions=1, min_actions=1)
+    statistic = criterion.statistic([[-50.0, 1.0, 1.0]], [[True] * 3])
+    assert np.isnan(statistic[0, 0]) and statistic[0, 2] == 1.0
+
+
+def test_an_uncalibrated_joint_criterion_says_so() -> None:
+    with pytest.raises(ConfigurationError, match="calibrate"):
+        JointCriterion().statistic([[0.0]], [[True]])

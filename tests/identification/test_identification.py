@@ -92,8 +92,11 @@ def test_identify_recovers_a_known_noise(tmp_path: Path) -> None:
         "heading_error_std_deg": 0.05,
         "first_step_noise_std": 1e-4,
         "contact_noise_std": 1e-4,
+        "contact_step_spread": 1e-3,
         "slip_probability": 1e-3,
         "slip_std": 0.005,
+        "robot_step_spread": 1e-3,
+        "robot_heading_std_deg": 0.05,
         "run_noise_spread": 0.0,
     }
     result = identify(

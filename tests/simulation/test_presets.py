@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from swarmguard.errors import ConfigurationError
-from swarmguard.simulation import PRESETS, ScenarioPreset, load_preset
+from swarmguard.simulation import PRESETS, Realism, ScenarioPreset, load_preset
+from swarmguard.simulation.presets import HERA_LAB_IDENTIFICATION, preset_toml
 
 
-@pytest.mark.parametrize("name", ["sim", "hardware", "realistic"])
+@pytest.mark.parametrize("name", ["sim", "hardware", "hera-lab", "realistic"])
 def test_presets_stay_inside_their_bounds(name: str) -> None:
     preset = PRESETS[name]
     for seed in range(150):
@@ -115,3 +117,25 @@ def test_unknown_names_and_missing_files_are_errors(tmp_path: Path) -> None:
         PRESETS["sim"].sample(0, antagonists=["teleport"])
     with pytest.raises(ConfigurationError, match="area_per_robot"):
         ScenarioPreset(area_per_robot=(-1.0, 2.0))
+
+
+def test_hera_lab_has_the_lab_scenes_and_identified_motion() -> None:
+    lab, hardware = PRESETS["hera-lab"], PRESETS["hardware"]
+    assert dataclasses.replace(lab, name="hardware", realism=Realism()) == hardware
+    assert lab.realism.perturbs_motion and not lab.realism.perturbs_broadcasts
+    assert "swarmguard identify" in HERA_LAB_IDENTIFICATION
+
+
+@pytest.mark.parametrize("name", ["hardware", "hera-lab", "realistic"])
+def test_a_preset_written_as_toml_reads_back_the_same(name: str, tmp_path: Path) -> None:
+    changed = dataclasses.replace(PRESETS[name], name="mine", max_steps=9)
+    path = tmp_path / "mine.toml"
+    path.write_text(preset_toml(changed, "sim", "made by a test\nsecond line"))
+    assert load_preset(path) == changed
+    assert path.read_text().startswith("# made by a test\n# second line\npreset = \"sim\"")
+
+
+def test_a_preset_that_toml_cannot_write_is_refused() -> None:
+    unbounded = dataclasses.replace(PRESETS["sim"], name="open")
+    with pytest.raises(ConfigurationError, match="arena"):
+        preset_toml(unbounded, "hardware")

@@ -236,3 +236,18 @@ def test_perturbed_motion_needs_seeds() -> None:
     scenario = Scenario(AREA, [[1.0, 1.0], [3.0, 3.0]], [Normal(), Normal()])
     with pytest.raises(InputError, match="seed"):
         simulate([scenario], SimulationConfig(dynamics="kinematic", max_steps=2, realism=realism))
+
+
+def test_robot_biases_persist_over_a_robots_steps() -> None:
+    realism = Realism(robot_step_spread=0.1, robot_heading_std_deg=5.0)
+    motion = MotionPerturbation(realism, list(range(50)), np.full(50, 3))
+    start = np.zeros((50, 3, 2)) + np.array([[[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]]])
+    end = start + [1.0, 0.0]
+    present = np.ones((50, 3), bool)
+    first = motion.perturb(np.arange(50), 1, start, end, present) - start
+    second = motion.perturb(np.arange(50), 2, start, end, present) - start
+    np.testing.assert_allclose(first, second)  # no per-step spread: the same bias every step
+    lengths = np.linalg.norm(first, axis=-1)
+    assert 0.07 < lengths.std() < 0.13
+    turns = np.degrees(np.arctan2(first[..., 1], first[..., 0]))
+    assert 3.5 < turns.std() < 6.5

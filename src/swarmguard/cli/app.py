@@ -17,6 +17,7 @@ from swarmguard.cli.demo import run_demo
 from swarmguard.cli.detect import (
     calibrate_with_progress,
     evaluate_with_progress,
+    parse_runs,
     run_experiment_with_progress,
 )
 from swarmguard.cli.identify import identify_with_report
@@ -25,7 +26,14 @@ from swarmguard.cli.shipped import shipped_detector_table
 from swarmguard.cli.simulate import simulate_datasets
 from swarmguard.cli.train import train_with_progress
 from swarmguard.errors import ConfigurationError, SwarmguardError
-from swarmguard.experiments import EXPERIMENT_TRAIN_RUNS, EXPERIMENT_TUNING_RUNS
+from swarmguard.experiments import (
+    EXPERIMENT_TRAIN_RUNS,
+    EXPERIMENT_TUNING_RUNS,
+    LAB_TRAIN_RUNS,
+    LAB_TUNING_RUNS,
+    run_lab_experiment,
+    run_paper_experiment,
+)
 from swarmguard.simulation.generate import PAPER_TRAIN_RUNS, PAPER_TUNING_RUNS
 from swarmguard.simulation.presets import load_preset, override_preset
 from swarmguard.training import TrainingConfig
@@ -108,7 +116,7 @@ def simulate(
     ] = "none",
     per_run: Annotated[int, typer.Option(min=1, help="Antagonists per run.")] = 1,
     preset: Annotated[
-        str, typer.Option(help="sim, hardware, realistic, or a .toml/.yaml preset file.")
+        str, typer.Option(help="sim, hardware, hera-lab, realistic, or a .toml/.yaml preset file.")
     ] = "sim",
     seed: Annotated[int, typer.Option(min=0, help="Seed of every random choice.")] = 0,
     workers: Annotated[
@@ -212,7 +220,7 @@ def identify_command(
             min=0.0, max=0.95, help="Fraction of the runs held out of the fit and reported on."
         ),
     ] = 0.5,
-    trials: Annotated[int, typer.Option(min=1, help="Candidates the optimiser tries.")] = 250,
+    trials: Annotated[int, typer.Option(min=1, help="Candidates the optimiser tries.")] = 300,
     replicates: Annotated[
         int, typer.Option(min=1, help="Simulated copies of each fitted run per candidate.")
     ] = 4,
@@ -293,13 +301,21 @@ def _confidence_or_none(value: float | None) -> float | None:
 
 @app.command("calibrate")
 def calibrate_command(
-    model: Annotated[Path, typer.Option(help="A trained model file (swarmguard train).")],
-    data: Annotated[Path, typer.Option(help="Normal tuning runs (swarmguard simulate).")],
+    model: Annotated[
+        str,
+        typer.Option(
+            help="A trained model file (swarmguard train), or a detector (file or shipped name) "
+            "whose model to recalibrate."
+        ),
+    ],
+    data: Annotated[
+        Path, typer.Option(help="Normal tuning runs: simulated, or a lab's own real runs.")
+    ],
     out: Annotated[Path, typer.Option(help="The detector file to write.")],
     fpr: Annotated[
         float, typer.Option(help="False-positive rate to hold on normal robots.")
     ] = 0.05,
-    criterion: Annotated[str, typer.Option(help="naive, binomial or mean.")] = "mean",
+    criterion: Annotated[str, typer.Option(help="naive, binomial, mean or joint.")] = "mean",
     mode: Annotated[
         str,
         typer.Option(
@@ -315,10 +331,16 @@ def calibrate_command(
             "the rate holds on average over tuning sets.",
         ),
     ] = None,
+    runs: Annotated[
+        str | None,
+        typer.Option(help="Calibrate on these runs of --data only, e.g. 0-40,45 (default: all)."),
+    ] = None,
 ) -> None:
     """Calibrate a criterion's threshold on normal tuning runs into a detector file."""
     with _exit_on_error():
-        detector = calibrate_with_progress(model, data, criterion, fpr, mode, out, confidence)
+        detector = calibrate_with_progress(
+            model, data, criterion, fpr, mode, out, confidence, parse_runs(runs)
+        )
     calibration = detector.calibration
     sure = "" if calibration.confidence is None else f" ({calibration.confidence:.0%} sure)"
     typer.echo(f"detector: {out}")
@@ -342,10 +364,14 @@ def evaluate_command(
     data: Annotated[list[Path], typer.Option(help="A test dataset folder; repeatable.")],
     out: Annotated[Path, typer.Option(help="Folder for metrics.json, report.md and figures.")],
     seed: Annotated[int, typer.Option(min=0, help="Seed of the bootstrap intervals.")] = 0,
+    runs: Annotated[
+        str | None,
+        typer.Option(help="Measure on these runs of --data only, e.g. 41-71 (default: all)."),
+    ] = None,
 ) -> None:
     """Measure detectors on test runs: TPR, FPR, PPV with 95 % intervals, per-step rates, ROC."""
     with _exit_on_error():
-        paths = evaluate_with_progress(detector, data, out, seed)
+        paths = evaluate_with_progress(detector, data, out, seed, parse_runs(runs))
     typer.echo(f"report: {out / 'report.md'} ({len(paths)} files)")
 
 
@@ -359,46 +385,88 @@ def detectors_command() -> None:
 
 @app.command("experiment")
 def experiment_command(
-    name: Annotated[str, typer.Argument(help="Which experiment: paper.")],
+    name: Annotated[str, typer.Argument(help="Which experiment: paper or lab.")],
     out: Annotated[Path, typer.Option(help="Folder for data, models, detectors and the report.")],
+    reference: Annotated[
+        Path | None,
+        typer.Option(
+            help="lab: a clone of the published data, ../shared/lab-runs, or an imported "
+            "dataset of real runs."
+        ),
+    ] = None,
     scale: Annotated[
-        float, typer.Option(min=0.0, help="Multiply every count of the protocol by this.")
+        float, typer.Option(min=0.0, help="Multiply every count of simulated runs by this.")
     ] = 1.0,
     seed: Annotated[int, typer.Option(min=0, help="Seed of every random choice.")] = 0,
     train_runs: Annotated[
-        int,
-        typer.Option(min=1, help="Normal runs to train on, before --scale (the paper: 350)."),
-    ] = EXPERIMENT_TRAIN_RUNS,
+        int | None,
+        typer.Option(
+            min=1,
+            help=f"Normal runs to train on, before --scale (paper: {EXPERIMENT_TRAIN_RUNS}, "
+            f"the published 350; lab: {LAB_TRAIN_RUNS} per fold).",
+        ),
+    ] = None,
     tuning_runs: Annotated[
-        int,
-        typer.Option(min=1, help="Normal runs to calibrate on, before --scale (the paper: 100)."),
-    ] = EXPERIMENT_TUNING_RUNS,
-    models: Annotated[str, typer.Option(help="Comma-separated models to compare.")] = (
+        int | None,
+        typer.Option(
+            min=1,
+            help=f"Normal runs to calibrate on, before --scale (paper: {EXPERIMENT_TUNING_RUNS}, "
+            f"the published 100; lab: {LAB_TUNING_RUNS} per fold).",
+        ),
+    ] = None,
+    models: Annotated[str, typer.Option(help="paper: comma-separated models to compare.")] = (
         "paper,baseline,set,lloyd"
     ),
+    folds: Annotated[int, typer.Option(min=2, help="lab: folds of the cross-validation.")] = 3,
+    trials: Annotated[
+        int, typer.Option(min=1, help="lab: identification candidates per fold.")
+    ] = 300,
+    epochs: Annotated[
+        int | None, typer.Option(min=1, help="lab: training epochs (default: recommended).")
+    ] = None,
     workers: Annotated[
         int | None, typer.Option(min=1, help="Simulation processes (default: all cores).")
     ] = None,
     max_minutes: Annotated[
         float | None,
-        typer.Option(min=0.0, help="Training time per model (default: each model's own)."),
+        typer.Option(min=0.0, help="paper: training time per model (default: each model's own)."),
     ] = None,
 ) -> None:
-    """Reproduce the paper end to end: simulate, train, calibrate, evaluate, report.
-    Rerun the same command to resume after an interrupt."""
+    """Run an experiment end to end and write its report: the paper's (simulated) or the lab's
+    (real runs, cross-validated). Rerun the same command to resume after an interrupt."""
     with _exit_on_error():
-        if name != "paper":
-            raise ConfigurationError(f"experiment: expected 'paper', got {name!r}")
-        report = run_experiment_with_progress(
-            out,
-            scale=scale,
-            seed=seed,
-            train_runs=train_runs,
-            tuning_runs=tuning_runs,
-            models=tuple(m.strip() for m in models.split(",") if m.strip()),
-            workers=workers,
-            max_minutes=max_minutes,
-        )
+        if name == "paper":
+            report = run_experiment_with_progress(
+                run_paper_experiment,
+                out,
+                scale=scale,
+                seed=seed,
+                train_runs=train_runs or EXPERIMENT_TRAIN_RUNS,
+                tuning_runs=tuning_runs or EXPERIMENT_TUNING_RUNS,
+                models=tuple(m.strip() for m in models.split(",") if m.strip()),
+                workers=workers,
+                max_minutes=max_minutes,
+            )
+        elif name == "lab":
+            if reference is None:
+                raise ConfigurationError(
+                    "experiment lab: give --reference PATH (a clone of the published data or "
+                    "../shared/lab-runs)"
+                )
+            report = run_experiment_with_progress(
+                run_lab_experiment,
+                out,
+                reference=reference,
+                folds=folds,
+                seed=seed,
+                train_runs=max(2, round((train_runs or LAB_TRAIN_RUNS) * scale)),
+                tuning_runs=max(2, round((tuning_runs or LAB_TUNING_RUNS) * scale)),
+                trials=trials,
+                epochs=epochs,
+                workers=workers,
+            )
+        else:
+            raise ConfigurationError(f"experiment: expected 'paper' or 'lab', got {name!r}")
     typer.echo(f"report: {report}")
 
 

@@ -3,6 +3,7 @@ measured, and the paper's whole experiment with a bar per stage."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -16,25 +17,69 @@ from swarmguard.detection import (
     save_detector,
     score_dataset,
 )
-from swarmguard.errors import InputError
+from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.evaluation import robot_outcomes, summarise, write_report
 from swarmguard.evaluation.scenarios import save_scenario_figures
-from swarmguard.experiments import run_paper_experiment
 from swarmguard.models import MotionModel, load_model
 from swarmguard.pretrained import SHIPPED_DETECTORS, load_named_detector
 
 __all__ = [
     "calibrate_with_progress",
     "evaluate_with_progress",
+    "load_model_or_detector",
+    "parse_runs",
     "run_experiment_with_progress",
     "score_with_progress",
 ]
 
 
-def score_with_progress(model: MotionModel, dataset: Dataset, progress: Progress) -> RobotScores:
-    """Score every robot of ``dataset``, advancing a bar by runs."""
-    task = progress.add_task(f"scoring {dataset.path.name}", total=len(dataset.runs))
-    return score_dataset(model, dataset, on_runs=lambda runs: progress.advance(task, runs))
+def score_with_progress(
+    model: MotionModel, dataset: Dataset, progress: Progress, runs: list[int] | None = None
+) -> RobotScores:
+    """Score every robot of ``dataset`` (of its ``runs`` only, if given), advancing a bar by
+    runs."""
+    total = len(dataset.runs) if runs is None else len(runs)
+    task = progress.add_task(f"scoring {dataset.path.name}", total=total)
+    return score_dataset(
+        model, dataset, runs=runs, on_runs=lambda done: progress.advance(task, done)
+    )
+
+
+def parse_runs(text: str | None) -> list[int] | None:
+    """Run ids from ``"0-40,45,50-52"`` (ranges inclusive); None for None.
+
+    Raises:
+        ConfigurationError: not a list of ids and ranges.
+
+    Example:
+        >>> parse_runs("0-3,7")
+        [0, 1, 2, 3, 7]
+    """
+    if text is None:
+        return None
+    runs: set[int] = set()
+    for part in text.split(","):
+        first, dash, last = part.strip().partition("-")
+        try:
+            low = int(first)
+            high = int(last) if dash else low
+        except ValueError:
+            raise ConfigurationError(
+                f"--runs: expected run ids and ranges such as 0-40,45, got {text!r}"
+            ) from None
+        if high < low:
+            raise ConfigurationError(f"--runs: the range {part.strip()!r} is empty")
+        runs.update(range(low, high + 1))
+    return sorted(runs)
+
+
+def load_model_or_detector(name_or_path: str) -> tuple[MotionModel, dict]:
+    """The model (and its training facts) of a model file, a detector file or a shipped
+    detector's name, so a shipped model can be recalibrated on a lab's own runs."""
+    if name_or_path in SHIPPED_DETECTORS or name_or_path.endswith(".detector"):
+        detector = load_named_detector(name_or_path)
+        return detector.model, detector.model_metadata
+    return load_model(name_or_path)
 
 
 def scoring_progress() -> Progress:
@@ -45,19 +90,21 @@ def scoring_progress() -> Progress:
 
 
 def calibrate_with_progress(
-    model_path: Path,
+    model_path: str,
     data: Path,
     criterion: str,
     fpr: float,
     mode: str,
     out: Path,
     confidence: float | None = None,
+    runs: list[int] | None = None,
 ) -> Detector:
-    """Calibrate ``criterion`` for ``fpr`` on the normal robots of ``data``; write ``out``."""
-    model, metadata = load_model(model_path)
+    """Calibrate ``criterion`` for ``fpr`` on the normal robots of ``data`` (of its ``runs``
+    only, if given); write ``out``."""
+    model, metadata = load_model_or_detector(model_path)
     dataset = read_dataset(data)
     with scoring_progress() as progress:
-        scores = score_with_progress(model, dataset, progress)
+        scores = score_with_progress(model, dataset, progress, runs)
     detector = calibrate_detector(
         model,
         metadata,
@@ -73,7 +120,11 @@ def calibrate_with_progress(
 
 
 def evaluate_with_progress(
-    detectors: list[str], data: list[Path], out: Path, seed: int = 0
+    detectors: list[str],
+    data: list[Path],
+    out: Path,
+    seed: int = 0,
+    runs: list[int] | None = None,
 ) -> list[Path]:
     """Measure each detector on the test datasets; write the report, its figures and, for the
     first detector, scenario plots of caught and missed antagonists under ``out/scenarios``.
@@ -94,7 +145,10 @@ def evaluate_with_progress(
         for index, (name, path) in enumerate(zip(names, detectors, strict=True)):
             detector = load_named_detector(path)
             scores = concatenate_scores(
-                [score_with_progress(detector.model, dataset, progress) for dataset in datasets]
+                [
+                    score_with_progress(detector.model, dataset, progress, runs)
+                    for dataset in datasets
+                ]
             )
             decisions = detector.decide(scores)
             metrics[name] = summarise(
@@ -109,14 +163,15 @@ def evaluate_with_progress(
     return write_report(metrics, out, title=title) + written
 
 
-def run_experiment_with_progress(out: Path, **settings: object) -> Path:
-    """:func:`swarmguard.experiments.run_paper_experiment` with one bar per stage."""
+def run_experiment_with_progress(run: Callable[..., Path], out: Path, **settings: object) -> Path:
+    """An experiment (:func:`swarmguard.experiments.run_paper_experiment` or
+    :func:`~swarmguard.experiments.run_lab_experiment`) with one bar per stage."""
     tasks: dict[str, int] = {}
     with scoring_progress() as progress:
 
         def advance(stage: str, done: int, total: int) -> None:
             if stage not in tasks:
-                tasks[stage] = progress.add_task(stage, total=total)
+                tasks[stage] = progress.add_task(stage, total=total or None)
             progress.advance(tasks[stage], done)
 
-        return run_paper_experiment(out, on_progress=advance, **settings)  # type: ignore[arg-type]
+        return run(out, on_progress=advance, **settings)

@@ -59,16 +59,19 @@ def identify_with_report(
         if held
         else f"the {result.fit_runs.size} fitted runs (nothing held out)"
     )
-    table = Table(title=f"one-step residual |real - model|, cm, on {where}")
-    table.add_column("robot-steps", justify="left")
-    for column in ("n", "real p50", "p90", "p99", "identified p50", "p90", "p99", "base p50"):
+    table = Table(
+        title=f"one-step residual |next position - model|, cm, on {where}: "
+        f"real | identified simulation | {base}"
+    )
+    table.add_column("robot-steps", justify="left", no_wrap=True)
+    for column in ("n", "p50", "p90", "p99", "p50", "p90", "p99", "p90"):
         table.add_column(column, justify="right")
     for row in result.comparison():
         real, identified, untouched = (row[key] for key in ("real", "identified", "base"))
         table.add_row(
             str(row["stratum"]),
             str(row["robot_steps"]),
-            *(f"{100 * value:.2f}" for value in (*real, *identified, untouched[0])),  # type: ignore[misc]
+            *(f"{100 * value:.2f}" for value in (*real, *identified, untouched[1])),  # type: ignore[misc]
         )
     console.print(table)
     preset = dataclasses.replace(PRESETS[base], name=out.stem, realism=result.realism)

@@ -1,6 +1,7 @@
 """Turning per-action log-likelihoods into calibrated decisions: criteria, calibration, p-values.
 
-A criterion (:class:`NaiveCriterion`, :class:`MeanCriterion`, :class:`BinomialCriterion`) turns
+A criterion (:class:`NaiveCriterion`, :class:`MeanCriterion`, :class:`BinomialCriterion`,
+:class:`JointCriterion`) turns
 each robot's per-action log-likelihoods (higher = more normal) into a running statistic, lower =
 more anomalous; :func:`calibrate` sets its threshold on held-out normal robots so that a new
 normal robot is flagged with probability at most the target false-positive rate, at any step of
@@ -33,6 +34,7 @@ from swarmguard.detection.criteria import (
     CRITERIA,
     BinomialCriterion,
     Criterion,
+    JointCriterion,
     MeanCriterion,
     NaiveCriterion,
     check_log_likelihood,
@@ -66,6 +68,7 @@ __all__ = [
     "Criterion",
     "Decisions",
     "Detector",
+    "JointCriterion",
     "MeanCriterion",
     "NaiveCriterion",
     "RobotScores",

@@ -39,6 +39,7 @@ from swarmguard.detection.criteria import (
     CRITERIA,
     BinomialCriterion,
     Criterion,
+    JointCriterion,
     NaiveCriterion,
     check_log_likelihood,
 )
@@ -416,6 +417,31 @@ def _too_small(what: str, count: int, fpr: float, confidence: float | None = Non
     )
 
 
+def _joint_references(
+    values: NDArray[np.float64], mask: NDArray[np.bool_], mode: str, options: dict
+) -> tuple[JointCriterion, NDArray[np.float64], NDArray[np.bool_]]:
+    """The joint criterion with references from the first half of the tuning robots, and the
+    second half to set its threshold on."""
+    if values.shape[0] < 4:
+        raise InputError(
+            f"log_likelihood: the joint criterion needs at least 4 tuning robots (half set its "
+            f"references, half its threshold), got {values.shape[0]}"
+        )
+    half = values.shape[0] // 2
+    reference, rest = slice(0, half), slice(half, None)
+    minimum, mean = JointCriterion(**options).parts(values[reference], mask[reference])
+    references = {}
+    for key, statistic in (("minimum_reference", minimum), ("mean_reference", mean)):
+        scores = robot_scores(statistic, mask[reference], mode)
+        references[key] = scores[~np.isnan(scores)]
+        if references[key].size == 0:
+            raise InputError(
+                "log_likelihood: no reference robot of the joint criterion has enough actions; "
+                "give longer runs or a smaller min_actions"
+            )
+    return JointCriterion(**references, **options), values[rest], mask[rest]
+
+
 def calibrate(
     criterion_name: str,
     log_likelihood: ArrayLike,
@@ -435,6 +461,10 @@ def calibrate(
       threshold, the conformal quantile of the robots' minimum log p (not of all single
       actions as in the reference, which holds the rate per action, not per robot);
     - mean: the running mean of log p;
+    - joint: the running minimum and the running mean at once (:class:`~swarmguard.detection.
+      JointCriterion`): the first half of the tuning robots (in the order given, i.e. by run)
+      sets each part's reference scores, the second half the conformal threshold on the
+      smaller p-value, so the bound is exact for the second half;
     - binomial: two levels. An action is improbable below the conformal ``fpr``-quantile of all
       valid tuning log p, and ``action_rate = fpr``; the threshold on the test's p-value is then
       calibrated like the others, which holds ``fpr`` (the uncalibrated test does not: SPEC §9,
@@ -443,13 +473,13 @@ def calibrate(
       is used instead: flag when the p-value is <= ``binomial_level``, uncalibrated.
 
     Args:
-        criterion_name: ``"naive"``, ``"mean"`` or ``"binomial"``.
+        criterion_name: ``"naive"``, ``"mean"``, ``"binomial"`` or ``"joint"``.
         log_likelihood: (N, T) float64, log-likelihood of each tuning robot's actions.
         valid: (N, T) bool, True where robot n has an action at step t (a prefix of each row).
         fpr: target false-positive rate per robot, in (0, 1).
         mode: ``"anytime"`` or ``"final"``.
         min_actions: actions before a robot is decided on; None = the criterion's default
-            (naive 1, mean 3, binomial 1).
+            (naive 1, mean 3, binomial 1, joint 3 for its mean part).
         binomial_level: binomial criterion only: the textbook test's level in (0, 1).
         confidence: None: the rate holds on average over tuning sets; a probability in (0, 1):
             the rate this calibration realises exceeds ``fpr`` with at most ``1 − confidence``
@@ -498,6 +528,8 @@ def calibrate(
         if math.isinf(action_threshold):
             raise _too_small("tuning actions", int(mask.sum()), fpr)
         criterion: Criterion = BinomialCriterion(action_threshold, fpr, **options)
+    elif name == "joint":
+        criterion, values, mask = _joint_references(values, mask, mode, options)
     else:
         criterion = CRITERIA[name](**options)  # type: ignore[call-arg]
     scores = robot_scores(criterion.statistic(values, mask), mask, mode)

@@ -37,6 +37,7 @@ __all__ = [
     "CRITERIA",
     "BinomialCriterion",
     "Criterion",
+    "JointCriterion",
     "MeanCriterion",
     "NaiveCriterion",
     "check_log_likelihood",
@@ -283,9 +284,116 @@ class BinomialCriterion:
         return statistic
 
 
+def _reference(name: str, values: object) -> tuple[float, ...]:
+    """A sorted tuple of finite reference scores."""
+    try:
+        scores = np.sort(np.asarray(values, dtype=np.float64).reshape(-1))
+    except (TypeError, ValueError) as error:
+        raise ConfigurationError(f"{name}: expected numbers: {error}") from None
+    if not np.all(np.isfinite(scores)):
+        raise ConfigurationError(f"{name}: contains NaN or inf")
+    return tuple(scores.tolist())
+
+
+@dataclass(frozen=True)
+class JointCriterion:
+    """Flag a robot whose worst action OR whose mean so far is improbable (naive and mean at once).
+
+    A single far-off step (a spoofer's jump) and a steady small bias (a Weibull antagonist, a
+    sneaky creep) are told apart by different statistics: the running minimum of log p and its
+    running mean. Each is turned into a p-value against reference scores — one per reference
+    normal robot, its worst value of that statistic over its run — and the statistic is the
+    smaller of the two p-values, so either kind of anomaly counts, on one scale. The first
+    ``skip_actions`` actions of a robot are left out of both (a real robot's first step, from
+    rest, is its roughest: SPEC §11). :func:`~swarmguard.detection.calibrate` takes the
+    references from one half of the tuning robots and the threshold from the other half, so the
+    threshold is an exact split-conformal one for the statistic the references fix.
+
+    Args:
+        minimum_reference: reference robots' worst running minimum of log p (empty: uncalibrated).
+        mean_reference: reference robots' worst running mean of log p (empty: uncalibrated).
+        skip_actions: first actions of each robot left out.
+        min_actions: actions (after the skipped ones) before the mean takes part; the minimum
+            takes part from the first.
+
+    Raises:
+        ConfigurationError: non-finite references, ``skip_actions`` < 0, ``min_actions`` < 1.
+
+    Example:
+        >>> criterion = JointCriterion([-5.0, -1.0, 0.0, 1.0], [0.0, 1.0, 2.0, 3.0], skip_actions=0,
+        ...                            min_actions=2)
+        >>> criterion.statistic([[2.0, 2.0, -9.0]], [[True] * 3]).tolist()
+        [[1.0, 0.8, 0.2]]
+    """
+
+    name: ClassVar[str] = "joint"
+    minimum_reference: tuple[float, ...] = ()
+    mean_reference: tuple[float, ...] = ()
+    skip_actions: int = 1
+    min_actions: int = 3
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self, "minimum_reference", _reference("minimum_reference", self.minimum_reference)
+        )
+        object.__setattr__(
+            self, "mean_reference", _reference("mean_reference", self.mean_reference)
+        )
+        check_count("skip_actions", self.skip_actions, minimum=0)
+        check_count("min_actions", self.min_actions)
+
+    def parts(
+        self, log_likelihood: ArrayLike, valid: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(N, T) running minimum and (N, T) running mean of log p, the skipped actions left out;
+        NaN where a part is not decided on (the mean before ``min_actions``)."""
+        values, mask = check_log_likelihood(log_likelihood, valid)
+        skip = self.skip_actions
+        minimum = np.full(values.shape, np.nan)
+        mean = np.full(values.shape, np.nan)
+        if values.shape[1] > skip:
+            kept, kept_mask = values[:, skip:], mask[:, skip:]
+            minimum[:, skip:] = NaiveCriterion().statistic(kept, kept_mask)
+            mean[:, skip:] = MeanCriterion(self.min_actions).statistic(kept, kept_mask)
+        return minimum, mean
+
+    def statistic(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.float64]:
+        """The smaller p-value of the running minimum and the running mean.
+
+        Args:
+            log_likelihood: (N, T) float64, log-likelihood. valid: (N, T) bool.
+
+        Returns:
+            (N, T) float64, probability in (0, 1]; NaN at padding and the skipped actions.
+
+        Raises:
+            ConfigurationError: the criterion has no references yet (calibrate it).
+        """
+        if not self.minimum_reference or not self.mean_reference:
+            raise ConfigurationError(
+                "joint criterion: no reference scores; calibrate it (swarmguard calibrate "
+                "--criterion joint) before deciding"
+            )
+        minimum, mean = self.parts(log_likelihood, valid)
+        p_minimum = _reference_p_values(minimum, self.minimum_reference)
+        p_mean = _reference_p_values(mean, self.mean_reference)
+        return np.fmin(p_minimum, p_mean)
+
+
+def _reference_p_values(statistic: NDArray[np.float64], reference: tuple[float, ...]) -> NDArray:
+    """(1 + #{reference <= s}) / (n + 1) of each statistic s; NaN where s is NaN."""
+    scores = np.asarray(reference)
+    p = (1.0 + np.searchsorted(scores, statistic, side="right")) / (scores.size + 1.0)
+    return np.where(np.isnan(statistic), np.nan, p)
+
+
 #: Every criterion by its name.
-CRITERIA: dict[str, type[NaiveCriterion] | type[MeanCriterion] | type[BinomialCriterion]] = {
+CRITERIA: dict[
+    str,
+    type[NaiveCriterion] | type[MeanCriterion] | type[BinomialCriterion] | type[JointCriterion],
+] = {
     "naive": NaiveCriterion,
     "mean": MeanCriterion,
     "binomial": BinomialCriterion,
+    "joint": JointCriterion,
 }

@@ -17,7 +17,7 @@ from swarmguard.evaluation.metrics import (
     rate_with_interval,
     summarise,
 )
-from swarmguard.evaluation.outcomes import robot_outcomes
+from swarmguard.evaluation.outcomes import concatenate_outcomes, robot_outcomes
 from swarmguard.evaluation.report import PUBLISHABLE, write_report
 
 __all__ = [
@@ -27,6 +27,7 @@ __all__ = [
     "RateSeries",
     "RobotOutcomes",
     "RocCurve",
+    "concatenate_outcomes",
     "rate_with_interval",
     "robot_outcomes",
     "summarise",

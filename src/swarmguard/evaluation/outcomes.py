@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from swarmguard.detection import Decisions, RobotScores
+from swarmguard.errors import InputError
 from swarmguard.evaluation.metrics import RobotOutcomes
 
-__all__ = ["robot_outcomes"]
+__all__ = ["concatenate_outcomes", "robot_outcomes"]
 
 
 def robot_outcomes(scores: RobotScores, decisions: Decisions) -> RobotOutcomes:
@@ -40,4 +42,36 @@ def robot_outcomes(scores: RobotScores, decisions: Decisions) -> RobotOutcomes:
         valid=scores.valid,
         run_statistic=decisions.run_statistic,
         dataset=scores.dataset,
+    )
+
+
+def concatenate_outcomes(parts: list[RobotOutcomes]) -> RobotOutcomes:
+    """The robots of several outcome sets (e.g. the test folds of a cross-validation), steps
+    padded to the longest (not valid, not flagged).
+
+    Raises:
+        InputError: no parts.
+
+    Example:
+        >>> part = RobotOutcomes(np.array([0]), ["normal"], np.array([False]), np.array([False]),
+        ...     np.zeros((1, 2), bool), np.ones((1, 2), bool), np.array([1.0]), ["lab"])
+        >>> concatenate_outcomes([part, part]).valid.shape
+        (2, 2)
+    """
+    if not parts:
+        raise InputError("parts: expected at least one RobotOutcomes")
+    steps = max(part.valid.shape[1] for part in parts)
+
+    def padded(array: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        return np.pad(array, ((0, 0), (0, steps - array.shape[1])), constant_values=False)
+
+    return RobotOutcomes(
+        run_id=np.concatenate([part.run_id for part in parts]),
+        behaviour=np.concatenate([part.behaviour for part in parts]),
+        antagonist_succeeded=np.concatenate([part.antagonist_succeeded for part in parts]),
+        flagged_final=np.concatenate([part.flagged_final for part in parts]),
+        flagged_per_step=np.concatenate([padded(part.flagged_per_step) for part in parts]),
+        valid=np.concatenate([padded(part.valid) for part in parts]),
+        run_statistic=np.concatenate([part.run_statistic for part in parts]),
+        dataset=np.concatenate([part.dataset for part in parts]),
     )

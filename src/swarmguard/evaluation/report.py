@@ -20,6 +20,7 @@ from swarmguard.atomic import write_atomic
 from swarmguard.behaviours import BEHAVIOURS
 from swarmguard.errors import InputError
 from swarmguard.evaluation.metrics import Metrics, Rate, RateSeries, RocCurve
+from swarmguard.viz import save_figure
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -108,10 +109,10 @@ def write_report(
     figures = _FIGURES if has_roc else _FIGURES[:2]
     markdown = _markdown(metrics_by_detector, title, paper, figures)
     paths.append(write_atomic(folder / "report.md", lambda handle: handle.write(markdown.encode())))
-    paths.append(_save(_rates_figure(metrics_by_detector, title), folder / "rates.png"))
-    paths.append(_save(_per_step_figure(metrics_by_detector, title), folder / "per_step.png"))
+    paths.append(save_figure(_rates_figure(metrics_by_detector, title), folder / "rates.png"))
+    paths.append(save_figure(_per_step_figure(metrics_by_detector, title), folder / "per_step.png"))
     if has_roc:
-        paths.append(_save(_roc_figure(metrics_by_detector, title), folder / "roc.png"))
+        paths.append(save_figure(_roc_figure(metrics_by_detector, title), folder / "roc.png"))
     return paths
 
 
@@ -443,7 +444,3 @@ def _legend_entries(axes: Sequence[Axes]) -> tuple[list[object], list[str]]:
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
             entries.setdefault(label, handle)
     return list(entries.values()), list(entries)
-
-
-def _save(fig: Figure, path: Path) -> Path:
-    return write_atomic(path, lambda handle: fig.savefig(handle, dpi=130, format="png"))

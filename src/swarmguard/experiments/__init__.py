@@ -1,9 +1,19 @@
-"""Whole experiments, end to end: the paper's protocol simulated, models trained, detectors
-calibrated and measured, one report beside the published numbers (:func:`run_paper_experiment`).
+"""Whole experiments, end to end, each with one report beside the published numbers: the paper's
+protocol simulated, models trained, detectors calibrated and measured
+(:func:`run_paper_experiment`); and the lab's real runs cross-validated, the lab identified,
+learnt from its simulation and measured on runs nothing was fitted to
+(:func:`run_lab_experiment`).
 """
 
 from __future__ import annotations
 
+from swarmguard.experiments.lab import (
+    LAB_DETECTORS,
+    LAB_TRAIN_RUNS,
+    LAB_TUNING_RUNS,
+    PUBLISHED_HARDWARE,
+    run_lab_experiment,
+)
 from swarmguard.experiments.paper import (
     CONFIDENCE_REPORTED,
     CRITERIA_REPORTED,
@@ -20,6 +30,11 @@ __all__ = [
     "EXPERIMENT_TRAIN_RUNS",
     "EXPERIMENT_TUNING_RUNS",
     "FPRS_REPORTED",
+    "LAB_DETECTORS",
+    "LAB_TRAIN_RUNS",
+    "LAB_TUNING_RUNS",
     "PUBLISHED",
+    "PUBLISHED_HARDWARE",
+    "run_lab_experiment",
     "run_paper_experiment",
 ]

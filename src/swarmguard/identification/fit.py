@@ -2,8 +2,10 @@
 
 The real runs' one-step residuals (:mod:`~swarmguard.identification.residuals`) are summarised
 by their quantiles in a few strata — the first step, later steps with a neighbour closer than
-0.6 m, between 0.6 and 1 m, and beyond 1 m by the step the model predicts (short, medium,
-long) — plus the spread of each run's typical relative error across runs. A candidate
+0.6 m and between 0.6 and 1 m, each by the step the model predicts (under or over 10 cm), and
+beyond 1 m (short, medium and long steps) — plus, over robots, each robot's largest and mean
+log residual, and the spread of each run's and each robot's typical relative error (one robot,
+or one run, is consistently worse than another). A candidate
 :class:`~swarmguard.simulation.Realism` is judged by simulating the fitted runs' own scenes
 (their polygons and start positions, every robot normal, a few seeded replicates), measuring
 the simulated residuals the same way, and adding up the squared differences of log quantiles.
@@ -56,8 +58,11 @@ SEARCH_SPACE: dict[str, tuple[float, float, bool]] = {
     "motion_noise_std": (1e-4, 0.02, True),
     "first_step_noise_std": (1e-4, 0.3, True),
     "contact_noise_std": (1e-4, 0.3, True),
+    "contact_step_spread": (1e-3, 1.0, True),
     "slip_probability": (1e-3, 0.3, True),
     "slip_std": (0.005, 0.4, True),
+    "robot_step_spread": (1e-3, 0.3, True),
+    "robot_heading_std_deg": (0.05, 20.0, True),
     "run_noise_spread": (0.0, 1.5, False),
 }
 
@@ -76,8 +81,16 @@ def _strata(residuals: Residuals) -> dict[str, NDArray[np.bool_]]:
     far = later & (near >= 1.0)
     return {
         "first step": ~later,
-        "later, neighbour < 0.6 m": later & (near < 0.6),
-        "later, neighbour 0.6-1 m": later & (near >= 0.6) & (near < 1.0),
+        "later, neighbour < 0.6 m, step < 10 cm": later & (near < 0.6) & (predicted < 0.1),
+        "later, neighbour < 0.6 m, step > 10 cm": later & (near < 0.6) & (predicted >= 0.1),
+        "later, neighbour 0.6-1 m, step < 10 cm": later
+        & (near >= 0.6)
+        & (near < 1.0)
+        & (predicted < 0.1),
+        "later, neighbour 0.6-1 m, step > 10 cm": later
+        & (near >= 0.6)
+        & (near < 1.0)
+        & (predicted >= 0.1),
         "later, neighbour > 1 m, step < 5 cm": far & (predicted < 0.05),
         "later, neighbour > 1 m, step 5-30 cm": far & (predicted >= 0.05) & (predicted < 0.3),
         "later, neighbour > 1 m, step > 30 cm": far & (predicted >= 0.3),
@@ -108,12 +121,17 @@ REPORT_STRATA = (
 )
 
 
-def _run_spread(residuals: Residuals) -> NDArray[np.float64]:
-    """(3,) the 10th, 50th and 90th percentile over runs of each run's median relative error."""
+def _spread(residuals: Residuals, by_robot: bool) -> NDArray[np.float64]:
+    """(3,) the 10th, 50th and 90th percentile, over runs (or robots), of each one's median
+    relative error: how much noisier one run (or one robot) is than another."""
     predicted = np.maximum(np.hypot(*residuals.predicted_action.T), _RELATIVE_FLOOR_M)
     relative = residuals.error_m / predicted
-    runs, inverse = np.unique(residuals.run_id, return_inverse=True)
-    medians = np.array([np.median(relative[inverse == k]) for k in range(len(runs))])
+    keys = np.stack([residuals.run_id, residuals.robot if by_robot else residuals.run_id])
+    groups, inverse = np.unique(keys, axis=1, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    order = np.argsort(inverse, kind="stable")
+    starts = np.searchsorted(inverse[order], np.arange(groups.shape[1]))
+    medians = np.array([np.median(part) for part in np.split(relative[order], starts[1:])])
     return np.quantile(medians, (0.1, 0.5, 0.9))
 
 
@@ -141,24 +159,47 @@ def residual_quantiles(
     return table
 
 
-#: Quantiles of each robot's largest residual over its run that are matched (what decides
-#: whether a single bad step flags a normal robot).
-ROBOT_MAXIMUM_QUANTILES = (0.5, 0.75, 0.9, 0.95)
+#: Quantiles, over robots, of each robot's largest residual and of its mean log residual that
+#: are matched: what decides whether one bad step, or a run of middling ones, flags a normal
+#: robot (the tail matters most for a detector that flags a few percent).
+ROBOT_QUANTILES = (0.5, 0.75, 0.9, 0.95, 0.98)
 
 
-def robot_maxima(residuals: Residuals) -> NDArray[np.float64]:
-    """(robots,) float64, metres: each robot's largest residual over its run."""
+def robot_summaries(residuals: Residuals) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per robot of each run: its largest residual (metres) and the mean of log(residual + 1 mm)
+    over its steps, each (robots,) float64."""
     robots, inverse = np.unique(
         np.stack([residuals.run_id, residuals.robot]), axis=1, return_inverse=True
     )
+    inverse = inverse.reshape(-1)
     maxima = np.zeros(robots.shape[1])
-    np.maximum.at(maxima, inverse.reshape(-1), residuals.error_m)
-    return maxima
+    np.maximum.at(maxima, inverse, residuals.error_m)
+    logs = np.bincount(inverse, np.log(residuals.error_m + 1e-3), minlength=robots.shape[1])
+    return maxima, logs / np.bincount(inverse, minlength=robots.shape[1])
+
+
+#: Quantiles of the residual's components along and across the predicted step that are matched.
+COMPONENT_QUANTILES = (0.5, 0.9)
+
+
+def _component_quantiles(residuals: Residuals) -> NDArray[np.float64]:
+    """(4,) metres: quantiles of |along| and |across|, the residual's components along the
+    predicted step and perpendicular to it (real robots err about equally in both; a fit that
+    explains everything by length errors, or by turns, is told apart here)."""
+    predicted = residuals.predicted_action
+    length = np.maximum(np.hypot(*predicted.T), 1e-9)
+    unit = predicted / length[:, None]
+    error = residuals.residual
+    along = np.abs(np.sum(error * unit, axis=1))
+    across = np.abs(unit[:, 0] * error[:, 1] - unit[:, 1] * error[:, 0])
+    return np.concatenate(
+        [np.quantile(along, COMPONENT_QUANTILES), np.quantile(across, COMPONENT_QUANTILES)]
+    )
 
 
 def _loss(real: Residuals, simulated: Residuals) -> float:
     """Weighted squared differences of log quantiles: per stratum, of each robot's largest
-    residual, and of the run spread."""
+    and mean log residual, and of the run and robot spreads."""
     real_table = residual_quantiles(real)
     simulated_table = residual_quantiles(simulated)
     total, weights = 0.0, 0.0
@@ -175,17 +216,35 @@ def _loss(real: Residuals, simulated: Residuals) -> float:
         weight = math.sqrt(count)
         total += weight * float(np.mean(difference**2))
         weights += weight
-    real_maxima, simulated_maxima = robot_maxima(real), robot_maxima(simulated)
-    difference = np.log(
-        np.maximum(np.quantile(simulated_maxima, ROBOT_MAXIMUM_QUANTILES), _FLOOR_M)
-    ) - np.log(np.maximum(np.quantile(real_maxima, ROBOT_MAXIMUM_QUANTILES), _FLOOR_M))
-    weight = math.sqrt(len(real_maxima)) * 2.0
-    total += weight * float(np.mean(difference**2))
-    weights += weight
-    spread = np.log(_run_spread(simulated)) - np.log(_run_spread(real))
-    weight = math.sqrt(len(np.unique(real.run_id))) * 2.0
-    total += weight * float(np.mean(spread**2))
-    weights += weight
+    for name, rows in _strata(real).items():
+        simulated_rows = _strata(simulated)[name]
+        if rows.sum() < 10 or simulated_rows.sum() < 10:
+            continue
+        difference = np.log(
+            np.maximum(_component_quantiles(simulated.select(simulated_rows)), _FLOOR_M)
+        ) - np.log(np.maximum(_component_quantiles(real.select(rows)), _FLOOR_M))
+        weight = math.sqrt(rows.sum())
+        total += weight * float(np.mean(difference**2))
+        weights += weight
+    (real_maxima, real_logs), (simulated_maxima, simulated_logs) = (
+        robot_summaries(real),
+        robot_summaries(simulated),
+    )
+    n_robots = len(real_maxima)
+    maxima = np.log(np.maximum(np.quantile(simulated_maxima, ROBOT_QUANTILES), _FLOOR_M)) - np.log(
+        np.maximum(np.quantile(real_maxima, ROBOT_QUANTILES), _FLOOR_M)
+    )
+    # the mean log residual is already a log: its quantiles differ in natural-log units
+    means = np.quantile(simulated_logs, ROBOT_QUANTILES) - np.quantile(real_logs, ROBOT_QUANTILES)
+    for difference in (maxima, means):
+        weight = math.sqrt(n_robots) * 3.0
+        total += weight * float(np.mean(difference**2))
+        weights += weight
+    for by_robot in (False, True):
+        spread = np.log(_spread(simulated, by_robot)) - np.log(_spread(real, by_robot))
+        weight = math.sqrt(n_robots if by_robot else len(np.unique(real.run_id))) * 2.0
+        total += weight * float(np.mean(spread**2))
+        weights += weight
     return total / weights
 
 
@@ -316,7 +375,8 @@ def identify(
     base: ScenarioPreset,
     *,
     holdout: float = 0.5,
-    trials: int = 150,
+    fit_runs: NDArray[np.int64] | None = None,
+    trials: int = 300,
     replicates: int = 4,
     seed: int = 0,
     fixed: Mapping[str, float] | None = None,
@@ -327,7 +387,8 @@ def identify(
     Args:
         dataset: real runs (e.g. ``import-reference`` of the lab's runs).
         base: the preset whose loop settings simulate the runs (e.g. ``hardware``).
-        holdout: fraction of each variant's runs not fitted, to report on.
+        holdout: fraction of each variant's runs not fitted, to report on (seeded by ``seed``).
+        fit_runs: the run ids to fit instead; the others are held out (``holdout`` unused).
         trials: candidates Optuna tries.
         replicates: simulated copies of each fitted run's scene per candidate.
         seed: of the split, the sampler and the simulated copies.
@@ -345,7 +406,14 @@ def identify(
     unknown = sorted(set(fixed) - set(SEARCH_SPACE))
     if unknown:
         raise InputError(f"fixed: unknown perturbation(s) {unknown}; known: {list(SEARCH_SPACE)}")
-    fit_runs, held_runs = split_runs(dataset, holdout, seed)
+    if fit_runs is None:
+        fit_runs, held_runs = split_runs(dataset, holdout, seed)
+    else:
+        fit_runs = np.sort(np.asarray(fit_runs, dtype=np.int64))
+        held_runs = np.setdiff1d(dataset.runs.run_id.to_numpy(), fit_runs).astype(np.int64)
+        unknown = np.setdiff1d(fit_runs, dataset.runs.run_id.to_numpy())
+        if unknown.size:
+            raise InputError(f"fit_runs: {unknown[:5].tolist()} are not runs of {dataset.path}")
     if fit_runs.size == 0:
         raise InputError("holdout: no run is left to fit; lower --holdout")
     config = base.simulation_config()

@@ -2,9 +2,11 @@
 
 ``sim`` draws the published simulations (3-20 robots, 3-25 m² per robot, 50 steps, 7.5 cm stop);
 ``hardware`` the lab runs (3-5 robots in the 4.5 m × 3.5 m arena, 0.6-3.6 m² per robot, 15
-steps, 5 cm stop, Weibull reach 1.2 m, sneaky step 0.1 m); ``realistic`` is ``sim`` with the
-perturbations real robots add (SPEC §11). Every bound can be changed, from Python or from a TOML
-or YAML file that names a base preset and overrides some fields.
+steps, 5 cm stop, Weibull reach 1.2 m, sneaky step 0.1 m), with robots exactly as the model;
+``hera-lab`` the same scenes with the motion perturbations identified on the lab's development
+runs (``swarmguard identify``, see :data:`HERA_LAB_IDENTIFICATION`); ``realistic`` is ``sim``
+with guessed perturbations of real robots. Every bound can be changed, from Python or from a
+TOML or YAML file that names a base preset and overrides some fields.
 """
 
 from __future__ import annotations
@@ -34,7 +36,14 @@ from swarmguard.simulation.config import SimulationConfig
 from swarmguard.simulation.realism import Realism
 from swarmguard.simulation.scenario import Scenario, random_polygon
 
-__all__ = ["PRESETS", "ScenarioPreset", "load_preset", "override_preset", "preset_toml"]
+__all__ = [
+    "HERA_LAB_IDENTIFICATION",
+    "PRESETS",
+    "ScenarioPreset",
+    "load_preset",
+    "override_preset",
+    "preset_toml",
+]
 
 #: Spawn key of the polygon stream of a run's seed (the scenario uses the seed itself).
 _POLYGON_STREAM = 2
@@ -272,7 +281,8 @@ def override_preset(preset: ScenarioPreset, assignments: Sequence[str]) -> Scena
 
 
 def load_preset(name_or_path: str | Path) -> ScenarioPreset:
-    """A preset by name (``sim``, ``hardware``, ``realistic``) or from a TOML/YAML file.
+    """A preset by name (``sim``, ``hardware``, ``hera-lab``, ``realistic``) or from a TOML/YAML
+    file.
 
     Raises:
         ConfigurationError: an unknown name, a missing or unreadable file, bad settings.
@@ -308,7 +318,8 @@ def preset_toml(preset: ScenarioPreset, base: str, comment: str = "") -> str:
     back as ``preset``.
 
     Raises:
-        ConfigurationError: an unknown ``base``.
+        ConfigurationError: an unknown ``base``, or a field that is None where ``base``'s is not
+            (TOML has no None).
 
     Example:
         >>> lab = override_preset(PRESETS["hardware"], ["name='lab'", "realism.slip_std=0.02"])
@@ -322,6 +333,11 @@ def preset_toml(preset: ScenarioPreset, base: str, comment: str = "") -> str:
     """
     values, defaults = preset.to_dict(), PRESETS[_known("preset", base, PRESETS)].to_dict()
     realism, base_realism = values.pop("realism"), defaults.pop("realism")
+    for key, value in values.items():
+        if value is None and defaults[key] is not None:
+            raise ConfigurationError(
+                f"{key}: TOML cannot say None; write this preset over a base that has no {key}"
+            )
     lines = [f"# {line}".rstrip() for line in comment.splitlines()]
     lines.append(f"preset = {json.dumps(base)}")
     lines += [
@@ -335,20 +351,48 @@ def preset_toml(preset: ScenarioPreset, base: str, comment: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
+#: How the ``hera-lab`` preset's perturbations were identified: on 36 of the 72 development
+#: runs of ``../shared/lab-runs`` (imported with ``swarmguard import-reference``), the other 36
+#: held out (run ids 3, 9, 12, 18, 21, 24, 27, 36, 39, 45, 51, 63, 69, 72, 75, 90, 93, 96, 99,
+#: 100, 117, 120, 138, 141, 147, 150, 156, 159, 165, 168, 171, 183, 189, 192, 198, 201), loss
+#: 0.0699. The held-out runs measure what is built on this preset.
+HERA_LAB_IDENTIFICATION = (
+    "swarmguard identify --data LAB/hardware --out hera-lab.toml --base hardware "
+    "--holdout 0.5 --trials 600 --replicates 4 --seed 0"
+)
+
+_HARDWARE_SCENES = {
+    "robots": (3, 5),
+    "vertices": (3, 6),
+    "area_per_robot": (0.6, 3.6),
+    "aspect_ratio": (0.7, 3.2),
+    "arena": (4.5, 3.5),
+    "max_steps": 15,
+    "convergence_threshold": 0.05,
+    "weibull_reach": 1.2,
+    "sneaky_step_size": 0.1,
+}
+
 #: The named presets.
 PRESETS: dict[str, ScenarioPreset] = {
     "sim": ScenarioPreset(name="sim"),
-    "hardware": ScenarioPreset(
-        name="hardware",
-        robots=(3, 5),
-        vertices=(3, 6),
-        area_per_robot=(0.6, 3.6),
-        aspect_ratio=(0.7, 3.2),
-        arena=(4.5, 3.5),
-        max_steps=15,
-        convergence_threshold=0.05,
-        weibull_reach=1.2,
-        sneaky_step_size=0.1,
+    "hardware": ScenarioPreset(name="hardware", **_HARDWARE_SCENES),  # type: ignore[arg-type]
+    "hera-lab": ScenarioPreset(
+        name="hera-lab",
+        **_HARDWARE_SCENES,  # type: ignore[arg-type]
+        realism=Realism(
+            step_length_spread=0.03431436463082564,
+            heading_error_std_deg=2.679530818576503,
+            motion_noise_std=0.00014699239772624309,
+            first_step_noise_std=0.00019296531625153976,
+            contact_noise_std=0.012782805957774465,
+            contact_step_spread=0.01950692698266693,
+            slip_probability=0.009803455978527494,
+            slip_std=0.05021996088963054,
+            robot_step_spread=0.01981080316718867,
+            robot_heading_std_deg=0.2601797156886051,
+            run_noise_spread=1.0885476968151793,
+        ),
     ),
     "realistic": ScenarioPreset(
         name="realistic",

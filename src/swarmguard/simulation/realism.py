@@ -59,9 +59,16 @@ class Realism:
             start from rest, yaw not yet settled).
         contact_noise_std: metres, per axis: extra noise on a step that starts with another
             robot closer than ``contact_distance`` (robots that touch push each other).
-        contact_distance: metres between robot centres below which ``contact_noise_std`` adds.
+        contact_step_spread: relative, per axis: extra noise in proportion to the step's length
+            on a step that starts with another robot that close (robots that move near each
+            other bump the more, the farther they drive).
+        contact_distance: metres between robot centres below which the contact noise adds.
         slip_probability: chance that a step slips: ``slip_std`` of extra noise.
         slip_std: metres, per axis, of a slip (rare large errors: a bump, a tracking glitch).
+        robot_step_spread: relative standard deviation of a per-robot factor on every step's
+            length, drawn once per run (a robot that always falls short or overshoots).
+        robot_heading_std_deg: degrees: standard deviation of a per-robot turn of every step,
+            drawn once per run (a robot that always drifts to one side).
         run_noise_spread: log-normal spread of a per-run factor on every motion perturbation
             above (one run, or one lab, is noisier than another); 0: every run alike.
 
@@ -82,9 +89,12 @@ class Realism:
     motion_noise_std: float = 0.0
     first_step_noise_std: float = 0.0
     contact_noise_std: float = 0.0
+    contact_step_spread: float = 0.0
     contact_distance: float = 0.6
     slip_probability: float = 0.0
     slip_std: float = 0.0
+    robot_step_spread: float = 0.0
+    robot_heading_std_deg: float = 0.0
     run_noise_spread: float = 0.0
 
     def __post_init__(self) -> None:
@@ -129,7 +139,10 @@ class Realism:
             self.motion_noise_std,
             self.first_step_noise_std,
             self.contact_noise_std,
+            self.contact_step_spread,
             self.slip_probability * self.slip_std,
+            self.robot_step_spread,
+            self.robot_heading_std_deg,
         )
         return any(value > 0 for value in spreads)
 
@@ -156,9 +169,12 @@ _MOTION_FIELDS = (
     "motion_noise_std",
     "first_step_noise_std",
     "contact_noise_std",
+    "contact_step_spread",
     "contact_distance",
     "slip_probability",
     "slip_std",
+    "robot_step_spread",
+    "robot_heading_std_deg",
     "run_noise_spread",
 )
 
@@ -301,13 +317,16 @@ class MotionPerturbation:
 
     A robot that the model drove by d during a step instead ends at
 
-        start + (1 + f·ℓ·z₁) R(f·θ·z₂) d + f·σ·(z₃, z₄)
+        start + (1 + f·(ℓ·z₁ + b)) R(f·(θ·z₂ + c)) d + f·σ·(z₃, z₄)
 
-    where ℓ is ``step_length_spread``, θ ``heading_error_std_deg``, f the run's noise factor
-    (``exp(run_noise_spread · z)``, one draw per run) and σ² the sum of the variances that
+    where ℓ is ``step_length_spread``, θ ``heading_error_std_deg``, b and c the robot's own
+    step-length and heading biases (``robot_step_spread · z``, ``robot_heading_std_deg · z``,
+    drawn once per run), f the run's noise factor (``exp(run_noise_spread · z)``, z clipped to
+    ±2, one draw per run) and σ² the sum of the variances that
     apply: ``motion_noise_std``² always, ``first_step_noise_std``² on step 0,
-    ``contact_noise_std``² when another robot was within ``contact_distance`` at the start of the
-    step, ``slip_std``² with probability ``slip_probability``. Every robot of every step uses a
+    ``contact_noise_std``² + (``contact_step_spread``·|d|)² when another robot was within
+    ``contact_distance`` at the start of the step, ``slip_std``² with probability
+    ``slip_probability``. Every robot of every step uses a
     fixed number of draws from its run's own stream, so a run's result never depends on its
     batch, and turning one perturbation on does not change the draws of the others.
 
@@ -343,14 +362,20 @@ class MotionPerturbation:
             else None
             for seed in seeds
         ]
-        self.run_factors = np.array(
-            [
-                np.exp(realism.run_noise_spread * stream.standard_normal())
-                if stream is not None
-                else 1.0
-                for stream in self.streams
+        width = int(np.max(n_robots, initial=0))
+        self.run_factors = np.ones(len(seeds))
+        self.robot_biases = np.zeros((len(seeds), width, 2))
+        for run, stream in enumerate(self.streams):
+            if stream is None:
+                continue
+            self.run_factors[run] = np.exp(
+                realism.run_noise_spread * np.clip(stream.standard_normal(), -2.0, 2.0)
+            )
+            n = int(n_robots[run])
+            self.robot_biases[run, :n] = stream.standard_normal((n, 2)) * [
+                realism.robot_step_spread,
+                np.radians(realism.robot_heading_std_deg),
             ]
-        )
 
     def perturb(
         self,
@@ -384,8 +409,11 @@ class MotionPerturbation:
             normals[k, :n] = stream.standard_normal((n, _MOTION_NORMALS))
             slips[k, :n] = stream.uniform(size=n)
         factor = self.run_factors[rows][:, None]
-        length = 1.0 + factor * realism.step_length_spread * normals[..., 0]
-        turn = np.radians(factor * realism.heading_error_std_deg * normals[..., 1])
+        biases = self.robot_biases[rows, :width]
+        length = 1.0 + factor * (realism.step_length_spread * normals[..., 0] + biases[..., 0])
+        turn = factor * (
+            np.radians(realism.heading_error_std_deg) * normals[..., 1] + biases[..., 1]
+        )
         drive = end - start
         cos, sin = np.cos(turn), np.sin(turn)
         turned = np.stack(
@@ -398,9 +426,10 @@ class MotionPerturbation:
         gaps = np.linalg.norm(start[:, :, None] - start[:, None], axis=-1)
         others = present[:, None, :] & ~np.eye(width, dtype=bool)
         close = np.any(others & (gaps < realism.contact_distance), axis=-1)
-        noise = (
-            noise + np.where(close, realism.contact_noise_std, 0.0)[..., None] * normals[..., 6:8]
+        contact = np.hypot(
+            realism.contact_noise_std, realism.contact_step_spread * np.hypot(*drive.T).T
         )
+        noise = noise + np.where(close, contact, 0.0)[..., None] * normals[..., 6:8]
         slipped = slips < realism.slip_probability
         noise = noise + np.where(slipped, realism.slip_std, 0.0)[..., None] * normals[..., 8:10]
         moved = start + length[..., None] * turned + factor[..., None] * noise

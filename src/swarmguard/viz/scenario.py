@@ -195,7 +195,7 @@ def save_run_figure(
         The path written.
     """
     axes = plot_run(run, flagged=flagged, sampled_actions=sampled_actions)
-    return _save(axes.figure, path)
+    return save_figure(axes.figure, path)
 
 
 def save_replay_figure(
@@ -239,15 +239,16 @@ def save_replay_figure(
     ax.set_ylabel("y (m)")
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def save_axes(ax: Axes, path: str | Path) -> Path:
     """Write the figure of ``ax`` to ``path`` (PNG, PDF or SVG) atomically and close it."""
-    return _save(ax.figure, path)
+    return save_figure(ax.figure, path)
 
 
-def _save(fig: Figure, path: str | Path) -> Path:
+def save_figure(fig: Figure, path: str | Path) -> Path:
+    """Write ``fig`` to ``path`` (PNG, PDF or SVG, by its suffix) atomically and close it."""
     import matplotlib.pyplot as plt
 
     kind = Path(path).suffix.lstrip(".") or "png"

@@ -1,0 +1,326 @@
+"""The lab experiment: identify the lab on some real runs, learn from its simulation, measure on
+the others.
+
+Real runs (a clone of the published data, or ``../shared/lab-runs``) are imported and cut into
+folds by run, each variant spread over the folds. For every fold the runs of the other folds are
+the lab's "own" runs: the simulator's perturbations are identified on them
+(:func:`swarmguard.identification.identify`), normal runs of the identified lab are simulated to
+train a ``lloyd`` model and to calibrate criteria on (simulation only), and the same criteria are
+also calibrated on the own runs' real normal robots (a lab that has some normal runs of its own).
+Every detector then decides on the fold's runs, which nothing was fitted to, and the decisions
+of all folds are pooled into one report beside the published hardware numbers (SPEC §9), with
+bootstrap intervals over runs and the residual figure of each fold's identification.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from swarmguard.atomic import write_atomic
+from swarmguard.data import Dataset, read_dataset
+from swarmguard.data.importers.reference import import_reference
+from swarmguard.detection import calibrate_detector, save_detector, score_dataset
+from swarmguard.errors import DatasetError, InputError
+from swarmguard.evaluation import (
+    Metrics,
+    RobotOutcomes,
+    concatenate_outcomes,
+    robot_outcomes,
+    summarise,
+    write_report,
+)
+from swarmguard.identification import identify, run_variants
+from swarmguard.models import load_model
+from swarmguard.simulation import PRESETS, ScenarioPreset, load_preset
+from swarmguard.simulation.generate import DatasetJob, generate_dataset, worker_pool
+from swarmguard.simulation.presets import preset_toml
+from swarmguard.training import RECOMMENDED_TRAINING, train
+from swarmguard.viz import save_residual_figure
+
+__all__ = [
+    "LAB_DETECTORS",
+    "LAB_TRAIN_RUNS",
+    "LAB_TUNING_RUNS",
+    "PUBLISHED_HARDWARE",
+    "assign_folds",
+    "run_lab_experiment",
+]
+
+#: The published detector on all 206 hardware runs (SPEC §9): FPR and TPR per type.
+PUBLISHED_HARDWARE = {
+    "tpr": {"sneaky": 0.85, "weibull": 0.81, "aggressive_weibull": 0.86, "spoofing": 0.31},
+    "fpr": 0.122,
+}
+
+#: Simulated normal runs of the identified lab to train on, and to calibrate on.
+LAB_TRAIN_RUNS = 2000
+LAB_TUNING_RUNS = 1000
+
+#: (label, calibrated on "simulation" or "lab", criterion, fpr, confidence) of every detector.
+#: The joint criterion is calibrated on simulation only: half of the tuning robots set its
+#: references, and the hundred or so real normal robots of a fold leave too few for either.
+LAB_DETECTORS: tuple[tuple[str, str, str, float, float | None], ...] = (
+    ("sim joint 5%", "simulation", "joint", 0.05, None),
+    ("sim joint 5% 90% sure", "simulation", "joint", 0.05, 0.9),
+    ("sim mean 5%", "simulation", "mean", 0.05, None),
+    ("sim naive 5%", "simulation", "naive", 0.05, None),
+    ("sim joint 1%", "simulation", "joint", 0.01, None),
+    ("lab mean 5%", "lab", "mean", 0.05, None),
+    ("lab naive 5%", "lab", "naive", 0.05, None),
+    ("lab mean 1%", "lab", "mean", 0.01, None),
+)
+
+#: ``on_progress(stage, advance, total)``.
+Progress = Callable[[str, int, int], None]
+
+
+def _no_progress(stage: str, advance: int, total: int) -> None:
+    """Progress that shows nothing."""
+
+
+def assign_folds(dataset: Dataset, folds: int, seed: int) -> dict[int, int]:
+    """Each run's fold, 0..folds-1: every variant's runs shuffled (seeded) and dealt in turn.
+
+    Raises:
+        InputError: fewer than two folds, or fewer runs than folds.
+    """
+    variants = run_variants(dataset)
+    if folds < 2 or folds > len(variants):
+        raise InputError(f"folds: expected 2 to {len(variants)} (the runs), got {folds}")
+    rng = np.random.default_rng(seed)
+    fold_of: dict[int, int] = {}
+    start = 0
+    for variant in sorted(set(variants.values())):
+        runs = np.array(sorted(r for r, v in variants.items() if v == variant))
+        rng.shuffle(runs)
+        for k, run in enumerate(runs):
+            fold_of[int(run)] = (start + k) % folds
+        start += len(runs)
+    return fold_of
+
+
+def _lab_dataset(reference: Path, root: Path, on_progress: Progress) -> Dataset:
+    """The real runs: ``reference`` itself if it is a dataset, else its import's hardware runs."""
+    try:
+        return read_dataset(reference)
+    except DatasetError:
+        pass
+    report = import_reference(
+        reference,
+        root / "data" / "imported",
+        progress=lambda n: on_progress("import", n, 0),
+    )
+    if "hardware" not in report.datasets:
+        raise InputError(f"--reference: {reference} holds no hardware runs (hardware_experiments)")
+    return read_dataset(report.datasets["hardware"])
+
+
+def run_lab_experiment(
+    out: str | Path,
+    reference: str | Path,
+    *,
+    folds: int = 3,
+    seed: int = 0,
+    train_runs: int = LAB_TRAIN_RUNS,
+    tuning_runs: int = LAB_TUNING_RUNS,
+    trials: int = 300,
+    epochs: int | None = None,
+    workers: int | None = None,
+    on_progress: Progress = _no_progress,
+) -> Path:
+    """Cross-validate identification, training and calibration over the lab's real runs.
+
+    Every stage writes its result under ``out`` and a rerun resumes (an identified fold is not
+    identified again, datasets and training resume).
+
+    Args:
+        out: the experiment's folder.
+        reference: a clone of the published data, ``../shared/lab-runs``, or an imported
+            dataset of real runs.
+        folds: folds of the cross-validation by run.
+        seed: of the folds, the identification, the simulations and the training.
+        train_runs, tuning_runs: simulated normal runs per fold, to train on and calibrate on.
+        trials: identification candidates per fold.
+        epochs: training epochs (default: the ``lloyd`` model's recommended ones).
+        workers: simulation processes (default: all cores).
+        on_progress: called as stages advance.
+
+    Returns:
+        The report's path (``out/report/report.md``).
+    """
+    root = Path(out)
+    started = time.monotonic()
+    lab = _lab_dataset(Path(reference), root, on_progress)
+    fold_of = assign_folds(lab, folds, seed)
+    training = dataclasses.replace(RECOMMENDED_TRAINING["lloyd"], seed=seed)
+    if epochs is not None:
+        training = dataclasses.replace(training, epochs=epochs, patience=epochs)
+    outcomes: dict[str, list[RobotOutcomes]] = {label: [] for label, *_ in LAB_DETECTORS}
+    comparisons: dict[str, list[dict[str, object]]] = {}
+    skipped: list[str] = []
+    n_workers = workers or os.cpu_count() or 1
+    for fold in range(folds):
+        folder = root / f"fold-{fold}"
+        test_runs = np.array(sorted(r for r, k in fold_of.items() if k == fold), dtype=np.int64)
+        own_runs = np.array(sorted(r for r, k in fold_of.items() if k != fold), dtype=np.int64)
+        preset, comparison = _identified(
+            lab, own_runs, folder, trials, seed + fold, on_progress, f"identify fold {fold}"
+        )
+        comparisons[f"fold {fold}: {len(test_runs)} runs not fitted"] = comparison
+        data = {}
+        with worker_pool(n_workers) as pool:
+            for name, runs, offset in (("train", train_runs, 1), ("tuning", tuning_runs, 2)):
+                job = DatasetJob(runs=runs, preset=preset, seed=seed * 1000 + 10 * fold + offset)
+                stage = f"simulate fold {fold} {name}"
+                data[name] = read_dataset(
+                    generate_dataset(
+                        folder / "data" / name,
+                        job,
+                        workers=n_workers,
+                        pool=pool,
+                        progress=lambda n, stage=stage, total=runs: on_progress(stage, n, total),
+                    )
+                )
+        stage = f"train fold {fold}"
+        result = train(
+            data["train"].path,
+            "lloyd",
+            folder / "lloyd.pt",
+            training,
+            on_epoch=lambda record, best, stage=stage: on_progress(stage, 1, training.epochs),
+        )
+        model, metadata = load_model(result.model_path)
+        scores = {
+            "simulation": score_dataset(model, data["tuning"]),
+            "lab": score_dataset(model, lab, runs=own_runs.tolist(), name="lab"),
+        }
+        tested = score_dataset(model, lab, runs=test_runs.tolist(), name="lab")
+        on_progress(f"score fold {fold}", 1, 1)
+        for label, source, criterion, fpr, confidence in LAB_DETECTORS:
+            try:
+                detector = calibrate_detector(
+                    model,
+                    metadata,
+                    scores[source],
+                    criterion=criterion,
+                    fpr=fpr,
+                    confidence=confidence,
+                    fingerprint=(data["tuning"] if source == "simulation" else lab).fingerprint,
+                )
+            except InputError as error:
+                skipped.append(f"{label}, fold {fold}: {error}")
+                continue
+            save_detector(folder / "detectors" / f"{label.replace(' ', '-')}.detector", detector)
+            outcomes[label].append(robot_outcomes(tested, detector.decide(tested)))
+    metrics: dict[str, Metrics] = {}
+    for (label, _, _, fpr, _), parts in zip(LAB_DETECTORS, outcomes.values(), strict=True):
+        if len(parts) == folds:
+            metrics[label] = summarise(concatenate_outcomes(parts), target_fpr=fpr, seed=seed)
+    report_folder = root / "report"
+    write_report(
+        metrics,
+        report_folder,
+        title=f"swarmguard on real robots: {folds}-fold cross-validation over {len(fold_of)} runs",
+        published=PUBLISHED_HARDWARE,
+    )
+    save_residual_figure(
+        comparisons,
+        report_folder / "residuals.png",
+        title="one-step residuals of the runs each fold did not fit: real, identified, model",
+    )
+    report = report_folder / "report.md"
+    text = report.read_text() + _method_section(lab, folds, fold_of, comparisons, skipped)
+    write_atomic(report, lambda handle: handle.write(text.encode()))
+    timing = json.dumps({"minutes": (time.monotonic() - started) / 60}, indent=2)
+    write_atomic(report_folder / "timings.json", lambda handle: handle.write(timing.encode()))
+    return report
+
+
+def _identified(
+    lab: Dataset,
+    own_runs: np.ndarray,
+    folder: Path,
+    trials: int,
+    seed: int,
+    on_progress: Progress,
+    stage: str,
+) -> tuple[ScenarioPreset, list[dict[str, object]]]:
+    """The fold's identified preset and its residual comparison on the fold's other runs, from
+    ``folder`` when an earlier run of the experiment identified them with the same settings."""
+    settings = {"runs": own_runs.tolist(), "trials": trials, "seed": seed, "data": lab.fingerprint}
+    preset_path, facts_path = folder / "lab.toml", folder / "identification.json"
+    if preset_path.exists() and facts_path.exists():
+        facts = json.loads(facts_path.read_text())
+        if facts.get("settings") == settings:
+            on_progress(stage, trials, trials)
+            return load_preset(preset_path), facts["comparison"]
+    found = identify(
+        lab,
+        PRESETS["hardware"],
+        fit_runs=own_runs,
+        trials=trials,
+        seed=seed,
+        on_trial=lambda n, best: on_progress(stage, 1, trials),
+    )
+    preset = dataclasses.replace(
+        PRESETS["hardware"], name=f"lab-{folder.name}", realism=found.realism
+    )
+    text = preset_toml(preset, "hardware", f"identified on runs {own_runs.tolist()}")
+    write_atomic(preset_path, lambda handle: handle.write(text.encode()))
+    facts = json.dumps({"settings": settings, "loss": found.loss, "comparison": found.comparison()})
+    write_atomic(facts_path, lambda handle: handle.write(facts.encode()))
+    return load_preset(preset_path), found.comparison()
+
+
+def _method_section(
+    lab: Dataset,
+    folds: int,
+    fold_of: dict[int, int],
+    comparisons: dict[str, list[dict[str, object]]],
+    skipped: list[str],
+) -> str:
+    """How the numbers above were made, the residual tables, and what could not be measured."""
+    normal = lab.robots[lab.robots.behaviour == "normal"]
+    per_fold = [
+        int(np.isin(normal.run_id, [r for r, k in fold_of.items() if k == fold]).sum())
+        for fold in range(folds)
+    ]
+    lines = [
+        "",
+        "## How these numbers were made",
+        "",
+        f"{len(fold_of)} real runs, {len(normal)} normal robots, cut by run into {folds} folds "
+        f"(normal robots per fold: {', '.join(map(str, per_fold))}). For each fold, the other "
+        "folds' runs identified the lab's perturbations and gave the `lab` detectors their "
+        "real normal robots; the `sim` detectors were trained and calibrated on simulated runs "
+        "of the identified lab only. Every rate above pools the folds' decisions on runs that "
+        "neither identification nor calibration saw. Published: the published detector on all "
+        "206 hardware runs, decided at the end of each run (SPEC §9); ours decide anytime.",
+        "",
+        "![residuals](residuals.png)",
+        "",
+    ]
+    for name, rows in comparisons.items():
+        lines += [
+            f"### Residuals, {name} (cm: median / p90 / p99)",
+            "",
+            "| robot-steps | n | real | identified | model alone |",
+            "| --- | --- | --- | --- | --- |",
+        ]
+        for row in rows:
+            cells = [
+                " / ".join(f"{100 * value:.2f}" for value in row[key])  # type: ignore[attr-defined]
+                for key in ("real", "identified", "base")
+            ]
+            lines.append(f"| {row['stratum']} | {row['robot_steps']} | {' | '.join(cells)} |")
+        lines.append("")
+    if skipped:
+        lines += ["## Not measured", "", *(f"- {reason}" for reason in skipped), ""]
+    return "\n".join(lines)

@@ -1,0 +1,89 @@
+"""`swarmguard identify`, `detectors` and `experiment lab`, end to end on tiny inputs."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from swarmguard.cli import app
+from swarmguard.simulation import PRESETS, Realism, load_preset
+from swarmguard.simulation.generate import DatasetJob, generate_dataset
+
+runner = CliRunner()
+LAB_RUNS = Path(__file__).resolve().parents[2].parent / "shared" / "lab-runs"
+
+
+@pytest.fixture(scope="module")
+def stand_in_lab(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Simulated runs with a known perturbation, standing in for real ones."""
+    preset = dataclasses.replace(
+        PRESETS["hardware"], realism=Realism(step_length_spread=0.05, motion_noise_std=0.002)
+    )
+    root = tmp_path_factory.mktemp("stand-in")
+    return generate_dataset(root / "lab", DatasetJob(8, preset, seed=4), workers=1)
+
+
+def test_identify_writes_a_preset_that_simulate_takes(stand_in_lab: Path, tmp_path: Path) -> None:
+    out = tmp_path / "lab.toml"
+    args = ["identify", "--data", str(stand_in_lab), "--out", str(out), "--trials", "4"]
+    result = runner.invoke(app, [*args, "--replicates", "1"])
+    assert result.exit_code == 0, result.output
+    assert "held-out runs" in result.output and "first step" in result.output
+    preset = load_preset(out)
+    assert preset.name == "lab" and preset.robots == (3, 5)
+    assert preset.realism.perturbs_motion
+    assert out.read_text().startswith("# Identified by swarmguard: swarmguard identify --data")
+    simulated = runner.invoke(
+        app, ["simulate", "--runs", "2", "--preset", str(out), "--out", str(tmp_path / "d")]
+    )
+    assert simulated.exit_code == 0, simulated.output
+
+
+def test_identify_reports_bad_arguments(stand_in_lab: Path, tmp_path: Path) -> None:
+    result = runner.invoke(
+        app, ["identify", "--data", str(stand_in_lab), "--out", str(tmp_path / "lab.json")]
+    )
+    assert result.exit_code == 2 and ".toml" in result.output
+    result = runner.invoke(
+        app, ["identify", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "lab.toml")]
+    )
+    assert result.exit_code == 2 and not (tmp_path / "lab.toml").exists()
+
+
+def test_detectors_lists_the_shipped_detectors() -> None:
+    result = runner.invoke(app, ["detectors"])
+    assert result.exit_code == 0, result.output
+    assert "default" in result.output and "hera-lab" in result.output
+
+
+def test_a_shipped_detector_is_named_and_an_unknown_one_refused(tmp_path: Path) -> None:
+    result = runner.invoke(
+        app, ["demo", "--out", str(tmp_path), "--detector", "hera-lab", "--robots", "4"]
+    )
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(app, ["demo", "--out", str(tmp_path), "--detector", "no-such"])
+    assert result.exit_code == 2 and "swarmguard detectors" in result.output
+
+
+@pytest.mark.skipif(not LAB_RUNS.is_dir(), reason="../shared/lab-runs missing")
+def test_experiment_lab_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
+    out = tmp_path / "lab"
+    args = ["experiment", "lab", "--reference", str(LAB_RUNS), "--out", str(out), "--folds", "2"]
+    tiny = ["--train-runs", "30", "--tuning-runs", "60", "--trials", "2", "--epochs", "1"]
+    result = runner.invoke(app, [*args, *tiny, "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    report = (out / "report" / "report.md").read_text()
+    assert "2-fold cross-validation over 72 runs" in report and "Residuals, fold 1" in report
+    metrics = json.loads((out / "report" / "metrics.json").read_text())
+    assert {"sim joint 5%", "lab mean 5%"} <= set(metrics["detectors"])
+    normal = metrics["detectors"]["sim joint 5%"]["fpr"]["total"]
+    assert normal == 179  # every normal robot decided on once, by a fold that did not fit it
+    assert (out / "report" / "residuals.png").stat().st_size > 10_000
+    again = runner.invoke(app, [*args, *tiny, "--workers", "1"])
+    assert again.exit_code == 0 and "identify fold 0" in again.output
+    result = runner.invoke(app, ["experiment", "lab", "--out", str(out)])
+    assert result.exit_code == 2 and "--reference" in result.output
