@@ -111,12 +111,14 @@ def test_calibrate_and_evaluate_on_some_runs_only(inputs: dict[str, Path], tmp_p
     result = runner.invoke(app, [*args, "--out", str(out), "--fpr", "0.2", "--runs", "0-11"])
     assert result.exit_code == 0, result.output
     assert load_detector(out).tuning["runs"] == 12
-    again = runner.invoke(app, ["calibrate", "--model", str(out), "--data", str(inputs["tuning"]),
-                                "--out", str(tmp_path / "re.detector"), "--fpr", "0.2"])  # fmt: skip
+    recalibrate = ["calibrate", "--model", str(out), "--data", str(inputs["tuning"]), "--fpr=0.2"]
+    again = runner.invoke(
+        app, [*recalibrate, "--out", str(tmp_path / "re.detector"), "--fpr", "0.2"]
+    )
     assert again.exit_code == 0, again.output  # a detector's model, recalibrated
     report = tmp_path / "report"
-    result = runner.invoke(app, ["evaluate", "--detector", str(out), "--data",
-                                 str(inputs["tuning"]), "--out", str(report), "--runs", "12-24"])  # fmt: skip
+    evaluate = ["evaluate", "--detector", str(out), "--data", str(inputs["tuning"])]
+    result = runner.invoke(app, [*evaluate, "--out", str(report), "--runs", "12-24"])
     assert result.exit_code == 0, result.output
     metrics = json.loads((report / "metrics.json").read_text())
     assert metrics["detectors"]["part"]["fpr"]["total"] < 60

@@ -132,7 +132,7 @@ def test_a_preset_written_as_toml_reads_back_the_same(name: str, tmp_path: Path)
     path = tmp_path / "mine.toml"
     path.write_text(preset_toml(changed, "sim", "made by a test\nsecond line"))
     assert load_preset(path) == changed
-    assert path.read_text().startswith("# made by a test\n# second line\npreset = \"sim\"")
+    assert path.read_text().startswith('# made by a test\n# second line\npreset = "sim"')
 
 
 def test_a_preset_that_toml_cannot_write_is_refused() -> None:

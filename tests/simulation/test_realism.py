@@ -242,7 +242,7 @@ def test_robot_biases_persist_over_a_robots_steps() -> None:
     realism = Realism(robot_step_spread=0.1, robot_heading_std_deg=5.0)
     motion = MotionPerturbation(realism, list(range(50)), np.full(50, 3))
     start = np.zeros((50, 3, 2)) + np.array([[[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]]])
-    end = start + [1.0, 0.0]
+    end = start + np.array([1.0, 0.0])
     present = np.ones((50, 3), bool)
     first = motion.perturb(np.arange(50), 1, start, end, present) - start
     second = motion.perturb(np.arange(50), 2, start, end, present) - start
