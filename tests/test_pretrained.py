@@ -1,8 +1,25 @@
-"""The shipped detector: present, small, what the documentation says, and it detects."""
+"""The shipped detectors: present, small, named, what the documentation says, and they detect."""
 
 from __future__ import annotations
 
-from swarmguard.pretrained import default_detector, default_detector_path
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarmguard.data import read_dataset
+from swarmguard.data.importers.reference import import_reference
+from swarmguard.errors import ModelFileError
+from swarmguard.pretrained import (
+    SHIPPED_DETECTORS,
+    default_detector,
+    default_detector_path,
+    detector_path,
+    load_named_detector,
+)
+from swarmguard.simulation.presets import HERA_LAB_HELD_OUT_RUNS
+
+LAB_RUNS = Path(__file__).resolve().parents[1].parent / "shared" / "lab-runs"
 
 
 def test_the_shipped_detector_is_small_and_as_documented() -> None:
@@ -17,3 +34,45 @@ def test_the_shipped_detector_is_small_and_as_documented() -> None:
     )
     assert detector.tuning["runs"] == 400 and detector.tuning["robots"] == 4449
     assert detector.model_metadata["validation_loglik_2d"] > 10.0
+
+
+def test_shipped_detectors_load_by_name_and_files_by_path(tmp_path: Path) -> None:
+    for name, shipped in SHIPPED_DETECTORS.items():
+        assert detector_path(name).name == shipped.file
+        assert detector_path(name).stat().st_size < 1_000_000
+    copy = tmp_path / "mine.detector"
+    copy.write_bytes(detector_path("hera-lab").read_bytes())
+    assert load_named_detector(copy).calibration == load_named_detector("hera-lab").calibration
+    with pytest.raises(ModelFileError, match="not a shipped detector"):
+        load_named_detector("hera")
+
+
+def test_the_hera_lab_detector_is_as_documented() -> None:
+    detector = load_named_detector("hera-lab")
+    calibration = detector.calibration
+    assert detector.model.name == "lloyd"
+    assert (calibration.criterion.name, calibration.mode, calibration.fpr) == (
+        "joint",
+        "anytime",
+        0.05,
+    )
+    assert detector.tuning["runs"] == 1000
+
+
+@pytest.mark.skipif(not LAB_RUNS.is_dir(), reason="../shared/lab-runs missing")
+def test_the_hera_lab_detector_holds_on_the_runs_its_identification_left_out(
+    tmp_path: Path,
+) -> None:
+    """docs/pretrained.md: FPR 3.3 % and TPR >= 0.857 on the 36 held-out development runs."""
+    report = import_reference(LAB_RUNS, tmp_path)
+    lab = read_dataset(report.datasets["hardware"])
+    detector = load_named_detector("hera-lab")
+    scores = detector.score(lab, name="lab")
+    held = np.isin(scores.run_id, HERA_LAB_HELD_OUT_RUNS)
+    scores = scores.select(held)
+    verdict = detector.decide(scores).verdict
+    normal = scores.behaviour == "normal"
+    assert normal.sum() == 92
+    assert verdict[normal].mean() <= 0.05
+    for behaviour in ("sneaky", "weibull", "aggressive_weibull", "spoofing", "brute_force"):
+        assert verdict[scores.behaviour == behaviour].mean() >= 0.85, behaviour

@@ -340,3 +340,8 @@ def test_the_joint_criterion_catches_a_jump_and_a_bias_that_one_part_misses() ->
 def test_the_joint_criterion_needs_enough_tuning_robots() -> None:
     with pytest.raises(InputError, match="at least 4 tuning robots"):
         calibrate("joint", np.zeros((3, 5)), np.ones((3, 5), bool))
+
+
+def test_only_the_joint_criterion_takes_a_window() -> None:
+    with pytest.raises(ConfigurationError, match="window"):
+        calibrate("mean", np.zeros((30, 4)), np.ones((30, 4), bool), window=3)

@@ -17,6 +17,7 @@ from swarmguard.detection import (
     JointCriterion,
     MeanCriterion,
     NaiveCriterion,
+    calibrate,
 )
 from swarmguard.errors import ConfigurationError, InputError
 
@@ -161,29 +162,45 @@ def test_bad_parameters_are_refused(make: object, message: str) -> None:
         make()  # type: ignore[operator]
 
 
-def test_joint_statistic_is_the_smaller_p_value_of_its_parts() -> None:
+def test_joint_statistic_is_the_smallest_p_value_of_its_parts() -> None:
     rng = np.random.default_rng(2)
-    criterion = JointCriterion(rng.normal(size=50) - 2, rng.normal(size=50), skip_actions=1)
+    references = [rng.normal(size=50) - 2, rng.normal(size=50), rng.normal(size=50) - 1]
+    criterion = JointCriterion(*references, skip_actions=1, window=2)
     log_p = rng.normal(size=(20, 6))
     valid = np.ones((20, 6), bool)
     valid[10:, 4:] = False
-    minimum, mean = criterion.parts(log_p, valid)
+    parts = criterion.parts(log_p, valid)
     np.testing.assert_array_equal(
-        minimum[:, 1:], NaiveCriterion().statistic(log_p[:, 1:], valid[:, 1:])
+        parts["minimum_reference"][:, 1:], NaiveCriterion().statistic(log_p[:, 1:], valid[:, 1:])
     )
-    assert np.isnan(minimum[:, 0]).all() and np.isnan(mean[:, :3]).all()
-    reference_min = np.sort(criterion.minimum_reference)
-    p_min = (1 + np.searchsorted(reference_min, minimum, side="right")) / 51
-    reference_mean = np.sort(criterion.mean_reference)
-    p_mean = (1 + np.searchsorted(reference_mean, mean, side="right")) / 51
-    expected = np.fmin(
-        np.where(np.isnan(minimum), np.nan, p_min), np.where(np.isnan(mean), np.nan, p_mean)
-    )
-    np.testing.assert_array_equal(criterion.statistic(log_p, valid), expected)
+    recent = parts["window_reference"]
+    np.testing.assert_allclose(recent[:10, 3], log_p[:10, 2:4].mean(axis=1))
+    assert np.isnan(recent[:, :2]).all() and np.isnan(recent[10:, 4:]).all()
+    assert np.isnan(parts["minimum_reference"][:, 0]).all()
+    assert np.isnan(parts["mean_reference"][:, :3]).all()
+    expected = []
+    for name, reference in zip(parts, references, strict=True):
+        ordered = np.sort(reference)
+        p = (1 + np.searchsorted(ordered, parts[name], side="right")) / 51
+        expected.append(np.where(np.isnan(parts[name]), np.nan, p))
+    np.testing.assert_array_equal(criterion.statistic(log_p, valid), np.fmin.reduce(expected))
+
+
+def test_the_recent_mean_sees_a_late_bias_the_running_mean_dilutes() -> None:
+    rng = np.random.default_rng(4)
+    tuning = rng.normal(size=(4000, 12))
+    late = rng.normal(size=(300, 12))
+    late[:, 8:] -= 2.0  # normal for 8 steps, then steadily off
+    valid = np.ones((300, 12), bool)
+    rates = {}
+    for window in (0, 3):
+        calibration = calibrate("joint", tuning, np.ones_like(tuning, bool), window=window)
+        rates[window] = calibration.ever_flagged(late, valid).mean()
+    assert rates[3] > rates[0] + 0.1
 
 
 def test_joint_statistic_leaves_the_first_actions_out() -> None:
-    criterion = JointCriterion([-1.0, 0.0], [-1.0, 0.0], skip_actions=1, min_actions=1)
+    criterion = JointCriterion([-1.0, 0.0], [-1.0, 0.0], skip_actions=1, min_actions=1, window=0)
     statistic = criterion.statistic([[-50.0, 1.0, 1.0]], [[True] * 3])
     assert np.isnan(statistic[0, 0]) and statistic[0, 2] == 1.0
 

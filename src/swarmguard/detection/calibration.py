@@ -429,9 +429,10 @@ def _joint_references(
         )
     half = values.shape[0] // 2
     reference, rest = slice(0, half), slice(half, None)
-    minimum, mean = JointCriterion(**options).parts(values[reference], mask[reference])
     references = {}
-    for key, statistic in (("minimum_reference", minimum), ("mean_reference", mean)):
+    for key, statistic in (
+        JointCriterion(**options).parts(values[reference], mask[reference]).items()
+    ):
         scores = robot_scores(statistic, mask[reference], mode)
         references[key] = scores[~np.isnan(scores)]
         if references[key].size == 0:
@@ -451,6 +452,7 @@ def calibrate(
     min_actions: int | None = None,
     binomial_level: float | None = None,
     confidence: float | None = None,
+    window: int | None = None,
 ) -> Calibration:
     """Calibrate a criterion on normal tuning robots (held out from training) for ``fpr``.
 
@@ -484,6 +486,8 @@ def calibrate(
         confidence: None: the rate holds on average over tuning sets; a probability in (0, 1):
             the rate this calibration realises exceeds ``fpr`` with at most ``1 − confidence``
             (a lower threshold; :func:`conformal_threshold`).
+        window: joint criterion only: actions of its recent mean (None: its default, 3; 0: no
+            recent mean).
 
     Returns:
         The calibration; robots too short to decide on count in ``n_tuning_robots`` only.
@@ -522,7 +526,13 @@ def calibrate(
     if confidence is not None:
         confidence = check_probability("confidence", confidence)
     values, mask = check_log_likelihood(log_likelihood, valid)
-    options = {} if min_actions is None else {"min_actions": min_actions}
+    options: dict[str, int] = {} if min_actions is None else {"min_actions": min_actions}
+    if window is not None:
+        if name != "joint":
+            raise ConfigurationError(
+                f"window: only the joint criterion has one, got criterion {name!r}"
+            )
+        options["window"] = window
     if name == "binomial":
         action_threshold = conformal_threshold(values[mask], fpr)
         if math.isinf(action_threshold):

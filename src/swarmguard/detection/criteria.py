@@ -297,14 +297,15 @@ def _reference(name: str, values: object) -> tuple[float, ...]:
 
 @dataclass(frozen=True)
 class JointCriterion:
-    """Flag a robot whose worst action OR whose mean so far is improbable (naive and mean at once).
+    """Flag a robot whose worst action, its mean so far OR its recent mean is improbable.
 
-    A single far-off step (a spoofer's jump) and a steady small bias (a Weibull antagonist, a
-    sneaky creep) are told apart by different statistics: the running minimum of log p and its
-    running mean. Each is turned into a p-value against reference scores — one per reference
-    normal robot, its worst value of that statistic over its run — and the statistic is the
-    smaller of the two p-values, so either kind of anomaly counts, on one scale. The first
-    ``skip_actions`` actions of a robot are left out of both (a real robot's first step, from
+    A single far-off step (a spoofer's jump), a steady small bias (a Weibull antagonist) and a
+    bias that starts late (a sneaky creep, once the swarm has settled) are told apart by
+    different statistics: the running minimum of log p, its running mean, and its mean over the
+    last ``window`` actions. Each is turned into a p-value against reference scores — one per
+    reference normal robot, its worst value of that statistic over its run — and the statistic
+    is the smallest of the p-values, so any kind of anomaly counts, on one scale. The first
+    ``skip_actions`` actions of a robot are left out of all (a real robot's first step, from
     rest, is its roughest: SPEC §11). :func:`~swarmguard.detection.calibrate` takes the
     references from one half of the tuning robots and the threshold from the other half, so the
     threshold is an exact split-conformal one for the statistic the references fix.
@@ -312,16 +313,20 @@ class JointCriterion:
     Args:
         minimum_reference: reference robots' worst running minimum of log p (empty: uncalibrated).
         mean_reference: reference robots' worst running mean of log p (empty: uncalibrated).
+        window_reference: reference robots' worst mean over ``window`` actions (empty: none, or
+            uncalibrated).
         skip_actions: first actions of each robot left out.
         min_actions: actions (after the skipped ones) before the mean takes part; the minimum
-            takes part from the first.
+            takes part from the first, the recent mean from ``window`` actions.
+        window: actions of the recent mean; 0: no recent mean.
 
     Raises:
-        ConfigurationError: non-finite references, ``skip_actions`` < 0, ``min_actions`` < 1.
+        ConfigurationError: non-finite references, ``skip_actions`` < 0, ``min_actions`` < 1,
+            ``window`` < 0.
 
     Example:
         >>> criterion = JointCriterion([-5.0, -1.0, 0.0, 1.0], [0.0, 1.0, 2.0, 3.0], skip_actions=0,
-        ...                            min_actions=2)
+        ...                            min_actions=2, window=0)
         >>> criterion.statistic([[2.0, 2.0, -9.0]], [[True] * 3]).tolist()
         [[1.0, 0.8, 0.2]]
     """
@@ -329,36 +334,40 @@ class JointCriterion:
     name: ClassVar[str] = "joint"
     minimum_reference: tuple[float, ...] = ()
     mean_reference: tuple[float, ...] = ()
+    window_reference: tuple[float, ...] = ()
     skip_actions: int = 1
     min_actions: int = 3
+    window: int = 3
 
     def __post_init__(self) -> None:
-        object.__setattr__(
-            self, "minimum_reference", _reference("minimum_reference", self.minimum_reference)
-        )
-        object.__setattr__(
-            self, "mean_reference", _reference("mean_reference", self.mean_reference)
-        )
+        for name in ("minimum_reference", "mean_reference", "window_reference"):
+            object.__setattr__(self, name, _reference(name, getattr(self, name)))
         check_count("skip_actions", self.skip_actions, minimum=0)
         check_count("min_actions", self.min_actions)
+        check_count("window", self.window, minimum=0)
 
-    def parts(
-        self, log_likelihood: ArrayLike, valid: ArrayLike
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """(N, T) running minimum and (N, T) running mean of log p, the skipped actions left out;
-        NaN where a part is not decided on (the mean before ``min_actions``)."""
+    def parts(self, log_likelihood: ArrayLike, valid: ArrayLike) -> dict[str, NDArray[np.float64]]:
+        """Each part's (N, T) running statistic, the skipped actions left out, by the name of its
+        reference (``minimum_reference``, ``mean_reference``, and ``window_reference`` if
+        ``window``); NaN where a part is not decided on."""
         values, mask = check_log_likelihood(log_likelihood, valid)
         skip = self.skip_actions
-        minimum = np.full(values.shape, np.nan)
-        mean = np.full(values.shape, np.nan)
+        names = ["minimum_reference", "mean_reference"] + (
+            ["window_reference"] if self.window else []
+        )
+        parts = {name: np.full(values.shape, np.nan) for name in names}
         if values.shape[1] > skip:
             kept, kept_mask = values[:, skip:], mask[:, skip:]
-            minimum[:, skip:] = NaiveCriterion().statistic(kept, kept_mask)
-            mean[:, skip:] = MeanCriterion(self.min_actions).statistic(kept, kept_mask)
-        return minimum, mean
+            parts["minimum_reference"][:, skip:] = NaiveCriterion().statistic(kept, kept_mask)
+            parts["mean_reference"][:, skip:] = MeanCriterion(self.min_actions).statistic(
+                kept, kept_mask
+            )
+            if self.window:
+                parts["window_reference"][:, skip:] = _recent_mean(kept, kept_mask, self.window)
+        return parts
 
     def statistic(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.float64]:
-        """The smaller p-value of the running minimum and the running mean.
+        """The smallest p-value of the parts.
 
         Args:
             log_likelihood: (N, T) float64, log-likelihood. valid: (N, T) bool.
@@ -369,15 +378,26 @@ class JointCriterion:
         Raises:
             ConfigurationError: the criterion has no references yet (calibrate it).
         """
-        if not self.minimum_reference or not self.mean_reference:
+        parts = self.parts(log_likelihood, valid)
+        if not all(getattr(self, name) for name in parts):
             raise ConfigurationError(
                 "joint criterion: no reference scores; calibrate it (swarmguard calibrate "
                 "--criterion joint) before deciding"
             )
-        minimum, mean = self.parts(log_likelihood, valid)
-        p_minimum = _reference_p_values(minimum, self.minimum_reference)
-        p_mean = _reference_p_values(mean, self.mean_reference)
-        return np.fmin(p_minimum, p_mean)
+        return np.fmin.reduce(
+            [_reference_p_values(part, getattr(self, name)) for name, part in parts.items()]
+        )
+
+
+def _recent_mean(
+    values: NDArray[np.float64], mask: NDArray[np.bool_], window: int
+) -> NDArray[np.float64]:
+    """(N, T) mean of the last ``window`` valid actions; NaN before ``window`` actions."""
+    sums = np.cumsum(np.where(mask, values, 0.0), axis=1)
+    earlier = np.zeros_like(sums)
+    earlier[:, window:] = sums[:, :-window]
+    mean = (sums - earlier) / window
+    return np.where(mask & (_counts(mask) >= window), mean, np.nan)
 
 
 def _reference_p_values(statistic: NDArray[np.float64], reference: tuple[float, ...]) -> NDArray:

@@ -37,6 +37,7 @@ from swarmguard.simulation.realism import Realism
 from swarmguard.simulation.scenario import Scenario, random_polygon
 
 __all__ = [
+    "HERA_LAB_HELD_OUT_RUNS",
     "HERA_LAB_IDENTIFICATION",
     "PRESETS",
     "ScenarioPreset",
@@ -353,13 +354,18 @@ def preset_toml(preset: ScenarioPreset, base: str, comment: str = "") -> str:
 
 #: How the ``hera-lab`` preset's perturbations were identified: on 36 of the 72 development
 #: runs of ``../shared/lab-runs`` (imported with ``swarmguard import-reference``), the other 36
-#: held out (run ids 3, 9, 12, 18, 21, 24, 27, 36, 39, 45, 51, 63, 69, 72, 75, 90, 93, 96, 99,
-#: 100, 117, 120, 138, 141, 147, 150, 156, 159, 165, 168, 171, 183, 189, 192, 198, 201), loss
-#: 0.0699. The held-out runs measure what is built on this preset.
+#: (:data:`HERA_LAB_HELD_OUT_RUNS`) held out; loss 0.0699. The held-out runs measure what is
+#: built on this preset.
 HERA_LAB_IDENTIFICATION = (
     "swarmguard identify --data LAB/hardware --out hera-lab.toml --base hardware "
     "--holdout 0.5 --trials 600 --replicates 4 --seed 0"
 )
+
+#: The development runs (published run ids) that the ``hera-lab`` identification held out.
+HERA_LAB_HELD_OUT_RUNS = (
+    3, 9, 12, 18, 21, 24, 27, 36, 39, 45, 51, 63, 69, 72, 75, 90, 93, 96,
+    99, 100, 117, 120, 138, 141, 147, 150, 156, 159, 165, 168, 171, 183, 189, 192, 198, 201,
+)  # fmt: skip
 
 _HARDWARE_SCENES = {
     "robots": (3, 5),
