@@ -33,6 +33,7 @@ def test_the_shipped_detector_is_small_and_as_documented() -> None:
         0.05,
     )
     assert detector.tuning["runs"] == 400 and detector.tuning["robots"] == 4449
+    assert calibration.confidence == 0.9  # the realised rate is 90 % sure to stay <= 5 %
     assert detector.model_metadata["validation_loglik_2d"] > 10.0
 
 

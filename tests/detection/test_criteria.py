@@ -182,6 +182,8 @@ def test_joint_statistic_is_the_smallest_p_value_of_its_parts() -> None:
     for name, reference in zip(parts, references, strict=True):
         ordered = np.sort(reference)
         p = (1 + np.searchsorted(ordered, parts[name], side="right")) / 51
+        beyond = np.exp(np.minimum(parts[name] - ordered[0], 0.0)) / 51
+        p = np.where(parts[name] < ordered[0], beyond, p)
         expected.append(np.where(np.isnan(parts[name]), np.nan, p))
     np.testing.assert_array_equal(criterion.statistic(log_p, valid), np.fmin.reduce(expected))
 
@@ -208,3 +210,9 @@ def test_joint_statistic_leaves_the_first_actions_out() -> None:
 def test_an_uncalibrated_joint_criterion_says_so() -> None:
     with pytest.raises(ConfigurationError, match="calibrate"):
         JointCriterion().statistic([[0.0]], [[True]])
+
+
+def test_joint_p_values_still_rank_robots_beyond_every_reference() -> None:
+    criterion = JointCriterion([-2.0, 0.0], [-2.0, 0.0], [-2.0, 0.0], skip_actions=0)
+    far, farther = criterion.statistic([[-10.0] * 4, [-20.0] * 4], [[True] * 4] * 2)[:, -1]
+    assert 0 < farther < far < 1 / 3

@@ -315,7 +315,13 @@ def calibrate_command(
     fpr: Annotated[
         float, typer.Option(help="False-positive rate to hold on normal robots.")
     ] = 0.05,
-    criterion: Annotated[str, typer.Option(help="naive, binomial, mean or joint.")] = "mean",
+    criterion: Annotated[
+        str,
+        typer.Option(
+            help="naive, binomial, mean or joint (with --model a joint detector: its references "
+            "are kept and --data sets the threshold only)."
+        ),
+    ] = "mean",
     mode: Annotated[
         str,
         typer.Option(

@@ -76,8 +76,15 @@ def _report(
             if caught
             else "not flagged"
         )
-        + f"; normal robots flagged: {false_alarms} of {normal} (at this rate, "
+        + f"; normal robots flagged: {false_alarms} of {normal} (at this rate, at most "
         + f"{calibration.fpr * normal:.1f} on average)."
+    )
+    scores = calibration.tuning_scores
+    flag_level = (1 + np.sum(scores < calibration.threshold)) / (scores.size + 1)
+    sure = (
+        ""
+        if calibration.confidence is None
+        else f", {calibration.confidence:.0%} sure that the rate holds"
     )
     lines = [
         "# swarmguard demo",
@@ -90,8 +97,8 @@ def _report(
         f"Detector: the `{detector.model.name}` model with the {calibration.criterion.name} "
         f"criterion, calibrated on {detector.tuning['robots']} normal robots for a "
         f"false-positive rate of {calibration.fpr:.0%} ({calibration.mode}: the chance that a "
-        "normal robot is ever flagged during a run). Decided after every step; a robot is "
-        "flagged once its p-value falls to the rate.",
+        f"normal robot is ever flagged during a run{sure}). Decided after every step; a robot "
+        f"is flagged once its p-value falls to {flag_level:.2%}.",
         "",
         f"**{verdict}**",
         "",

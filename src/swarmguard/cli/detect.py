@@ -10,7 +10,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from swarmguard.data import Dataset, read_dataset
 from swarmguard.detection import (
+    Criterion,
     Detector,
+    JointCriterion,
     RobotScores,
     calibrate_detector,
     concatenate_scores,
@@ -73,13 +75,14 @@ def parse_runs(text: str | None) -> list[int] | None:
     return sorted(runs)
 
 
-def load_model_or_detector(name_or_path: str) -> tuple[MotionModel, dict]:
-    """The model (and its training facts) of a model file, a detector file or a shipped
-    detector's name, so a shipped model can be recalibrated on a lab's own runs."""
+def load_model_or_detector(name_or_path: str) -> tuple[MotionModel, dict, Criterion | None]:
+    """The model, its training facts and, for a detector, its criterion, from a model file, a
+    detector file or a shipped detector's name (so a shipped model can be recalibrated on a
+    lab's own runs)."""
     if name_or_path in SHIPPED_DETECTORS or name_or_path.endswith(".detector"):
         detector = load_named_detector(name_or_path)
-        return detector.model, detector.model_metadata
-    return load_model(name_or_path)
+        return detector.model, detector.model_metadata, detector.calibration.criterion
+    return (*load_model(name_or_path), None)
 
 
 def scoring_progress() -> Progress:
@@ -100,8 +103,15 @@ def calibrate_with_progress(
     runs: list[int] | None = None,
 ) -> Detector:
     """Calibrate ``criterion`` for ``fpr`` on the normal robots of ``data`` (of its ``runs``
-    only, if given); write ``out``."""
-    model, metadata = load_model_or_detector(model_path)
+    only, if given); write ``out``. Recalibrating a joint detector's model with the joint
+    criterion keeps that detector's references (typically from thousands of simulated robots),
+    so that every robot of ``data`` (typically a lab's few real ones) sets the threshold."""
+    model, metadata, source_criterion = load_model_or_detector(model_path)
+    references = (
+        source_criterion
+        if criterion == "joint" and isinstance(source_criterion, JointCriterion)
+        else None
+    )
     dataset = read_dataset(data)
     with scoring_progress() as progress:
         scores = score_with_progress(model, dataset, progress, runs)
@@ -114,6 +124,7 @@ def calibrate_with_progress(
         mode=mode,
         confidence=confidence,
         fingerprint=dataset.fingerprint,
+        references=references,
     )
     save_detector(out, detector)
     return detector

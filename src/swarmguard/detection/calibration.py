@@ -453,6 +453,7 @@ def calibrate(
     binomial_level: float | None = None,
     confidence: float | None = None,
     window: int | None = None,
+    references: JointCriterion | None = None,
 ) -> Calibration:
     """Calibrate a criterion on normal tuning robots (held out from training) for ``fpr``.
 
@@ -488,6 +489,9 @@ def calibrate(
             (a lower threshold; :func:`conformal_threshold`).
         window: joint criterion only: actions of its recent mean (None: its default, 3; 0: no
             recent mean).
+        references: joint criterion only: a calibrated joint criterion whose references to keep
+            (e.g. from many simulated runs), so that every tuning robot sets the threshold
+            (e.g. a lab's few real ones); its options are kept too.
 
     Returns:
         The calibration; robots too short to decide on count in ``n_tuning_robots`` only.
@@ -527,6 +531,11 @@ def calibrate(
         confidence = check_probability("confidence", confidence)
     values, mask = check_log_likelihood(log_likelihood, valid)
     options: dict[str, int] = {} if min_actions is None else {"min_actions": min_actions}
+    if references is not None and (name != "joint" or not isinstance(references, JointCriterion)):
+        raise ConfigurationError(
+            f"references: only a joint criterion's, for the joint criterion; got {references!r} "
+            f"for criterion {name!r}"
+        )
     if window is not None:
         if name != "joint":
             raise ConfigurationError(
@@ -538,6 +547,13 @@ def calibrate(
         if math.isinf(action_threshold):
             raise _too_small("tuning actions", int(mask.sum()), fpr)
         criterion: Criterion = BinomialCriterion(action_threshold, fpr, **options)
+    elif name == "joint" and references is not None:
+        if options:
+            raise ConfigurationError(
+                "references: the joint criterion's options come with its references; give "
+                "neither min_actions nor window"
+            )
+        criterion = references
     elif name == "joint":
         criterion, values, mask = _joint_references(values, mask, mode, options)
     else:

@@ -303,8 +303,10 @@ class JointCriterion:
     bias that starts late (a sneaky creep, once the swarm has settled) are told apart by
     different statistics: the running minimum of log p, its running mean, and its mean over the
     last ``window`` actions. Each is turned into a p-value against reference scores — one per
-    reference normal robot, its worst value of that statistic over its run — and the statistic
-    is the smallest of the p-values, so any kind of anomaly counts, on one scale. The first
+    reference normal robot, its worst value of that statistic over its run; beyond every
+    reference, the smallest p-value times the likelihood ratio to the most extreme one, so that
+    the most anomalous robots are still ranked — and the statistic is the smallest of the
+    p-values, so any kind of anomaly counts, on one scale. The first
     ``skip_actions`` actions of a robot are left out of all (a real robot's first step, from
     rest, is its roughest: SPEC §11). :func:`~swarmguard.detection.calibrate` takes the
     references from one half of the tuning robots and the threshold from the other half, so the
@@ -327,8 +329,11 @@ class JointCriterion:
     Example:
         >>> criterion = JointCriterion([-5.0, -1.0, 0.0, 1.0], [0.0, 1.0, 2.0, 3.0], skip_actions=0,
         ...                            min_actions=2, window=0)
-        >>> criterion.statistic([[2.0, 2.0, -9.0]], [[True] * 3]).tolist()
-        [[1.0, 0.8, 0.2]]
+        >>> criterion.statistic([[2.0, 2.0, -3.0]], [[True] * 3]).tolist()
+        [[1.0, 0.8, 0.4]]
+        >>> # beyond every reference: the likelihood ratio to the most extreme one, e^(-9 + 5) / 5
+        >>> round(float(criterion.statistic([[2.0, 2.0, -9.0]], [[True] * 3])[0, 2]), 5)
+        0.00366
     """
 
     name: ClassVar[str] = "joint"
@@ -401,9 +406,13 @@ def _recent_mean(
 
 
 def _reference_p_values(statistic: NDArray[np.float64], reference: tuple[float, ...]) -> NDArray:
-    """(1 + #{reference <= s}) / (n + 1) of each statistic s; NaN where s is NaN."""
+    """(1 + #{reference <= s}) / (n + 1) of each statistic s (a log-likelihood); below every
+    reference, 1 / (n + 1) · exp(s − min(reference)), so that robots beyond all references are
+    still ranked (a likelihood ratio to the most extreme reference); NaN where s is NaN."""
     scores = np.asarray(reference)
     p = (1.0 + np.searchsorted(scores, statistic, side="right")) / (scores.size + 1.0)
+    beyond = np.exp(np.minimum(statistic - scores[0], 0.0)) / (scores.size + 1.0)
+    p = np.where(statistic < scores[0], beyond, p)
     return np.where(np.isnan(statistic), np.nan, p)
 
 

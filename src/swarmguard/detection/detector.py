@@ -29,6 +29,7 @@ from swarmguard.detection.calibration import (
     first_flag_steps,
     robot_scores,
 )
+from swarmguard.detection.criteria import JointCriterion
 from swarmguard.detection.scores import RobotScores, score_dataset
 from swarmguard.errors import ConfigurationError, InputError, ModelFileError
 from swarmguard.models import MotionModel, build_saved_model
@@ -164,6 +165,7 @@ def calibrate_detector(
     min_actions: int | None = None,
     confidence: float | None = None,
     fingerprint: str = "",
+    references: JointCriterion | None = None,
 ) -> Detector:
     """Calibrate ``criterion`` on the normal robots of a tuning dataset (or its scores).
 
@@ -176,6 +178,7 @@ def calibrate_detector(
         confidence: None (the rate holds on average over tuning sets), or the probability that
             the rate this detector realises stays at most ``fpr`` (see :func:`calibrate`).
         fingerprint: identifies the tuning data (taken from a dataset if empty).
+        references: joint criterion only: keep these references (see :func:`calibrate`).
 
     Raises:
         InputError: no normal robot in the tuning data, or a bad criterion, rate or mode.
@@ -194,6 +197,7 @@ def calibrate_detector(
         mode=mode,
         min_actions=min_actions,
         confidence=confidence,
+        references=references,
     )
     facts = {
         "fingerprint": fingerprint,

@@ -64,14 +64,17 @@ LAB_TRAIN_RUNS = 2000
 LAB_TUNING_RUNS = 1000
 
 #: (label, calibrated on "simulation" or "lab", criterion, fpr, confidence) of every detector.
-#: The joint criterion is calibrated on simulation only: half of the tuning robots set its
-#: references, and the hundred or so real normal robots of a fold leave too few for either.
+#: The joint criterion's references always come from simulation (half of the tuning robots
+#: set them; a fold's hundred or so real normal robots are too few for both halves): calibrated
+#: on "lab", it keeps the references of "sim joint 5%" and the real robots set the threshold.
 LAB_DETECTORS: tuple[tuple[str, str, str, float, float | None], ...] = (
     ("sim joint 5%", "simulation", "joint", 0.05, None),
     ("sim joint 5% 90% sure", "simulation", "joint", 0.05, 0.9),
     ("sim mean 5%", "simulation", "mean", 0.05, None),
     ("sim naive 5%", "simulation", "naive", 0.05, None),
     ("sim joint 1%", "simulation", "joint", 0.01, None),
+    ("lab joint 5%", "lab", "joint", 0.05, None),
+    ("lab joint 1%", "lab", "joint", 0.01, None),
     ("lab mean 5%", "lab", "mean", 0.05, None),
     ("lab naive 5%", "lab", "naive", 0.05, None),
     ("lab mean 1%", "lab", "mean", 0.01, None),
@@ -203,7 +206,9 @@ def run_lab_experiment(
         }
         tested = score_dataset(model, lab, runs=test_runs.tolist(), name="lab")
         on_progress(f"score fold {fold}", 1, 1)
+        simulated_joint = None
         for label, source, criterion, fpr, confidence in LAB_DETECTORS:
+            references = simulated_joint if (source, criterion) == ("lab", "joint") else None
             try:
                 detector = calibrate_detector(
                     model,
@@ -213,10 +218,13 @@ def run_lab_experiment(
                     fpr=fpr,
                     confidence=confidence,
                     fingerprint=(data["tuning"] if source == "simulation" else lab).fingerprint,
+                    references=references,
                 )
             except InputError as error:
                 skipped.append(f"{label}, fold {fold}: {error}")
                 continue
+            if label == "sim joint 5%":
+                simulated_joint = detector.calibration.criterion
             save_detector(folder / "detectors" / f"{label.replace(' ', '-')}.detector", detector)
             outcomes[label].append(robot_outcomes(tested, detector.decide(tested)))
     metrics: dict[str, Metrics] = {}
@@ -299,10 +307,12 @@ def _method_section(
         f"{len(fold_of)} real runs, {len(normal)} normal robots, cut by run into {folds} folds "
         f"(normal robots per fold: {', '.join(map(str, per_fold))}). For each fold, the other "
         "folds' runs identified the lab's perturbations and gave the `lab` detectors their "
-        "real normal robots; the `sim` detectors were trained and calibrated on simulated runs "
-        "of the identified lab only. Every rate above pools the folds' decisions on runs that "
-        "neither identification nor calibration saw. Published: the published detector on all "
-        "206 hardware runs, decided at the end of each run (SPEC §9); ours decide anytime.",
+        "real normal robots (the `lab joint` detectors keep the `sim joint 5%` references and set "
+        "only the threshold on them); the `sim` detectors were trained and calibrated on "
+        "simulated runs of the identified lab only. Every rate above pools the folds' decisions "
+        "on runs that neither identification nor calibration saw. Published: the published "
+        "detector on all 206 hardware runs, decided at the end of each run (SPEC §9); ours "
+        "decide anytime.",
         "",
         "![residuals](residuals.png)",
         "",
