@@ -10,6 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from swarmguard.cli import app
+from swarmguard.pretrained import load_named_detector
 from swarmguard.simulation import PRESETS, Realism, load_preset
 from swarmguard.simulation.generate import DatasetJob, generate_dataset
 
@@ -87,3 +88,17 @@ def test_experiment_lab_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
     assert again.exit_code == 0 and "identify fold 0" in again.output
     result = runner.invoke(app, ["experiment", "lab", "--out", str(out)])
     assert result.exit_code == 2 and "--reference" in result.output
+
+
+def test_recalibrating_a_joint_detector_keeps_its_references(
+    stand_in_lab: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "mine.detector"
+    args = ["calibrate", "--model", "hera-lab", "--data", str(stand_in_lab), "--criterion", "joint"]
+    result = runner.invoke(app, [*args, "--fpr", "0.1", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    mine, shipped = load_named_detector(out), load_named_detector("hera-lab")
+    assert mine.calibration.criterion == shipped.calibration.criterion
+    normal = mine.tuning["robots"]
+    assert mine.calibration.n_tuning_robots == normal  # every robot set the threshold
+    assert mine.calibration.threshold != shipped.calibration.threshold
