@@ -246,7 +246,7 @@ def run_lab_experiment(
     report = report_folder / "report.md"
     text = report.read_text() + _method_section(lab, folds, fold_of, comparisons, skipped)
     write_atomic(report, lambda handle: handle.write(text.encode()))
-    timing = json.dumps({"minutes": (time.monotonic() - started) / 60}, indent=2)
+    timing = json.dumps({"minutes_of_this_invocation": (time.monotonic() - started) / 60}, indent=2)
     write_atomic(report_folder / "timings.json", lambda handle: handle.write(timing.encode()))
     return report
 
