@@ -102,3 +102,11 @@ def test_recalibrating_a_joint_detector_keeps_its_references(
     normal = mine.tuning["robots"]
     assert mine.calibration.n_tuning_robots == normal  # every robot set the threshold
     assert mine.calibration.threshold != shipped.calibration.threshold
+
+
+def test_identify_records_a_lighter_penalty(stand_in_lab: Path, tmp_path: Path) -> None:
+    out = tmp_path / "heavy.toml"
+    args = ["identify", "--data", str(stand_in_lab), "--out", str(out), "--trials", "2"]
+    result = runner.invoke(app, [*args, "--replicates", "1", "--lighter-penalty", "4"])
+    assert result.exit_code == 0, result.output
+    assert "--lighter-penalty 4" in out.read_text().splitlines()[0]

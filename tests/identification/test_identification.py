@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from swarmguard.data import read_dataset
-from swarmguard.errors import InputError
+from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.identification import (
     identify,
     one_step_residuals,
@@ -113,3 +113,8 @@ def test_identify_recovers_a_known_noise(tmp_path: Path) -> None:
 def test_identify_refuses_unknown_fixed_perturbations(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="unknown perturbation"):
         identify(_simulated(tmp_path, Realism(), 4), PRESETS["hardware"], fixed={"wobble": 1.0})
+
+
+def test_identify_refuses_a_penalty_that_is_not_positive(tmp_path: Path) -> None:
+    with pytest.raises(ConfigurationError, match="lighter_penalty"):
+        identify(_simulated(tmp_path, Realism(), 4), PRESETS["hardware"], lighter_penalty=0.0)

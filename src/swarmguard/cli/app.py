@@ -225,6 +225,14 @@ def identify_command(
         int, typer.Option(min=1, help="Simulated copies of each fitted run per candidate.")
     ] = 4,
     seed: Annotated[int, typer.Option(min=0, help="Seed of the split and the search.")] = 0,
+    lighter_penalty: Annotated[
+        float,
+        typer.Option(
+            min=0.0,
+            help="Weight of the mismatches where the simulation is lighter than the real runs "
+            "(> 1 errs towards a noisier simulation).",
+        ),
+    ] = 1.0,
 ) -> None:
     """Fit the simulator's motion perturbations to real runs and write them as a preset."""
     with _exit_on_error():
@@ -236,6 +244,7 @@ def identify_command(
             trials,
             replicates,
             seed,
+            lighter_penalty,
             console,
             [
                 "swarmguard",
@@ -254,6 +263,7 @@ def identify_command(
                 str(replicates),
                 "--seed",
                 str(seed),
+                *([] if lighter_penalty == 1.0 else ["--lighter-penalty", f"{lighter_penalty:g}"]),
             ],
         )
     typer.echo(f"preset: {out} (fitted on {result.fit_runs.size} runs)")
@@ -430,6 +440,10 @@ def experiment_command(
     epochs: Annotated[
         int | None, typer.Option(min=1, help="lab: training epochs (default: recommended).")
     ] = None,
+    lighter_penalty: Annotated[
+        float,
+        typer.Option(min=0.0, help="lab: identification's weight where the simulation is lighter."),
+    ] = 1.0,
     workers: Annotated[
         int | None, typer.Option(min=1, help="Simulation processes (default: all cores).")
     ] = None,
@@ -469,6 +483,7 @@ def experiment_command(
                 tuning_runs=max(2, round((tuning_runs or LAB_TUNING_RUNS) * scale)),
                 trials=trials,
                 epochs=epochs,
+                lighter_penalty=lighter_penalty,
                 workers=workers,
             )
         else:

@@ -27,6 +27,7 @@ def identify_with_report(
     trials: int,
     replicates: int,
     seed: int,
+    lighter_penalty: float,
     console: Console,
     command: list[str],
 ) -> Identification:
@@ -49,6 +50,7 @@ def identify_with_report(
             trials=trials,
             replicates=replicates,
             seed=seed,
+            lighter_penalty=lighter_penalty,
             on_trial=lambda done, best: progress.update(
                 task, completed=done, description=f"identify (loss {best:.4f})"
             ),

@@ -135,6 +135,7 @@ def run_lab_experiment(
     tuning_runs: int = LAB_TUNING_RUNS,
     trials: int = 300,
     epochs: int | None = None,
+    lighter_penalty: float = 1.0,
     workers: int | None = None,
     on_progress: Progress = _no_progress,
 ) -> Path:
@@ -152,6 +153,7 @@ def run_lab_experiment(
         train_runs, tuning_runs: simulated normal runs per fold, to train on and calibrate on.
         trials: identification candidates per fold.
         epochs: training epochs (default: the ``lloyd`` model's recommended ones).
+        lighter_penalty: of the identification (:func:`~swarmguard.identification.identify`).
         workers: simulation processes (default: all cores).
         on_progress: called as stages advance.
 
@@ -174,7 +176,14 @@ def run_lab_experiment(
         test_runs = np.array(sorted(r for r, k in fold_of.items() if k == fold), dtype=np.int64)
         own_runs = np.array(sorted(r for r, k in fold_of.items() if k != fold), dtype=np.int64)
         preset, comparison = _identified(
-            lab, own_runs, folder, trials, seed + fold, on_progress, f"identify fold {fold}"
+            lab,
+            own_runs,
+            folder,
+            trials,
+            seed + fold,
+            lighter_penalty,
+            on_progress,
+            f"identify fold {fold}",
         )
         comparisons[f"fold {fold}: {len(test_runs)} runs not fitted"] = comparison
         data = {}
@@ -257,12 +266,19 @@ def _identified(
     folder: Path,
     trials: int,
     seed: int,
+    lighter_penalty: float,
     on_progress: Progress,
     stage: str,
 ) -> tuple[ScenarioPreset, list[dict[str, object]]]:
     """The fold's identified preset and its residual comparison on the fold's other runs, from
     ``folder`` when an earlier run of the experiment identified them with the same settings."""
-    settings = {"runs": own_runs.tolist(), "trials": trials, "seed": seed, "data": lab.fingerprint}
+    settings = {
+        "runs": own_runs.tolist(),
+        "trials": trials,
+        "seed": seed,
+        "lighter_penalty": lighter_penalty,
+        "data": lab.fingerprint,
+    }
     preset_path, facts_path = folder / "lab.toml", folder / "identification.json"
     if preset_path.exists() and facts_path.exists():
         facts = json.loads(facts_path.read_text())
@@ -275,6 +291,7 @@ def _identified(
         fit_runs=own_runs,
         trials=trials,
         seed=seed,
+        lighter_penalty=lighter_penalty,
         on_trial=lambda n, best: on_progress(stage, 1, trials),
     )
     preset = dataclasses.replace(

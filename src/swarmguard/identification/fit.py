@@ -25,7 +25,7 @@ import optuna
 from numpy.typing import NDArray
 
 from swarmguard.behaviours import Normal
-from swarmguard.checks import check_count
+from swarmguard.checks import check_count, check_positive
 from swarmguard.data import Dataset
 from swarmguard.errors import InputError
 from swarmguard.geometry import ConvexPolygon
@@ -197,7 +197,14 @@ def _component_quantiles(residuals: Residuals) -> NDArray[np.float64]:
     )
 
 
-def _loss(real: Residuals, simulated: Residuals) -> float:
+def _penalty(difference: NDArray[np.float64], lighter_penalty: float) -> float:
+    """Mean squared (simulated − real) log-quantile difference, the squares where the simulation
+    is lighter than the real runs weighted by ``lighter_penalty``."""
+    weights = np.where(difference < 0, lighter_penalty, 1.0)
+    return float(np.mean(weights * difference**2))
+
+
+def _loss(real: Residuals, simulated: Residuals, lighter_penalty: float = 1.0) -> float:
     """Weighted squared differences of log quantiles: per stratum, of each robot's largest
     and mean log residual, and of the run and robot spreads."""
     real_table = residual_quantiles(real)
@@ -214,7 +221,7 @@ def _loss(real: Residuals, simulated: Residuals) -> float:
             difference = np.log(np.maximum(other, _FLOOR_M)) - np.log(np.maximum(values, _FLOOR_M))
             difference = difference[usable]
         weight = math.sqrt(count)
-        total += weight * float(np.mean(difference**2))
+        total += weight * _penalty(difference, lighter_penalty)
         weights += weight
     for name, rows in _strata(real).items():
         simulated_rows = _strata(simulated)[name]
@@ -224,7 +231,7 @@ def _loss(real: Residuals, simulated: Residuals) -> float:
             np.maximum(_component_quantiles(simulated.select(simulated_rows)), _FLOOR_M)
         ) - np.log(np.maximum(_component_quantiles(real.select(rows)), _FLOOR_M))
         weight = math.sqrt(rows.sum())
-        total += weight * float(np.mean(difference**2))
+        total += weight * _penalty(difference, lighter_penalty)
         weights += weight
     (real_maxima, real_logs), (simulated_maxima, simulated_logs) = (
         robot_summaries(real),
@@ -238,12 +245,12 @@ def _loss(real: Residuals, simulated: Residuals) -> float:
     means = np.quantile(simulated_logs, ROBOT_QUANTILES) - np.quantile(real_logs, ROBOT_QUANTILES)
     for difference in (maxima, means):
         weight = math.sqrt(n_robots) * 3.0
-        total += weight * float(np.mean(difference**2))
+        total += weight * _penalty(difference, lighter_penalty)
         weights += weight
     for by_robot in (False, True):
         spread = np.log(_spread(simulated, by_robot)) - np.log(_spread(real, by_robot))
         weight = math.sqrt(n_robots if by_robot else len(np.unique(real.run_id))) * 2.0
-        total += weight * float(np.mean(spread**2))
+        total += weight * _penalty(spread, lighter_penalty)
         weights += weight
     return total / weights
 
@@ -380,6 +387,7 @@ def identify(
     replicates: int = 4,
     seed: int = 0,
     fixed: Mapping[str, float] | None = None,
+    lighter_penalty: float = 1.0,
     on_trial: Callable[[int, float], None] | None = None,
 ) -> Identification:
     """Fit ``base``'s motion perturbations to the normal robots of real runs.
@@ -393,6 +401,9 @@ def identify(
         replicates: simulated copies of each fitted run's scene per candidate.
         seed: of the split, the sampler and the simulated copies.
         fixed: perturbations held at a value instead of fitted.
+        lighter_penalty: weight of the mismatches where the simulation is lighter than the real
+            runs (> 1 errs towards a noisier simulation, which a detector calibrated on it
+            tolerates better than a cleaner one).
         on_trial: called with (trial number, best loss so far) after every candidate.
 
     Returns:
@@ -402,6 +413,7 @@ def identify(
         InputError: no normal robot-step in the fitted runs, bad counts or holdout.
     """
     check_count("trials", trials)
+    check_positive("lighter_penalty", lighter_penalty)
     fixed = dict(fixed or {})
     unknown = sorted(set(fixed) - set(SEARCH_SPACE))
     if unknown:
@@ -435,7 +447,7 @@ def identify(
         simulated = simulate_residuals(
             dataset, fit_runs, base, candidate(values), replicates=replicates, seed=seed
         )
-        return _loss(real_fit, simulated)
+        return _loss(real_fit, simulated, lighter_penalty)
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(
