@@ -6,8 +6,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import Progress
 
+from swarmguard.cli.progress import progress_bar
 from swarmguard.data import Dataset, read_dataset
 from swarmguard.detection import (
     Criterion,
@@ -85,13 +86,6 @@ def load_model_or_detector(name_or_path: str) -> tuple[MotionModel, dict, Criter
     return (*load_model(name_or_path), None)
 
 
-def scoring_progress() -> Progress:
-    """A bar of runs scored."""
-    return Progress(
-        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()
-    )
-
-
 def calibrate_with_progress(
     model_path: str,
     data: Path,
@@ -113,7 +107,7 @@ def calibrate_with_progress(
         else None
     )
     dataset = read_dataset(data)
-    with scoring_progress() as progress:
+    with progress_bar() as progress:
         scores = score_with_progress(model, dataset, progress, runs)
     detector = calibrate_detector(
         model,
@@ -152,7 +146,7 @@ def evaluate_with_progress(
     if len({dataset.path.name for dataset in datasets}) != len(datasets):
         raise InputError("--data: dataset folder names must differ (they name the datasets)")
     metrics, written = {}, []
-    with scoring_progress() as progress:
+    with progress_bar() as progress:
         for index, (name, path) in enumerate(zip(names, detectors, strict=True)):
             detector = load_named_detector(path)
             scores = concatenate_scores(
@@ -178,7 +172,7 @@ def run_experiment_with_progress(run: Callable[..., Path], out: Path, **settings
     """An experiment (:func:`swarmguard.experiments.run_paper_experiment` or
     :func:`~swarmguard.experiments.run_lab_experiment`) with one bar per stage."""
     tasks: dict[str, int] = {}
-    with scoring_progress() as progress:
+    with progress_bar() as progress:
 
         def advance(stage: str, done: int, total: int) -> None:
             if stage not in tasks:

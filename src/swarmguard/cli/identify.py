@@ -7,10 +7,10 @@ import shlex
 from pathlib import Path
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from swarmguard.atomic import write_atomic
+from swarmguard.cli.progress import progress_bar
 from swarmguard.data import read_dataset
 from swarmguard.errors import ConfigurationError
 from swarmguard.identification import Identification, identify
@@ -38,9 +38,7 @@ def identify_with_report(
     if out.suffix.lower() != ".toml":
         raise ConfigurationError(f"--out: expected a .toml file, got {out}")
     dataset = read_dataset(data)
-    progress = Progress(
-        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()
-    )
+    progress = progress_bar()
     with progress:
         task = progress.add_task("identify", total=trials)
         result = identify(

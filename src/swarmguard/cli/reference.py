@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from swarmguard.cli.progress import progress_bar
 from swarmguard.data import read_dataset
 from swarmguard.data.importers.reference import ImportReport, import_reference
 from swarmguard.geometry import ConvexPolygon
@@ -17,15 +17,9 @@ from swarmguard.viz import save_replay_figure
 __all__ = ["import_with_progress", "replay_with_report"]
 
 
-def _progress() -> Progress:
-    return Progress(
-        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()
-    )
-
-
 def import_with_progress(src: Path, out: Path) -> ImportReport:
     """Import with a progress bar over the run files."""
-    with _progress() as progress:
+    with progress_bar() as progress:
         task = progress.add_task("import", total=None)
         return import_reference(
             src,
@@ -38,7 +32,7 @@ def import_with_progress(src: Path, out: Path) -> ImportReport:
 def replay_with_report(dataset_path: Path, figure: Path, console: Console) -> ReplayResult:
     """Replay a dataset, print the deviation table and draw the worst run."""
     dataset = read_dataset(dataset_path)
-    with _progress() as progress:
+    with progress_bar() as progress:
         task = progress.add_task("replay", total=int((dataset.runs.dynamics != "hardware").sum()))
         result = replay_dataset(dataset, progress=lambda n: progress.advance(task, n))
     table = Table(title=f"broadcast deviation from the published runs, {dataset_path}")
