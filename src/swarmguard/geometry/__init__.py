@@ -15,7 +15,13 @@ from swarmguard.geometry.polygon import (
     points_in_polygons,
     polygon_area_centroid,
 )
-from swarmguard.geometry.voronoi import Cells, cell_centroids, nearest_site_owns, voronoi_cells
+from swarmguard.geometry.voronoi import (
+    Cells,
+    cell_centroids,
+    nearest_other_distances,
+    nearest_site_owns,
+    voronoi_cells,
+)
 from swarmguard.geometry.weighted import WeibullDensity, weighted_centroids
 
 __all__ = [
@@ -26,6 +32,7 @@ __all__ = [
     "closest_points_on_segments",
     "convex_hull_polygon",
     "delaunay_triangles",
+    "nearest_other_distances",
     "nearest_site_owns",
     "pad_polygons",
     "points_in_polygons",

@@ -25,7 +25,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarmguard.errors import InputError
 
-__all__ = ["Cells", "cell_centroids", "nearest_site_owns", "voronoi_cells"]
+__all__ = [
+    "Cells",
+    "cell_centroids",
+    "nearest_other_distances",
+    "nearest_site_owns",
+    "voronoi_cells",
+]
 
 _GOLDEN_ANGLE = np.pi * (3.0 - np.sqrt(5.0))
 
@@ -274,3 +280,24 @@ def nearest_site_owns(
     rivals = active[:, None, :] & ~np.eye(n_robots, dtype=bool)[None]
     closer = rivals & (distance_sq < own[..., None])
     return ~np.any(closer, axis=-1)
+
+
+def nearest_other_distances(positions: ArrayLike, present: ArrayLike) -> NDArray[np.float64]:
+    """Each robot's distance to the nearest other present robot of its run.
+
+    Args:
+        positions: (R, N, 2) float64, metres.
+        present: (R, N) bool: the robots that count as neighbours.
+
+    Returns:
+        (R, N) float64, metres; inf for a robot with no other present robot.
+
+    Example:
+        >>> positions = np.array([[[0.0, 0.0], [3.0, 4.0], [9.0, 9.0]]])
+        >>> nearest_other_distances(positions, [[True, True, False]]).tolist()
+        [[5.0, 5.0, 5.0]]
+    """
+    pts = np.asarray(positions, dtype=np.float64)
+    others = np.asarray(present, dtype=bool)[:, None, :] & ~np.eye(pts.shape[1], dtype=bool)
+    gaps = np.linalg.norm(pts[:, :, None] - pts[:, None], axis=-1)
+    return np.min(np.where(others, gaps, np.inf), axis=-1)

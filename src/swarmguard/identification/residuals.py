@@ -24,6 +24,7 @@ from swarmguard.errors import InputError
 from swarmguard.geometry import (
     ConvexPolygon,
     cell_centroids,
+    nearest_other_distances,
     pad_polygons,
     points_in_polygons,
     voronoi_cells,
@@ -184,7 +185,6 @@ def residuals_from_arrays(
     model = config.dynamics_model()
     state = model.initial_state(broadcast[:, 0])
     speed_limits = np.full(present.shape, config.max_speed_per_axis)
-    off_diagonal = ~np.eye(width, dtype=bool)
     parts: dict[str, list[NDArray]] = {f.name: [] for f in fields(Residuals)}
     for step in range(int(np.max(n_steps, initial=0))):
         rows = np.flatnonzero(step < np.asarray(n_steps))
@@ -207,10 +207,8 @@ def residuals_from_arrays(
                 robot_state, limit_speed(commands, speed_limits[moving]), config.control_interval
             )
         put_rows(state, moving, robot_state)
-        gaps = np.linalg.norm(here[:, :, None] - here[:, None], axis=-1)
-        others = present[rows][:, None, :] & off_diagonal
         nearest = np.full(present.shape, np.inf)
-        nearest[rows] = np.min(np.where(others, gaps, np.inf), axis=-1)
+        nearest[rows] = nearest_other_distances(here, present[rows])
         keep = normal[moving]
         start = broadcast[:, step][moving][keep]
         parts["run_id"].append(run_ids[robot_run[keep]])

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from swarmguard.checks import check_non_negative
 from swarmguard.errors import ConfigurationError, InputError
+from swarmguard.geometry import nearest_other_distances
 
 __all__ = ["BroadcastChannel", "MotionPerturbation", "Realism", "RobotVariation"]
 
@@ -423,9 +424,7 @@ class MotionPerturbation:
         noise = realism.motion_noise_std * normals[..., 2:4]
         if step == 0:
             noise = noise + realism.first_step_noise_std * normals[..., 4:6]
-        gaps = np.linalg.norm(start[:, :, None] - start[:, None], axis=-1)
-        others = present[:, None, :] & ~np.eye(width, dtype=bool)
-        close = np.any(others & (gaps < realism.contact_distance), axis=-1)
+        close = nearest_other_distances(start, present) < realism.contact_distance
         contact = np.hypot(
             realism.contact_noise_std, realism.contact_step_spread * np.hypot(*drive.T).T
         )
