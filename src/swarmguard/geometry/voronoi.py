@@ -294,8 +294,8 @@ def nearest_other_distances(positions: ArrayLike, present: ArrayLike) -> NDArray
 
     Example:
         >>> positions = np.array([[[0.0, 0.0], [3.0, 4.0], [9.0, 9.0]]])
-        >>> nearest_other_distances(positions, [[True, True, False]]).tolist()
-        [[5.0, 5.0, 5.0]]
+        >>> nearest_other_distances(positions, [[True, True, False]]).round(2).tolist()
+        [[5.0, 5.0, 7.81]]
     """
     pts = np.asarray(positions, dtype=np.float64)
     others = np.asarray(present, dtype=bool)[:, None, :] & ~np.eye(pts.shape[1], dtype=bool)
