@@ -36,7 +36,7 @@ from swarmguard.evaluation import (
     summarise,
     write_report,
 )
-from swarmguard.identification import identify, run_variants
+from swarmguard.identification import identify, shuffled_runs_by_variant
 from swarmguard.models import load_model
 from swarmguard.simulation import PRESETS, ScenarioPreset, load_preset
 from swarmguard.simulation.generate import DatasetJob, generate_dataset, worker_pool
@@ -94,15 +94,12 @@ def assign_folds(dataset: Dataset, folds: int, seed: int) -> dict[int, int]:
     Raises:
         InputError: fewer than two folds, or fewer runs than folds.
     """
-    variants = run_variants(dataset)
-    if folds < 2 or folds > len(variants):
-        raise InputError(f"folds: expected 2 to {len(variants)} (the runs), got {folds}")
-    rng = np.random.default_rng(seed)
+    n_runs = len(dataset.runs)
+    if folds < 2 or folds > n_runs:
+        raise InputError(f"folds: expected 2 to {n_runs} (the runs), got {folds}")
     fold_of: dict[int, int] = {}
     start = 0
-    for variant in sorted(set(variants.values())):
-        runs = np.array(sorted(r for r, v in variants.items() if v == variant))
-        rng.shuffle(runs)
+    for runs in shuffled_runs_by_variant(dataset, seed):
         for k, run in enumerate(runs):
             fold_of[int(run)] = (start + k) % folds
         start += len(runs)

@@ -25,6 +25,7 @@ from swarmguard.identification.residuals import (
     one_step_residuals,
     residuals_from_arrays,
     run_variants,
+    shuffled_runs_by_variant,
 )
 
 __all__ = [
@@ -38,6 +39,7 @@ __all__ = [
     "residual_quantiles",
     "residuals_from_arrays",
     "run_variants",
+    "shuffled_runs_by_variant",
     "simulate_residuals",
     "split_runs",
 ]

@@ -33,7 +33,7 @@ from swarmguard.identification.residuals import (
     Residuals,
     one_step_residuals,
     residuals_from_arrays,
-    run_variants,
+    shuffled_runs_by_variant,
 )
 from swarmguard.simulation import Realism, Scenario, ScenarioPreset, simulate
 
@@ -223,8 +223,9 @@ def _loss(real: Residuals, simulated: Residuals, lighter_penalty: float = 1.0) -
         weight = math.sqrt(count)
         total += weight * _penalty(difference, lighter_penalty)
         weights += weight
+    simulated_strata = _strata(simulated)
     for name, rows in _strata(real).items():
-        simulated_rows = _strata(simulated)[name]
+        simulated_rows = simulated_strata[name]
         if rows.sum() < 10 or simulated_rows.sum() < 10:
             continue
         difference = np.log(
@@ -266,12 +267,8 @@ def split_runs(
     """
     if not 0.0 <= holdout < 1.0:
         raise InputError(f"holdout: expected a fraction in [0, 1), got {holdout!r}")
-    variants = run_variants(dataset)
-    rng = np.random.default_rng(seed)
     fit, held = [], []
-    for variant in sorted(set(variants.values())):
-        runs = np.array(sorted(r for r, v in variants.items() if v == variant), dtype=np.int64)
-        rng.shuffle(runs)
+    for runs in shuffled_runs_by_variant(dataset, seed):
         n_held = round(holdout * len(runs))
         held.extend(runs[:n_held].tolist())
         fit.extend(runs[n_held:].tolist())
@@ -299,7 +296,7 @@ def simulate_residuals(
     """
     check_count("replicates", replicates)
     scenes = [dataset.arrays(int(run_id)) for run_id in run_ids]
-    scenarios, origin = [], []
+    scenarios = []
     for k, scene in enumerate(scenes):
         polygon = ConvexPolygon(scene.polygon)
         for replicate in range(replicates):
@@ -315,10 +312,9 @@ def simulate_residuals(
                     realism=realism,
                 )
             )
-            origin.append(int(run_ids[k]))
     config = dataclasses.replace(preset.simulation_config(), realism=realism)
     result = simulate(scenarios, config)
-    residuals = residuals_from_arrays(
+    return residuals_from_arrays(
         result.broadcast_positions,
         result.n_steps,
         result.n_robots,
@@ -328,7 +324,6 @@ def simulate_residuals(
         run_ids=np.arange(len(scenarios)),
         variants=["simulated"] * len(scenarios),
     )
-    return residuals
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,13 @@ from swarmguard.geometry import (
 )
 from swarmguard.simulation.config import SimulationConfig
 
-__all__ = ["Residuals", "one_step_residuals", "residuals_from_arrays", "run_variants"]
+__all__ = [
+    "Residuals",
+    "one_step_residuals",
+    "residuals_from_arrays",
+    "run_variants",
+    "shuffled_runs_by_variant",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,10 +78,6 @@ class Residuals:
         """The robot-steps at ``rows`` (a mask or indices)."""
         return Residuals(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})
 
-    def of_runs(self, run_ids: NDArray[np.int64] | list[int]) -> Residuals:
-        """The robot-steps of some runs."""
-        return self.select(np.isin(self.run_id, np.asarray(run_ids, dtype=np.int64)))
-
 
 def run_variants(dataset: Dataset) -> dict[int, str]:
     """Each run's variant: the layout an importer recorded (``hardware-full``,
@@ -87,6 +89,19 @@ def run_variants(dataset: Dataset) -> dict[int, str]:
         layout = json.loads(parameters).get("layout") if parameters else None
         variants[int(run_id)] = str(layout or preset)
     return variants
+
+
+def shuffled_runs_by_variant(dataset: Dataset, seed: int) -> list[NDArray[np.int64]]:
+    """Each variant's run ids (variants in sorted order), shuffled by one generator seeded with
+    ``seed``: what a split by run that keeps the variants balanced deals from."""
+    variants = run_variants(dataset)
+    rng = np.random.default_rng(seed)
+    groups = []
+    for variant in sorted(set(variants.values())):
+        runs = np.array(sorted(r for r, v in variants.items() if v == variant), dtype=np.int64)
+        rng.shuffle(runs)
+        groups.append(runs)
+    return groups
 
 
 def one_step_residuals(
