@@ -181,7 +181,7 @@ def simulate(
         robot_polygons, robot_counts = polygon_vertices[robot_run], polygon_counts[robot_run]
         robot_targets, robot_drives = targets[run_present], drives[moving]
         robot_state = take_rows(state, moving)
-        start_positions = true_positions[rows].copy()
+        start_positions = true_positions[rows] if config.realism.perturbs_motion else None
         interval_positions = [model.positions(robot_state)]
         for _ in range(config.control_intervals_per_step):
             positions = model.positions(robot_state)
