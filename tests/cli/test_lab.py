@@ -84,6 +84,13 @@ def test_experiment_lab_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
     normal = metrics["detectors"]["sim joint 5%"]["fpr"]["total"]
     assert normal == 179  # every normal robot decided on once, by a fold that did not fit it
     assert (out / "report" / "residuals.png").stat().st_size > 10_000
+    assert "Residuals, fold 1, cautious lab" in report
+    cautious = (out / "fold-1" / "cautious-lab.toml").read_text()
+    assert "lighter_penalty 16" in cautious.splitlines()[0]
+    tuning = json.loads((out / "fold-1" / "data" / "tuning" / "manifest.json").read_text())
+    assert tuning["job"]["preset"]["name"] == "cautious-lab-fold-1"  # calibrated on it
+    training = json.loads((out / "fold-1" / "data" / "train" / "manifest.json").read_text())
+    assert training["job"]["preset"]["name"] == "lab-fold-1"
     again = runner.invoke(app, [*args, *tiny, "--workers", "1"])
     assert again.exit_code == 0 and "identify fold 0" in again.output
     result = runner.invoke(app, ["experiment", "lab", "--out", str(out)])

@@ -29,6 +29,8 @@ from swarmguard.errors import ConfigurationError, SwarmguardError
 from swarmguard.experiments import (
     EXPERIMENT_TRAIN_RUNS,
     EXPERIMENT_TUNING_RUNS,
+    LAB_CAUTIOUS_LIGHTER_PENALTY,
+    LAB_LIGHTER_PENALTY,
     LAB_TRAIN_RUNS,
     LAB_TUNING_RUNS,
     run_lab_experiment,
@@ -116,7 +118,11 @@ def simulate(
     ] = "none",
     per_run: Annotated[int, typer.Option(min=1, help="Antagonists per run.")] = 1,
     preset: Annotated[
-        str, typer.Option(help="sim, hardware, hera-lab, realistic, or a .toml/.yaml preset file.")
+        str,
+        typer.Option(
+            help="sim, hardware, hera-lab, hera-lab-cautious, realistic, or a .toml/.yaml "
+            "preset file."
+        ),
     ] = "sim",
     seed: Annotated[int, typer.Option(min=0, help="Seed of every random choice.")] = 0,
     workers: Annotated[
@@ -442,8 +448,18 @@ def experiment_command(
     ] = None,
     lighter_penalty: Annotated[
         float,
-        typer.Option(min=0.0, help="lab: identification's weight where the simulation is lighter."),
-    ] = 1.0,
+        typer.Option(
+            min=0.0,
+            help="lab: weight where the simulation is lighter, identifying the lab to train on.",
+        ),
+    ] = LAB_LIGHTER_PENALTY,
+    cautious_lighter_penalty: Annotated[
+        float,
+        typer.Option(
+            min=0.0,
+            help="lab: the same, identifying the cautious lab whose runs calibrate the criteria.",
+        ),
+    ] = LAB_CAUTIOUS_LIGHTER_PENALTY,
     workers: Annotated[
         int | None, typer.Option(min=1, help="Simulation processes (default: all cores).")
     ] = None,
@@ -484,6 +500,7 @@ def experiment_command(
                 trials=trials,
                 epochs=epochs,
                 lighter_penalty=lighter_penalty,
+                cautious_lighter_penalty=cautious_lighter_penalty,
                 workers=workers,
             )
         else:

@@ -8,7 +8,9 @@ learnt from its simulation and measured on runs nothing was fitted to
 from __future__ import annotations
 
 from swarmguard.experiments.lab import (
+    LAB_CAUTIOUS_LIGHTER_PENALTY,
     LAB_DETECTORS,
+    LAB_LIGHTER_PENALTY,
     LAB_TRAIN_RUNS,
     LAB_TUNING_RUNS,
     PUBLISHED_HARDWARE,
@@ -30,7 +32,9 @@ __all__ = [
     "EXPERIMENT_TRAIN_RUNS",
     "EXPERIMENT_TUNING_RUNS",
     "FPRS_REPORTED",
+    "LAB_CAUTIOUS_LIGHTER_PENALTY",
     "LAB_DETECTORS",
+    "LAB_LIGHTER_PENALTY",
     "LAB_TRAIN_RUNS",
     "LAB_TUNING_RUNS",
     "PUBLISHED",

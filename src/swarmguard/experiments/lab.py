@@ -4,9 +4,12 @@ the others.
 Real runs (a clone of the published data, or ``../shared/lab-runs``) are imported and cut into
 folds by run, each variant spread over the folds. For every fold the runs of the other folds are
 the lab's "own" runs: the simulator's perturbations are identified on them
-(:func:`swarmguard.identification.identify`), normal runs of the identified lab are simulated to
-train a ``lloyd`` model and to calibrate criteria on (simulation only), and the same criteria are
-also calibrated on the own runs' real normal robots (a lab that has some normal runs of its own).
+(:func:`swarmguard.identification.identify`) twice: once to train on (a ``lloyd`` model learns
+from its simulated normal runs) and once erring towards a noisier lab, the *cautious* lab, whose
+simulated normal runs calibrate the criteria (simulation only: a threshold set where the tail is
+at least as heavy as the real one holds on it, while the model stays as sharp as the fitted lab
+allows). The same criteria are also calibrated on the own runs' real normal robots (a lab that
+has some normal runs of its own).
 Every detector then decides on the fold's runs, which nothing was fitted to, and the decisions
 of all folds are pooled into one report beside the published hardware numbers (SPEC §9), with
 bootstrap intervals over runs and the residual figure of each fold's identification.
@@ -45,7 +48,9 @@ from swarmguard.training import RECOMMENDED_TRAINING, train
 from swarmguard.viz import save_residual_figure
 
 __all__ = [
+    "LAB_CAUTIOUS_LIGHTER_PENALTY",
     "LAB_DETECTORS",
+    "LAB_LIGHTER_PENALTY",
     "LAB_TRAIN_RUNS",
     "LAB_TUNING_RUNS",
     "PUBLISHED_HARDWARE",
@@ -59,9 +64,14 @@ PUBLISHED_HARDWARE = {
     "fpr": 0.122,
 }
 
-#: Simulated normal runs of the identified lab to train on, and to calibrate on.
+#: Simulated normal runs of the identified lab to train on, and of the cautious lab to calibrate on.
 LAB_TRAIN_RUNS = 2000
 LAB_TUNING_RUNS = 1000
+
+#: The identifications' ``lighter_penalty``: of the lab to train on, and of the cautious lab to
+#: calibrate on (docs/lab.md, section 4, has the cross-validation that chose them).
+LAB_LIGHTER_PENALTY = 4.0
+LAB_CAUTIOUS_LIGHTER_PENALTY = 16.0
 
 #: (label, calibrated on "simulation" or "lab", criterion, fpr, confidence) of every detector.
 #: The joint criterion's references always come from simulation (half of the tuning robots
@@ -132,7 +142,8 @@ def run_lab_experiment(
     tuning_runs: int = LAB_TUNING_RUNS,
     trials: int = 300,
     epochs: int | None = None,
-    lighter_penalty: float = 1.0,
+    lighter_penalty: float = LAB_LIGHTER_PENALTY,
+    cautious_lighter_penalty: float = LAB_CAUTIOUS_LIGHTER_PENALTY,
     workers: int | None = None,
     on_progress: Progress = _no_progress,
 ) -> Path:
@@ -147,10 +158,13 @@ def run_lab_experiment(
             dataset of real runs.
         folds: folds of the cross-validation by run.
         seed: of the folds, the identification, the simulations and the training.
-        train_runs, tuning_runs: simulated normal runs per fold, to train on and calibrate on.
-        trials: identification candidates per fold.
+        train_runs, tuning_runs: simulated normal runs per fold, of the identified lab to train
+            on and of the cautious lab to calibrate on.
+        trials: candidates per identification (two per fold).
         epochs: training epochs (default: the ``lloyd`` model's recommended ones).
-        lighter_penalty: of the identification (:func:`~swarmguard.identification.identify`).
+        lighter_penalty, cautious_lighter_penalty: of the identification of the lab to train on
+            and of the cautious lab to calibrate on
+            (:func:`~swarmguard.identification.identify`).
         workers: simulation processes (default: all cores).
         on_progress: called as stages advance.
 
@@ -172,21 +186,28 @@ def run_lab_experiment(
         folder = root / f"fold-{fold}"
         test_runs = np.array(sorted(r for r, k in fold_of.items() if k == fold), dtype=np.int64)
         own_runs = np.array(sorted(r for r, k in fold_of.items() if k != fold), dtype=np.int64)
-        preset, comparison = _identified(
-            lab,
-            own_runs,
-            folder,
-            trials,
-            seed + fold,
-            lighter_penalty,
-            on_progress,
-            f"identify fold {fold}",
-        )
-        comparisons[f"fold {fold}: {len(test_runs)} runs not fitted"] = comparison
+        presets = {}
+        for name, lab_name, penalty in (
+            ("train", "lab", lighter_penalty),
+            ("tuning", "cautious lab", cautious_lighter_penalty),
+        ):
+            presets[name], comparison = _identified(
+                lab,
+                own_runs,
+                folder / lab_name.replace(" ", "-"),
+                trials,
+                seed + fold,
+                penalty,
+                on_progress,
+                f"identify fold {fold} {lab_name}",
+            )
+            comparisons[f"fold {fold}, {lab_name}: {len(test_runs)} runs not fitted"] = comparison
         data = {}
         with worker_pool(n_workers) as pool:
             for name, runs, offset in (("train", train_runs, 1), ("tuning", tuning_runs, 2)):
-                job = DatasetJob(runs=runs, preset=preset, seed=seed * 1000 + 10 * fold + offset)
+                job = DatasetJob(
+                    runs=runs, preset=presets[name], seed=seed * 1000 + 10 * fold + offset
+                )
                 stage = f"simulate fold {fold} {name}"
                 data[name] = read_dataset(
                     generate_dataset(
@@ -250,7 +271,9 @@ def run_lab_experiment(
         title="one-step residuals of the runs each fold did not fit: real, identified, model",
     )
     report = report_folder / "report.md"
-    text = report.read_text() + _method_section(lab, folds, fold_of, comparisons, skipped)
+    text = report.read_text() + _method_section(
+        lab, folds, fold_of, comparisons, skipped, lighter_penalty, cautious_lighter_penalty
+    )
     write_atomic(report, lambda handle: handle.write(text.encode()))
     timing = json.dumps({"minutes_of_this_invocation": (time.monotonic() - started) / 60}, indent=2)
     write_atomic(report_folder / "timings.json", lambda handle: handle.write(timing.encode()))
@@ -260,15 +283,16 @@ def run_lab_experiment(
 def _identified(
     lab: Dataset,
     own_runs: np.ndarray,
-    folder: Path,
+    stem: Path,
     trials: int,
     seed: int,
     lighter_penalty: float,
     on_progress: Progress,
     stage: str,
 ) -> tuple[ScenarioPreset, list[dict[str, object]]]:
-    """The fold's identified preset and its residual comparison on the fold's other runs, from
-    ``folder`` when an earlier run of the experiment identified them with the same settings."""
+    """The fold's identified preset and its residual comparison on the fold's other runs, kept in
+    ``stem.toml`` and ``stem.json``, and read from there when an earlier run of the experiment
+    identified them with the same settings."""
     settings = {
         "runs": own_runs.tolist(),
         "trials": trials,
@@ -276,7 +300,7 @@ def _identified(
         "lighter_penalty": lighter_penalty,
         "data": lab.fingerprint,
     }
-    preset_path, facts_path = folder / "lab.toml", folder / "identification.json"
+    preset_path, facts_path = stem.with_suffix(".toml"), stem.with_suffix(".json")
     if preset_path.exists() and facts_path.exists():
         facts = json.loads(facts_path.read_text())
         if facts.get("settings") == settings:
@@ -292,9 +316,13 @@ def _identified(
         on_trial=lambda n, best: on_progress(stage, 1, trials),
     )
     preset = dataclasses.replace(
-        PRESETS["hardware"], name=f"lab-{folder.name}", realism=found.realism
+        PRESETS["hardware"], name=f"{stem.name}-{stem.parent.name}", realism=found.realism
     )
-    text = preset_toml(preset, "hardware", f"identified on runs {own_runs.tolist()}")
+    text = preset_toml(
+        preset,
+        "hardware",
+        f"identified on runs {own_runs.tolist()}, lighter_penalty {lighter_penalty:g}",
+    )
     write_atomic(preset_path, lambda handle: handle.write(text.encode()))
     facts = json.dumps({"settings": settings, "loss": found.loss, "comparison": found.comparison()})
     write_atomic(facts_path, lambda handle: handle.write(facts.encode()))
@@ -307,6 +335,8 @@ def _method_section(
     fold_of: dict[int, int],
     comparisons: dict[str, list[dict[str, object]]],
     skipped: list[str],
+    lighter_penalty: float,
+    cautious_lighter_penalty: float,
 ) -> str:
     """How the numbers above were made, the residual tables, and what could not be measured."""
     normal = lab.robots[lab.robots.behaviour == "normal"]
@@ -322,9 +352,12 @@ def _method_section(
         f"(normal robots per fold: {', '.join(map(str, per_fold))}). For each fold, the other "
         "folds' runs identified the lab's perturbations and gave the `lab` detectors their "
         "real normal robots (the `lab joint` detectors keep the `sim joint 5%` references and set "
-        "only the threshold on them); the `sim` detectors were trained and calibrated on "
-        "simulated runs of the identified lab only. Every rate above pools the folds' decisions "
-        "on runs that neither identification nor calibration saw. Published: the published "
+        "only the threshold on them); the `sim` detectors learned from simulation only: the "
+        f"model was trained on simulated runs of the lab identified with lighter penalty "
+        f"{lighter_penalty:g}, the criteria calibrated on simulated runs of the cautious lab, "
+        f"identified on the same runs with lighter penalty {cautious_lighter_penalty:g}. Every "
+        "rate above pools the folds' decisions on runs that neither identification nor "
+        "calibration saw. Published: the published "
         "detector on all 206 hardware runs, decided at the end of each run (SPEC §9); ours "
         "decide anytime.",
         "",
