@@ -10,10 +10,14 @@ import pytest
 
 from swarmguard.errors import ConfigurationError
 from swarmguard.simulation import PRESETS, Realism, ScenarioPreset, load_preset
-from swarmguard.simulation.presets import HERA_LAB_IDENTIFICATION, preset_toml
+from swarmguard.simulation.presets import (
+    HERA_LAB_CAUTIOUS_IDENTIFICATION,
+    HERA_LAB_IDENTIFICATION,
+    preset_toml,
+)
 
 
-@pytest.mark.parametrize("name", ["sim", "hardware", "hera-lab", "realistic"])
+@pytest.mark.parametrize("name", ["sim", "hardware", "hera-lab", "hera-lab-cautious", "realistic"])
 def test_presets_stay_inside_their_bounds(name: str) -> None:
     preset = PRESETS[name]
     for seed in range(150):
@@ -119,14 +123,24 @@ def test_unknown_names_and_missing_files_are_errors(tmp_path: Path) -> None:
         ScenarioPreset(area_per_robot=(-1.0, 2.0))
 
 
-def test_hera_lab_has_the_lab_scenes_and_identified_motion() -> None:
-    lab, hardware = PRESETS["hera-lab"], PRESETS["hardware"]
+@pytest.mark.parametrize(
+    ("name", "identification"),
+    [
+        ("hera-lab", HERA_LAB_IDENTIFICATION),
+        ("hera-lab-cautious", HERA_LAB_CAUTIOUS_IDENTIFICATION),
+    ],
+)
+def test_hera_lab_has_the_lab_scenes_and_identified_motion(name: str, identification: str) -> None:
+    lab, hardware = PRESETS[name], PRESETS["hardware"]
     assert dataclasses.replace(lab, name="hardware", realism=Realism()) == hardware
     assert lab.realism.perturbs_motion and not lab.realism.perturbs_broadcasts
-    assert "swarmguard identify" in HERA_LAB_IDENTIFICATION
+    assert (
+        identification.startswith("swarmguard identify") and "--lighter-penalty" in identification
+    )
+    assert load_preset(name) is lab
 
 
-@pytest.mark.parametrize("name", ["hardware", "hera-lab", "realistic"])
+@pytest.mark.parametrize("name", ["hardware", "hera-lab", "hera-lab-cautious", "realistic"])
 def test_a_preset_written_as_toml_reads_back_the_same(name: str, tmp_path: Path) -> None:
     changed = dataclasses.replace(PRESETS[name], name="mine", max_steps=9)
     path = tmp_path / "mine.toml"

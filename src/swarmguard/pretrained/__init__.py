@@ -5,9 +5,10 @@ package, known by a name that every ``--detector`` option accepts as well as a f
 
 - ``default``: the ``lloyd`` model with the mean criterion, the best detector of the paper's
   simulated experiment, trained and calibrated on our own simulated normal runs;
-- ``hera-lab``: for the HERA lab's real robots, trained and calibrated on simulation only, on
-  the ``hera-lab`` preset (the lab's scenes and the perturbations identified on its
-  development runs).
+- ``hera-lab``: for the HERA lab's real robots, learned from simulation only: trained on the
+  ``hera-lab`` preset (the lab's scenes and the perturbations identified on its development
+  runs) and calibrated on ``hera-lab-cautious`` (the same, identified erring towards a noisier
+  lab).
 
 ``docs/pretrained.md`` says how each was made, command by command, with the seeds.
 """
@@ -60,8 +61,10 @@ SHIPPED_DETECTORS: dict[str, ShippedDetector] = {
     "hera-lab": ShippedDetector(
         "hera-lab",
         "hera-lab.detector",
-        "the HERA lab's real robots: lloyd model trained and calibrated on the hera-lab preset",
-        "swarmguard identify on 36 development runs, then simulate/train/calibrate on hera-lab",
+        "the HERA lab's real robots: lloyd trained on the hera-lab preset, joint criterion "
+        "calibrated on hera-lab-cautious",
+        "swarmguard identify (twice) on 36 development runs, train on hera-lab, calibrate on "
+        "hera-lab-cautious",
     ),
 }
 

@@ -4,7 +4,8 @@
 ``hardware`` the lab runs (3-5 robots in the 4.5 m × 3.5 m arena, 0.6-3.6 m² per robot, 15
 steps, 5 cm stop, Weibull reach 1.2 m, sneaky step 0.1 m), with robots exactly as the model;
 ``hera-lab`` the same scenes with the motion perturbations identified on the lab's development
-runs (``swarmguard identify``, see :data:`HERA_LAB_IDENTIFICATION`); ``realistic`` is ``sim``
+runs (``swarmguard identify``, see :data:`HERA_LAB_IDENTIFICATION`) and ``hera-lab-cautious``
+with those identified erring towards a noisier lab, to calibrate on; ``realistic`` is ``sim``
 with guessed perturbations of real robots. Every bound can be changed, from Python or from a
 TOML or YAML file that names a base preset and overrides some fields.
 """
@@ -37,6 +38,7 @@ from swarmguard.simulation.realism import Realism
 from swarmguard.simulation.scenario import Scenario, random_polygon
 
 __all__ = [
+    "HERA_LAB_CAUTIOUS_IDENTIFICATION",
     "HERA_LAB_HELD_OUT_RUNS",
     "HERA_LAB_IDENTIFICATION",
     "PRESETS",
@@ -282,8 +284,8 @@ def override_preset(preset: ScenarioPreset, assignments: Sequence[str]) -> Scena
 
 
 def load_preset(name_or_path: str | Path) -> ScenarioPreset:
-    """A preset by name (``sim``, ``hardware``, ``hera-lab``, ``realistic``) or from a TOML/YAML
-    file.
+    """A preset by name (``sim``, ``hardware``, ``hera-lab``, ``hera-lab-cautious``,
+    ``realistic``) or from a TOML/YAML file.
 
     Raises:
         ConfigurationError: an unknown name, a missing or unreadable file, bad settings.
@@ -354,11 +356,19 @@ def preset_toml(preset: ScenarioPreset, base: str, comment: str = "") -> str:
 
 #: How the ``hera-lab`` preset's perturbations were identified: on 36 of the 72 development
 #: runs of ``../shared/lab-runs`` (imported with ``swarmguard import-reference``), the other 36
-#: (:data:`HERA_LAB_HELD_OUT_RUNS`) held out; loss 0.0699. The held-out runs measure what is
+#: (:data:`HERA_LAB_HELD_OUT_RUNS`) held out; loss 0.1948. The held-out runs measure what is
 #: built on this preset.
 HERA_LAB_IDENTIFICATION = (
     "swarmguard identify --data LAB/hardware --out hera-lab.toml --base hardware "
-    "--holdout 0.5 --trials 600 --replicates 4 --seed 0"
+    "--holdout 0.5 --trials 600 --replicates 4 --seed 0 --lighter-penalty 4"
+)
+
+#: How the ``hera-lab-cautious`` preset was identified: on the same 36 runs, erring 16 times
+#: harder against a simulation lighter than the real runs (loss 0.1726). Thresholds set on its
+#: simulated normal runs hold on the real ones (docs/lab.md); the ``hera-lab`` detector's were.
+HERA_LAB_CAUTIOUS_IDENTIFICATION = (
+    "swarmguard identify --data LAB/hardware --out hera-lab-cautious.toml --base hardware "
+    "--holdout 0.5 --trials 600 --replicates 4 --seed 0 --lighter-penalty 16"
 )
 
 #: The development runs (published run ids) that the ``hera-lab`` identification held out.
@@ -387,17 +397,34 @@ PRESETS: dict[str, ScenarioPreset] = {
         name="hera-lab",
         **_HARDWARE_SCENES,  # type: ignore[arg-type]
         realism=Realism(
-            step_length_spread=0.03431436463082564,
-            heading_error_std_deg=2.679530818576503,
-            motion_noise_std=0.00014699239772624309,
-            first_step_noise_std=0.00019296531625153976,
-            contact_noise_std=0.012782805957774465,
-            contact_step_spread=0.01950692698266693,
-            slip_probability=0.009803455978527494,
-            slip_std=0.05021996088963054,
-            robot_step_spread=0.01981080316718867,
-            robot_heading_std_deg=0.2601797156886051,
-            run_noise_spread=1.0885476968151793,
+            step_length_spread=0.01648416902581111,
+            heading_error_std_deg=0.07188230155705531,
+            motion_noise_std=0.0003877370618744466,
+            first_step_noise_std=0.0011701808214508564,
+            contact_noise_std=0.000153698756654225,
+            contact_step_spread=0.07885333285349676,
+            slip_probability=0.13876035757879268,
+            slip_std=0.005117860287461143,
+            robot_step_spread=0.053466905129866946,
+            robot_heading_std_deg=3.4250245212880888,
+            run_noise_spread=0.8737370133647351,
+        ),
+    ),
+    "hera-lab-cautious": ScenarioPreset(
+        name="hera-lab-cautious",
+        **_HARDWARE_SCENES,  # type: ignore[arg-type]
+        realism=Realism(
+            step_length_spread=0.04358895896819079,
+            heading_error_std_deg=3.3708312811647683,
+            motion_noise_std=0.000144980362148697,
+            first_step_noise_std=0.0001423593724663054,
+            contact_noise_std=0.013448379835310246,
+            contact_step_spread=0.0113564215800412,
+            slip_probability=0.015206013664671844,
+            slip_std=0.01070047565502181,
+            robot_step_spread=0.010668097443563647,
+            robot_heading_std_deg=0.9324805963610262,
+            run_noise_spread=1.0926859390343107,
         ),
     ),
     "realistic": ScenarioPreset(
