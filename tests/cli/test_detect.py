@@ -10,6 +10,7 @@ import torch
 from typer.testing import CliRunner
 
 from swarmguard.cli import app
+from swarmguard.data import read_dataset
 from swarmguard.detection import load_detector
 from swarmguard.models import build_model, save_model
 from swarmguard.simulation import ScenarioPreset
@@ -124,3 +125,20 @@ def test_calibrate_and_evaluate_on_some_runs_only(inputs: dict[str, Path], tmp_p
     assert metrics["detectors"]["part"]["fpr"]["total"] < 60
     bad = runner.invoke(app, [*args, "--out", str(out), "--runs", "5-x"])
     assert bad.exit_code == 2 and "--runs" in bad.output
+
+
+def test_calibrating_on_the_models_training_data_is_refused_unless_allowed(
+    inputs: dict[str, Path], tmp_path: Path
+) -> None:
+    torch.manual_seed(0)
+    model = build_model("set", row_hidden=[8], embedding=4, transforms=1, bins=4, hidden=[8])
+    trained_on = {"training": {"data": read_dataset(inputs["tuning"]).fingerprint}}
+    path = save_model(tmp_path / "trained-on-tuning.pt", model, trained_on)
+    out = tmp_path / "d.detector"
+    args = ["calibrate", "--model", str(path), "--data", str(inputs["tuning"]), "--out", str(out)]
+    refused = runner.invoke(app, [*args, "--fpr", "0.1"])
+    assert refused.exit_code == 2 and "trained on this data" in refused.output
+    assert "--allow-training-data" in refused.output and not out.exists()
+    allowed = runner.invoke(app, [*args, "--fpr", "0.1", "--allow-training-data"])
+    assert allowed.exit_code == 0, allowed.output
+    assert load_detector(out).tuning["fingerprint"] == trained_on["training"]["data"]

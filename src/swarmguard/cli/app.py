@@ -357,11 +357,26 @@ def calibrate_command(
         str | None,
         typer.Option(help="Calibrate on these runs of --data only, e.g. 0-40,45 (default: all)."),
     ] = None,
+    allow_training_data: Annotated[
+        bool,
+        typer.Option(
+            help="Calibrate even on the model's training data (refused by default: the rate "
+            "would not hold on new runs)."
+        ),
+    ] = False,
 ) -> None:
     """Calibrate a criterion's threshold on normal tuning runs into a detector file."""
     with _exit_on_error():
         detector = calibrate_with_progress(
-            model, data, criterion, fpr, mode, out, confidence, parse_runs(runs)
+            model,
+            data,
+            criterion,
+            fpr,
+            mode,
+            out,
+            confidence,
+            parse_runs(runs),
+            allow_training_data,
         )
     calibration = detector.calibration
     sure = "" if calibration.confidence is None else f" ({calibration.confidence:.0%} sure)"

@@ -95,9 +95,11 @@ def calibrate_with_progress(
     out: Path,
     confidence: float | None = None,
     runs: list[int] | None = None,
+    allow_training_data: bool = False,
 ) -> Detector:
     """Calibrate ``criterion`` for ``fpr`` on the normal robots of ``data`` (of its ``runs``
-    only, if given); write ``out``. Recalibrating a joint detector's model with the joint
+    only, if given); write ``out``; refuse the model's own training data unless
+    ``allow_training_data``. Recalibrating a joint detector's model with the joint
     criterion keeps that detector's references (typically from thousands of simulated robots),
     so that every robot of ``data`` (typically a lab's few real ones) sets the threshold."""
     model, metadata, source_criterion = load_model_or_detector(model_path)
@@ -119,6 +121,7 @@ def calibrate_with_progress(
         confidence=confidence,
         fingerprint=dataset.fingerprint,
         references=references,
+        allow_training_data=allow_training_data,
     )
     save_detector(out, detector)
     return detector

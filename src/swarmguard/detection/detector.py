@@ -166,6 +166,7 @@ def calibrate_detector(
     confidence: float | None = None,
     fingerprint: str = "",
     references: JointCriterion | None = None,
+    allow_training_data: bool = False,
 ) -> Detector:
     """Calibrate ``criterion`` on the normal robots of a tuning dataset (or its scores).
 
@@ -179,12 +180,25 @@ def calibrate_detector(
             the rate this detector realises stays at most ``fpr`` (see :func:`calibrate`).
         fingerprint: identifies the tuning data (taken from a dataset if empty).
         references: joint criterion only: keep these references (see :func:`calibrate`).
+        allow_training_data: calibrate even on the data the model was trained on (its
+            ``model_metadata["training"]["data"]`` fingerprint); the rate will not hold on new
+            runs, as the model has learned these robots.
 
     Raises:
-        InputError: no normal robot in the tuning data, or a bad criterion, rate or mode.
+        InputError: the tuning data is the model's training data, no normal robot in it, or a
+            bad criterion, rate or mode.
     """
     if isinstance(tuning, Dataset):
         fingerprint = fingerprint or tuning.fingerprint
+    trained_on = model_metadata.get("training", {}).get("data")
+    if fingerprint and fingerprint == trained_on and not allow_training_data:
+        raise InputError(
+            f"tuning: the model was trained on this data (fingerprint {fingerprint}), so a "
+            "threshold set on it is too lenient for new runs; calibrate on held-out runs (e.g. "
+            "swarmguard simulate with another --seed), or allow it explicitly "
+            "(--allow-training-data)"
+        )
+    if isinstance(tuning, Dataset):
         tuning = score_dataset(model, tuning)
     normal = tuning.select(tuning.behaviour == "normal")
     if len(normal) == 0:
