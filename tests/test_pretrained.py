@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from swarmguard.data import read_dataset
 from swarmguard.data.importers.reference import import_reference
 from swarmguard.errors import ModelFileError
+from swarmguard.evaluation import judge
 from swarmguard.pretrained import (
     SHIPPED_DETECTORS,
     default_detector,
@@ -69,13 +69,11 @@ def test_the_hera_lab_detector_holds_on_the_runs_its_identification_left_out(
     report = import_reference(LAB_RUNS, tmp_path)
     lab = read_dataset(report.datasets["hardware"])
     detector = load_named_detector("hera-lab")
-    scores = detector.score(lab, name="lab")
-    held = np.isin(scores.run_id, HERA_LAB_HELD_OUT_RUNS)
-    scores = scores.select(held)
-    verdict = detector.decide(scores).verdict
-    normal = scores.behaviour == "normal"
+    judged = judge({"hera-lab": detector}, {"lab": lab}, runs=list(HERA_LAB_HELD_OUT_RUNS))
+    outcomes = judged["hera-lab"].outcomes
+    verdict, normal = outcomes.verdict, outcomes.behaviour == "normal"
     assert normal.sum() == 92
     assert verdict[normal].mean() <= 0.05
     found = {"sneaky": 0.94, "weibull": 1.0, "aggressive_weibull": 0.71, "spoofing": 1.0}
     for behaviour, least in {**found, "brute_force": 1.0}.items():
-        assert verdict[scores.behaviour == behaviour].mean() >= least, behaviour
+        assert verdict[outcomes.behaviour == behaviour].mean() >= least, behaviour

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from swarmguard.data import read_dataset
+from swarmguard.data import read_dataset, robot_truth
 from swarmguard.detection import (
     RobotScores,
     calibrate,
@@ -63,7 +63,9 @@ def test_scores_are_the_models_log_prob_of_every_robot_step(
     assert np.array_equal(scores.valid.sum(axis=1), n_steps)
     assert np.all(np.isfinite(scores.log_likelihood[scores.valid]))
     assert np.all(np.isnan(scores.log_likelihood[~scores.valid]))
-    assert set(scores.behaviour) == {"normal", "spoofing"} and scores.is_antagonist.sum() == 6
+    assert not hasattr(scores, "behaviour")  # scores hold only what a detector sees
+    truth = robot_truth(dataset, scores.run_id, scores.robot)
+    assert set(truth.behaviour) == {"normal", "spoofing"} and truth.is_antagonist.sum() == 6
     samples = samples_from_dataset(dataset, context=model.context_kind)
     with torch.no_grad():
         expected, outside = model.log_prob(
@@ -103,8 +105,7 @@ def test_decisions_agree_with_the_calibration() -> None:
     log_likelihood[~valid] = np.nan
     calibration = calibrate("mean", log_likelihood[:150], valid[:150], fpr=0.1)
     new = RobotScores(
-        np.full(50, "d"), np.arange(50), np.zeros(50, np.int32), np.full(50, "normal"),
-        np.zeros(50, np.int32), np.zeros(50, bool), np.zeros(50, bool), log_likelihood[150:],
+        np.full(50, "d"), np.arange(50), np.zeros(50, np.int32), log_likelihood[150:],
         np.zeros((50, 6), bool), valid[150:],
     )  # fmt: skip
     decisions = decide(calibration, new)
@@ -150,9 +151,14 @@ def test_a_detector_round_trips_through_its_file(datasets: dict[str, Path], tmp_
 
 
 def test_calibrating_needs_normal_robots(datasets: dict[str, Path]) -> None:
-    scores = score_dataset(tiny_model(), read_dataset(datasets["spoofing"]))
+    dataset = read_dataset(datasets["spoofing"])
+    scores = score_dataset(tiny_model(), dataset)
+    antagonists = scores.select(robot_truth(dataset, scores.run_id, scores.robot).is_antagonist)
     with pytest.raises(InputError, match="no normal robot"):
-        calibrate_detector(tiny_model(), {}, scores.select(scores.is_antagonist))
+        calibrate_detector(tiny_model(), {}, dataset, scores=antagonists)
+    stranger = RobotScores(**{**vars(antagonists), "run_id": antagonists.run_id + 1000})
+    with pytest.raises(InputError, match="holds no robot"):
+        calibrate_detector(tiny_model(), {}, dataset, scores=stranger)
 
 
 class _Exploit:
@@ -197,21 +203,12 @@ def test_scoring_one_run_from_arrays_equals_scoring_it_in_its_dataset(
     dataset = read_dataset(datasets["spoofing"])
     model = tiny_model()
     run = dataset.arrays(3)
-    single = score_run(
-        model,
-        run.polygon,
-        run.broadcast,
-        run.behaviours,
-        labels=run.labels,
-        success=run.success,
-        run_id=3,
-    )
+    single = score_run(model, run.polygon, run.broadcast, run_id=3)
     whole = score_dataset(model, dataset, runs=[3])
     np.testing.assert_allclose(
         single.log_likelihood, whole.log_likelihood[:, : run.broadcast.shape[0] - 1], rtol=1e-5
     )
-    assert np.array_equal(single.behaviour, whole.behaviour)
-    assert np.array_equal(single.success, whole.success)
-    assert np.array_equal(single.label, whole.label)
-    with pytest.raises(InputError, match="is_antagonist"):
-        score_run(model, run.polygon, run.broadcast, run.behaviours, is_antagonist=[True])
+    assert np.array_equal(single.run_id, whole.run_id)
+    assert np.array_equal(single.robot, whole.robot)
+    with pytest.raises(InputError, match="broadcast"):
+        score_run(model, run.polygon, run.broadcast[0])

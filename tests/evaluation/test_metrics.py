@@ -15,7 +15,7 @@ NAN = float("nan")
 
 
 def hand_outcomes(**changes: object) -> RobotOutcomes:
-    """3 runs, 6 robots, 3 steps.
+    """3 runs, 6 robots, 3 steps, decided at the end of the run (mode "final").
 
     run 0 (dataset a): normal flagged (steps 1, 2, end); brute force flagged (always), failed
     run 1 (dataset a): normal flagged at step 0 only; brute force never flagged, succeeded,
@@ -27,7 +27,8 @@ def hand_outcomes(**changes: object) -> RobotOutcomes:
         "run_id": np.array([0, 0, 1, 1, 2, 2]),
         "behaviour": ["normal", "brute_force", "normal", "brute_force", "normal", "sneaky"],
         "antagonist_succeeded": np.array([False, False, False, True, False, True]),
-        "flagged_final": np.array([True, True, False, False, False, True]),
+        "verdict": np.array([True, True, False, False, False, True]),
+        "flagged_at_end": np.array([True, True, False, False, False, True]),
         "flagged_per_step": np.array(
             [[0, 1, 1], [1, 1, 1], [1, 0, 0], [0, 0, 0], [0, 0, 0], [1, 0, 0]], dtype=bool
         ),
@@ -36,6 +37,7 @@ def hand_outcomes(**changes: object) -> RobotOutcomes:
         ),
         "run_statistic": np.array([-1.0, -3.0, 0.0, 0.0, 2.0, NAN]),
         "dataset": ["a", "a", "a", "a", "b", "b"],
+        "mode": "final",
     }
     fields.update(changes)
     return RobotOutcomes(**fields)
@@ -52,30 +54,46 @@ def random_outcomes(runs: int, seed: int) -> RobotOutcomes:
         run_id=np.repeat(np.arange(runs), 4),
         behaviour=behaviour,
         antagonist_succeeded=rng.random(robots) < 0.5,
-        flagged_final=statistic < -1.3,
+        verdict=statistic < -1.3,
+        flagged_at_end=statistic < -1.3,
         flagged_per_step=per_step,
         valid=np.ones((robots, 5), dtype=bool),
         run_statistic=statistic,
         dataset=np.where(np.arange(robots) < 2 * runs, "first", "second"),
+        mode="final",
     )
 
 
-def test_end_of_run_rates_by_hand() -> None:
+def test_verdict_rates_by_hand() -> None:
     metrics = summarise(hand_outcomes(), resamples=200)
+    assert metrics.mode == "final"
     assert (metrics.tpr["brute_force"].count, metrics.tpr["brute_force"].total) == (1, 2)
     assert metrics.tpr["brute_force"].value == 0.5
     assert metrics.tpr["sneaky"].value == 1.0
     assert metrics.tpr_successful["brute_force"].value == 0.0  # the successful one was missed
     assert metrics.tpr_successful["sneaky"].value == 1.0
     assert metrics.fpr.value == pytest.approx(1 / 3)
-    assert metrics.fpr_ever.value == pytest.approx(2 / 3)
     assert metrics.ppv.value == pytest.approx(2 / 3)  # flagged: normal, brute force, sneaky
     assert metrics.fpr_by_dataset["a"].value == 0.5
     assert metrics.fpr_by_dataset["b"].value == 0.0
-    assert metrics.fpr_ever_by_dataset["a"].value == 1.0
     assert metrics.ppv_by_dataset["a"].value == 0.5
     assert metrics.ppv_by_dataset["b"].value == 1.0
     assert list(metrics.tpr) == ["brute_force", "sneaky"]
+    # a final detector's verdict is its end-of-run decision: not measured twice
+    assert metrics.fpr_at_end is None and metrics.tpr_at_end == {}
+    assert metrics.fpr_at_end_by_dataset == {} and metrics.to_dict()["mode"] == "final"
+
+
+def test_anytime_verdicts_count_any_step_and_keep_the_end_of_run_apart() -> None:
+    ever = np.array([True, True, True, False, False, True])  # flagged after some step
+    metrics = summarise(hand_outcomes(verdict=ever, mode="anytime"), resamples=200)
+    assert metrics.mode == "anytime"
+    assert metrics.fpr.value == pytest.approx(2 / 3)  # the normal robot of run 1 counts now
+    assert metrics.fpr_at_end is not None and metrics.fpr_at_end.value == pytest.approx(1 / 3)
+    assert metrics.fpr_by_dataset["a"].value == 1.0
+    assert metrics.fpr_at_end_by_dataset["a"].value == 0.5
+    assert metrics.tpr_at_end["brute_force"].value == 0.5
+    assert metrics.to_dict()["fpr_at_end"]["value"] == pytest.approx(1 / 3)
 
 
 def test_per_step_rates_count_only_robots_that_act() -> None:
@@ -201,9 +219,11 @@ def test_runs_are_told_apart_by_dataset() -> None:
 @pytest.mark.parametrize(
     ("changes", "field"),
     [
-        ({"flagged_final": np.array([True, False])}, "flagged_final"),
+        ({"verdict": np.array([True, False])}, "verdict"),
         ({"valid": np.ones((6, 2), dtype=bool)}, "flagged_per_step"),
-        ({"flagged_final": np.ones(6, dtype=int)}, "flagged_final"),
+        ({"verdict": np.ones(6, dtype=int)}, "verdict"),
+        ({"flagged_at_end": np.ones(5, dtype=bool)}, "flagged_at_end"),
+        ({"mode": "sometimes"}, "mode"),
         ({"behaviour": ["normal"] * 5 + ["teleport"]}, "behaviour"),
         ({"dataset": ["a"] * 5 + [""]}, "dataset"),
         ({"run_statistic": np.array(["x"] * 6)}, "run_statistic"),

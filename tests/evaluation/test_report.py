@@ -1,4 +1,5 @@
-"""The report writes its JSON, Markdown and figures atomically, and sets ours beside the paper."""
+"""The report writes its JSON, Markdown and (with viz) figures atomically, states each
+detector's decision mode, and sets ours beside the paper."""
 
 from __future__ import annotations
 
@@ -10,22 +11,27 @@ import pytest
 
 from swarmguard.errors import InputError
 from swarmguard.evaluation import Metrics, RobotOutcomes, summarise, write_report
+from swarmguard.viz import save_report
 
-PUBLISHED = {"tpr": {"brute_force": 1.0, "sneaky": 0.96}, "fpr": 0.048, "fpr_ever": 0.14}
+PUBLISHED = {"tpr": {"brute_force": 1.0, "sneaky": 0.96}, "fpr": 0.048}
 
 
-def metrics(flagged_final: list[bool], behaviour: list[str] | None = None) -> Metrics:
+def metrics(
+    verdict: list[bool], behaviour: list[str] | None = None, mode: str = "anytime"
+) -> Metrics:
     """3 runs of 2 robots, 2 steps: normal, brute force, normal, brute force, normal, sneaky."""
-    flagged = np.array(flagged_final)
+    flagged = np.array(verdict)
     outcomes = RobotOutcomes(
         run_id=np.array([0, 0, 1, 1, 2, 2]),
         behaviour=behaviour or ["normal", "brute_force"] * 2 + ["normal", "sneaky"],
         antagonist_succeeded=np.array([False, True, False, True, False, False]),
-        flagged_final=flagged,
+        verdict=flagged,
+        flagged_at_end=flagged,
         flagged_per_step=np.stack([np.zeros(6, bool), flagged], axis=1),
         valid=np.ones((6, 2), dtype=bool),
         run_statistic=np.array([-1.0, -3.0, 0.0, 0.0, 2.0, -5.0]),
         dataset=["sim"] * 4 + ["hardware"] * 2,
+        mode=mode,
     )
     return summarise(outcomes, target_fpr=0.05, resamples=100)
 
@@ -36,7 +42,11 @@ def test_writes_every_file_and_json_round_trips(tmp_path: Path) -> None:
         "naive 5 %": metrics([False, True, False, True, False, True]),
     }
     out = tmp_path / "report"
-    paths = write_report(detectors, out, title="Simulation", published=PUBLISHED)
+    assert [p.name for p in write_report(detectors, tmp_path / "tables", title="x")] == [
+        "metrics.json",
+        "report.md",
+    ]  # the tables alone draw nothing
+    paths = save_report(detectors, out, title="Simulation", published=PUBLISHED)
     names = ["metrics.json", "report.md", "rates.png", "per_step.png", "roc.png"]
     assert [path.name for path in paths] == names
     assert sorted(path.name for path in out.iterdir()) == sorted(names)  # no temporary files
@@ -55,11 +65,15 @@ def _cell_text(rate: object) -> str:
 
 def test_markdown_tables_hold_the_numbers(tmp_path: Path) -> None:
     mean = metrics([True, True, False, False, False, True])
-    write_report({"mean": mean}, tmp_path, title="Simulation", published=PUBLISHED)
+    final = metrics([True, True, False, False, False, True], mode="final")
+    report = {"mean": mean, "mean final": final}
+    save_report(report, tmp_path, title="Simulation", published=PUBLISHED)
     text = (tmp_path / "report.md").read_text()
     assert text.startswith("# Simulation\n")
-    header = "| detector | TPR brute force | TPR sneaky | FPR | FPR (ever) | PPV | target FPR |"
-    assert header in text
+    header = "| detector | decision | TPR brute force | TPR sneaky | FPR | PPV | target FPR |"
+    assert header in text and "| mean | anytime | " in text and "| mean final | final | " in text
+    at_end = text.split("## End of run (anytime detectors)")[1].split("##")[0]
+    assert "| mean |" in at_end and "| mean final |" not in at_end  # its verdict is the end
     fpr = mean.fpr
     assert f"| {fpr.value:.3f} [{fpr.low:.3f}, {fpr.high:.3f}] |" in text
     assert "| mean | 0.500 [" in text  # brute force: 1 of 2
@@ -74,10 +88,10 @@ def test_markdown_tables_hold_the_numbers(tmp_path: Path) -> None:
 
 def test_report_without_normal_robots_has_no_roc(tmp_path: Path) -> None:
     only_antagonists = metrics([True] * 6, behaviour=["brute_force"] * 4 + ["sneaky"] * 2)
-    paths = write_report({"mean": only_antagonists}, tmp_path, title="No normal robots")
+    paths = save_report({"mean": only_antagonists}, tmp_path, title="No normal robots")
     assert "roc.png" not in [path.name for path in paths]
     assert (
-        "| mean | 1.000 [1.000, 1.000] | 1.000 [1.000, 1.000] | — | — |"
+        "| mean | anytime | 1.000 [1.000, 1.000] | 1.000 [1.000, 1.000] | — |"
         in (tmp_path / "report.md").read_text()
     )
 
@@ -99,7 +113,7 @@ def test_refuses_bad_arguments_before_writing(tmp_path: Path) -> None:
 
 def test_roc_figure_draws_coinciding_curves_once_with_one_legend() -> None:
     """The ROC depends on the statistic, not the rate: "mean 5 %" and "mean 1 %" are one curve."""
-    from swarmguard.evaluation.report import _roc_figure
+    from swarmguard.viz.metrics import _roc_figure
 
     same = metrics([True, True, False, False, False, True])
     other = metrics([True, True, False, False, False, True])

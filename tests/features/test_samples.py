@@ -8,7 +8,14 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from swarmguard.data import Dataset, DatasetTables, DatasetWriter, example_tables, read_dataset
+from swarmguard.data import (
+    Dataset,
+    DatasetTables,
+    DatasetWriter,
+    example_tables,
+    read_dataset,
+    robot_truth,
+)
 from swarmguard.errors import DatasetError, InputError
 from swarmguard.features import (
     ContextSet,
@@ -67,7 +74,7 @@ def assert_contexts_equal(actual: ContextSet, expected: ContextSet) -> None:
 
 def per_run(dataset: Dataset, run_id: int, context: str = "paper") -> Samples:
     run = dataset.arrays(run_id)
-    return samples_from_arrays(run.polygon, run.broadcast, run.behaviours, run_id, context=context)
+    return samples_from_arrays(run.polygon, run.broadcast, run_id, context=context)
 
 
 def select(samples: Samples, rows: np.ndarray) -> Samples:
@@ -78,7 +85,6 @@ def select(samples: Samples, rows: np.ndarray) -> Samples:
         run_ids=samples.run_ids[rows],
         steps=samples.steps[rows],
         robots=samples.robots[rows],
-        behaviours=samples.behaviours[rows],
     )
 
 
@@ -86,7 +92,7 @@ def assert_samples_equal(actual: Samples, expected: Samples) -> None:
     assert len(actual) == len(expected)
     assert_contexts_equal(paper(actual), paper(expected))
     np.testing.assert_array_equal(actual.actions, expected.actions)
-    for name in ("run_ids", "steps", "robots", "behaviours"):
+    for name in ("run_ids", "steps", "robots"):
         np.testing.assert_array_equal(getattr(actual, name), getattr(expected, name), name)
         assert getattr(actual, name).dtype == getattr(expected, name).dtype, name
 
@@ -98,28 +104,24 @@ def test_one_sample_per_robot_and_step_with_the_broadcast_difference() -> None:
     rng = np.random.default_rng(0)
     T, N = 5, 4
     broadcast = rng.uniform(0.5, 5.5, size=(T + 1, N, 2))
-    behaviours = ["normal", "normal", "spoofing", "normal"]
-    samples = samples_from_arrays(SQUARE, broadcast, behaviours, run_id=7)
+    samples = samples_from_arrays(SQUARE, broadcast, run_id=7)
     assert len(samples) == T * N
     np.testing.assert_array_equal(samples.actions, (broadcast[1:] - broadcast[:-1]).reshape(-1, 2))
     assert samples.run_ids.dtype == np.int64 and set(samples.run_ids.tolist()) == {7}
     assert samples.steps.dtype == samples.robots.dtype == np.int32
     assert samples.steps.tolist() == np.repeat(np.arange(T), N).tolist()
     assert samples.robots.tolist() == np.tile(np.arange(N), T).tolist()
-    assert samples.behaviours.tolist() == behaviours * T
     present = np.ones((T, N), dtype=bool)
     polygons = np.broadcast_to(SQUARE, (T, 4, 2))
     assert_contexts_equal(paper(samples), paper_context(broadcast[:T], present, polygons, [4] * T))
-    robots, vertices = samples_from_arrays(
-        SQUARE, broadcast, behaviours, context="baseline"
-    ).context
+    robots, vertices = samples_from_arrays(SQUARE, broadcast, context="baseline").context
     expected = baseline_context(broadcast[:T], present, polygons, [4] * T)
     assert_contexts_equal(robots, expected[0])
     assert_contexts_equal(vertices, expected[1])
 
 
 def test_a_run_without_steps_has_no_samples() -> None:
-    samples = samples_from_arrays(SQUARE, [[[1.0, 1.0], [2.0, 2.0]]], ["normal", "normal"])
+    samples = samples_from_arrays(SQUARE, [[[1.0, 1.0], [2.0, 2.0]]])
     assert len(samples) == 0 and samples.actions.shape == (0, 2)
     assert paper(samples).rows.shape[0] == 0
 
@@ -127,8 +129,7 @@ def test_a_run_without_steps_has_no_samples() -> None:
 def test_shuffled_contexts_are_reproducible() -> None:
     broadcast = np.random.default_rng(1).uniform(0.5, 5.5, size=(3, 4, 2))
     first, second = (
-        samples_from_arrays(SQUARE, broadcast, ["normal"] * 4, rng=np.random.default_rng(3))
-        for _ in range(2)
+        samples_from_arrays(SQUARE, broadcast, rng=np.random.default_rng(3)) for _ in range(2)
     )
     np.testing.assert_array_equal(paper(first).rows, paper(second).rows)
 
@@ -140,12 +141,10 @@ def test_shuffled_contexts_are_reproducible() -> None:
         ({"broadcast": np.zeros((3, 2))}, r"broadcast: expected shape \(T\+1, N, 2\)"),
         ({"broadcast": np.full((2, 2, 2), np.nan)}, "robot 0 at step 0 is NaN"),
         ({"polygon": SQUARE[:, 0]}, r"polygon: expected shape \(V >= 3, 2\)"),
-        ({"behaviours": ["normal"]}, r"behaviours: expected \(2,\) strings"),
-        ({"behaviours": [1, 2]}, "behaviours: expected"),
     ],
 )
 def test_bad_runs_are_refused(arguments: dict, message: str) -> None:
-    defaults = {"polygon": SQUARE, "broadcast": np.ones((2, 2, 2)), "behaviours": ["a", "b"]}
+    defaults = {"polygon": SQUARE, "broadcast": np.ones((2, 2, 2))}
     with pytest.raises(InputError, match=message):
         samples_from_arrays(**(defaults | arguments))
 
@@ -162,7 +161,7 @@ def test_a_dataset_gives_the_samples_of_its_runs_one_by_one(dataset: Dataset, co
     for run in runs:
         rows = slice(offset, offset + len(run))
         offset += len(run)
-        for name in ("actions", "run_ids", "steps", "robots", "behaviours"):
+        for name in ("actions", "run_ids", "steps", "robots"):
             np.testing.assert_array_equal(getattr(together, name)[rows], getattr(run, name))
         for joint, alone in zip(sets(together), sets(run), strict=True):
             sliced = ContextSet(joint.rows[rows], joint.mask[rows], joint.kinds[rows])
@@ -175,8 +174,9 @@ def test_runs_and_behaviours_select_samples(dataset: Dataset) -> None:
     rows = np.isin(everything.run_ids, [0, 3])
     assert_samples_equal(chosen, select(everything, rows))
     normal = samples_from_dataset(dataset, behaviours=("normal",))
-    assert_samples_equal(normal, select(everything, everything.behaviours == "normal"))
-    assert "spoofing" in everything.behaviours.tolist()
+    truth = robot_truth(dataset, everything.run_ids, everything.robots)
+    assert_samples_equal(normal, select(everything, truth.normal))
+    assert "spoofing" in truth.behaviour.tolist()
     # the spoofing robot is still in everyone's context: same number of rows
     assert paper(normal).rows.shape == (len(normal), *paper(everything).rows.shape[1:])
 

@@ -37,15 +37,7 @@ def run_demo(
     scenario = Scenario.sample(polygon, [Normal()] * (n_robots - 1) + [behaviour], seed=seed)
     run = simulate([scenario], SimulationConfig()).run(0)
     vertices = scenario.polygon.vertices
-    scores = score_run(
-        detector.model,
-        vertices,
-        run.broadcast_positions,
-        run.behaviours,
-        labels=run.labels,
-        is_antagonist=run.is_antagonist,
-        success=run.success,
-    )
+    scores = score_run(detector.model, vertices, run.broadcast_positions)
     decisions = detector.decide(scores)
     sampled = sample_actions(
         detector.model, vertices, run.broadcast_positions[-2], _SAMPLED_ACTIONS, seed

@@ -16,15 +16,14 @@ from swarmguard.detection import (
     JointCriterion,
     RobotScores,
     calibrate_detector,
-    concatenate_scores,
     save_detector,
     score_dataset,
 )
 from swarmguard.errors import ConfigurationError, InputError
-from swarmguard.evaluation import robot_outcomes, summarise, write_report
-from swarmguard.evaluation.scenarios import save_scenario_figures
+from swarmguard.evaluation import judge
 from swarmguard.models import MotionModel, load_model
 from swarmguard.pretrained import SHIPPED_DETECTORS, load_named_detector
+from swarmguard.viz import save_report, save_scenario_figures
 
 __all__ = [
     "calibrate_with_progress",
@@ -37,14 +36,18 @@ __all__ = [
 
 
 def score_with_progress(
-    model: MotionModel, dataset: Dataset, progress: Progress, runs: list[int] | None = None
+    model: MotionModel,
+    dataset: Dataset,
+    progress: Progress,
+    runs: list[int] | None = None,
+    name: str | None = None,
 ) -> RobotScores:
     """Score every robot of ``dataset`` (of its ``runs`` only, if given), advancing a bar by
-    runs."""
+    runs; the scores record the dataset as ``name`` (default: its folder's name)."""
     total = len(dataset.runs) if runs is None else len(runs)
     task = progress.add_task(f"scoring {dataset.path.name}", total=total)
     return score_dataset(
-        model, dataset, runs=runs, on_runs=lambda done: progress.advance(task, done)
+        model, dataset, runs=runs, name=name, on_runs=lambda done: progress.advance(task, done)
     )
 
 
@@ -114,12 +117,12 @@ def calibrate_with_progress(
     detector = calibrate_detector(
         model,
         metadata,
-        scores,
+        dataset,
+        scores=scores,
         criterion=criterion,
         fpr=fpr,
         mode=mode,
         confidence=confidence,
-        fingerprint=dataset.fingerprint,
         references=references,
         allow_training_data=allow_training_data,
     )
@@ -145,30 +148,27 @@ def evaluate_with_progress(
     names = [name if name in SHIPPED_DETECTORS else Path(name).stem for name in detectors]
     if len(set(names)) != len(names):
         raise InputError(f"--detector: file names must differ, got {names}")
-    datasets = [read_dataset(path) for path in data]
-    if len({dataset.path.name for dataset in datasets}) != len(datasets):
+    datasets = {path.name: read_dataset(path) for path in data}
+    if len(datasets) != len(data):
         raise InputError("--data: dataset folder names must differ (they name the datasets)")
-    metrics, written = {}, []
+    detector_by_name = {
+        name: load_named_detector(path) for name, path in zip(names, detectors, strict=True)
+    }
     with progress_bar() as progress:
-        for index, (name, path) in enumerate(zip(names, detectors, strict=True)):
-            detector = load_named_detector(path)
-            scores = concatenate_scores(
-                [
-                    score_with_progress(detector.model, dataset, progress, runs)
-                    for dataset in datasets
-                ]
-            )
-            decisions = detector.decide(scores)
-            metrics[name] = summarise(
-                robot_outcomes(scores, decisions), target_fpr=detector.calibration.fpr, seed=seed
-            )
-            if index == 0:
-                for dataset in datasets:
-                    written += save_scenario_figures(
-                        detector, dataset, scores, decisions, out / "scenarios"
-                    )
-    title = f"swarmguard evaluation on {', '.join(d.path.name for d in datasets)}"
-    return write_report(metrics, out, title=title) + written
+        judged = judge(
+            detector_by_name,
+            datasets,
+            scorer=lambda model, name, dataset: score_with_progress(
+                model, dataset, progress, runs, name
+            ),
+        )
+    first = next(iter(judged.values()))
+    written = []
+    for name, dataset in datasets.items():
+        written += save_scenario_figures(first, name, dataset, out / "scenarios")
+    metrics = {name: judgement.metrics(seed) for name, judgement in judged.items()}
+    title = f"swarmguard evaluation on {', '.join(datasets)}"
+    return save_report(metrics, out, title=title) + written
 
 
 def run_experiment_with_progress(run: Callable[..., Path], out: Path, **settings: object) -> Path:

@@ -4,8 +4,9 @@ This package owns the stored format and nothing else; it knows no simulation. It
 schema of each table (:mod:`swarmguard.data.schema`, version :data:`SCHEMA_VERSION`), validates
 tables against it (:class:`DatasetTables`), writes a dataset folder shard by shard with atomic
 files and resumption (:class:`DatasetWriter`), and reads it back as pyarrow tables
-(:func:`read_tables`), pandas frames or per-run numpy arrays (:func:`read_dataset`). The layout
-and every column are described in ``docs/data-format.md``.
+(:func:`read_tables`), pandas frames or per-run numpy arrays (:func:`read_dataset`), and joins
+its robots' ground truth to scores by (run, robot) (:func:`robot_truth`). The layout and every
+column are described in ``docs/data-format.md``.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from swarmguard.data.schema import (
     conform_table,
 )
 from swarmguard.data.store import SORT_KEYS, DatasetWriter, JSONValue, load_manifest
+from swarmguard.data.truth import RobotTruth, robot_truth
 
 __all__ = [
     "ROBOTS_SCHEMA",
@@ -36,10 +38,12 @@ __all__ = [
     "DatasetTables",
     "DatasetWriter",
     "JSONValue",
+    "RobotTruth",
     "RunArrays",
     "conform_table",
     "example_tables",
     "load_manifest",
     "read_dataset",
     "read_tables",
+    "robot_truth",
 ]

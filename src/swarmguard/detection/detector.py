@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from swarmguard import __version__
 from swarmguard.atomic import write_atomic
-from swarmguard.data import Dataset
+from swarmguard.data import Dataset, robot_truth
 from swarmguard.detection.calibration import (
     Calibration,
     at_last_action,
@@ -75,6 +75,7 @@ class Decisions:
         verdict: (robots,) bool, the detector's verdict on the run: flagged at some step for
             ``"anytime"`` (a flag stands: the swarm excludes the robot), ``final`` for
             ``"final"``.
+        mode: the calibration's decision mode, ``"anytime"`` or ``"final"``.
     """
 
     statistic: NDArray[np.float64]
@@ -86,6 +87,7 @@ class Decisions:
     final_statistic: NDArray[np.float64]
     run_statistic: NDArray[np.float64]
     verdict: NDArray[np.bool_]
+    mode: str
 
     @property
     def ever(self) -> NDArray[np.bool_]:
@@ -127,8 +129,6 @@ def decide(calibration: Calibration, scores: RobotScores) -> Decisions:
         >>> calibration = calibrate("mean", rng.normal(size=(99, 5)), np.ones((99, 5), bool))
         >>> valid = np.ones((2, 5), bool)
         >>> scores = RobotScores(np.array(["d", "d"]), np.arange(2), np.arange(2, dtype=np.int32),
-        ...     np.array(["normal", "spoofing"]), np.array([0, 6], np.int32),
-        ...     np.array([False, True]), np.zeros(2, bool),
         ...     np.array([[0.0] * 5, [-9.0] * 5]), ~valid, valid)
         >>> decide(calibration, scores).final.tolist()
         [False, True]
@@ -151,56 +151,58 @@ def decide(calibration: Calibration, scores: RobotScores) -> Decisions:
         final_statistic=at_last_action(statistic, scores.valid, np.nan),
         run_statistic=robot_scores(statistic, scores.valid, calibration.mode),
         verdict=verdict,
+        mode=calibration.mode,
     )
 
 
 def calibrate_detector(
     model: MotionModel,
     model_metadata: dict,
-    tuning: Dataset | RobotScores,
+    tuning: Dataset,
     *,
+    scores: RobotScores | None = None,
     criterion: str = "mean",
     fpr: float = 0.05,
     mode: str = "anytime",
     min_actions: int | None = None,
     confidence: float | None = None,
-    fingerprint: str = "",
     references: JointCriterion | None = None,
     allow_training_data: bool = False,
 ) -> Detector:
-    """Calibrate ``criterion`` on the normal robots of a tuning dataset (or its scores).
+    """Calibrate ``criterion`` on the normal robots of a tuning dataset.
 
     Args:
         model: a trained model. model_metadata: its training facts (from :func:`load_model`).
-        tuning: held-out normal runs (any antagonists in them are left out), or their scores.
-        criterion: ``"naive"``, ``"binomial"`` or ``"mean"``.
+        tuning: held-out normal runs (any antagonists in them are left out: the dataset says
+            which robots are normal).
+        scores: the model's scores of ``tuning``'s robots, or of some of its runs, if already
+            computed (default: score every run).
+        criterion: ``"naive"``, ``"binomial"``, ``"mean"`` or ``"joint"``.
         fpr: the false-positive rate to hold. mode: ``"anytime"`` or ``"final"``.
         min_actions: actions before a robot is decided on (None: the criterion's default).
         confidence: None (the rate holds on average over tuning sets), or the probability that
             the rate this detector realises stays at most ``fpr`` (see :func:`calibrate`).
-        fingerprint: identifies the tuning data (taken from a dataset if empty).
         references: joint criterion only: keep these references (see :func:`calibrate`).
         allow_training_data: calibrate even on the data the model was trained on (its
             ``model_metadata["training"]["data"]`` fingerprint); the rate will not hold on new
             runs, as the model has learned these robots.
 
     Raises:
-        InputError: the tuning data is the model's training data, no normal robot in it, or a
-            bad criterion, rate or mode.
+        InputError: the tuning data is the model's training data, scores of robots it does not
+            hold, no normal robot in it, or a bad criterion, rate or mode.
     """
-    if isinstance(tuning, Dataset):
-        fingerprint = fingerprint or tuning.fingerprint
+    fingerprint = tuning.fingerprint
     trained_on = model_metadata.get("training", {}).get("data")
-    if fingerprint and fingerprint == trained_on and not allow_training_data:
+    if fingerprint == trained_on and not allow_training_data:
         raise InputError(
             f"tuning: the model was trained on this data (fingerprint {fingerprint}), so a "
             "threshold set on it is too lenient for new runs; calibrate on held-out runs (e.g. "
             "swarmguard simulate with another --seed), or allow it explicitly "
             "(--allow-training-data)"
         )
-    if isinstance(tuning, Dataset):
-        tuning = score_dataset(model, tuning)
-    normal = tuning.select(tuning.behaviour == "normal")
+    if scores is None:
+        scores = score_dataset(model, tuning)
+    normal = scores.select(robot_truth(tuning, scores.run_id, scores.robot).normal)
     if len(normal) == 0:
         raise InputError("tuning: the tuning data has no normal robot to calibrate on")
     calibration = calibrate(

@@ -4,7 +4,9 @@ The scores are what every criterion reads: ``log p(action | context)`` of robot 
 step t (:meth:`swarmguard.models.MotionModel.log_score`: a density of the 2-D action in m⁻²,
 or for the paper model of its 3-D encoding, as the paper scores; floored at
 :data:`swarmguard.models.LOG_DENSITY_FLOOR` with an out-of-support flag), laid out as
-(robots, steps) with the robots of all runs one after another.
+(robots, steps) with the robots of all runs one after another. They carry only what a detector
+sees (which run and robot); who a robot really is lives in the dataset
+(:func:`swarmguard.data.robot_truth`).
 """
 
 from __future__ import annotations
@@ -32,15 +34,11 @@ _SAMPLES_PER_PASS = 8192
 
 @dataclass(frozen=True, eq=False)
 class RobotScores:
-    """The log-likelihood of each robot's action at each step, with who the robot is.
+    """The log-likelihood of each robot's action at each step, and which robot it is.
 
     Attributes:
         dataset: (robots,) str, the name of the dataset each robot comes from.
         run_id: (robots,) int64. robot: (robots,) int32, the robot's index in its run.
-        behaviour: (robots,) str, e.g. ``"normal"``, ``"spoofing"``.
-        label: (robots,) int32, the class label (0: normal; also a sneaky robot that never
-            turned sneaky).
-        is_antagonist: (robots,) bool. success: (robots,) bool, the behaviour reached its goal.
         log_likelihood: (robots, steps) float64, the model's :meth:`~swarmguard.models.
             MotionModel.log_score`; NaN where ``valid`` is False.
         out_of_support: (robots, steps) bool, the action lay outside the model's support.
@@ -50,10 +48,6 @@ class RobotScores:
     dataset: NDArray[np.str_]
     run_id: NDArray[np.int64]
     robot: NDArray[np.int32]
-    behaviour: NDArray[np.str_]
-    label: NDArray[np.int32]
-    is_antagonist: NDArray[np.bool_]
-    success: NDArray[np.bool_]
     log_likelihood: NDArray[np.float64]
     out_of_support: NDArray[np.bool_]
     valid: NDArray[np.bool_]
@@ -76,7 +70,7 @@ class RobotScores:
         return len(self.run_id)
 
     def select(self, rows: NDArray[np.bool_] | NDArray[np.int64]) -> RobotScores:
-        """The robots at ``rows``: a bool mask (``scores.behaviour == "normal"``) or indices."""
+        """The robots at ``rows``: a bool mask (``scores.run_id < 40``) or indices."""
         return RobotScores(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})
 
 
@@ -85,9 +79,7 @@ def concatenate_scores(parts: Sequence[RobotScores]) -> RobotScores:
 
     Example:
         >>> part = RobotScores(np.array(["a"]), np.array([0]), np.array([0], np.int32),
-        ...     np.array(["normal"]), np.array([0], np.int32), np.array([False]), np.array([False]),
-        ...     np.zeros((1, 2)),
-        ...     np.zeros((1, 2), bool), np.ones((1, 2), bool))
+        ...     np.zeros((1, 2)), np.zeros((1, 2), bool), np.ones((1, 2), bool))
         >>> concatenate_scores([part, part.select(np.array([0]))]).valid.shape
         (2, 2)
     """
@@ -171,10 +163,6 @@ def score_dataset(
         dataset=np.full(len(run_id), name or dataset.path.name).astype(np.str_),
         run_id=run_id,
         robot=robot,
-        behaviour=robots["behaviour"].to_numpy()[keep].astype(np.str_),
-        label=robots["label"].to_numpy()[keep].astype(np.int32),
-        is_antagonist=robots["is_antagonist"].to_numpy()[keep].astype(bool),
-        success=robots["success"].to_numpy()[keep].astype(bool),
         log_likelihood=log_likelihood,
         out_of_support=out_of_support,
         valid=valid,
@@ -185,21 +173,16 @@ def score_run(
     model: MotionModel,
     polygon: ArrayLike,
     broadcast: ArrayLike,
-    behaviours: ArrayLike,
     *,
-    labels: ArrayLike | None = None,
-    is_antagonist: ArrayLike | None = None,
-    success: ArrayLike | None = None,
     run_id: int = 0,
     name: str = "run",
 ) -> RobotScores:
-    """Score one run given as arrays, e.g. a :class:`swarmguard.simulation.RunRecord`'s.
+    """Score one run given as arrays: what a detector sees of it, e.g. a
+    :class:`swarmguard.simulation.RunRecord`'s polygon and broadcast positions.
 
     Args:
         model: a trained model.
         polygon: (V, 2) float64, metres. broadcast: (T + 1, N, 2) float64, metres.
-        behaviours: (N,) str. labels: (N,) int; None: 0 for normal robots, else 1.
-        is_antagonist, success: (N,) bool; None: all False.
         run_id, name: what the scores record as the run and the dataset.
 
     Raises:
@@ -208,14 +191,11 @@ def score_run(
     Example:
         >>> from swarmguard.models import build_model
         >>> broadcast = [[[1.0, 1.0], [3.0, 1.0]], [[1.5, 1.0], [3.0, 2.0]]]
-        >>> scores = score_run(build_model("set"), [[0, 0], [4, 0], [4, 4], [0, 4]], broadcast,
-        ...                    ["normal", "normal"])
+        >>> scores = score_run(build_model("set"), [[0, 0], [4, 0], [4, 4], [0, 4]], broadcast)
         >>> scores.log_likelihood.shape, bool(scores.valid.all())
         ((2, 1), True)
     """
-    samples = samples_from_arrays(
-        polygon, broadcast, behaviours, run_id, context=model.context_kind
-    )
+    samples = samples_from_arrays(polygon, broadcast, run_id, context=model.context_kind)
     n_robots = np.asarray(broadcast).shape[1]
     steps = len(samples) // max(n_robots, 1)
     model.eval()
@@ -224,26 +204,13 @@ def score_run(
             ModelInput.from_context(samples.context),
             torch.as_tensor(samples.actions, dtype=torch.float32),
         )
-    flags = {}
-    for field, value in (("is_antagonist", is_antagonist), ("success", success)):
-        array = np.zeros(n_robots, bool) if value is None else np.asarray(value, dtype=bool)
-        if array.shape != (n_robots,):
-            raise InputError(f"{field}: expected ({n_robots},) bools, got shape {array.shape}")
-        flags[field] = array
-    names = np.asarray(behaviours).astype(np.str_)
-    label = (names != "normal") if labels is None else np.asarray(labels)
-    if label.shape != (n_robots,):
-        raise InputError(f"labels: expected ({n_robots},) integers, got shape {label.shape}")
     return RobotScores(
         dataset=np.full(n_robots, name).astype(np.str_),
         run_id=np.full(n_robots, run_id, dtype=np.int64),
         robot=np.arange(n_robots, dtype=np.int32),
-        behaviour=names,
-        label=label.astype(np.int32),
         log_likelihood=density.double().numpy().reshape(steps, n_robots).T.copy(),
         out_of_support=outside.numpy().reshape(steps, n_robots).T.copy(),
         valid=np.ones((n_robots, steps), dtype=bool),
-        **flags,
     )
 
 
@@ -269,10 +236,7 @@ def sample_actions(
     here = np.asarray(positions, dtype=np.float64)
     if here.ndim != 2 or here.shape[1] != 2:
         raise InputError(f"positions: expected (N, 2) metres, got shape {here.shape}")
-    names = np.full(len(here), "normal")
-    samples = samples_from_arrays(
-        polygon, np.stack([here, here]), names, context=model.context_kind
-    )
+    samples = samples_from_arrays(polygon, np.stack([here, here]), context=model.context_kind)
     model.eval()
     with torch.no_grad():
         drawn = model.sample(

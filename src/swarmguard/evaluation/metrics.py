@@ -10,6 +10,10 @@ Conventions, fixed here once:
 
 - positives are the robots whose behaviour is not ``"normal"`` (antagonists and faults); FPR
   counts normal robots only; PPV is flagged positives over all flagged robots;
+- TPR, FPR and PPV count the detector's verdict on each robot, which its decision mode defines:
+  ``"anytime"``, flagged after some step (a flag stands); ``"final"``, flagged by the decision
+  after the robot's last action. For anytime detectors the decision after the last action is
+  measured as well, under its own name (``tpr_at_end``, ``fpr_at_end``);
 - a run is the pair (dataset, run_id): its robots are resampled together, as one cluster;
 - the run statistic is lower = more anomalous (a mean log-likelihood, say); NaN means
   undecidable and ranks as least anomalous, tied with +inf.
@@ -31,6 +35,7 @@ from swarmguard.errors import InputError
 from swarmguard.evaluation._bootstrap import auroc_bootstrap, ratio_bootstrap
 
 __all__ = [
+    "MODES",
     "Metrics",
     "Rate",
     "RateSeries",
@@ -41,6 +46,9 @@ __all__ = [
 ]
 
 NORMAL = Normal.name
+
+#: The decision modes a verdict can have.
+MODES = ("anytime", "final")
 
 
 def _json_float(value: float) -> float | None:
@@ -167,26 +175,31 @@ class RobotOutcomes:
             turned sneaky (the published labels call it normal).
         antagonist_succeeded: (N,) bool, the antagonist reached its goal (read for antagonists
             only).
-        flagged_final: (N,) bool, the decision at the end of the run.
+        verdict: (N,) bool, the detector's verdict on the robot's run, as ``mode`` defines it.
+        flagged_at_end: (N,) bool, flagged by the decision after the robot's last action.
         flagged_per_step: (N, T) bool, the decision after each step; False where not valid.
         valid: (N, T) bool, the robot acted at that step.
         run_statistic: (N,) float64, the criterion's statistic over the run, lower = more
             anomalous; NaN = undecidable.
         dataset: (N,) str, the test dataset the robot came from.
+        mode: ``"anytime"`` (the verdict: flagged after some step) or ``"final"`` (the verdict:
+            ``flagged_at_end``).
 
     Raises:
-        InputError: a field of the wrong type, dimension or length, an unknown behaviour, or a
-            robot flagged at a step where it is not valid.
+        InputError: a field of the wrong type, dimension or length, an unknown behaviour or
+            mode, or a robot flagged at a step where it is not valid.
     """
 
     run_id: NDArray[np.int64]
     behaviour: NDArray[np.str_] | Sequence[str]
     antagonist_succeeded: NDArray[np.bool_]
-    flagged_final: NDArray[np.bool_]
+    verdict: NDArray[np.bool_]
+    flagged_at_end: NDArray[np.bool_]
     flagged_per_step: NDArray[np.bool_]
     valid: NDArray[np.bool_]
     run_statistic: NDArray[np.float64]
     dataset: NDArray[np.str_] | Sequence[str]
+    mode: str
 
     def __post_init__(self) -> None:
         run_id = _array("run_id", self.run_id, "iu", "integers", 1).astype(np.int64)
@@ -199,7 +212,8 @@ class RobotOutcomes:
             "antagonist_succeeded": _array(
                 "antagonist_succeeded", self.antagonist_succeeded, "b", "bool", 1
             ),
-            "flagged_final": _array("flagged_final", self.flagged_final, "b", "bool", 1),
+            "verdict": _array("verdict", self.verdict, "b", "bool", 1),
+            "flagged_at_end": _array("flagged_at_end", self.flagged_at_end, "b", "bool", 1),
             "flagged_per_step": _array("flagged_per_step", self.flagged_per_step, "b", "bool", 2),
             "valid": _array("valid", self.valid, "b", "bool", 2),
             "run_statistic": _array(
@@ -222,6 +236,8 @@ class RobotOutcomes:
             raise InputError(
                 f"behaviour: unknown names {unknown}; choose from: {', '.join(BEHAVIOURS)}"
             )
+        if self.mode not in MODES:
+            raise InputError(f"mode: expected one of {', '.join(MODES)}, got {self.mode!r}")
         stray = np.argwhere(fields["flagged_per_step"] & ~fields["valid"])
         if len(stray):
             robot, step = stray[0]
@@ -237,11 +253,14 @@ class Metrics:
     """Every rate :func:`summarise` measures; intervals at ``level`` from ``resamples`` draws.
 
     Attributes:
-        tpr: per behaviour other than normal: flagged at the end among its robots.
+        mode: the decision mode of the verdicts counted (see :class:`RobotOutcomes`).
+        tpr: per behaviour other than normal: robots whose verdict is flagged, among its robots.
         tpr_successful: per antagonist behaviour: the same among the antagonists that succeeded.
-        fpr, fpr_ever: normal robots flagged at the end / after some step or at the end.
+        fpr: normal robots whose verdict is flagged.
         ppv: flagged positives among all flagged robots.
-        fpr_by_dataset, fpr_ever_by_dataset, ppv_by_dataset: the same per test dataset.
+        tpr_at_end, fpr_at_end: anytime detectors only (empty and None for ``"final"``, whose
+            verdict it is): the same for the decision after each robot's last action.
+        fpr_by_dataset, ppv_by_dataset, fpr_at_end_by_dataset: per test dataset.
         tpr_per_step: per behaviour other than normal: at step t, flagged after step t among its
             robots valid at step t.
         fpr_per_step: the same for normal robots.
@@ -250,14 +269,16 @@ class Metrics:
         level, resamples, seed: how the intervals were drawn.
     """
 
+    mode: str
     tpr: Mapping[str, Rate]
     tpr_successful: Mapping[str, Rate]
     fpr: Rate
-    fpr_ever: Rate
     ppv: Rate
+    tpr_at_end: Mapping[str, Rate]
+    fpr_at_end: Rate | None
     fpr_by_dataset: Mapping[str, Rate]
-    fpr_ever_by_dataset: Mapping[str, Rate]
     ppv_by_dataset: Mapping[str, Rate]
+    fpr_at_end_by_dataset: Mapping[str, Rate]
     tpr_per_step: Mapping[str, RateSeries]
     fpr_per_step: RateSeries
     roc: Mapping[str, RocCurve]
@@ -281,14 +302,16 @@ class Metrics:
             return {key: value.to_dict() for key, value in mapping.items()}
 
         return {
+            "mode": self.mode,
             "tpr": rates(self.tpr),
             "tpr_successful": rates(self.tpr_successful),
             "fpr": self.fpr.to_dict(),
-            "fpr_ever": self.fpr_ever.to_dict(),
             "ppv": self.ppv.to_dict(),
+            "tpr_at_end": rates(self.tpr_at_end),
+            "fpr_at_end": None if self.fpr_at_end is None else self.fpr_at_end.to_dict(),
             "fpr_by_dataset": rates(self.fpr_by_dataset),
-            "fpr_ever_by_dataset": rates(self.fpr_ever_by_dataset),
             "ppv_by_dataset": rates(self.ppv_by_dataset),
+            "fpr_at_end_by_dataset": rates(self.fpr_at_end_by_dataset),
             "tpr_per_step": rates(self.tpr_per_step),
             "fpr_per_step": self.fpr_per_step.to_dict(),
             "roc": rates(self.roc),
@@ -466,10 +489,12 @@ def summarise(
         >>> outcomes = RobotOutcomes(
         ...     run_id=np.array([0, 0, 1, 1]), behaviour=["normal", "sneaky"] * 2,
         ...     antagonist_succeeded=np.array([False, True, False, False]),
-        ...     flagged_final=np.array([False, True, True, False]),
+        ...     verdict=np.array([False, True, True, False]),
+        ...     flagged_at_end=np.array([False, True, True, False]),
         ...     flagged_per_step=np.array([[0, 0], [0, 1], [1, 1], [0, 0]], dtype=bool),
         ...     valid=np.ones((4, 2), dtype=bool),
-        ...     run_statistic=np.array([-1.0, -5.0, -3.0, -2.0]), dataset=["test"] * 4)
+        ...     run_statistic=np.array([-1.0, -5.0, -3.0, -2.0]), dataset=["test"] * 4,
+        ...     mode="anytime")
         >>> metrics = summarise(outcomes, target_fpr=0.05, resamples=200)
         >>> metrics.tpr["sneaky"].value, metrics.fpr.value, metrics.roc["sneaky"].auroc
         (0.5, 0.5, 0.75)
@@ -483,9 +508,10 @@ def summarise(
     _check_level(level)
     rng = np.random.default_rng(seed)
     cluster = _run_clusters(outcomes)
-    behaviour, flagged = outcomes.behaviour, outcomes.flagged_final
+    behaviour, flagged = outcomes.behaviour, outcomes.verdict
+    at_end = outcomes.flagged_at_end
+    anytime = outcomes.mode == "anytime"
     normal = behaviour == NORMAL
-    ever = outcomes.flagged_per_step.any(axis=1) | flagged
     succeeded = outcomes.antagonist_succeeded
 
     def rate(successes: NDArray[np.bool_], trials: NDArray[np.bool_]) -> Rate:
@@ -500,22 +526,26 @@ def summarise(
     antagonists = {name: of for name, of in present.items() if BEHAVIOURS[name].is_antagonist}
     datasets = {name: outcomes.dataset == name for name in np.unique(outcomes.dataset).tolist()}
     return Metrics(
+        mode=outcomes.mode,
         tpr={name: rate(flagged & of, of) for name, of in present.items()},
         tpr_successful={
             name: rate(flagged & of & succeeded, of & succeeded) for name, of in antagonists.items()
         },
         fpr=rate(flagged & normal, normal),
-        fpr_ever=rate(ever & normal, normal),
         ppv=rate(flagged & ~normal, flagged),
+        tpr_at_end={name: rate(at_end & of, of) for name, of in present.items()} if anytime else {},
+        fpr_at_end=rate(at_end & normal, normal) if anytime else None,
         fpr_by_dataset={
             name: rate(flagged & normal & of, normal & of) for name, of in datasets.items()
-        },
-        fpr_ever_by_dataset={
-            name: rate(ever & normal & of, normal & of) for name, of in datasets.items()
         },
         ppv_by_dataset={
             name: rate(flagged & ~normal & of, flagged & of) for name, of in datasets.items()
         },
+        fpr_at_end_by_dataset={
+            name: rate(at_end & normal & of, normal & of) for name, of in datasets.items()
+        }
+        if anytime
+        else {},
         tpr_per_step={name: series(of) for name, of in present.items()},
         fpr_per_step=series(normal),
         roc={

@@ -1,9 +1,9 @@
-"""Reports of detector metrics: ``metrics.json``, ``report.md`` and the figures beside them.
+"""Reports of detector metrics: ``metrics.json`` and ``report.md``.
 
 :func:`write_report` sets several detectors (or criteria) side by side, one row each, and beside
-published values when given. Every file goes through :func:`~swarmguard.atomic.write_atomic`.
-matplotlib is imported only when the figures are drawn, and only its object-oriented
-:class:`~matplotlib.figure.Figure` is used (PNG through the Agg canvas): no pyplot state.
+published values when given; it embeds figures that :mod:`swarmguard.viz` draws beside it
+(:func:`swarmguard.viz.save_report` writes both). Every file goes through
+:func:`~swarmguard.atomic.write_atomic`.
 """
 
 from __future__ import annotations
@@ -12,19 +12,13 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from swarmguard.atomic import write_atomic
 from swarmguard.behaviours import BEHAVIOURS
 from swarmguard.errors import InputError
-from swarmguard.evaluation.metrics import Metrics, Rate, RateSeries, RocCurve
-from swarmguard.viz import save_figure
-
-if TYPE_CHECKING:
-    from matplotlib.axes import Axes
-    from matplotlib.figure import Figure
+from swarmguard.evaluation.metrics import Metrics, Rate, RocCurve
 
 __all__ = ["PUBLISHABLE", "write_report"]
 
@@ -33,20 +27,20 @@ PUBLISHABLE = {
     "tpr": "by behaviour",
     "tpr_successful": "by behaviour",
     "fpr": "one",
-    "fpr_ever": "one",
     "ppv": "one",
+    "tpr_at_end": "by behaviour",
+    "fpr_at_end": "one",
     "fpr_by_dataset": "by dataset",
-    "fpr_ever_by_dataset": "by dataset",
     "ppv_by_dataset": "by dataset",
+    "fpr_at_end_by_dataset": "by dataset",
 }
 #: Most rows of each per-step table (steps are subsampled evenly; metrics.json has all).
 _STEP_ROWS = 20
-#: Panels per row of the per-step and ROC figures.
-_PANEL_COLUMNS = 3
-#: Detectors per row of the bar chart.
-_GROUPS_PER_ROW = 7
-_COLOURS = {name: f"C{index}" for index, name in enumerate(BEHAVIOURS)}
-_FIGURES = ("rates.png", "per_step.png", "roc.png")
+#: What each decision mode's verdict is, for the report.
+_VERDICTS = {
+    "anytime": "flagged after some step (a flag stands)",
+    "final": "flagged by the decision after the robot's last action",
+}
 
 
 def write_report(
@@ -55,17 +49,17 @@ def write_report(
     *,
     title: str,
     published: Mapping[str, float | Mapping[str, float]] | None = None,
+    figures: Sequence[str] = (),
 ) -> list[Path]:
-    """Write ``metrics.json``, ``report.md`` and the figures ``rates.png`` (specificity,
-    sensitivity per behaviour and precision, one group per detector), ``per_step.png`` and,
-    when any detector has a ROC curve, ``roc.png`` into ``out_dir``.
+    """Write ``metrics.json`` and ``report.md`` into ``out_dir``.
 
     Args:
         metrics_by_detector: the metrics of each detector or criterion, by its name.
         out_dir: the report's folder, created if missing.
-        title: heading of the report and its figures.
+        title: heading of the report.
         published: values of the paper to compare with, keyed as :data:`PUBLISHABLE`, e.g.
             ``{"tpr": {"brute_force": 1.0}, "fpr": 0.048}``.
+        figures: file names of figures beside the report, embedded at its end.
 
     Returns:
         The paths written.
@@ -80,15 +74,16 @@ def write_report(
         >>> metrics = summarise(RobotOutcomes(
         ...     run_id=np.array([0, 0, 1, 1]), behaviour=["normal", "spoofing"] * 2,
         ...     antagonist_succeeded=np.array([False, True, False, True]),
-        ...     flagged_final=np.array([False, True, True, True]),
+        ...     verdict=np.array([False, True, True, True]),
+        ...     flagged_at_end=np.array([False, True, True, True]),
         ...     flagged_per_step=np.array([[0], [1], [1], [1]], dtype=bool),
         ...     valid=np.ones((4, 1), dtype=bool),
-        ...     run_statistic=np.array([-1.0, -5.0, -3.0, -4.0]), dataset=["test"] * 4),
-        ...     resamples=100)
+        ...     run_statistic=np.array([-1.0, -5.0, -3.0, -4.0]), dataset=["test"] * 4,
+        ...     mode="anytime"), resamples=100)
         >>> paths = write_report({"mean": metrics}, tempfile.mkdtemp(), title="Example",
         ...                      published={"fpr": 0.05})
         >>> [path.name for path in paths]
-        ['metrics.json', 'report.md', 'rates.png', 'per_step.png', 'roc.png']
+        ['metrics.json', 'report.md']
     """
     _check_metrics(metrics_by_detector)
     if not isinstance(title, str):
@@ -105,14 +100,8 @@ def write_report(
     }
     text = json.dumps(payload, indent=2, allow_nan=False) + "\n"
     paths = [write_atomic(folder / "metrics.json", lambda handle: handle.write(text.encode()))]
-    has_roc = any(metrics.roc for metrics in metrics_by_detector.values())
-    figures = _FIGURES if has_roc else _FIGURES[:2]
-    markdown = _markdown(metrics_by_detector, title, paper, figures)
+    markdown = _markdown(metrics_by_detector, title, paper, tuple(figures))
     paths.append(write_atomic(folder / "report.md", lambda handle: handle.write(markdown.encode())))
-    paths.append(save_figure(_rates_figure(metrics_by_detector, title), folder / "rates.png"))
-    paths.append(save_figure(_per_step_figure(metrics_by_detector, title), folder / "per_step.png"))
-    if has_roc:
-        paths.append(save_figure(_roc_figure(metrics_by_detector, title), folder / "roc.png"))
     return paths
 
 
@@ -194,12 +183,16 @@ def _markdown(
     lines = [
         f"# {title}",
         "",
-        f"Rates at the end of each run, with {level} bootstrap intervals over runs. TPR: flagged "
-        "robots of a behaviour; FPR: flagged normal robots (ever: after some step); PPV: flagged "
-        "robots that are not normal.",
+        f"Rates of the detectors' verdicts, with {level} bootstrap intervals over runs. TPR: "
+        "robots of a behaviour whose verdict is flagged; FPR: normal robots whose verdict is "
+        "flagged; PPV: flagged robots that are not normal. The verdict depends on the "
+        "detector's decision mode: "
+        + "; ".join(f"{mode}, {meaning}" for mode, meaning in _VERDICTS.items())
+        + ".",
         "",
     ]
-    lines += _end_of_run_section(detectors)
+    lines += _verdict_section(detectors)
+    lines += _at_end_section(detectors)
     lines += _dataset_section(detectors)
     lines += _per_step_section(detectors)
     if paper is not None:
@@ -208,19 +201,18 @@ def _markdown(
     return "\n".join([*lines, ""])
 
 
-def _end_of_run_section(detectors: list[tuple[str, Metrics]]) -> list[str]:
+def _verdict_section(detectors: list[tuple[str, Metrics]]) -> list[str]:
     behaviours = _ordered({name for _, metrics in detectors for name in metrics.tpr})
-    header = ["detector", *(f"TPR {_label(name)}" for name in behaviours)]
-    header += ["FPR", "FPR (ever)", "PPV", "target FPR"]
+    header = ["detector", "decision", *(f"TPR {_label(name)}" for name in behaviours)]
+    header += ["FPR", "PPV", "target FPR"]
     rows = []
     for name, metrics in detectors:
         target = "—" if metrics.target_fpr is None else f"{metrics.target_fpr:.3f}"
         if metrics.target_in_interval is False:
             target += " (outside)"
         tprs = [_cell(metrics.tpr.get(behaviour)) for behaviour in behaviours]
-        rates = (metrics.fpr, metrics.fpr_ever, metrics.ppv)
-        rows.append([name, *tprs, *map(_cell, rates), target])
-    lines = ["## End of run", "", *_table(header, rows)]
+        rows.append([name, metrics.mode, *tprs, _cell(metrics.fpr), _cell(metrics.ppv), target])
+    lines = ["## Verdicts", "", *_table(header, rows)]
     successful = _ordered({name for _, metrics in detectors for name in metrics.tpr_successful})
     if successful:
         rows = [
@@ -240,6 +232,29 @@ def _end_of_run_section(detectors: list[tuple[str, Metrics]]) -> list[str]:
     return lines
 
 
+def _at_end_section(detectors: list[tuple[str, Metrics]]) -> list[str]:
+    """The anytime detectors' decisions after each robot's last action (a final detector's
+    verdict is that decision already)."""
+    anytime = [(name, metrics) for name, metrics in detectors if metrics.fpr_at_end is not None]
+    if not anytime:
+        return []
+    behaviours = _ordered({name for _, metrics in anytime for name in metrics.tpr_at_end})
+    header = ["detector", *(f"TPR {_label(name)}" for name in behaviours), "FPR"]
+    rows = [
+        [
+            name,
+            *(_cell(metrics.tpr_at_end.get(behaviour)) for behaviour in behaviours),
+            _cell(metrics.fpr_at_end),
+        ]
+        for name, metrics in anytime
+    ]
+    intro = (
+        "Anytime detectors, decided only after each robot's last action: what they would say "
+        "of a robot at the end of its run, had earlier flags not stood."
+    )
+    return ["## End of run (anytime detectors)", "", intro, "", *_table(header, rows)]
+
+
 def _auroc_cell(curve: RocCurve | None) -> str:
     if curve is None:
         return "—"
@@ -250,9 +265,10 @@ def _dataset_section(detectors: list[tuple[str, Metrics]]) -> list[str]:
     rows = []
     for name, metrics in detectors:
         for dataset, fpr in metrics.fpr_by_dataset.items():
-            rates = (fpr, metrics.fpr_ever_by_dataset[dataset], metrics.ppv_by_dataset[dataset])
+            at_end = metrics.fpr_at_end_by_dataset.get(dataset)
+            rates = (fpr, metrics.ppv_by_dataset[dataset], at_end)
             rows.append([name, dataset, *map(_cell, rates)])
-    header = ["detector", "dataset", "FPR", "FPR (ever)", "PPV"]
+    header = ["detector", "dataset", "FPR", "PPV", "FPR at end (anytime)"]
     return ["## By test dataset", "", *_table(header, rows)]
 
 
@@ -305,142 +321,3 @@ def _published_section(
     if outside:
         lines += ["\\* the paper's value lies outside our interval.", ""]
     return lines
-
-
-def _error_bars(rates: list[Rate]) -> np.ndarray:
-    """(2, len(rates)) distances from each value down to its low and up to its high bound."""
-    spans = np.array([[rate.value - rate.low, rate.high - rate.value] for rate in rates]).T
-    return np.maximum(spans, 0.0)  # a percentile interval may miss its point estimate
-
-
-def _rates_figure(metrics_by_detector: Mapping[str, Metrics], title: str) -> Figure:
-    """The paper's bar chart: specificity, sensitivity per behaviour and precision of each
-    detector, :data:`_GROUPS_PER_ROW` detectors to a row of panels."""
-    from matplotlib.figure import Figure
-
-    detectors = list(metrics_by_detector.items())
-    behaviours = _ordered({name for _, metrics in detectors for name in metrics.tpr})
-    bars = ["specificity", *behaviours, "precision"]
-    colours = ["#bbbbbb", *(_COLOURS[name] for name in behaviours), "#333333"]
-    width = 0.8 / len(bars)
-    rows = [detectors[i : i + _GROUPS_PER_ROW] for i in range(0, len(detectors), _GROUPS_PER_ROW)]
-    groups = len(rows[0])
-    fig = Figure(figsize=(max(6.0, 1.2 + groups * len(bars) * 0.3), 3.6 * len(rows)))
-    axes = fig.subplots(len(rows), 1, squeeze=False).ravel()
-    for ax, row in zip(axes, rows, strict=True):
-        for index, (bar, colour) in enumerate(zip(bars, colours, strict=True)):
-            positions, rates = [], []
-            for group, (_, metrics) in enumerate(row):
-                if bar == "specificity":
-                    fpr = metrics.fpr
-                    rate = Rate(1 - fpr.value, 1 - fpr.high, 1 - fpr.low, fpr.count, fpr.total)
-                else:
-                    rate = metrics.ppv if bar == "precision" else metrics.tpr.get(bar)
-                if rate is not None and rate.total:
-                    positions.append(group + (index - (len(bars) - 1) / 2) * width)
-                    rates.append(rate)
-            label = bar if bar in ("specificity", "precision") else f"sensitivity {_label(bar)}"
-            if rates:
-                values = [rate.value for rate in rates]
-                ax.bar(positions, values, width, color=colour, label=label, yerr=_error_bars(rates))
-        ax.set_xticks(range(len(row)), [name for name, _ in row], fontsize=8)
-        ax.set_xlim(-0.5, groups - 0.5)
-        ax.set_ylim(0, 1.05)
-        ax.set_ylabel("rate at the end of the run")
-    axes[0].legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
-    axes[0].set_title(title)
-    fig.set_layout_engine("constrained")
-    return fig
-
-
-def _draw_series(ax: Axes, series: RateSeries, colour: str, label: str, style: str) -> None:
-    steps = np.arange(1, len(series.value) + 1)
-    shown = series.total > 0
-    ax.plot(steps[shown], series.value[shown], color=colour, linestyle=style, label=label)
-    ax.fill_between(steps[shown], series.low[shown], series.high[shown], color=colour, alpha=0.2)
-
-
-def _panels(fig: Figure, count: int, width: float, height: float) -> list[Axes]:
-    """``count`` axes of ``width`` × ``height`` inches in rows of :data:`_PANEL_COLUMNS`."""
-    columns = min(count, _PANEL_COLUMNS)
-    rows = -(-count // columns)
-    fig.set_size_inches(width * columns + 1.5, height * rows)
-    grid = fig.subplots(rows, columns, sharey=True, squeeze=False).ravel()
-    for ax in grid[count:]:
-        ax.remove()
-    return list(grid[:count])
-
-
-def _per_step_figure(metrics_by_detector: Mapping[str, Metrics], title: str) -> Figure:
-    from matplotlib.figure import Figure
-
-    detectors = list(metrics_by_detector.items())
-    fig = Figure()
-    axes = _panels(fig, len(detectors), width=4.5, height=4.0)
-    for ax, (name, metrics) in zip(axes, detectors, strict=True):
-        for behaviour in _ordered(set(metrics.tpr_per_step)):
-            series = metrics.tpr_per_step[behaviour]
-            _draw_series(ax, series, _COLOURS[behaviour], f"TPR {_label(behaviour)}", "-")
-        _draw_series(ax, metrics.fpr_per_step, "black", "FPR", "--")
-        ax.set_title(name)
-        ax.set_xlabel("step")
-        ax.set_ylim(0, 1.05)
-    for ax in axes[::_PANEL_COLUMNS]:
-        ax.set_ylabel("flagged after the step")
-    axes[-1].legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
-    fig.suptitle(title)
-    fig.set_layout_engine("constrained")
-    return fig
-
-
-def _roc_figure(metrics_by_detector: Mapping[str, Metrics], title: str) -> Figure:
-    """One panel per behaviour and one legend: detectors whose curves coincide in every panel
-    (the same criterion calibrated for another rate) are drawn once, named together."""
-    from matplotlib.figure import Figure
-
-    detectors = list(metrics_by_detector.items())
-    behaviours = _ordered({name for _, metrics in detectors for name in metrics.roc})
-    groups: dict[tuple[bytes, ...], list[str]] = {}
-    for name, metrics in detectors:
-        curves = [metrics.roc.get(behaviour) for behaviour in behaviours]
-        key = tuple(
-            b"" if curve is None else curve.fpr.tobytes() + b"|" + curve.tpr.tobytes()
-            for curve in curves
-        )
-        groups.setdefault(key, []).append(name)
-    fig = Figure()
-    axes = _panels(fig, len(behaviours), width=3.8, height=4.0)
-    styles = _roc_styles(len(groups))
-    for ax, behaviour in zip(axes, behaviours, strict=True):
-        ax.plot([0, 1], [0, 1], color="#bbbbbb", linewidth=0.8)
-        for (colour, style), names in zip(styles, groups.values(), strict=True):
-            curve = metrics_by_detector[names[0]].roc.get(behaviour)
-            if curve is not None:
-                label = " = ".join(names)
-                ax.plot(curve.fpr, curve.tpr, color=colour, linestyle=style, label=label)
-        ax.set_title(_label(behaviour))
-        ax.set_xlabel("FPR")
-        ax.set_aspect("equal")
-    for ax in axes[::_PANEL_COLUMNS]:
-        ax.set_ylabel("TPR")
-    handles, labels = _legend_entries(axes)
-    legend = {"loc": "outside right upper", "fontsize": 7, "title": "AUROC values: report.md"}
-    fig.legend(handles, labels, **legend)
-    fig.suptitle(title)
-    fig.set_layout_engine("constrained")
-    return fig
-
-
-def _roc_styles(count: int) -> list[tuple[str, str]]:
-    """``count`` distinguishable (colour, line style) pairs: matplotlib's ten colours, solid,
-    then dashed, then dotted."""
-    return [(f"C{index % 10}", ("-", "--", ":")[index // 10 % 3]) for index in range(count)]
-
-
-def _legend_entries(axes: Sequence[Axes]) -> tuple[list[object], list[str]]:
-    """Each label once, in the order the panels first drew it."""
-    entries: dict[str, object] = {}
-    for ax in axes:
-        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
-            entries.setdefault(label, handle)
-    return list(entries.values()), list(entries)

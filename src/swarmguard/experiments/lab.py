@@ -35,9 +35,8 @@ from swarmguard.evaluation import (
     Metrics,
     RobotOutcomes,
     concatenate_outcomes,
-    robot_outcomes,
+    judge,
     summarise,
-    write_report,
 )
 from swarmguard.identification import identify, shuffled_runs_by_variant
 from swarmguard.models import load_model
@@ -45,7 +44,7 @@ from swarmguard.simulation import PRESETS, ScenarioPreset, load_preset
 from swarmguard.simulation.generate import DatasetJob, generate_dataset, worker_pool
 from swarmguard.simulation.presets import preset_toml
 from swarmguard.training import RECOMMENDED_TRAINING, train
-from swarmguard.viz import save_residual_figure
+from swarmguard.viz import save_report, save_residual_figure
 
 __all__ = [
     "LAB_CAUTIOUS_LIGHTER_PENALTY",
@@ -227,24 +226,25 @@ def run_lab_experiment(
             on_epoch=lambda record, best, stage=stage: on_progress(stage, 1, training.epochs),
         )
         model, metadata = load_model(result.model_path)
+        tuning = {"simulation": data["tuning"], "lab": lab}
         scores = {
             "simulation": score_dataset(model, data["tuning"]),
             "lab": score_dataset(model, lab, runs=own_runs.tolist(), name="lab"),
         }
-        tested = score_dataset(model, lab, runs=test_runs.tolist(), name="lab")
         on_progress(f"score fold {fold}", 1, 1)
         simulated_joint = None
+        detectors = {}
         for label, source, criterion, fpr, confidence in LAB_DETECTORS:
             references = simulated_joint if (source, criterion) == ("lab", "joint") else None
             try:
                 detector = calibrate_detector(
                     model,
                     metadata,
-                    scores[source],
+                    tuning[source],
+                    scores=scores[source],
                     criterion=criterion,
                     fpr=fpr,
                     confidence=confidence,
-                    fingerprint=(data["tuning"] if source == "simulation" else lab).fingerprint,
                     references=references,
                 )
             except InputError as error:
@@ -253,13 +253,16 @@ def run_lab_experiment(
             if label == "sim joint 5%":
                 simulated_joint = detector.calibration.criterion
             save_detector(folder / "detectors" / f"{label.replace(' ', '-')}.detector", detector)
-            outcomes[label].append(robot_outcomes(tested, detector.decide(tested)))
+            detectors[label] = detector
+        judged = judge(detectors, {"lab": lab}, runs=test_runs.tolist())
+        for label, judgement in judged.items():
+            outcomes[label].append(judgement.outcomes)
     metrics: dict[str, Metrics] = {}
     for (label, _, _, fpr, _), parts in zip(LAB_DETECTORS, outcomes.values(), strict=True):
         if len(parts) == folds:
             metrics[label] = summarise(concatenate_outcomes(parts), target_fpr=fpr, seed=seed)
     report_folder = root / "report"
-    write_report(
+    save_report(
         metrics,
         report_folder,
         title=f"swarmguard on real robots: {folds}-fold cross-validation over {len(fold_of)} runs",

@@ -25,13 +25,11 @@ from swarmguard.detection import (
     DEFAULT_FPRS,
     RobotScores,
     calibrate_detector,
-    concatenate_scores,
     save_detector,
     score_dataset,
 )
 from swarmguard.errors import ConfigurationError, InputError
-from swarmguard.evaluation import Metrics, robot_outcomes, summarise, write_report
-from swarmguard.evaluation.scenarios import save_scenario_figures
+from swarmguard.evaluation import Metrics, judge
 from swarmguard.models import MotionModel, load_model
 from swarmguard.simulation.generate import (
     PAPER_PROTOCOL,
@@ -41,6 +39,7 @@ from swarmguard.simulation.generate import (
     worker_pool,
 )
 from swarmguard.training import RECOMMENDED_TRAINING, train
+from swarmguard.viz import save_report, save_scenario_figures
 
 __all__ = [
     "CONFIDENCE_REPORTED",
@@ -77,7 +76,9 @@ FPRS_REPORTED = DEFAULT_FPRS
 CONFIDENCE_REPORTED = 0.9
 
 #: The published model and criteria measured on the published data (SPEC §9): mean criterion,
-#: FPR_max 5 %, decision at the end of each run; FPR 4.5–5.6 % on the test runs, 14 % ever.
+#: FPR_max 5 %, decision at the end of each run (its verdict); FPR 4.5–5.6 % on the test runs.
+#: Flagged at some step, that detector reached 14 % of the normal robots: that is what an
+#: anytime verdict counts, and why ours are calibrated for it.
 PUBLISHED = {
     "tpr": {
         "brute_force": 1.0,
@@ -87,7 +88,6 @@ PUBLISHED = {
         "spoofing": 0.92,
     },
     "fpr": 0.05,
-    "fpr_ever": 0.14,
 }
 
 #: ``on_progress(stage, advance, total)``: a stage (e.g. "simulate training") advanced.
@@ -211,17 +211,25 @@ def _evaluate(
     for model_name, path in model_paths.items():
         model, metadata = load_model(path)
         digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
-        scores = {}
-        for name in ["tuning", *tests]:
-            stage, total = f"score {model_name} {name}", len(datasets[name].runs)
-            scores[name] = _cached_scores(
+
+        def cached(
+            model: MotionModel,
+            name: str,
+            dataset: Dataset,
+            model_name: str = model_name,
+            digest: str = digest,
+        ) -> RobotScores:
+            stage, total = f"score {model_name} {name}", len(dataset.runs)
+            return _cached_scores(
                 root / "scores" / model_name / f"{name}.npz",
                 digest,
                 model,
-                datasets[name],
-                lambda n, stage=stage, total=total: on_progress(stage, n, total),
+                dataset,
+                lambda n: on_progress(stage, n, total),
             )
-        test_scores = concatenate_scores([scores[name] for name in tests])
+
+        tuning_scores = cached(model, "tuning", datasets["tuning"])
+        detectors = {}
         for criterion, fpr, mode, confidence in detector_plan():
             label = f"{model_name} {criterion} {fpr:.0%}" + (" final" if mode == "final" else "")
             label += "" if confidence is None else f" {confidence:.0%} sure"
@@ -229,31 +237,27 @@ def _evaluate(
                 detector = calibrate_detector(
                     model,
                     metadata,
-                    scores["tuning"],
+                    datasets["tuning"],
+                    scores=tuning_scores,
                     criterion=criterion,
                     fpr=fpr,
                     mode=mode,
                     confidence=confidence,
-                    fingerprint=datasets["tuning"].fingerprint,
                 )
             except InputError as error:  # too few tuning robots for the rate
                 skipped.append(f"{label}: {error}")
                 continue
             save_detector(root / "detectors" / f"{label.replace(' ', '-')}.detector", detector)
-            decisions = detector.decide(test_scores)
-            metrics[label] = summarise(
-                robot_outcomes(test_scores, decisions), target_fpr=fpr, seed=seed
-            )
-            if (criterion, fpr, mode, confidence) == ("mean", 0.05, "anytime", None):
-                for name in tests:
-                    save_scenario_figures(
-                        detector,
-                        datasets[name],
-                        test_scores,
-                        decisions,
-                        root / "report" / "scenarios" / model_name,
-                    )
-    write_report(
+            detectors[label] = detector
+        judged = judge(detectors, {name: datasets[name] for name in tests}, scorer=cached)
+        metrics.update({label: judgement.metrics(seed) for label, judgement in judged.items()})
+        pictured = judged.get(f"{model_name} mean 5%")
+        if pictured is not None:
+            for name in tests:
+                save_scenario_figures(
+                    pictured, name, datasets[name], root / "report" / "scenarios" / model_name
+                )
+    save_report(
         metrics,
         root / "report",
         title="The paper's experiment (SPEC sections 7-9), reproduced by swarmguard",

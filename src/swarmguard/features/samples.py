@@ -56,7 +56,6 @@ class Samples:
         run_ids: (B,) int64, the run of each sample.
         steps: (B,) int32, the step t of each sample.
         robots: (B,) int32, the robot of each sample within its run.
-        behaviours: (B,) str, the robot's behaviour name.
     """
 
     context: ContextSet | tuple[ContextSet, ContextSet]
@@ -64,7 +63,6 @@ class Samples:
     run_ids: NDArray[np.int64]
     steps: NDArray[np.int32]
     robots: NDArray[np.int32]
-    behaviours: NDArray[np.str_]
 
     def __len__(self) -> int:
         """Number of samples B."""
@@ -90,7 +88,6 @@ def _check_names(name: str, values: object, shape: tuple[int, ...]) -> NDArray[n
 def samples_from_arrays(
     polygon: ArrayLike,
     broadcast: ArrayLike,
-    behaviours: ArrayLike,
     run_id: int = 0,
     *,
     rng: np.random.Generator | None = None,
@@ -101,7 +98,6 @@ def samples_from_arrays(
     Args:
         polygon: (V, 2) float64, metres; the deployment area, each vertex once.
         broadcast: (T+1, N, 2) float64, metres; broadcast positions at t = 0..T.
-        behaviours: (N,) str, each robot's behaviour name.
         run_id: the run id the samples carry.
         rng: if given, shuffles the rows of each context (see :func:`paper_context`).
         context: ``"paper"``, ``"baseline"`` or ``"lloyd"``.
@@ -114,8 +110,7 @@ def samples_from_arrays(
 
     Example:
         >>> broadcast = [[[1.0, 1.0], [3.0, 1.0]], [[1.5, 1.0], [3.0, 2.0]]]
-        >>> samples = samples_from_arrays([[0, 0], [4, 0], [4, 4], [0, 4]], broadcast,
-        ...                               ["normal", "normal"])
+        >>> samples = samples_from_arrays([[0, 0], [4, 0], [4, 4], [0, 4]], broadcast)
         >>> len(samples), samples.context.rows.shape, samples.actions.tolist()
         (2, (2, 9, 5), [[0.5, 0.0], [0.0, 1.0]])
     """
@@ -127,7 +122,6 @@ def samples_from_arrays(
     if vertices.ndim != 2 or vertices.shape[0] < 3 or vertices.shape[1] != 2:
         raise InputError(f"polygon: expected shape (V >= 3, 2), got {vertices.shape}")
     T, N = positions.shape[0] - 1, positions.shape[1]
-    names = _check_names("behaviours", behaviours, (N,))
     if not np.all(np.isfinite(positions)):
         step, robot = np.argwhere(~np.isfinite(positions).all(axis=-1))[0]
         raise InputError(f"broadcast: robot {robot} at step {step} is NaN or inf")
@@ -144,7 +138,6 @@ def samples_from_arrays(
         run_ids=np.full(T * N, run_id, dtype=np.int64),
         steps=np.repeat(np.arange(T, dtype=np.int32), N),
         robots=np.tile(np.arange(N, dtype=np.int32), T),
-        behaviours=np.tile(names, T),
     )
 
 
@@ -321,5 +314,4 @@ def samples_from_dataset(
         run_ids=scenes.run_ids[run].astype(np.int64),
         steps=scenes.step[scene].astype(np.int32),
         robots=robot.astype(np.int32),
-        behaviours=scenes.names[run, robot],
     )

@@ -1,7 +1,10 @@
-"""Figures and animations of swarms. matplotlib is imported only when a figure is drawn."""
+"""Figures and animations of swarms and of what detectors make of them, and the reports that
+embed them. matplotlib is imported only when a figure is drawn."""
 
 from __future__ import annotations
 
+from swarmguard.viz.metrics import save_report
+from swarmguard.viz.outcomes import save_scenario_figures
 from swarmguard.viz.residuals import save_residual_figure
 from swarmguard.viz.scenario import (
     plot_run,
@@ -18,6 +21,8 @@ __all__ = [
     "save_axes",
     "save_figure",
     "save_replay_figure",
+    "save_report",
     "save_residual_figure",
     "save_run_figure",
+    "save_scenario_figures",
 ]

@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 
 from swarmguard.data import Dataset
-from swarmguard.detection import Decisions, Detector, RobotScores, sample_actions
-from swarmguard.viz import plot_trajectories, save_axes
+from swarmguard.detection import sample_actions
+from swarmguard.evaluation import Judgement
+from swarmguard.viz.scenario import plot_trajectories, save_axes
 
 __all__ = ["save_scenario_figures"]
 
@@ -17,31 +18,30 @@ _SAMPLED_ACTIONS = 20
 
 
 def save_scenario_figures(
-    detector: Detector,
+    judgement: Judgement,
+    name: str,
     dataset: Dataset,
-    scores: RobotScores,
-    decisions: Decisions,
     out_dir: Path,
     per_outcome: int = 1,
 ) -> list[Path]:
     """Plot the first ``per_outcome`` runs of ``dataset`` whose antagonist was flagged and the
     first whose antagonist was missed (or, for normal data, runs with and without a false
     alarm): polygon, cells, trajectories, actions the model expects at the last step, flagged
-    robots as squares. Files: ``out_dir/<dataset>-run<id>-<caught|missed|alarm|quiet>.png``.
+    robots as squares. Files: ``out_dir/<name>-run<id>-<caught|missed|alarm|quiet>.png``.
 
     Args:
-        detector: the detector that decided. dataset: the scored dataset.
-        scores, decisions: of ``dataset``'s robots only.
+        judgement: the detector's judgement of test datasets, ``dataset`` among them.
+        name: the name ``judgement`` gave ``dataset``.
         out_dir: folder for the figures (created).
 
     Returns:
         The paths written.
     """
-    name = dataset.path.name
+    scores, decisions = judgement.scores, judgement.decisions
     mine = scores.dataset == name
     run_ids = scores.run_id[mine]
     verdict = decisions.verdict[mine]
-    antagonist = scores.is_antagonist[mine]
+    antagonist = judgement.truth.is_antagonist[mine]
     chosen: list[tuple[int, str]] = []
     if antagonist.any():
         for outcome, wanted in (("caught", True), ("missed", False)):
@@ -61,7 +61,11 @@ def save_scenario_figures(
         sampled = None
         if len(run.broadcast) > 1:
             sampled = sample_actions(
-                detector.model, run.polygon, run.broadcast[-2], _SAMPLED_ACTIONS, seed=run_id
+                judgement.detector.model,
+                run.polygon,
+                run.broadcast[-2],
+                _SAMPLED_ACTIONS,
+                seed=run_id,
             )
         ax = plot_trajectories(
             run.polygon,
