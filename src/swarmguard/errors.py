@@ -42,4 +42,4 @@ class UnsafePickleError(DatasetError):
 
 
 class ModelFileError(InputError):
-    """A saved model's weights or sidecar is missing, corrupt, unsafe or of another format."""
+    """A saved model file is missing, corrupt, unsafe or of another format or version."""

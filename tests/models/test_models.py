@@ -244,18 +244,48 @@ def test_samples_are_in_metres_within_the_support_and_reproducible(name: str) ->
     assert not outside.any()
 
 
+def header_of(path: Path) -> dict:
+    return json.loads(torch.load(path, weights_only=True)["header"])
+
+
+def rewrite_header(path: Path, header: dict | str) -> None:
+    payload = torch.load(path, weights_only=True)
+    text = header if isinstance(header, str) else json.dumps(header)
+    torch.save({**payload, "header": text}, path)
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_save_load_round_trip(name: str, tmp_path: Path) -> None:
     model = tiny(name)
     path = save_model(tmp_path / "model.pt", model, {"epochs": 3, "note": "tiny"})
-    sidecar = json.loads((tmp_path / "model.pt.json").read_text())
-    assert sidecar["format"] == FILE_FORMAT and sidecar["model"] == name
-    assert sidecar["hyperparameters"] == model.hyperparameters
+    header = header_of(path)
+    assert header["format"] == FILE_FORMAT and header["model"] == name
+    assert header["hyperparameters"] == model.hyperparameters and header["file_version"] == 2
     loaded, metadata = load_model(path)
     assert metadata == {"epochs": 3, "note": "tiny"} and type(loaded) is type(model)
     inputs, actions = inputs_for(model), torch.tensor([[0.1, 0.2], [-0.3, 0.05], [0.0, 0.0]])
     assert torch.equal(loaded.log_prob(inputs, actions)[0], model.log_prob(inputs, actions)[0])
-    assert sorted(os.listdir(tmp_path)) == ["model.pt", "model.pt.json"]  # no temporary files
+    assert os.listdir(tmp_path) == ["model.pt"]  # one file, no temporary ones
+
+
+def test_a_two_file_model_of_version_1_still_loads(tmp_path: Path) -> None:
+    """Before one-file models, weights lay in the file and the header in ``<file>.json``."""
+    model = tiny("set")
+    path = tmp_path / "old.pt"
+    torch.save(model.state_dict(), path)
+    header = {**header_of(save_model(tmp_path / "new.pt", model, {"n": 1})), "file_version": 1}
+    sidecar = tmp_path / "old.pt.json"
+    sidecar.write_text(json.dumps(header))
+    loaded, metadata = load_model(path)
+    inputs, actions = inputs_for(model), torch.tensor([[0.1, 0.2], [-0.3, 0.05], [0.0, 0.0]])
+    assert metadata == {"n": 1}
+    assert torch.equal(loaded.log_prob(inputs, actions)[0], model.log_prob(inputs, actions)[0])
+    sidecar.unlink()
+    with pytest.raises(ModelFileError, match="version-1 sidecar"):
+        load_model(path)
+    sidecar.write_text(json.dumps(header))
+    save_model(path, loaded, metadata)  # rewritten in today's layout: the sidecar goes
+    assert not sidecar.exists() and load_model(path)[1] == {"n": 1}
 
 
 def test_a_file_from_before_an_option_existed_loads_as_it_was_trained(tmp_path: Path) -> None:
@@ -265,11 +295,10 @@ def test_a_file_from_before_an_option_existed_loads_as_it_was_trained(tmp_path: 
     torch.manual_seed(0)
     model = build_model("paper", **{**TINY["paper"], **published})
     path = save_model(tmp_path / "model.pt", model, {})
-    sidecar = tmp_path / "model.pt.json"
-    written = json.loads(sidecar.read_text())
+    written = header_of(path)
     for key in published:
         del written["hyperparameters"][key]
-    sidecar.write_text(json.dumps(written))
+    rewrite_header(path, written)
     loaded, _ = load_model(path)
     assert {key: loaded.hyperparameters[key] for key in published} == published
     inputs, actions = inputs_for(model), torch.tensor([[0.1, 0.2], [-0.3, 0.05], [0.0, 0.0]])
@@ -279,27 +308,27 @@ def test_a_file_from_before_an_option_existed_loads_as_it_was_trained(tmp_path: 
 
 def test_bad_model_files_are_refused(tmp_path: Path) -> None:
     path = save_model(tmp_path / "model.pt", tiny("set"), {})
-    sidecar = tmp_path / "model.pt.json"
-    good = sidecar.read_text()
-    with pytest.raises(ModelFileError, match="sidecar"):
+    good = header_of(path)
+    with pytest.raises(ModelFileError, match="not a readable model file"):
         load_model(tmp_path / "missing.pt")
     for change, message in (
         ({"format": "other"}, "format"),
         ({"model": "nope"}, "nope"),
-        ({"file_version": 2, "swarmguard_version": "9.0"}, "version 2 .written by swarmguard"),
+        ({"file_version": 3, "swarmguard_version": "9.0"}, "version 3 .written by swarmguard"),
     ):
-        sidecar.write_text(json.dumps({**json.loads(good), **change}))
+        rewrite_header(path, {**good, **change})
         with pytest.raises(ModelFileError, match=message):
             load_model(path)
-    sidecar.write_text("{not json")
-    with pytest.raises(ModelFileError):
+    rewrite_header(path, "{not json")
+    with pytest.raises(ModelFileError, match="not JSON"):
         load_model(path)
-    sidecar.write_text(json.dumps({**json.loads(good), "hyperparameters": {"bins": 5}}))
+    rewrite_header(path, {**good, "hyperparameters": {"bins": 5}})
     with pytest.raises(ModelFileError, match="weights"):  # weights of another shape
         load_model(path)
-    sidecar.write_text(good)
+    rewrite_header(path, good)
+    assert load_model(path)[1] == {}
     path.write_bytes(b"corrupt")
-    with pytest.raises(ModelFileError, match="weights"):
+    with pytest.raises(ModelFileError, match="not a readable model file"):
         load_model(path)
 
 

@@ -13,8 +13,8 @@ normal), with a finite floor and a flag for actions outside its support; detecti
   centroid a normal robot drives to);
 - ``"baseline"`` (:class:`BaselineModel`): the earlier paper's two LSTMs and 2-D flow.
 
-:func:`build_model` makes one by name, :func:`save_model` / :func:`load_model` store it as
-tensors-only weights and a JSON sidecar.
+:func:`build_model` makes one by name, :func:`save_model` / :func:`load_model` store it in one
+file: a JSON header and tensors-only weights.
 
 Example:
     >>> import torch

@@ -47,11 +47,16 @@ __all__ = [
 #: log m⁻²: the log density reported for an action outside a model's support (instead of −∞).
 LOG_DENSITY_FLOOR = -50.0
 
-#: The ``format`` field of a model's JSON sidecar.
+#: The ``format`` field of a model file's header.
 FILE_FORMAT = "swarmguard-model"
 
-#: Version of the model file layout; :func:`load_model` reads only this one.
-FILE_VERSION = 1
+#: Version of the model file layout that :func:`save_model` writes: one file holding the JSON
+#: header and the weights. :func:`load_model` also reads version 1 (weights, and the header in
+#: a ``<path>.json`` sidecar beside them).
+FILE_VERSION = 2
+
+#: The file versions :func:`load_model` reads.
+_READABLE_VERSIONS = (1, 2)
 
 JSON = None | bool | int | float | str | list["JSON"] | dict[str, "JSON"]
 
@@ -432,27 +437,30 @@ def count_weights(model: nn.Module) -> int:
 
 
 def _sidecar(path: Path) -> Path:
+    """Where a version-1 model file kept its header."""
     return path.with_name(path.name + ".json")
 
 
 def save_model(
     path: str | os.PathLike[str], model: MotionModel, metadata: Mapping[str, JSON]
 ) -> Path:
-    """Write a model's weights to ``path`` and a JSON sidecar to ``<path>.json``, atomically.
+    """Write a model to one file, atomically: a JSON header (format, version, model name,
+    hyper-parameters, metadata) and the weights (tensors only), so a crash leaves the old file
+    or the new one, never a mismatched pair. A version-1 sidecar beside ``path`` is removed.
 
     Args:
-        path: the weights file (``torch.save`` of the state dict: tensors only).
+        path: the model file.
         model: the model. metadata: JSON-able facts to keep with it (data, calibration, ...).
 
     Returns:
-        The weights path.
+        The file's path.
 
     Raises:
         InputError: ``metadata`` is not JSON-able or ``model`` is not a :class:`MotionModel`.
     """
     if not isinstance(model, MotionModel):
         raise InputError(f"model: expected a MotionModel, got {type(model).__name__}")
-    sidecar = {
+    header = {
         "format": FILE_FORMAT,
         "file_version": FILE_VERSION,
         "model": model.name,
@@ -461,49 +469,63 @@ def save_model(
         "metadata": dict(metadata),
     }
     try:
-        text = json.dumps(sidecar, indent=2, allow_nan=False)
+        text = json.dumps(header, allow_nan=False)
     except (TypeError, ValueError) as error:
         raise InputError(f"metadata: expected JSON-able values: {error}") from None
     path = Path(path)
-    state = {key: value.detach().cpu() for key, value in model.state_dict().items()}
-    write_atomic(path, lambda handle: torch.save(state, handle))
-    write_atomic(_sidecar(path), lambda handle: handle.write(text.encode()))
+    weights = {key: value.detach().cpu() for key, value in model.state_dict().items()}
+    write_atomic(path, lambda handle: torch.save({"header": text, "weights": weights}, handle))
+    _sidecar(path).unlink(missing_ok=True)
     return path
 
 
 def load_model(path: str | os.PathLike[str]) -> tuple[MotionModel, dict[str, JSON]]:
-    """Read a model written by :func:`save_model`, executing nothing from the files.
+    """Read a model written by :func:`save_model`, executing nothing from the file.
 
-    The weights are read with ``torch.load(weights_only=True)``, the sidecar ``<path>.json`` is
-    JSON. Returns the model (CPU, eval mode) and the metadata it was saved with.
+    The file is read with ``torch.load(weights_only=True)`` and its header is JSON. Files of
+    version 1 (weights, and the header in a ``<path>.json`` sidecar) load as well. Returns the
+    model (CPU, eval mode) and the metadata it was saved with.
 
     Raises:
-        ModelFileError: a missing or corrupt file, a sidecar of another format or file
+        ModelFileError: a missing, corrupt or unsafe file, a header of another format or file
             version, an unknown model name or hyper-parameters, or weights that do not fit.
     """
     path = Path(path)
     try:
-        sidecar = json.loads(_sidecar(path).read_text())
-    except (OSError, ValueError) as error:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # torch raises many kinds for a missing, bad or unsafe file
+        raise ModelFileError(f"{path}: not a readable model file: {error}") from None
+    source = path
+    if isinstance(payload, dict) and isinstance(payload.get("header"), str):
+        header_text, weights = payload["header"], payload.get("weights")
+    else:
+        source = _sidecar(path)
+        try:
+            header_text, weights = source.read_text(), payload
+        except OSError as error:
+            raise ModelFileError(
+                f"{path}: holds weights only and its version-1 sidecar is unreadable: {error}"
+            ) from None
+    try:
+        header = json.loads(header_text)
+    except ValueError as error:
+        raise ModelFileError(f"{source}: the model's header is not JSON: {error}") from None
+    if not isinstance(header, dict) or header.get("format") != FILE_FORMAT:
+        found = header.get("format") if isinstance(header, dict) else type(header).__name__
+        raise ModelFileError(f"{source}: expected format {FILE_FORMAT!r}, got {found!r}")
+    if header.get("file_version") not in _READABLE_VERSIONS:
         raise ModelFileError(
-            f"{_sidecar(path)}: cannot read the model's sidecar: {error}"
-        ) from None
-    if not isinstance(sidecar, dict) or sidecar.get("format") != FILE_FORMAT:
-        found = sidecar.get("format") if isinstance(sidecar, dict) else type(sidecar).__name__
-        raise ModelFileError(f"{_sidecar(path)}: expected format {FILE_FORMAT!r}, got {found!r}")
-    if sidecar.get("file_version") != FILE_VERSION:
-        raise ModelFileError(
-            f"{_sidecar(path)}: model file version {sidecar.get('file_version')!r} (written by "
-            f"swarmguard {sidecar.get('swarmguard_version')!r}); this swarmguard "
-            f"{__version__} reads version {FILE_VERSION}: retrain the model or use that release"
+            f"{source}: model file version {header.get('file_version')!r} (written by "
+            f"swarmguard {header.get('swarmguard_version')!r}); this swarmguard "
+            f"{__version__} reads versions {', '.join(map(str, _READABLE_VERSIONS))}: retrain "
+            "the model or use that release"
         )
     try:
-        model = build_saved_model(str(sidecar.get("model")), sidecar.get("hyperparameters", {}))
+        model = build_saved_model(str(header.get("model")), header.get("hyperparameters", {}))
     except (ConfigurationError, TypeError) as error:
-        raise ModelFileError(f"{_sidecar(path)}: {error}") from None
+        raise ModelFileError(f"{source}: {error}") from None
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-        model.load_state_dict(state)
-    except Exception as error:  # torch raises many kinds for a bad or unsafe file
+        model.load_state_dict(weights)
+    except Exception as error:  # torch raises many kinds for weights that do not fit
         raise ModelFileError(f"{path}: cannot load the weights: {error}") from None
-    return model.eval(), dict(sidecar.get("metadata", {}))
+    return model.eval(), dict(header.get("metadata", {}))
