@@ -23,7 +23,12 @@ import torch
 from swarmguard.features import CONTEXT_ENCODERS
 from swarmguard.models import ModelInput, MotionModel, build_model, load_model
 from swarmguard.simulation.generate import generate_dataset, paper_jobs
-from swarmguard.training import RECOMMENDED_TRAINING, load_training_data, train
+from swarmguard.training import (
+    RECOMMENDED_TRAINING,
+    load_training_data,
+    train,
+    training_data_for,
+)
 from swarmguard.training.loop import evaluate
 
 #: Nearest robots read by the set model's neighbour-restricted variant.
@@ -73,7 +78,8 @@ def main() -> None:
             config = RECOMMENDED_TRAINING[name]
             if args.max_minutes is not None:
                 config = dataclasses.replace(config, max_minutes=args.max_minutes)
-            result = train(data, name, work / f"{name}.pt", config)
+            samples = training_data_for(name, data, seed=config.seed)
+            result = train(samples, name, work / f"{name}.pt", config)
             minutes = sum(record.seconds for record in result.history) / 60
             rate, milliseconds = scoring_speed(result.model_path, data)
             print(f"val_loglik_2d_{name}: {result.best_validation_loglik:.4f} nats/m^2")

@@ -18,7 +18,8 @@ from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.models import load_model
 from swarmguard.simulation import ScenarioPreset
 from swarmguard.simulation.generate import DatasetJob, generate_dataset
-from swarmguard.training import TrainingConfig, load_training_data, train
+from swarmguard.training import TrainingConfig, load_training_data, train, training_data_for
+from swarmguard.training.data import TrainingData
 from swarmguard.training.loop import evaluate, length_buckets
 
 SMALL = ScenarioPreset(name="small", robots=(3, 5), max_steps=6, dynamics="kinematic")
@@ -32,14 +33,21 @@ def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return generate_dataset(folder, job, workers=1)
 
 
+@pytest.fixture(scope="module")
+def samples(dataset: Path) -> TrainingData:
+    return training_data_for("set", dataset, seed=CONFIG.seed)
+
+
 def test_runs_are_split_as_the_dataset_says(dataset: Path) -> None:
     data = load_training_data(dataset, "paper")
     assert data.train_runs == tuple(range(6)) and data.validation_runs == (6, 7)
     assert len(data.train_actions) > len(data.validation_actions) > 0
 
 
-def test_training_keeps_the_best_model_and_logs_the_curves(dataset: Path, tmp_path: Path) -> None:
-    result = train(dataset, "set", tmp_path / "set.pt", CONFIG)
+def test_training_keeps_the_best_model_and_logs_the_curves(
+    dataset: Path, samples: TrainingData, tmp_path: Path
+) -> None:
+    result = train(samples, "set", tmp_path / "set.pt", CONFIG)
     assert [r.epoch for r in result.history] == [1, 2, 3]
     best = max(result.history, key=lambda r: r.validation_loglik)
     assert (result.best_epoch, result.best_validation_loglik) == (
@@ -58,17 +66,17 @@ def test_training_keeps_the_best_model_and_logs_the_curves(dataset: Path, tmp_pa
 
 
 def test_training_is_deterministic_and_resumes_to_the_same_model(
-    dataset: Path, tmp_path: Path
+    samples: TrainingData, tmp_path: Path
 ) -> None:
-    whole = train(dataset, "set", tmp_path / "whole.pt", CONFIG)
+    whole = train(samples, "set", tmp_path / "whole.pt", CONFIG)
 
     def interrupt(record: object, best: float) -> None:
         if record.epoch == 2:  # type: ignore[attr-defined]
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        train(dataset, "set", tmp_path / "resumed.pt", CONFIG, on_epoch=interrupt)
-    resumed = train(dataset, "set", tmp_path / "resumed.pt", CONFIG)
+        train(samples, "set", tmp_path / "resumed.pt", CONFIG, on_epoch=interrupt)
+    resumed = train(samples, "set", tmp_path / "resumed.pt", CONFIG)
     assert [r.validation_loglik for r in resumed.history] == [
         r.validation_loglik for r in whole.history
     ]
@@ -81,25 +89,47 @@ def test_training_is_deterministic_and_resumes_to_the_same_model(
 
 
 def test_a_run_stopped_by_its_time_limit_stays_stopped_when_rerun(
-    dataset: Path, tmp_path: Path
+    samples: TrainingData, tmp_path: Path
 ) -> None:
     config = dataclasses.replace(CONFIG, epochs=50, patience=50, max_minutes=1 / 60)
 
     def slow_bookkeeping(record: object, best: float) -> None:
         time.sleep(1.5)  # wall time the epochs' own seconds do not count
 
-    first = train(dataset, "set", tmp_path / "timed.pt", config, on_epoch=slow_bookkeeping)
+    first = train(samples, "set", tmp_path / "timed.pt", config, on_epoch=slow_bookkeeping)
     assert 1 <= len(first.history) < 50
     weights = (tmp_path / "timed.pt").read_bytes()
-    again = train(dataset, "set", tmp_path / "timed.pt", config)
+    again = train(samples, "set", tmp_path / "timed.pt", config)
     assert again.history == first.history and again.best_epoch == first.best_epoch
     assert (tmp_path / "timed.pt").read_bytes() == weights
 
 
-def test_a_checkpoint_of_another_job_is_refused(dataset: Path, tmp_path: Path) -> None:
-    train(dataset, "set", tmp_path / "model.pt", TrainingConfig(epochs=1, batch_size=64))
+def test_a_checkpoint_of_another_job_is_refused(samples: TrainingData, tmp_path: Path) -> None:
+    train(samples, "set", tmp_path / "model.pt", TrainingConfig(epochs=1, batch_size=64))
     with pytest.raises(InputError, match="another training job"):
-        train(dataset, "set", tmp_path / "model.pt", TrainingConfig(epochs=1, batch_size=32))
+        train(samples, "set", tmp_path / "model.pt", TrainingConfig(epochs=1, batch_size=32))
+
+
+def test_training_leaves_torchs_global_random_state_alone(
+    samples: TrainingData, tmp_path: Path
+) -> None:
+    torch.manual_seed(123)
+    before = torch.get_rng_state()
+    train(samples, "set", tmp_path / "model.pt", dataclasses.replace(CONFIG, epochs=1))
+    assert torch.equal(torch.get_rng_state(), before)
+    torch.manual_seed(999)  # another global state: the same model all the same
+    train(samples, "set", tmp_path / "again.pt", dataclasses.replace(CONFIG, epochs=1))
+    first, second = load_model(tmp_path / "model.pt")[0], load_model(tmp_path / "again.pt")[0]
+    for (name, a), (_, b) in zip(
+        first.state_dict().items(), second.state_dict().items(), strict=True
+    ):
+        assert torch.equal(a, b), name
+
+
+def test_samples_of_another_context_are_refused(dataset: Path, tmp_path: Path) -> None:
+    lloyd = training_data_for("lloyd", dataset)
+    with pytest.raises(InputError, match="reads 'paper'"):
+        train(lloyd, "set", tmp_path / "model.pt", CONFIG)
 
 
 def test_cli_train_end_to_end(dataset: Path, tmp_path: Path) -> None:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from swarmguard.training import TrainingConfig, TrainingResult, train
+from swarmguard.training import TrainingConfig, TrainingResult, train, training_data_for
 from swarmguard.training.loop import EpochRecord
 
 __all__ = ["train_with_progress"]
@@ -38,4 +38,5 @@ def train_with_progress(
                 best=f"{best:.3f}",
             )
 
-        return train(data, model, out, config, on_epoch=report)
+        samples = training_data_for(model, data, seed=config.seed)
+        return train(samples, model, out, config, on_epoch=report)

@@ -43,7 +43,7 @@ from swarmguard.models import load_model
 from swarmguard.simulation import PRESETS, ScenarioPreset, load_preset
 from swarmguard.simulation.generate import DatasetJob, generate_dataset, worker_pool
 from swarmguard.simulation.presets import preset_toml
-from swarmguard.training import RECOMMENDED_TRAINING, train
+from swarmguard.training import RECOMMENDED_TRAINING, train, training_data_for
 from swarmguard.viz import save_report, save_residual_figure
 
 __all__ = [
@@ -219,7 +219,7 @@ def run_lab_experiment(
                 )
         stage = f"train fold {fold}"
         result = train(
-            data["train"].path,
+            training_data_for("lloyd", data["train"], seed=training.seed),
             "lloyd",
             folder / "lloyd.pt",
             training,

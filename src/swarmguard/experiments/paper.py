@@ -38,7 +38,7 @@ from swarmguard.simulation.generate import (
     paper_jobs,
     worker_pool,
 )
-from swarmguard.training import RECOMMENDED_TRAINING, train
+from swarmguard.training import RECOMMENDED_TRAINING, train, training_data_for
 from swarmguard.viz import save_report, save_scenario_figures
 
 __all__ = [
@@ -151,7 +151,7 @@ def run_paper_experiment(
             config = dataclasses.replace(config, max_minutes=max_minutes)
         stage = f"train {name}"
         result = train(
-            datasets["training"].path,
+            training_data_for(name, datasets["training"], seed=config.seed),
             name,
             root / "models" / f"{name}.pt",
             config,

@@ -5,7 +5,7 @@ resumable checkpoints and a log of the curves.
 
 from __future__ import annotations
 
-from swarmguard.training.data import TrainingData, load_training_data
+from swarmguard.training.data import TrainingData, load_training_data, training_data_for
 from swarmguard.training.loop import RECOMMENDED_TRAINING, TrainingConfig, TrainingResult, train
 
 __all__ = [
@@ -15,4 +15,5 @@ __all__ = [
     "TrainingResult",
     "load_training_data",
     "train",
+    "training_data_for",
 ]

@@ -1,4 +1,4 @@
-"""Training and validation samples of normal robots, split by run."""
+"""Training and validation samples of normal robots, split by run, encoded for a model."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import numpy as np
 import torch
 
 from swarmguard.data import Dataset, read_dataset
-from swarmguard.errors import DatasetError
+from swarmguard.errors import ConfigurationError, DatasetError
 from swarmguard.features import samples_from_dataset
-from swarmguard.models import ModelInput
+from swarmguard.models import ModelInput, MotionModel
 
-__all__ = ["TrainingData", "load_training_data"]
+__all__ = ["TrainingData", "load_training_data", "training_data_for"]
 
 #: The paper's split of its 475 training runs: 350 to train on, 125 to validate.
 PAPER_TRAIN_FRACTION = 350 / 475
@@ -28,6 +28,7 @@ class TrainingData:
         train_actions, validation_actions: (B, 2) float32 metres.
         train_runs, validation_runs: the run ids of each part.
         fingerprint: identifies the dataset the samples came from.
+        context: the context kind they are encoded in (a model's ``context_kind``).
     """
 
     train_inputs: ModelInput
@@ -37,6 +38,7 @@ class TrainingData:
     train_runs: tuple[int, ...]
     validation_runs: tuple[int, ...]
     fingerprint: str
+    context: str
 
 
 def split_runs(dataset: Dataset) -> tuple[list[int], list[int]]:
@@ -60,14 +62,16 @@ def split_runs(dataset: Dataset) -> tuple[list[int], list[int]]:
     return ids[:cut], ids[cut:]
 
 
-def load_training_data(path: str | Path, context: str, seed: int = 0) -> TrainingData:
-    """Normal robots' samples of the dataset at ``path`` for a model that reads ``context``
-    ("paper" or "baseline"); the training rows are shuffled with ``seed``, as the paper does.
+def load_training_data(data: Dataset | str | Path, context: str, seed: int = 0) -> TrainingData:
+    """Normal robots' samples of a dataset (or the dataset folder ``data``) for a model that
+    reads ``context`` ("paper", "lloyd" or "baseline"); the training rows are shuffled with
+    ``seed``, as the paper does.
 
     Raises:
         DatasetError: the dataset cannot be read or has no normal robot in a part.
     """
-    dataset = read_dataset(path)
+    dataset = data if isinstance(data, Dataset) else read_dataset(data)
+    path = dataset.path
     train_runs, validation_runs = split_runs(dataset)
     parts = []
     for runs, rng in ((train_runs, np.random.default_rng(seed)), (validation_runs, None)):
@@ -91,4 +95,19 @@ def load_training_data(path: str | Path, context: str, seed: int = 0) -> Trainin
         train_runs=tuple(train_runs),
         validation_runs=tuple(validation_runs),
         fingerprint=dataset.fingerprint,
+        context=context,
     )
+
+
+def training_data_for(model_name: str, data: Dataset | str | Path, seed: int = 0) -> TrainingData:
+    """:func:`load_training_data` in the context the model ``model_name`` reads.
+
+    Raises:
+        ConfigurationError: an unknown model name.
+        DatasetError: as :func:`load_training_data`.
+    """
+    model = MotionModel.registry.get(model_name)
+    if model is None:
+        known = ", ".join(sorted(MotionModel.registry))
+        raise ConfigurationError(f"model: expected one of {known}, got {model_name!r}")
+    return load_training_data(data, model.context_kind, seed=seed)

@@ -26,7 +26,7 @@ from swarmguard.atomic import write_atomic
 from swarmguard.checks import check_count, check_positive
 from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.models import ModelInput, MotionModel, build_model, count_weights, save_model
-from swarmguard.training.data import TrainingData, load_training_data
+from swarmguard.training.data import TrainingData
 
 __all__ = ["RECOMMENDED_TRAINING", "EpochRecord", "TrainingConfig", "TrainingResult", "train"]
 
@@ -119,19 +119,22 @@ class TrainingResult:
 
 
 def train(
-    data: str | Path,
+    samples: TrainingData,
     model_name: str,
     out: str | Path,
     config: TrainingConfig | None = None,
     hyperparameters: dict | None = None,
     on_epoch: Callable[[EpochRecord, float], None] | None = None,
 ) -> TrainingResult:
-    """Train a model of normal motion on the normal robots of a dataset.
+    """Train a model of normal motion on training samples.
+
+    Every random choice (initial weights, batch order) flows from ``config.seed`` through
+    generators of its own: torch's global random state is the same after training as before.
 
     Args:
-        data: a dataset folder (``swarmguard simulate``), split by run into training and
-            validation (its own split, else the paper's 350/125 proportion).
-        model_name: "paper", "baseline" or "set".
+        samples: normal robots' samples, split by run into training and validation, encoded in
+            the model's context (:func:`~swarmguard.training.training_data_for`).
+        model_name: "paper", "lloyd", "set" or "baseline".
         out: the model file to write (a checkpoint and the curves go beside it).
         config: how to train.
         hyperparameters: the model's, defaults if None.
@@ -141,13 +144,36 @@ def train(
         The best model and the curves.
 
     Raises:
-        InputError: a checkpoint beside ``out`` belongs to another training job.
+        InputError: samples encoded for another model's context, or a checkpoint beside
+            ``out`` that belongs to another training job.
+
+    Example:
+        >>> samples = training_data_for("lloyd", "data/paper/training")  # doctest: +SKIP
+        >>> train(samples, "lloyd", "lloyd.pt").best_validation_loglik  # doctest: +SKIP
+        11.48
     """
-    config = config or TrainingConfig()
+    with torch.random.fork_rng(devices=[]):
+        return _train(
+            samples, model_name, out, config or TrainingConfig(), hyperparameters, on_epoch
+        )
+
+
+def _train(
+    samples: TrainingData,
+    model_name: str,
+    out: str | Path,
+    config: TrainingConfig,
+    hyperparameters: dict | None,
+    on_epoch: Callable[[EpochRecord, float], None] | None,
+) -> TrainingResult:
     hyperparameters = dict(hyperparameters or {})
     torch.manual_seed(config.seed)
     model = build_model(model_name, **hyperparameters)
-    samples = load_training_data(data, model.context_kind, seed=config.seed)
+    if samples.context != model.context_kind:
+        raise InputError(
+            f"samples: encoded for the {samples.context!r} context, but model {model_name!r} "
+            f"reads {model.context_kind!r}; make them with training_data_for({model_name!r}, ...)"
+        )
     target = Path(out)
     checkpoint_path = target.with_name(target.name + ".checkpoint")
     job = {
