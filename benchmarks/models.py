@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from swarmguard.features import CONTEXT_ENCODERS
 from swarmguard.models import ModelInput, MotionModel, build_model, load_model
 from swarmguard.simulation.generate import generate_dataset, paper_jobs
 from swarmguard.training import (
@@ -39,7 +38,7 @@ def scoring_speed(model_path: Path, data: Path) -> tuple[float, float]:
     """Robot-steps scored per second (validation samples, batched) and milliseconds for one
     step of a 1000-robot swarm."""
     model, _ = load_model(model_path)
-    samples = load_training_data(data, model.context_kind)
+    samples = load_training_data(data, model.encoder)
     start = time.perf_counter()
     evaluate(model, samples.validation_inputs, samples.validation_actions)
     rate = len(samples.validation_actions) / (time.perf_counter() - start)
@@ -53,9 +52,7 @@ def swarm_step_milliseconds(model: MotionModel, robots: int = 1000) -> float:
     positions = rng.uniform(0, side, size=(1, robots, 2))
     square = np.array([[[0, 0], [side, 0], [side, side], [0, side]]], dtype=np.float64)
     start = time.perf_counter()
-    context = CONTEXT_ENCODERS[model.context_kind](
-        positions, np.ones((1, robots), bool), square, np.array([4])
-    )
+    context = model.encoder.encode(positions, np.ones((1, robots), bool), square, np.array([4]))
     with torch.no_grad():
         model.log_prob(ModelInput.from_context(context), torch.zeros(robots, 2))
     return 1000 * (time.perf_counter() - start)

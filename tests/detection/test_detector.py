@@ -66,7 +66,7 @@ def test_scores_are_the_models_log_prob_of_every_robot_step(
     assert not hasattr(scores, "behaviour")  # scores hold only what a detector sees
     truth = robot_truth(dataset, scores.run_id, scores.robot)
     assert set(truth.behaviour) == {"normal", "spoofing"} and truth.is_antagonist.sum() == 6
-    samples = samples_from_dataset(dataset, context=model.context_kind)
+    samples = samples_from_dataset(dataset, encoder=model.encoder)
     with torch.no_grad():
         expected, outside = model.log_prob(
             ModelInput.from_context(samples.context), torch.as_tensor(samples.actions).float()

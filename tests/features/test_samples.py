@@ -18,9 +18,12 @@ from swarmguard.data import (
 )
 from swarmguard.errors import DatasetError, InputError
 from swarmguard.features import (
+    BASELINE_ENCODER,
+    ContextBatch,
     ContextSet,
     Samples,
     baseline_context,
+    encoder_named,
     paper_context,
     samples_from_arrays,
     samples_from_dataset,
@@ -51,7 +54,7 @@ def dataset(tmp_path_factory: pytest.TempPathFactory) -> Dataset:
 
 def sets(samples: Samples) -> tuple[ContextSet, ...]:
     """The samples' context sets: one for "paper", (robots, vertices) for "baseline"."""
-    return (samples.context,) if isinstance(samples.context, ContextSet) else samples.context
+    return samples.context.sets
 
 
 def paper(samples: Samples) -> ContextSet:
@@ -74,13 +77,15 @@ def assert_contexts_equal(actual: ContextSet, expected: ContextSet) -> None:
 
 def per_run(dataset: Dataset, run_id: int, context: str = "paper") -> Samples:
     run = dataset.arrays(run_id)
-    return samples_from_arrays(run.polygon, run.broadcast, run_id, context=context)
+    return samples_from_arrays(run.polygon, run.broadcast, run_id, encoder=encoder_named(context))
 
 
 def select(samples: Samples, rows: np.ndarray) -> Samples:
     context = paper(samples)
     return Samples(
-        context=ContextSet(context.rows[rows], context.mask[rows], context.kinds[rows]),
+        context=ContextBatch(
+            (ContextSet(context.rows[rows], context.mask[rows], context.kinds[rows]),)
+        ),
         actions=samples.actions[rows],
         run_ids=samples.run_ids[rows],
         steps=samples.steps[rows],
@@ -114,7 +119,7 @@ def test_one_sample_per_robot_and_step_with_the_broadcast_difference() -> None:
     present = np.ones((T, N), dtype=bool)
     polygons = np.broadcast_to(SQUARE, (T, 4, 2))
     assert_contexts_equal(paper(samples), paper_context(broadcast[:T], present, polygons, [4] * T))
-    robots, vertices = samples_from_arrays(SQUARE, broadcast, context="baseline").context
+    robots, vertices = samples_from_arrays(SQUARE, broadcast, encoder=BASELINE_ENCODER).context.sets
     expected = baseline_context(broadcast[:T], present, polygons, [4] * T)
     assert_contexts_equal(robots, expected[0])
     assert_contexts_equal(vertices, expected[1])
@@ -137,13 +142,14 @@ def test_shuffled_contexts_are_reproducible() -> None:
 @pytest.mark.parametrize(
     ("arguments", "message"),
     [
-        ({"context": "lstm"}, "context: expected one of paper, baseline"),
         ({"broadcast": np.zeros((3, 2))}, r"broadcast: expected shape \(T\+1, N, 2\)"),
         ({"broadcast": np.full((2, 2, 2), np.nan)}, "robot 0 at step 0 is NaN"),
         ({"polygon": SQUARE[:, 0]}, r"polygon: expected shape \(V >= 3, 2\)"),
     ],
 )
 def test_bad_runs_are_refused(arguments: dict, message: str) -> None:
+    with pytest.raises(InputError, match="context: expected one of paper, lloyd, baseline"):
+        encoder_named("lstm")
     defaults = {"polygon": SQUARE, "broadcast": np.ones((2, 2, 2))}
     with pytest.raises(InputError, match=message):
         samples_from_arrays(**(defaults | arguments))
@@ -154,7 +160,7 @@ def test_bad_runs_are_refused(arguments: dict, message: str) -> None:
 
 @pytest.mark.parametrize("context", ["paper", "baseline", "lloyd"])
 def test_a_dataset_gives_the_samples_of_its_runs_one_by_one(dataset: Dataset, context: str) -> None:
-    together = samples_from_dataset(dataset, context=context)
+    together = samples_from_dataset(dataset, encoder=encoder_named(context))
     runs = [per_run(dataset, run_id, context) for run_id in range(4)]
     assert len(together) == sum(len(run) for run in runs) == 2 * 4 * 3 + 2 * 2 * 5
     offset = 0
@@ -202,7 +208,6 @@ def test_no_run_selected_gives_no_sample(dataset: Dataset) -> None:
         ({"runs": ["0"]}, "runs: expected a sequence of run ids"),
         ({"behaviours": "normal"}, "behaviours: expected a sequence of names"),
         ({"behaviours": ["Normal"]}, "appear in no run"),
-        ({"context": "typed"}, "context: expected one of"),
     ],
 )
 def test_bad_selections_are_refused(dataset: Dataset, arguments: dict, message: str) -> None:

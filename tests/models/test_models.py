@@ -17,11 +17,9 @@ from hypothesis import strategies as st
 from swarmguard.errors import ConfigurationError, InputError, ModelFileError
 from swarmguard.features import (
     A_MAX,
-    baseline_context,
+    PAPER_ENCODER,
     encode_actions_3d,
-    lloyd_context,
     log_jacobian_3d,
-    paper_context,
 )
 from swarmguard.models import (
     FILE_FORMAT,
@@ -55,10 +53,8 @@ def inputs_for(model: MotionModel, scenes: int = 1) -> ModelInput:
     positions = rng.uniform(0.5, 3.5, size=(scenes, 3, 2))
     present = np.ones((scenes, 3), dtype=bool)
     polygon = np.broadcast_to([[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]], (scenes, 4, 2))
-    encode = {"paper": paper_context, "lloyd": lloyd_context, "baseline": baseline_context}[
-        model.context_kind
-    ]
-    return ModelInput.from_context(encode(positions, present, polygon, np.full(scenes, 4)))
+    batch = model.encoder.encode(positions, present, polygon, np.full(scenes, 4))
+    return ModelInput.from_context(batch)
 
 
 def repeat(inputs: ModelInput, n: int) -> ModelInput:
@@ -448,15 +444,13 @@ def test_slicing_drops_padding_columns_no_sample_needs() -> None:
 
 
 def test_set_model_with_neighbours_ignores_robots_beyond_the_nearest() -> None:
-    from swarmguard.features import paper_context
-
     torch.manual_seed(0)
     model = build_model("set", neighbours=2, row_hidden=[8], embedding=4, bins=4, hidden=[8])
     square = [[[0, 0], [40, 0], [40, 40], [0, 40]]]
     near = [[5.0, 5.0], [6.0, 5.0], [5.0, 6.5]]
     far = [[35.0, 35.0], [30.0, 36.0]]
     contexts = [
-        paper_context([positions], [[True] * len(positions)], square, [4])
+        PAPER_ENCODER.encode([positions], [[True] * len(positions)], square, [4])
         for positions in (near, near + far)
     ]
     first, second = (ModelInput.from_context(c)[0] for c in contexts)

@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 
 from swarmguard.cli import app
 from swarmguard.errors import ConfigurationError, InputError
+from swarmguard.features import PAPER_ENCODER
 from swarmguard.models import load_model
 from swarmguard.simulation import ScenarioPreset
 from swarmguard.simulation.generate import DatasetJob, generate_dataset
@@ -39,7 +40,7 @@ def samples(dataset: Path) -> TrainingData:
 
 
 def test_runs_are_split_as_the_dataset_says(dataset: Path) -> None:
-    data = load_training_data(dataset, "paper")
+    data = load_training_data(dataset, PAPER_ENCODER)
     assert data.train_runs == tuple(range(6)) and data.validation_runs == (6, 7)
     assert len(data.train_actions) > len(data.validation_actions) > 0
 
@@ -56,7 +57,7 @@ def test_training_keeps_the_best_model_and_logs_the_curves(
     )
     model, metadata = load_model(result.model_path)
     assert metadata["epoch"] == best.epoch
-    data = load_training_data(dataset, model.context_kind, seed=CONFIG.seed)
+    data = load_training_data(dataset, model.encoder, seed=CONFIG.seed)
     again, _ = evaluate(model, data.validation_inputs, data.validation_actions)
     assert again == pytest.approx(best.validation_loglik, rel=1e-6)
     with open(tmp_path / "set.pt.history.csv", newline="") as handle:

@@ -114,7 +114,7 @@ def score_dataset(
     """Score every robot's every action of a dataset's runs, in batches of runs.
 
     Args:
-        model: a trained model (its context kind decides the encoding).
+        model: a trained model (its encoder encodes the contexts).
         dataset: a dataset read with all three tables.
         runs: the run ids to score; None: all.
         name: the dataset name to record for each robot; None: the folder's name.
@@ -146,7 +146,7 @@ def score_dataset(
     model.eval()
     for start in range(0, len(wanted), _RUNS_PER_CHUNK):
         chunk = wanted[start : start + _RUNS_PER_CHUNK]
-        samples = samples_from_dataset(dataset, runs=chunk.tolist(), context=model.context_kind)
+        samples = samples_from_dataset(dataset, runs=chunk.tolist(), encoder=model.encoder)
         inputs = ModelInput.from_context(samples.context)
         actions = torch.as_tensor(samples.actions, dtype=torch.float32)
         rows = first_row[np.searchsorted(wanted, samples.run_ids)] + samples.robots
@@ -195,7 +195,7 @@ def score_run(
         >>> scores.log_likelihood.shape, bool(scores.valid.all())
         ((2, 1), True)
     """
-    samples = samples_from_arrays(polygon, broadcast, run_id, context=model.context_kind)
+    samples = samples_from_arrays(polygon, broadcast, run_id, encoder=model.encoder)
     n_robots = np.asarray(broadcast).shape[1]
     steps = len(samples) // max(n_robots, 1)
     model.eval()
@@ -236,7 +236,7 @@ def sample_actions(
     here = np.asarray(positions, dtype=np.float64)
     if here.ndim != 2 or here.shape[1] != 2:
         raise InputError(f"positions: expected (N, 2) metres, got shape {here.shape}")
-    samples = samples_from_arrays(polygon, np.stack([here, here]), context=model.context_kind)
+    samples = samples_from_arrays(polygon, np.stack([here, here]), encoder=model.encoder)
     model.eval()
     with torch.no_grad():
         drawn = model.sample(

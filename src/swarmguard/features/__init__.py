@@ -8,6 +8,9 @@ into tensors:
   the earlier paper's two sets (:func:`baseline_context`), ours with the robot's Lloyd target
   (:func:`lloyd_context`) and the raw relative positions they are built from
   (:func:`relative_context`);
+- :mod:`~swarmguard.features.encoders`: those encodings as objects a model holds
+  (:class:`ContextEncoder`: :data:`PAPER_ENCODER`, :data:`LLOYD_ENCODER`,
+  :data:`BASELINE_ENCODER`), each giving one type of batch (:class:`ContextBatch`);
 - :mod:`~swarmguard.features.actions`: the 3-D action encoding and its inverse, the raw 2-D
   action, and the log-Jacobians that put both models' densities in m⁻²;
 - :mod:`~swarmguard.features.samples`: one sample per robot per step from a run's arrays or a
@@ -46,27 +49,34 @@ from swarmguard.features.context import (
     paper_context,
     relative_context,
 )
-from swarmguard.features.samples import (
-    CONTEXT_ENCODERS,
-    CONTEXTS,
-    Samples,
-    samples_from_arrays,
-    samples_from_dataset,
+from swarmguard.features.encoders import (
+    BASELINE_ENCODER,
+    ENCODERS,
+    LLOYD_ENCODER,
+    PAPER_ENCODER,
+    ContextBatch,
+    ContextEncoder,
+    encoder_named,
 )
+from swarmguard.features.samples import Samples, samples_from_arrays, samples_from_dataset
 
 __all__ = [
     "A_MAX",
-    "CONTEXTS",
-    "CONTEXT_ENCODERS",
+    "BASELINE_ENCODER",
     "DISTANCE_COLUMN",
+    "ENCODERS",
     "KIND_EDGE_POINT",
     "KIND_PADDING",
     "KIND_ROBOT",
     "KIND_TARGET",
     "KIND_VERTEX",
+    "LLOYD_ENCODER",
     "MAX_DISTANCE_M",
     "MIN_ACTION_NORM",
     "MIN_DISTANCE_M",
+    "PAPER_ENCODER",
+    "ContextBatch",
+    "ContextEncoder",
     "ContextSet",
     "Samples",
     "baseline_context",
@@ -75,6 +85,7 @@ __all__ = [
     "distance_scale",
     "encode_actions_2d",
     "encode_actions_3d",
+    "encoder_named",
     "lloyd_context",
     "lloyd_targets",
     "log_jacobian_2d",

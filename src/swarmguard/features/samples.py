@@ -8,7 +8,7 @@ robots a countermeasure excluded at each step, so no robot is left out here.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,32 +16,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarmguard.data import Dataset
 from swarmguard.errors import DatasetError, InputError
-from swarmguard.features.context import (
-    ContextSet,
-    baseline_context,
-    concatenate_contexts,
-    lloyd_context,
-    paper_context,
-)
+from swarmguard.features.encoders import PAPER_ENCODER, ContextBatch, ContextEncoder
 
-__all__ = ["CONTEXTS", "CONTEXT_ENCODERS", "Samples", "samples_from_arrays", "samples_from_dataset"]
-
-#: The context encodings by name.
-CONTEXT_ENCODERS: dict[str, Callable[..., ContextSet | tuple[ContextSet, ContextSet]]] = {
-    "paper": paper_context,
-    "baseline": baseline_context,
-    "lloyd": lloyd_context,
-}
-
-#: Names of the context encodings.
-CONTEXTS = tuple(CONTEXT_ENCODERS)
+__all__ = ["Samples", "samples_from_arrays", "samples_from_dataset"]
 
 #: Samples per encoder call of :func:`samples_from_dataset` (bounds its temporary memory).
 _CHUNK_SAMPLES = 1 << 16
 
 _COUNTS = ("n_robots", "n_steps", "n_vertices")
-
-_Encoder = Callable[..., ContextSet | tuple[ContextSet, ContextSet]]
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,16 +31,14 @@ class Samples:
     """B (context, action) samples with where each came from.
 
     Attributes:
-        context: ``"paper"``: one :class:`ContextSet` (rows (B, K, 5) float32); ``"lloyd"``:
-            one (rows (B, K, 7) float32); ``"baseline"``: (robots, vertices), two sets of rows
-            (B, K, 2) float32.
+        context: the contexts, as the encoder made them.
         actions: (B, 2) float64, metres: ``broadcast[t + 1] − broadcast[t]``.
         run_ids: (B,) int64, the run of each sample.
         steps: (B,) int32, the step t of each sample.
         robots: (B,) int32, the robot of each sample within its run.
     """
 
-    context: ContextSet | tuple[ContextSet, ContextSet]
+    context: ContextBatch
     actions: NDArray[np.float64]
     run_ids: NDArray[np.int64]
     steps: NDArray[np.int32]
@@ -67,12 +47,6 @@ class Samples:
     def __len__(self) -> int:
         """Number of samples B."""
         return int(self.actions.shape[0])
-
-
-def _encoder(context: str) -> _Encoder:
-    if context in CONTEXT_ENCODERS:
-        return CONTEXT_ENCODERS[context]
-    raise InputError(f"context: expected one of {', '.join(CONTEXTS)}, got {context!r}")
 
 
 def _check_names(name: str, values: object, shape: tuple[int, ...]) -> NDArray[np.str_]:
@@ -91,7 +65,7 @@ def samples_from_arrays(
     run_id: int = 0,
     *,
     rng: np.random.Generator | None = None,
-    context: str = "paper",
+    encoder: ContextEncoder = PAPER_ENCODER,
 ) -> Samples:
     """The samples of one run: B = T · N, ordered by step, then robot.
 
@@ -100,21 +74,20 @@ def samples_from_arrays(
         broadcast: (T+1, N, 2) float64, metres; broadcast positions at t = 0..T.
         run_id: the run id the samples carry.
         rng: if given, shuffles the rows of each context (see :func:`paper_context`).
-        context: ``"paper"``, ``"baseline"`` or ``"lloyd"``.
+        encoder: the context encoding (a model's ``encoder``).
 
     Returns:
         The run's samples.
 
     Raises:
-        InputError: an unknown context, wrong shapes, NaN or inf positions.
+        InputError: wrong shapes, NaN or inf positions.
 
     Example:
         >>> broadcast = [[[1.0, 1.0], [3.0, 1.0]], [[1.5, 1.0], [3.0, 2.0]]]
         >>> samples = samples_from_arrays([[0, 0], [4, 0], [4, 4], [0, 4]], broadcast)
-        >>> len(samples), samples.context.rows.shape, samples.actions.tolist()
+        >>> len(samples), samples.context.sets[0].rows.shape, samples.actions.tolist()
         (2, (2, 9, 5), [[0.5, 0.0], [0.0, 1.0]])
     """
-    encode = _encoder(context)
     positions = np.asarray(broadcast, dtype=np.float64)
     vertices = np.asarray(polygon, dtype=np.float64)
     if positions.ndim != 3 or positions.shape[0] < 1 or positions.shape[2] != 2:
@@ -125,7 +98,7 @@ def samples_from_arrays(
     if not np.all(np.isfinite(positions)):
         step, robot = np.argwhere(~np.isfinite(positions).all(axis=-1))[0]
         raise InputError(f"broadcast: robot {robot} at step {step} is NaN or inf")
-    encoded = encode(
+    encoded = encoder.encode(
         positions[:T],
         np.ones((T, N), dtype=bool),
         np.broadcast_to(vertices, (T, *vertices.shape)),
@@ -238,7 +211,7 @@ def samples_from_dataset(
     runs: Sequence[int] | None = None,
     behaviours: Sequence[str] | None = None,
     rng: np.random.Generator | None = None,
-    context: str = "paper",
+    encoder: ContextEncoder = PAPER_ENCODER,
 ) -> Samples:
     """The samples of many runs of a dataset, encoded together.
 
@@ -253,13 +226,13 @@ def samples_from_dataset(
         behaviours: keep only samples of robots with these behaviours, e.g. ``("normal",)``
             for training; None: all robots. Every robot stays in the others' contexts.
         rng: if given, shuffles the rows of each context (see :func:`paper_context`).
-        context: ``"paper"``, ``"baseline"`` or ``"lloyd"``.
+        encoder: the context encoding (a model's ``encoder``).
 
     Returns:
         The samples.
 
     Raises:
-        InputError: an unknown context, run id or behaviour name, or NaN/inf broadcasts.
+        InputError: an unknown run id or behaviour name, or NaN/inf broadcasts.
         DatasetError: a table of the dataset was not read.
 
     Example:
@@ -269,10 +242,9 @@ def samples_from_dataset(
         ...     writer = DatasetWriter(folder, {"command": "example"})
         ...     writer.write_shard(0, example_tables(n_runs=3, n_robots=2, n_steps=4))
         ...     samples = samples_from_dataset(read_dataset(writer.finish()), runs=[0, 2])
-        >>> len(samples), samples.run_ids[[0, -1]].tolist(), samples.context.rows.shape[1:]
+        >>> len(samples), samples.run_ids[[0, -1]].tolist(), samples.context.sets[0].rows.shape[1:]
         (16, [0, 2], (9, 5))
     """
-    encode = _encoder(context)
     if isinstance(behaviours, str):
         raise InputError(f"behaviours: expected a sequence of names such as ({behaviours!r},)")
     scenes = _scenes(dataset, _selected_runs(dataset, runs))
@@ -288,7 +260,7 @@ def samples_from_dataset(
     size = max(1, _CHUNK_SAMPLES // scenes.present.shape[1])
     chunks = [starts[i : i + size] for i in range(0, max(len(starts), 1), size)]  # >= 1 chunk
     parts = [
-        encode(
+        encoder.encode(
             scenes.positions[chunk],
             scenes.present[chunk],
             scenes.vertices[scenes.run[chunk]],
@@ -298,13 +270,7 @@ def samples_from_dataset(
         )
         for chunk in chunks
     ]
-    if context != "baseline":
-        encoded = concatenate_contexts(parts)
-    else:
-        encoded = (
-            concatenate_contexts([p[0] for p in parts]),
-            concatenate_contexts([p[1] for p in parts]),
-        )
+    encoded = ContextBatch.concatenate(parts)
     scene, robot = np.nonzero(include[starts])
     scene = starts[scene]
     run = scenes.run[scene]

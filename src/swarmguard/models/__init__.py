@@ -18,9 +18,9 @@ file: a JSON header and tensors-only weights.
 
 Example:
     >>> import torch
-    >>> from swarmguard.features import paper_context
-    >>> context = paper_context([[[1.0, 1.0], [3.0, 1.0]]], [[True, True]],
-    ...                         [[[0, 0], [4, 0], [4, 4], [0, 4]]], [4])
+    >>> from swarmguard.features import PAPER_ENCODER
+    >>> context = PAPER_ENCODER.encode([[[1.0, 1.0], [3.0, 1.0]]], [[True, True]],
+    ...                                 [[[0, 0], [4, 0], [4, 4], [0, 4]]], [4])
     >>> model = build_model("set")
     >>> log_density, outside = model.log_prob(ModelInput.from_context(context),
     ...                                       torch.tensor([[0.1, 0.0], [5.0, 0.0]]))

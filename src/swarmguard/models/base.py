@@ -31,7 +31,7 @@ from torch import nn
 from swarmguard import __version__
 from swarmguard.atomic import write_atomic
 from swarmguard.errors import ConfigurationError, InputError, ModelFileError
-from swarmguard.features import ContextSet
+from swarmguard.features import ContextBatch, ContextEncoder
 
 __all__ = [
     "FILE_FORMAT",
@@ -63,7 +63,7 @@ JSON = None | bool | int | float | str | list["JSON"] | dict[str, "JSON"]
 
 @dataclass(frozen=True, eq=False)
 class ModelInput:
-    """A batch of contexts as torch tensors (see :class:`swarmguard.features.ContextSet`).
+    """A batch of contexts as torch tensors (see :class:`swarmguard.features.ContextBatch`).
 
     Attributes:
         rows: (B, K, F) float32; a sample's real rows come first, padding rows after them.
@@ -76,9 +76,9 @@ class ModelInput:
         InputError: shapes or dtypes that do not match, or padding before a real row.
 
     Example:
-        >>> from swarmguard.features import paper_context
-        >>> context = paper_context([[[1.0, 1.0], [3.0, 1.0]]], [[True, True]],
-        ...                         [[[0, 0], [4, 0], [4, 4], [0, 4]]], [4])
+        >>> from swarmguard.features import PAPER_ENCODER
+        >>> context = PAPER_ENCODER.encode([[[1.0, 1.0], [3.0, 1.0]]], [[True, True]],
+        ...                                 [[[0, 0], [4, 0], [4, 4], [0, 4]]], [4])
         >>> inputs = ModelInput.from_context(context)
         >>> inputs.rows.shape, inputs.kinds.dtype, len(inputs[1:])
         (torch.Size([2, 9, 5]), torch.int64, 1)
@@ -107,25 +107,23 @@ class ModelInput:
                 )
 
     @classmethod
-    def from_context(cls, context: ContextSet | tuple[ContextSet, ContextSet]) -> ModelInput:
-        """Tensors of a paper context, or of a baseline context (robots, vertices).
-
-        Args:
-            context: one :class:`ContextSet`, or the two sets of
-                :func:`swarmguard.features.baseline_context` (the vertices go to ``extra``).
+    def from_context(cls, context: ContextBatch) -> ModelInput:
+        """Tensors of a batch of contexts: its first set as the rows, a second set (the
+        baseline's vertices) as ``extra``.
 
         Returns:
             The batch on the CPU.
         """
-        if isinstance(context, tuple):
-            robots, vertices = context
-            extra = (_tensor(vertices.rows, torch.float32), _tensor(vertices.mask, torch.bool))
-        else:
-            robots, extra = context, ()
+        first, *others = context.sets
+        extra = tuple(
+            tensor
+            for part in others
+            for tensor in (_tensor(part.rows, torch.float32), _tensor(part.mask, torch.bool))
+        )
         return cls(
-            _tensor(robots.rows, torch.float32),
-            _tensor(robots.mask, torch.bool),
-            _tensor(robots.kinds, torch.int64),
+            _tensor(first.rows, torch.float32),
+            _tensor(first.mask, torch.bool),
+            _tensor(first.kinds, torch.int64),
             extra,
         )
 
@@ -223,20 +221,19 @@ def check_ints(name: str, value: object) -> list[int]:
 class MotionModel(nn.Module, ABC):
     """A conditional density of a robot's 2-D action given its context.
 
-    Subclasses set :attr:`name`, :attr:`context_kind` and :attr:`row_features`, build
+    Subclasses set :attr:`name` and :attr:`encoder`, build
     ``self.flow`` (a zuko flow on ``[−1, 1]^D``) and implement :meth:`embed`, :meth:`to_box` and
     :meth:`from_box`; the base class does validation, the floor and sampling.
 
     Attributes:
         name: the name :func:`build_model` knows the model by.
-        context_kind: ``"paper"`` or ``"baseline"``: the features context it reads.
-        row_features: F, the width of a context row.
+        encoder: the context encoding it reads (:class:`swarmguard.features.ContextEncoder`);
+            samples for it are built with it.
         hyperparameters: what the model was built with (defaults filled in), JSON-able.
     """
 
     name: ClassVar[str]
-    context_kind: ClassVar[str]
-    row_features: ClassVar[int]
+    encoder: ClassVar[ContextEncoder]
     #: Hyper-parameters added after files of this model were first written, with the value
     #: such a file was built with (a saved file names every hyper-parameter it knew of).
     added_hyperparameters: ClassVar[dict[str, JSON]] = {}
@@ -269,10 +266,10 @@ class MotionModel(nn.Module, ABC):
         if not isinstance(inputs, ModelInput):
             raise InputError(f"inputs: expected a ModelInput, got {type(inputs).__name__}")
         widths = (inputs.rows.shape[2], *(inputs.extra[0].shape[2:] if inputs.extra else ()))
-        wanted = (self.row_features,) * (2 if self.context_kind == "baseline" else 1)
+        wanted = self.encoder.row_features
         if widths != wanted:
             raise InputError(
-                f"inputs: model {self.name!r} reads the {self.context_kind!r} context (row "
+                f"inputs: model {self.name!r} reads the {self.encoder.name!r} context (row "
                 f"widths {wanted}), got row widths {widths}"
             )
         if actions is None:
@@ -291,7 +288,7 @@ class MotionModel(nn.Module, ABC):
         """Log density of each action given its context, in log m⁻².
 
         Args:
-            inputs: B contexts of the model's :attr:`context_kind`.
+            inputs: B contexts of the model's :attr:`encoder`.
             actions: (B, 2) float, metres: the raw 2-D actions.
 
         Returns:
@@ -351,7 +348,7 @@ class MotionModel(nn.Module, ABC):
         """Draw ``n`` actions for each context.
 
         Args:
-            inputs: B contexts of the model's :attr:`context_kind`.
+            inputs: B contexts of the model's :attr:`encoder`.
             n: samples per context (>= 1).
             generator: the source of randomness (on the model's device); None: torch's global.
 

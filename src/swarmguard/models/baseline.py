@@ -20,6 +20,7 @@ import torch
 from torch import nn
 
 from swarmguard.errors import ConfigurationError
+from swarmguard.features import BASELINE_ENCODER, ContextEncoder
 from swarmguard.models.base import (
     ModelInput,
     MotionModel,
@@ -50,13 +51,12 @@ class BaselineModel(PlanarBox, MotionModel):
     Example:
         >>> from swarmguard.models import build_model, count_weights
         >>> model = build_model("baseline")
-        >>> count_weights(model), model.context_kind
+        >>> count_weights(model), model.encoder.name
         (16652, 'baseline')
     """
 
     name: ClassVar[str] = "baseline"
-    context_kind: ClassVar[str] = "baseline"
-    row_features: ClassVar[int] = 2
+    encoder: ClassVar[ContextEncoder] = BASELINE_ENCODER
 
     def __init__(
         self,
@@ -84,8 +84,12 @@ class BaselineModel(PlanarBox, MotionModel):
             }
         )
         self.bound = float(bound)
-        self.robots = nn.LSTM(self.row_features, robot_hidden, lstm_layers, batch_first=True)
-        self.vertices = nn.LSTM(self.row_features, vertex_hidden, lstm_layers, batch_first=True)
+        self.robots = nn.LSTM(
+            self.encoder.row_features[0], robot_hidden, lstm_layers, batch_first=True
+        )
+        self.vertices = nn.LSTM(
+            self.encoder.row_features[0], vertex_hidden, lstm_layers, batch_first=True
+        )
         self.flow = autoregressive_planar_flow(
             robot_hidden + vertex_hidden, transforms, bins, hidden
         )

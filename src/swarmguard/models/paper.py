@@ -48,7 +48,13 @@ import zuko
 from torch import nn
 
 from swarmguard.errors import ConfigurationError, InputError
-from swarmguard.features import A_MAX, DISTANCE_COLUMN, MIN_ACTION_NORM
+from swarmguard.features import (
+    A_MAX,
+    DISTANCE_COLUMN,
+    MIN_ACTION_NORM,
+    PAPER_ENCODER,
+    ContextEncoder,
+)
 from swarmguard.models.base import (
     ModelInput,
     MotionModel,
@@ -127,13 +133,12 @@ class PaperModel(MotionModel):
     Example:
         >>> from swarmguard.models import build_model, count_weights
         >>> model = build_model("paper")
-        >>> count_weights(model), model.context_kind
+        >>> count_weights(model), model.encoder.name
         (29289, 'paper')
     """
 
     name: ClassVar[str] = "paper"
-    context_kind: ClassVar[str] = "paper"
-    row_features: ClassVar[int] = 5
+    encoder: ClassVar[ContextEncoder] = PAPER_ENCODER
     added_hyperparameters: ClassVar[dict[str, str]] = {"activation": "relu", "row_order": "given"}
 
     def __init__(
@@ -177,7 +182,11 @@ class PaperModel(MotionModel):
             }
         )
         self.lstm = nn.LSTM(
-            self.row_features, lstm_hidden, lstm_layers, batch_first=True, bidirectional=True
+            self.encoder.row_features[0],
+            lstm_hidden,
+            lstm_layers,
+            batch_first=True,
+            bidirectional=True,
         )
         self.project = nn.Sequential(
             nn.Linear(2 * lstm_hidden, embedding), _ACTIVATIONS[activation]()
@@ -240,11 +249,11 @@ class PaperModel(MotionModel):
         robot would not stop looks more normal, not less.
 
         Example:
-            >>> from swarmguard.features import paper_context
+            >>> from swarmguard.features import PAPER_ENCODER
             >>> from swarmguard.models import build_model
             >>> _ = torch.manual_seed(0)
             >>> model = build_model("paper", lstm_hidden=2, embedding=3, bins=4, hidden=[4])
-            >>> inputs = ModelInput.from_context(paper_context(
+            >>> inputs = ModelInput.from_context(PAPER_ENCODER.encode(
             ...     [[[1.0, 1.0], [3.0, 1.0]]], [[True, True]], [[[0, 0], [4, 0], [4, 4]]], [3]))
             >>> actions = torch.tensor([[0.001, 0.0], [0.5, 0.5]])
             >>> with torch.no_grad():

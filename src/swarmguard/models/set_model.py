@@ -24,7 +24,13 @@ import zuko
 from torch import nn
 
 from swarmguard.errors import ConfigurationError
-from swarmguard.features import DISTANCE_COLUMN, KIND_ROBOT
+from swarmguard.features import (
+    DISTANCE_COLUMN,
+    KIND_ROBOT,
+    LLOYD_ENCODER,
+    PAPER_ENCODER,
+    ContextEncoder,
+)
 from swarmguard.models.base import (
     ModelInput,
     MotionModel,
@@ -108,8 +114,7 @@ class SetModel(PlanarBox, MotionModel):
     """
 
     name: ClassVar[str] = "set"
-    context_kind: ClassVar[str] = "paper"
-    row_features: ClassVar[int] = 5
+    encoder: ClassVar[ContextEncoder] = PAPER_ENCODER
     #: Row kinds the context holds (``swarmguard.features.KIND_*``: padding, robot, vertex,
     #: edge point).
     row_kinds: ClassVar[int] = 4
@@ -145,7 +150,9 @@ class SetModel(PlanarBox, MotionModel):
         self.neighbours = neighbours
         self.kinds = nn.Embedding(self.row_kinds, kind_embedding)
         self.rows = zuko.nn.MLP(
-            self.row_features + kind_embedding, row_hidden[-1], hidden_features=row_hidden[:-1]
+            self.encoder.row_features[0] + kind_embedding,
+            row_hidden[-1],
+            hidden_features=row_hidden[:-1],
         )
         self.pooled = zuko.nn.MLP(2 * row_hidden[-1], embedding, hidden_features=row_hidden[-1:])
         self.flow = autoregressive_planar_flow(embedding, transforms, bins, hidden)
@@ -172,11 +179,10 @@ class LloydModel(SetModel):
     Example:
         >>> from swarmguard.models import build_model, count_weights
         >>> model = build_model("lloyd")
-        >>> model.context_kind, count_weights(model)
+        >>> model.encoder.name, count_weights(model)
         ('lloyd', 52814)
     """
 
     name: ClassVar[str] = "lloyd"
-    context_kind: ClassVar[str] = "lloyd"
-    row_features: ClassVar[int] = 7
+    encoder: ClassVar[ContextEncoder] = LLOYD_ENCODER
     row_kinds: ClassVar[int] = 5

@@ -10,7 +10,7 @@ import torch
 
 from swarmguard.data import Dataset, read_dataset
 from swarmguard.errors import ConfigurationError, DatasetError
-from swarmguard.features import samples_from_dataset
+from swarmguard.features import ContextEncoder, samples_from_dataset
 from swarmguard.models import ModelInput, MotionModel
 
 __all__ = ["TrainingData", "load_training_data", "training_data_for"]
@@ -28,7 +28,7 @@ class TrainingData:
         train_actions, validation_actions: (B, 2) float32 metres.
         train_runs, validation_runs: the run ids of each part.
         fingerprint: identifies the dataset the samples came from.
-        context: the context kind they are encoded in (a model's ``context_kind``).
+        encoder: the context encoding they are in (a model's ``encoder``).
     """
 
     train_inputs: ModelInput
@@ -38,7 +38,7 @@ class TrainingData:
     train_runs: tuple[int, ...]
     validation_runs: tuple[int, ...]
     fingerprint: str
-    context: str
+    encoder: ContextEncoder
 
 
 def split_runs(dataset: Dataset) -> tuple[list[int], list[int]]:
@@ -62,10 +62,12 @@ def split_runs(dataset: Dataset) -> tuple[list[int], list[int]]:
     return ids[:cut], ids[cut:]
 
 
-def load_training_data(data: Dataset | str | Path, context: str, seed: int = 0) -> TrainingData:
-    """Normal robots' samples of a dataset (or the dataset folder ``data``) for a model that
-    reads ``context`` ("paper", "lloyd" or "baseline"); the training rows are shuffled with
-    ``seed``, as the paper does.
+def load_training_data(
+    data: Dataset | str | Path, encoder: ContextEncoder, seed: int = 0
+) -> TrainingData:
+    """Normal robots' samples of a dataset (or the dataset folder ``data``) in the context
+    ``encoder`` makes (a model's ``encoder``); the training rows are shuffled with ``seed``, as
+    the paper does.
 
     Raises:
         DatasetError: the dataset cannot be read or has no normal robot in a part.
@@ -76,7 +78,7 @@ def load_training_data(data: Dataset | str | Path, context: str, seed: int = 0) 
     parts = []
     for runs, rng in ((train_runs, np.random.default_rng(seed)), (validation_runs, None)):
         samples = samples_from_dataset(
-            dataset, runs=runs, behaviours=("normal",), rng=rng, context=context
+            dataset, runs=runs, behaviours=("normal",), rng=rng, encoder=encoder
         )
         if len(samples) == 0:
             raise DatasetError(f"{path}: no normal robot-step in runs {runs[:5]}...")
@@ -95,12 +97,12 @@ def load_training_data(data: Dataset | str | Path, context: str, seed: int = 0) 
         train_runs=tuple(train_runs),
         validation_runs=tuple(validation_runs),
         fingerprint=dataset.fingerprint,
-        context=context,
+        encoder=encoder,
     )
 
 
 def training_data_for(model_name: str, data: Dataset | str | Path, seed: int = 0) -> TrainingData:
-    """:func:`load_training_data` in the context the model ``model_name`` reads.
+    """:func:`load_training_data` in the encoding the model ``model_name`` reads.
 
     Raises:
         ConfigurationError: an unknown model name.
@@ -110,4 +112,4 @@ def training_data_for(model_name: str, data: Dataset | str | Path, seed: int = 0
     if model is None:
         known = ", ".join(sorted(MotionModel.registry))
         raise ConfigurationError(f"model: expected one of {known}, got {model_name!r}")
-    return load_training_data(data, model.context_kind, seed=seed)
+    return load_training_data(data, model.encoder, seed=seed)

@@ -169,10 +169,11 @@ def _train(
     hyperparameters = dict(hyperparameters or {})
     torch.manual_seed(config.seed)
     model = build_model(model_name, **hyperparameters)
-    if samples.context != model.context_kind:
+    if samples.encoder != model.encoder:
         raise InputError(
-            f"samples: encoded for the {samples.context!r} context, but model {model_name!r} "
-            f"reads {model.context_kind!r}; make them with training_data_for({model_name!r}, ...)"
+            f"samples: encoded in the {samples.encoder.name!r} context, but model "
+            f"{model_name!r} reads {model.encoder.name!r}; make them with "
+            f"training_data_for({model_name!r}, ...)"
         )
     target = Path(out)
     checkpoint_path = target.with_name(target.name + ".checkpoint")
