@@ -32,9 +32,9 @@ def test_the_shipped_detector_is_small_and_as_documented() -> None:
         "anytime",
         0.05,
     )
-    assert detector.tuning["runs"] == 400 and detector.tuning["robots"] == 4449
+    assert detector.tuning["runs"] == 500 and detector.tuning["robots"] == 5320
     assert calibration.confidence == 0.9  # the realised rate is 90 % sure to stay <= 5 %
-    assert detector.model_metadata["validation_loglik_2d"] > 10.0
+    assert detector.model_metadata["validation_loglik_2d"] > 11.8  # docs/pretrained.md: 11.823
 
 
 def test_shipped_detectors_load_by_name_and_files_by_path(tmp_path: Path) -> None:

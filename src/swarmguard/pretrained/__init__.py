@@ -56,7 +56,8 @@ SHIPPED_DETECTORS: dict[str, ShippedDetector] = {
         "default",
         "default.detector",
         "simulated swarms (the paper's scenes): lloyd model, mean criterion, 5 %, anytime",
-        "swarmguard experiment paper --seed 0 (1,400 training / 400 tuning simulated runs)",
+        "swarmguard train on the paper's 1,400 training runs (100 epochs), calibrated 90 % "
+        "sure on 500 runs with an antagonist each (docs/pretrained.md)",
     ),
     "hera-lab": ShippedDetector(
         "hera-lab",
