@@ -147,10 +147,8 @@ def train(
         InputError: samples encoded for another model's context, or a checkpoint beside
             ``out`` that belongs to another training job.
 
-    Example:
-        >>> samples = training_data_for("lloyd", "data/paper/training")  # doctest: +SKIP
-        >>> train(samples, "lloyd", "lloyd.pt").best_validation_loglik  # doctest: +SKIP
-        11.48
+    Usage: ``train(training_data_for("lloyd", "data/paper/training"), "lloyd", "lloyd.pt")``
+    (``swarmguard train`` does the same from the command line).
     """
     with torch.random.fork_rng(devices=[]):
         return _train(

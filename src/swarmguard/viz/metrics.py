@@ -48,11 +48,9 @@ def save_report(
     Raises:
         InputError: as :func:`~swarmguard.evaluation.write_report`.
 
-    Example:
-        >>> from swarmguard.evaluation import evaluate
-        >>> metrics = evaluate(detectors, tests)  # doctest: +SKIP
-        >>> [p.name for p in save_report(metrics, "out", title="t")]  # doctest: +SKIP
-        ['metrics.json', 'report.md', 'rates.png', 'per_step.png', 'roc.png']
+    Usage: ``save_report(swarmguard.evaluation.evaluate(detectors, tests), "out", title="t")``
+    writes ``metrics.json``, ``report.md``, ``rates.png``, ``per_step.png`` and ``roc.png``
+    (``tests/evaluation/test_report.py`` checks every file).
     """
     has_roc = any(metrics.roc for metrics in metrics_by_detector.values())
     drawers = {"rates.png": _rates_figure, "per_step.png": _per_step_figure}
