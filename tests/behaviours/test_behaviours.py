@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import ClassVar
+
 import numpy as np
 import pytest
 
@@ -9,9 +12,12 @@ from swarmguard.behaviours import (
     BEHAVIOURS,
     AggressiveWeibull,
     Behaviour,
+    Broadcast,
+    BroadcastContext,
     BruteForce,
     LaggingWheel,
     Normal,
+    PlanContext,
     Sneaky,
     Spoofing,
     Stopped,
@@ -26,7 +32,7 @@ from swarmguard.geometry import (
     polygon_area_centroid,
     voronoi_cells,
 )
-from swarmguard.simulation import RunRecord, Scenario, SimulationConfig, simulate
+from swarmguard.simulation import Realism, RunRecord, Scenario, SimulationConfig, simulate
 
 AREA = ConvexPolygon([[0.0, 0.0], [12.0, 0.0], [12.0, 9.0], [0.0, 9.0]])
 KINEMATIC = SimulationConfig(dynamics="kinematic")
@@ -194,3 +200,40 @@ def test_a_run_may_hold_several_antagonists_of_different_types() -> None:
     spoofer = 6
     assert not np.allclose(run.broadcast_positions[1:4, spoofer], run.true_positions[1:4, spoofer])
     assert np.all(np.isfinite(run.targets))
+
+
+@dataclass
+class _Steps:
+    planned: np.ndarray  # (R, N) int: steps each robot has planned
+
+
+@dataclass(frozen=True)
+class _Beacon(Behaviour):
+    """A behaviour written here alone: it counts its steps in a state of its own, claims a
+    fixed corner as its position, and stays where it is."""
+
+    name: ClassVar[str] = "beacon"
+    label: ClassVar[int] = 9
+
+    def initial_state(self, robots: np.ndarray, start_positions: np.ndarray) -> _Steps:
+        return _Steps(np.zeros(robots.shape, dtype=np.int64))
+
+    def broadcast(self, context: BroadcastContext, robots: np.ndarray, state: _Steps) -> Broadcast:
+        corner = np.zeros((int(robots.sum()), 2)) + 0.5
+        return Broadcast(corner, np.ones(len(corner), dtype=bool))
+
+    def plan(self, context: PlanContext, robots: np.ndarray, state: _Steps) -> np.ndarray:
+        state.planned[robots] += 1
+        return context.true_positions[robots]
+
+    def final_label(self, robots: np.ndarray, state: _Steps) -> np.ndarray:
+        return state.planned[robots]  # the label says how often it planned
+
+
+def test_a_behaviour_with_its_own_state_and_claims_needs_no_change_elsewhere() -> None:
+    delayed = Realism(broadcast_delay_max=0.5)  # honest broadcasts lag; claims never do
+    run = run_with(_Beacon(), realism=delayed)
+    assert np.all(run.broadcast_positions[:, -1] == 0.5)  # sent exactly as claimed
+    assert run.labels[-1] == run.n_steps  # its state lasted the whole run
+    honest = run.broadcast_positions[1:, :-1]
+    assert not np.allclose(honest, run.true_positions[1:, :-1])  # the others' lag behind

@@ -6,12 +6,12 @@ Look a behaviour up by its name with :func:`behaviour_from_name`.
 
 from __future__ import annotations
 
-from swarmguard.behaviours.base import Behaviour, BehaviourMemory, BroadcastContext, PlanContext
+from swarmguard.behaviours.base import Behaviour, Broadcast, BroadcastContext, PlanContext
 from swarmguard.behaviours.brute_force import BruteForce
 from swarmguard.behaviours.faults import LaggingWheel, Stopped
 from swarmguard.behaviours.normal import Normal
-from swarmguard.behaviours.sneaky import Sneaky
-from swarmguard.behaviours.spoofing import Spoofing
+from swarmguard.behaviours.sneaky import Sneaky, SneakyState
+from swarmguard.behaviours.spoofing import Spoofing, SpoofingState
 from swarmguard.behaviours.weibull import AggressiveWeibull, Weibull
 from swarmguard.errors import ConfigurationError
 
@@ -19,14 +19,16 @@ __all__ = [
     "BEHAVIOURS",
     "AggressiveWeibull",
     "Behaviour",
-    "BehaviourMemory",
+    "Broadcast",
     "BroadcastContext",
     "BruteForce",
     "LaggingWheel",
     "Normal",
     "PlanContext",
     "Sneaky",
+    "SneakyState",
     "Spoofing",
+    "SpoofingState",
     "Stopped",
     "Weibull",
     "behaviour_from_name",

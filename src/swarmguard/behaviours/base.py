@@ -1,45 +1,45 @@
-"""The one interface every robot behaviour implements, and the state they share.
+"""The one interface every robot behaviour implements.
 
 A behaviour decides, once per deployment step, the target of each robot that has it, from what
-the swarm broadcast; it may also decide what such a robot broadcasts (spoofing). Behaviours are
-frozen dataclasses of parameters; all mutable per-robot state lives in :class:`BehaviourMemory`,
-arrays with leading (R, N) dimensions, so one call plans every robot of the behaviour in every
-run at once.
+the swarm broadcast, and says explicitly what such a robot broadcasts (its position, or a claim:
+spoofing). Behaviours are frozen dataclasses of parameters; a behaviour that remembers anything
+across steps owns its state (:meth:`Behaviour.initial_state`): a dataclass of arrays with
+leading (R, N) dimensions that the simulation keeps for it and hands back every step, so one
+call plans every robot of the behaviour in every run at once and adding a behaviour touches
+only its own file.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from swarmguard.geometry import Cells, ConvexPolygon
 
-__all__ = ["Behaviour", "BehaviourMemory", "BroadcastContext", "PlanContext"]
+__all__ = ["Behaviour", "Broadcast", "BroadcastContext", "PlanContext"]
 
 
-@dataclass
-class BehaviourMemory:
-    """Per-robot state that behaviours keep across steps, for R runs of up to N robots.
+@dataclass(frozen=True)
+class Broadcast:
+    """What K robots broadcast at a step boundary.
 
     Attributes:
-        rois: (R, N, 2) float64, metres: each antagonist's region of interest (NaN for none).
-        targets: (R, T, N, 2) float64, metres: the target of every robot at every step so far
-            (NaN beyond the current step), T the maximum number of steps.
-        engaged: (R, N) bool: the antagonist has started acting as one (sneaky: it turned
-            sneaky; spoofing: it stopped spoofing after reaching its ROI).
-        roi_reached: (R, N) bool: the robot has been within the arrival radius of its ROI.
-        spoofed_broadcast: (R, N, 2) float64, metres: the position a spoofing robot will claim.
+        positions: (K, 2) float64, metres.
+        claimed: (K,) bool: a position the robot claims rather than measures (a spoofer's
+            lie): the channel sends it as claimed, never from the robot's motion.
     """
 
-    rois: NDArray[np.float64]
-    targets: NDArray[np.float64]
-    engaged: NDArray[np.bool_]
-    roi_reached: NDArray[np.bool_]
-    spoofed_broadcast: NDArray[np.float64]
+    positions: NDArray[np.float64]
+    claimed: NDArray[np.bool_]
+
+    @classmethod
+    def measured(cls, positions: NDArray[np.float64]) -> Broadcast:
+        """Honest broadcasts of measured positions (K, 2)."""
+        return cls(positions, np.zeros(len(positions), dtype=bool))
 
 
 @dataclass(frozen=True)
@@ -49,12 +49,12 @@ class BroadcastContext:
     Attributes:
         targets_so_far: number of steps planned so far (0 before the first step).
         true_positions: (R, N, 2) float64, metres.
-        memory: the shared behaviour memory.
+        rois: (R, N, 2) float64, metres: each antagonist's region of interest (NaN for none).
     """
 
     targets_so_far: int
     true_positions: NDArray[np.float64]
-    memory: BehaviourMemory
+    rois: NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -62,15 +62,14 @@ class PlanContext:
     """What a behaviour may read to plan the targets of one deployment step.
 
     Attributes:
-        step: index of the step being planned (0-based); ``memory.targets[:, :step]`` holds the
-            earlier targets.
+        step: index of the step being planned (0-based).
         broadcast_positions: (R, N, 2) float64, metres: what every robot broadcast.
         true_positions: (R, N, 2) float64, metres: where the robots really are.
         cells: every robot's Voronoi cell of the broadcast positions.
         centroids: (R, N, 2) float64, metres: the cells' centroids (the normal targets).
         participating: (R, N) bool: the robots in everyone's tessellation.
         polygons: one polygon per run.
-        memory: the shared behaviour memory (behaviours may update their own robots' entries).
+        rois: (R, N, 2) float64, metres: each antagonist's region of interest (NaN for none).
     """
 
     step: int
@@ -80,7 +79,7 @@ class PlanContext:
     centroids: NDArray[np.float64]
     participating: NDArray[np.bool_]
     polygons: tuple[ConvexPolygon, ...]
-    memory: BehaviourMemory
+    rois: NDArray[np.float64]
 
 
 class Behaviour(ABC):
@@ -114,26 +113,47 @@ class Behaviour(ABC):
         del rng
         return -1
 
-    def broadcast(
-        self, context: BroadcastContext, robots: NDArray[np.bool_]
-    ) -> NDArray[np.float64]:
-        """(K, 2) float64, metres: what the K selected robots broadcast (default: the truth).
+    def initial_state(self, robots: NDArray[np.bool_], start_positions: NDArray[np.float64]) -> Any:
+        """The behaviour's own state before the first step, or None if it keeps none.
 
         Args:
-            context: state at the step boundary.
             robots: (R, N) bool, the robots with this behaviour.
+            start_positions: (R, N, 2) float64, metres.
+
+        Returns:
+            A dataclass of arrays whose leading dimensions are (R, N); the simulation hands the
+            rows of the running runs to :meth:`broadcast` and :meth:`plan`, which update them
+            in place, and keeps them between steps.
         """
-        return context.true_positions[robots]
+        del robots, start_positions
+        return None
+
+    def broadcast(
+        self, context: BroadcastContext, robots: NDArray[np.bool_], state: Any
+    ) -> Broadcast:
+        """What the K selected robots broadcast (default: their measured positions).
+
+        Args:
+            context: the step boundary.
+            robots: (R, N) bool, the robots with this behaviour.
+            state: this behaviour's state of the same R runs.
+        """
+        del state
+        return Broadcast.measured(context.true_positions[robots])
 
     @abstractmethod
-    def plan(self, context: PlanContext, robots: NDArray[np.bool_]) -> NDArray[np.float64]:
+    def plan(
+        self, context: PlanContext, robots: NDArray[np.bool_], state: Any
+    ) -> NDArray[np.float64]:
         """(K, 2) float64, metres: the targets of the K selected robots for this step.
 
         Args:
             context: what the robots know at this step.
             robots: (R, N) bool, the robots with this behaviour in running runs.
+            state: this behaviour's state of the same R runs.
         """
 
-    def final_label(self, engaged: NDArray[np.bool_]) -> NDArray[np.int64]:
-        """(K,) int: the label of each robot of this behaviour at the end of its run."""
-        return np.full(engaged.shape, self.label, dtype=np.int64)
+    def final_label(self, robots: NDArray[np.bool_], state: Any) -> NDArray[np.int64]:
+        """(K,) int: the label of each selected robot at the end of its run."""
+        del state
+        return np.full(int(robots.sum()), self.label, dtype=np.int64)

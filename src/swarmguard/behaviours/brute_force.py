@@ -33,5 +33,7 @@ class BruteForce(Behaviour):
     ) -> NDArray[np.float64]:
         return uniform_in_polygon(rng, polygon)
 
-    def plan(self, context: PlanContext, robots: NDArray[np.bool_]) -> NDArray[np.float64]:
-        return context.memory.rois[robots]
+    def plan(
+        self, context: PlanContext, robots: NDArray[np.bool_], state: None
+    ) -> NDArray[np.float64]:
+        return context.rois[robots]

@@ -33,7 +33,9 @@ class LaggingWheel(Behaviour):
     def sample_lagging_wheel(self, rng: np.random.Generator) -> int:
         return int(rng.integers(4))
 
-    def plan(self, context: PlanContext, robots: NDArray[np.bool_]) -> NDArray[np.float64]:
+    def plan(
+        self, context: PlanContext, robots: NDArray[np.bool_], state: None
+    ) -> NDArray[np.float64]:
         return context.centroids[robots]
 
 
@@ -50,5 +52,7 @@ class Stopped(Behaviour):
     label: ClassVar[int] = 8
     drives: ClassVar[bool] = False
 
-    def plan(self, context: PlanContext, robots: NDArray[np.bool_]) -> NDArray[np.float64]:
+    def plan(
+        self, context: PlanContext, robots: NDArray[np.bool_], state: None
+    ) -> NDArray[np.float64]:
         return context.true_positions[robots]

@@ -25,5 +25,7 @@ class Normal(Behaviour):
     name: ClassVar[str] = "normal"
     label: ClassVar[int] = 0
 
-    def plan(self, context: PlanContext, robots: NDArray[np.bool_]) -> NDArray[np.float64]:
+    def plan(
+        self, context: PlanContext, robots: NDArray[np.bool_], state: None
+    ) -> NDArray[np.float64]:
         return context.centroids[robots]

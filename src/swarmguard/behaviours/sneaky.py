@@ -19,7 +19,21 @@ from swarmguard.behaviours.sampling import uniform_in_reach
 from swarmguard.checks import check_count, check_positive
 from swarmguard.geometry import ConvexPolygon, nearest_site_owns
 
-__all__ = ["Sneaky"]
+__all__ = ["Sneaky", "SneakyState"]
+
+
+@dataclass
+class SneakyState:
+    """What a sneaky robot remembers, for R runs of up to N robots.
+
+    Attributes:
+        engaged: (R, N) bool: it has turned sneaky.
+        recent_targets: (R, 2, N, 2) float64, metres: its targets of the two steps before
+            (older first; NaN before there were any).
+    """
+
+    engaged: NDArray[np.bool_]
+    recent_targets: NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -55,26 +69,40 @@ class Sneaky(Behaviour):
     ) -> NDArray[np.float64]:
         return uniform_in_reach(rng, polygon, start, self.reach)
 
-    def plan(self, context: PlanContext, robots: NDArray[np.bool_]) -> NDArray[np.float64]:
-        memory, step = context.memory, context.step
+    def initial_state(
+        self, robots: NDArray[np.bool_], start_positions: NDArray[np.float64]
+    ) -> SneakyState:
+        runs, width = robots.shape
+        return SneakyState(
+            engaged=np.zeros((runs, width), dtype=bool),
+            recent_targets=np.full((runs, 2, width, 2), np.nan),
+        )
+
+    def plan(
+        self, context: PlanContext, robots: NDArray[np.bool_], state: SneakyState
+    ) -> NDArray[np.float64]:
+        step = context.step
         position = context.true_positions[robots]
         if step < self.min_targets:
             settling = np.ones(len(position), dtype=bool)
         else:
-            last_move = memory.targets[:, step - 1][robots] - memory.targets[:, step - 2][robots]
-            settling = np.hypot(*last_move.T) > self.step_size
-        normal = ~memory.engaged[robots] & settling
+            older, newer = state.recent_targets[:, 0][robots], state.recent_targets[:, 1][robots]
+            settling = np.hypot(*(newer - older).T) > self.step_size
+        normal = ~state.engaged[robots] & settling
         owns_roi = nearest_site_owns(
-            memory.rois, context.broadcast_positions, context.participating
+            context.rois, context.broadcast_positions, context.participating
         )[robots]
         creeping = ~normal & ~owns_roi
-        memory.engaged[robots] |= creeping
-        to_roi = memory.rois[robots] - position
+        state.engaged[robots] |= creeping
+        to_roi = context.rois[robots] - position
         distance = np.hypot(*to_roi.T)
         safe_distance = np.where(distance > 0, distance, 1.0)
         creep = position + self.step_size * to_roi / safe_distance[:, None]
         target = np.where(creeping[:, None], creep, position)
-        return np.where(normal[:, None], context.centroids[robots], target)
+        planned = np.where(normal[:, None], context.centroids[robots], target)
+        state.recent_targets[:, 0] = state.recent_targets[:, 1]
+        state.recent_targets[:, 1][robots] = planned
+        return planned
 
-    def final_label(self, engaged: NDArray[np.bool_]) -> NDArray[np.int64]:
-        return np.where(engaged, self.label, 0).astype(np.int64)
+    def final_label(self, robots: NDArray[np.bool_], state: SneakyState) -> NDArray[np.int64]:
+        return np.where(state.engaged[robots], self.label, 0).astype(np.int64)

@@ -15,14 +15,29 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from swarmguard.behaviours.base import Behaviour, BroadcastContext, PlanContext
+from swarmguard.behaviours.base import Behaviour, Broadcast, BroadcastContext, PlanContext
 from swarmguard.checks import check_count, check_positive
 from swarmguard.errors import GeometryError
 from swarmguard.geometry import ConvexPolygon
 
-__all__ = ["Spoofing"]
+__all__ = ["Spoofing", "SpoofingState"]
 
 _MAX_TRIES = 100_000
+
+
+@dataclass
+class SpoofingState:
+    """What a spoofing robot remembers, for R runs of up to N robots.
+
+    Attributes:
+        roi_reached: (R, N) bool: it has been within the arrival radius of its ROI.
+        engaged: (R, N) bool: it has stopped spoofing (reached its ROI, enough steps passed).
+        claim: (R, N, 2) float64, metres: the position it will claim at the next boundary.
+    """
+
+    roi_reached: NDArray[np.bool_]
+    engaged: NDArray[np.bool_]
+    claim: NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -68,27 +83,33 @@ class Spoofing(Behaviour):
                 return roi
         raise GeometryError(f"no point within {self.offset} m of vertex {corner.tolist()}")
 
-    def _completed(self, context: BroadcastContext, robots: NDArray[np.bool_]) -> NDArray[np.bool_]:
-        memory = context.memory
-        distance = np.hypot(*(memory.rois[robots] - context.true_positions[robots]).T)
-        memory.roi_reached[robots] |= distance < self.arrival_radius
-        memory.engaged[robots] = memory.roi_reached[robots] & (
-            context.targets_so_far > self.min_steps
+    def initial_state(
+        self, robots: NDArray[np.bool_], start_positions: NDArray[np.float64]
+    ) -> SpoofingState:
+        return SpoofingState(
+            roi_reached=np.zeros(robots.shape, dtype=bool),
+            engaged=np.zeros(robots.shape, dtype=bool),
+            claim=start_positions.copy(),
         )
-        return memory.engaged[robots]
 
     def broadcast(
-        self, context: BroadcastContext, robots: NDArray[np.bool_]
-    ) -> NDArray[np.float64]:
-        honest = self._completed(context, robots) | (context.targets_so_far == 0)
-        return np.where(
-            honest[:, None],
-            context.true_positions[robots],
-            context.memory.spoofed_broadcast[robots],
+        self, context: BroadcastContext, robots: NDArray[np.bool_], state: SpoofingState
+    ) -> Broadcast:
+        """Its true position once done (or before the first step), else its claim; arriving
+        at the ROI is noted here, at the boundary where the robot stands."""
+        distance = np.hypot(*(context.rois[robots] - context.true_positions[robots]).T)
+        state.roi_reached[robots] |= distance < self.arrival_radius
+        state.engaged[robots] = state.roi_reached[robots] & (
+            context.targets_so_far > self.min_steps
         )
+        honest = state.engaged[robots] | (context.targets_so_far == 0)
+        positions = np.where(honest[:, None], context.true_positions[robots], state.claim[robots])
+        return Broadcast(positions, ~honest)
 
-    def plan(self, context: PlanContext, robots: NDArray[np.bool_]) -> NDArray[np.float64]:
+    def plan(
+        self, context: PlanContext, robots: NDArray[np.bool_], state: SpoofingState
+    ) -> NDArray[np.float64]:
         normal_target = context.centroids[robots]
-        context.memory.spoofed_broadcast[robots] = normal_target
-        completed = context.memory.engaged[robots]
-        return np.where(completed[:, None], normal_target, context.memory.rois[robots])
+        state.claim[robots] = normal_target
+        completed = state.engaged[robots]
+        return np.where(completed[:, None], normal_target, context.rois[robots])

@@ -67,11 +67,13 @@ class Weibull(Behaviour):
     ) -> NDArray[np.float64]:
         return uniform_in_reach(rng, polygon, start, self.reach)
 
-    def plan(self, context: PlanContext, robots: NDArray[np.bool_]) -> NDArray[np.float64]:
+    def plan(
+        self, context: PlanContext, robots: NDArray[np.bool_], state: None
+    ) -> NDArray[np.float64]:
         weighted = weighted_centroids(
             context.cells.vertices[robots],
             context.cells.counts[robots],
-            context.memory.rois[robots],
+            context.rois[robots],
             self.density(),
         )
         plain = context.centroids[robots]

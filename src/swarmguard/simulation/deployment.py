@@ -17,12 +17,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarmguard.batched import put_rows, take_rows
-from swarmguard.behaviours import Behaviour, BehaviourMemory, BroadcastContext, PlanContext
+from swarmguard.behaviours import Behaviour, BroadcastContext, PlanContext
 from swarmguard.dynamics import limit_speed
 from swarmguard.errors import InputError
 from swarmguard.geometry import (
@@ -132,13 +133,12 @@ def simulate(
     keeps_intervals = config.realism.broadcast_delay_max > 0
     true_positions = _padded(scenarios, width, lambda s: s.start_positions, np.nan, np.float64)
     true_positions = np.where(present[..., None], true_positions, polygon_vertices[:, :1])
-    memory = BehaviourMemory(
-        rois=_padded(scenarios, width, lambda s: s.rois, np.nan, np.float64),
-        targets=np.full((n_runs, horizon, width, 2), np.nan),
-        engaged=np.zeros((n_runs, width), dtype=bool),
-        roi_reached=np.zeros((n_runs, width), dtype=bool),
-        spoofed_broadcast=true_positions.copy(),
-    )
+    rois = _padded(scenarios, width, lambda s: s.rois, np.nan, np.float64)
+    behaviour_states = [
+        behaviour.initial_state(behaviour_index == code, true_positions)
+        for code, behaviour in enumerate(table)
+    ]
+    targets_record = np.full((n_runs, horizon, width, 2), np.nan)
     model = config.dynamics_model()
     state = model.initial_state(true_positions)
 
@@ -149,16 +149,18 @@ def simulate(
     excluded = np.zeros((n_runs, width), dtype=bool)
     flagged_step = np.full((n_runs, width), -1, dtype=np.int64)
     running = np.ones(n_runs, dtype=bool)
-    sent = _broadcast(
-        table, behaviour_index, BroadcastContext(0, true_positions, memory), true_positions
+    sent, claimed = _broadcast(
+        table, behaviour_index, BroadcastContext(0, true_positions, rois), behaviour_states
     )
-    broadcast = channel.transmit(np.arange(n_runs), sent, true_positions, None, None)
+    broadcast = channel.transmit(np.arange(n_runs), sent, claimed, None, None)
 
     for step in range(horizon):
         rows = np.flatnonzero(running)
         broadcast_record[rows, step] = broadcast[rows]
         true_record[rows, step] = true_positions[rows]
-        run_memory = take_rows(memory, rows)
+        run_states = [
+            None if state is None else take_rows(state, rows) for state in behaviour_states
+        ]
         run_broadcast, run_present = broadcast[rows], present[rows]
         participating = run_present & ~excluded[rows]
         cells = voronoi_cells(run_broadcast, polygon_vertices[rows], participating)
@@ -170,10 +172,10 @@ def simulate(
             centroids=cell_centroids(cells, run_broadcast),
             participating=participating,
             polygons=tuple(scenarios[i].polygon for i in rows),
-            memory=run_memory,
+            rois=rois[rows],
         )
-        targets = _plan(table, behaviour_index[rows], context)
-        run_memory.targets[:, step] = np.where(run_present[..., None], targets, np.nan)
+        targets = _plan(table, behaviour_index[rows], context, run_states)
+        targets_record[rows, step] = np.where(run_present[..., None], targets, np.nan)
 
         moving = np.zeros((n_runs, width), dtype=bool)
         moving[rows] = run_present
@@ -207,22 +209,24 @@ def simulate(
             )
             model.positions(state)[moving] = true_positions[moving]
 
-        sent = _broadcast(
+        sent, claimed = _broadcast(
             table,
             behaviour_index[rows],
-            BroadcastContext(step + 1, true_positions[rows], run_memory),
-            true_positions[rows],
+            BroadcastContext(step + 1, true_positions[rows], rois[rows]),
+            run_states,
         )
         new_broadcast = channel.transmit(
             rows,
             sent,
-            true_positions[rows],
+            claimed,
             _interval_grid(interval_positions, true_positions[rows], run_present)
             if keeps_intervals
             else None,
             run_broadcast,
         )
-        put_rows(memory, rows, run_memory)
+        for kept, part in zip(behaviour_states, run_states, strict=True):
+            if kept is not None:
+                put_rows(kept, rows, part)
         actions = new_broadcast - run_broadcast
         still = np.all(
             (np.abs(actions) < config.convergence_threshold) | ~run_present[..., None], axis=(1, 2)
@@ -262,7 +266,7 @@ def simulate(
             for s in scenarios
         ]
     )
-    owns = nearest_site_owns(memory.rois, np.nan_to_num(final_true), present & ~excluded)
+    owns = nearest_site_owns(rois, np.nan_to_num(final_true), present & ~excluded)
     success = antagonist & ~excluded & owns
     return SimulationResult(
         scenarios=scenarios,
@@ -271,9 +275,9 @@ def simulate(
         converged=converged,
         broadcast_positions=broadcast_record,
         true_positions=true_record,
-        targets=memory.targets,
+        targets=targets_record,
         behaviours=_padded(scenarios, width, lambda s: [b.name for b in s.behaviours], "", "U32"),
-        labels=_final_labels(table, behaviour_index, memory.engaged),
+        labels=_final_labels(table, behaviour_index, behaviour_states),
         success=success,
         flagged_step=flagged_step,
         config=config,
@@ -300,14 +304,15 @@ def _per_behaviour(
     table: list[Behaviour],
     behaviour_index: NDArray[np.int64],
     defaults: NDArray,
-    decide: Callable[[Behaviour, NDArray[np.bool_]], NDArray],
+    decide: Callable[[int, Behaviour, NDArray[np.bool_]], NDArray],
 ) -> NDArray:
-    """Start from ``defaults`` (R, N, ...) and let each behaviour decide for its own robots."""
+    """Start from ``defaults`` (R, N, ...) and let each behaviour (by its code) decide for its
+    own robots."""
     result = defaults.copy()
     for code, behaviour in enumerate(table):
         robots = behaviour_index == code
         if robots.any():
-            result[robots] = decide(behaviour, robots)
+            result[robots] = decide(code, behaviour, robots)
     return result
 
 
@@ -315,29 +320,43 @@ def _broadcast(
     table: list[Behaviour],
     behaviour_index: NDArray[np.int64],
     context: BroadcastContext,
-    true_positions: NDArray[np.float64],
-) -> NDArray[np.float64]:
-    return _per_behaviour(
-        table, behaviour_index, true_positions, lambda b, robots: b.broadcast(context, robots)
-    )
+    states: list[Any],
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """(R, N, 2) what every robot broadcasts, and (R, N) which of it is claimed, not measured
+    (padding: its true position, measured)."""
+    sent = context.true_positions.copy()
+    claimed = np.zeros(sent.shape[:2], dtype=bool)
+    for code, behaviour in enumerate(table):
+        robots = behaviour_index == code
+        if robots.any():
+            message = behaviour.broadcast(context, robots, states[code])
+            sent[robots] = message.positions
+            claimed[robots] = message.claimed
+    return sent, claimed
 
 
 def _plan(
-    table: list[Behaviour], behaviour_index: NDArray[np.int64], context: PlanContext
+    table: list[Behaviour],
+    behaviour_index: NDArray[np.int64],
+    context: PlanContext,
+    states: list[Any],
 ) -> NDArray[np.float64]:
     return _per_behaviour(
-        table, behaviour_index, context.centroids, lambda b, robots: b.plan(context, robots)
+        table,
+        behaviour_index,
+        context.centroids,
+        lambda code, b, robots: b.plan(context, robots, states[code]),
     )
 
 
 def _final_labels(
-    table: list[Behaviour], behaviour_index: NDArray[np.int64], engaged: NDArray[np.bool_]
+    table: list[Behaviour], behaviour_index: NDArray[np.int64], states: list[Any]
 ) -> NDArray[np.int64]:
     return _per_behaviour(
         table,
         behaviour_index,
         np.full(behaviour_index.shape, -1, dtype=np.int64),
-        lambda b, robots: b.final_label(engaged[robots]),
+        lambda code, b, robots: b.final_label(robots, states[code]),
     )
 
 

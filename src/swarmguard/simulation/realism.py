@@ -270,7 +270,7 @@ class BroadcastChannel:
         self,
         rows: NDArray[np.int64],
         sent: NDArray[np.float64],
-        true_positions: NDArray[np.float64],
+        claimed: NDArray[np.bool_],
         interval_positions: NDArray[np.float64] | None,
         last_received: NDArray[np.float64] | None,
     ) -> NDArray[np.float64]:
@@ -279,7 +279,8 @@ class BroadcastChannel:
         Args:
             rows: (K,) the runs concerned.
             sent: (K, N, 2) float64, metres: what each robot broadcast.
-            true_positions: (K, N, 2) float64, metres.
+            claimed: (K, N) bool: broadcasts a robot claims rather than measures (a spoofer's
+                lie): sent as claimed, never delayed along the robot's motion.
             interval_positions: (K, I + 1, N, 2) float64, metres: true positions at every
                 control interval of the step that just ended (None at the first boundary).
             last_received: (K, N, 2) float64: the previous boundary's deliveries (None at the
@@ -303,7 +304,7 @@ class BroadcastChannel:
             lost[k, :n] = stream.uniform(size=n) < self.realism.broadcast_loss_probability
         received = sent.copy()
         if interval_positions is not None:
-            honest = np.all(sent == true_positions, axis=-1)
+            honest = ~claimed
             index = (self.intervals - delay)[:, None, :, None]
             delayed = np.take_along_axis(interval_positions, index, axis=1)[:, 0]
             received = np.where(honest[..., None], delayed, received)
