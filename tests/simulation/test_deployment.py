@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,8 @@ from swarmguard.behaviours import BruteForce, Normal, Sneaky, Spoofing, Weibull
 from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.geometry import ConvexPolygon, cell_centroids, voronoi_cells
 from swarmguard.simulation import (
+    PRESETS,
+    Deployment,
     Scenario,
     SimulationConfig,
     StepView,
@@ -224,3 +228,31 @@ def test_random_polygons_meet_their_bounds() -> None:
         assert 3 <= polygon.n_vertices <= 8
         assert 3.0 <= polygon.area / n_robots <= 25.0
         assert 0.2 <= extent[0] / extent[1] <= 5.0
+
+
+def test_stepping_a_deployment_by_hand_is_simulate() -> None:
+    """The step function with flags between steps gives what simulate with a hook gives."""
+    preset = PRESETS["realistic"]
+    scenarios = [preset.sample(seed, ["spoofing", "sneaky"]) for seed in range(6)]
+    config = dataclasses.replace(preset.simulation_config(), countermeasure=True)
+
+    def hook(view: StepView) -> np.ndarray:
+        return (np.hypot(*np.moveaxis(view.actions, -1, 0)) > 0.8) & (view.step >= 2)
+
+    expected = simulate(scenarios, config, step_hook=hook)
+    deployment = Deployment(scenarios, config)
+    steps = 0
+    while deployment.running:
+        view = deployment.step()
+        assert view.step == steps and deployment.state.step == steps + 1
+        deployment.flag(view, hook(view))
+        steps += 1
+    result = deployment.result()
+    for field in ("broadcast_positions", "true_positions", "targets", "flagged_step", "labels"):
+        np.testing.assert_array_equal(getattr(result, field), getattr(expected, field), field)
+    with pytest.raises(InputError, match="every run has ended"):
+        deployment.step()
+    fresh = Deployment(scenarios, config)
+    view = fresh.step()
+    with pytest.raises(InputError, match="flags of shape"):
+        fresh.flag(view, np.zeros((1, 1), dtype=bool))

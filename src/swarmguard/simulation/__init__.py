@@ -7,7 +7,13 @@ as Parquet datasets.
 from __future__ import annotations
 
 from swarmguard.simulation.config import SimulationConfig
-from swarmguard.simulation.deployment import StepHook, StepView, simulate
+from swarmguard.simulation.deployment import (
+    Deployment,
+    DeploymentState,
+    StepHook,
+    StepView,
+    simulate,
+)
 from swarmguard.simulation.presets import PRESETS, ScenarioPreset, load_preset
 from swarmguard.simulation.realism import Realism, RobotVariation
 from swarmguard.simulation.result import RunRecord, SimulationResult
@@ -15,6 +21,8 @@ from swarmguard.simulation.scenario import Scenario, random_polygon, sample_star
 
 __all__ = [
     "PRESETS",
+    "Deployment",
+    "DeploymentState",
     "Realism",
     "RobotVariation",
     "RunRecord",

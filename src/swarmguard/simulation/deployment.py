@@ -39,7 +39,7 @@ from swarmguard.simulation.realism import BroadcastChannel, MotionPerturbation
 from swarmguard.simulation.result import SimulationResult
 from swarmguard.simulation.scenario import Scenario
 
-__all__ = ["StepHook", "StepView", "simulate"]
+__all__ = ["Deployment", "DeploymentState", "StepHook", "StepView", "simulate"]
 
 
 @dataclass(frozen=True)
@@ -101,89 +101,280 @@ def simulate(
         >>> run.converged, np.round(run.true_positions[-1], 2).tolist()
         (True, [[1.0, 1.0], [3.0, 1.0], [1.0, 3.0], [3.0, 3.0]])
     """
-    scenarios = tuple(scenarios)
-    if not scenarios:
-        raise InputError("scenarios: give at least one scenario")
-    config = config or SimulationConfig()
-    n_runs = len(scenarios)
-    n_robots = np.array([s.n_robots for s in scenarios], dtype=np.int64)
-    width, horizon = int(n_robots.max()), config.max_steps
-    present = np.arange(width) < n_robots[:, None]
-    polygon_vertices, polygon_counts = pad_polygons([s.polygon for s in scenarios])
+    deployment = Deployment(scenarios, config)
+    while deployment.running:
+        view = deployment.step()
+        if step_hook is not None:
+            deployment.flag(view, step_hook(view))
+    return deployment.result()
 
-    table, behaviour_index = _behaviour_table(scenarios, width)
-    drives = present & np.array(
-        [[b.drives for b in s.behaviours] + [False] * (width - s.n_robots) for s in scenarios]
-    )
-    speed_limits = config.max_speed_per_axis * _padded(
-        scenarios, width, lambda s: s.variation.speed_limit_factors, 1.0, np.float64
-    )
-    gain_scales = _padded(scenarios, width, lambda s: s.variation.gain_scales, 1.0, np.float64)
-    faulty_wheels = _padded(scenarios, width, lambda s: s.lagging_wheels, -1, np.int64)
-    weak_wheels = _padded(scenarios, width, lambda s: s.variation.weak_wheels, -1, np.int64)
-    weak_factors = _padded(scenarios, width, lambda s: s.variation.weak_wheel_factors, 1.0, float)
-    lagging = np.where(faulty_wheels >= 0, faulty_wheels, weak_wheels)
-    lag_factors = np.where(
-        faulty_wheels >= 0, config.hera.wheel_lag_factor, np.nan_to_num(weak_factors, nan=1.0)
-    )
-    channel = BroadcastChannel(
-        config.realism, [s.seed for s in scenarios], n_robots, config.control_intervals_per_step
-    )
-    motion = MotionPerturbation(config.realism, [s.seed for s in scenarios], n_robots)
-    keeps_intervals = config.realism.broadcast_delay_max > 0
-    true_positions = _padded(scenarios, width, lambda s: s.start_positions, np.nan, np.float64)
-    true_positions = np.where(present[..., None], true_positions, polygon_vertices[:, :1])
-    rois = _padded(scenarios, width, lambda s: s.rois, np.nan, np.float64)
-    behaviour_states = [
-        behaviour.initial_state(behaviour_index == code, true_positions)
-        for code, behaviour in enumerate(table)
-    ]
-    targets_record = np.full((n_runs, horizon, width, 2), np.nan)
-    model = config.dynamics_model()
-    state = model.initial_state(true_positions)
 
-    broadcast_record = np.full((n_runs, horizon + 1, width, 2), np.nan)
-    true_record = np.full((n_runs, horizon + 1, width, 2), np.nan)
-    n_steps = np.zeros(n_runs, dtype=np.int64)
-    converged = np.zeros(n_runs, dtype=bool)
-    excluded = np.zeros((n_runs, width), dtype=bool)
-    flagged_step = np.full((n_runs, width), -1, dtype=np.int64)
-    running = np.ones(n_runs, dtype=bool)
-    sent, claimed = _broadcast(
-        table, behaviour_index, BroadcastContext(0, true_positions, rois), behaviour_states
-    )
-    broadcast = channel.transmit(np.arange(n_runs), sent, claimed, None, None)
+@dataclass(eq=False)
+class DeploymentState:
+    """Everything that changes as R runs of up to N robots advance, step by step.
 
-    for step in range(horizon):
-        rows = np.flatnonzero(running)
-        broadcast_record[rows, step] = broadcast[rows]
-        true_record[rows, step] = true_positions[rows]
-        run_states = [
-            None if state is None else take_rows(state, rows) for state in behaviour_states
+    Attributes:
+        step: the next step to take (0-based).
+        true_positions: (R, N, 2) float64, metres.
+        broadcast: (R, N, 2) float64, metres: what the swarm received at the last boundary.
+        dynamics: the dynamics model's state of every robot (R × N robots).
+        behaviour_states: one per distinct behaviour of the runs: its own state
+            (:meth:`swarmguard.behaviours.Behaviour.initial_state`), or None.
+        excluded: (R, N) bool: left out of the tessellation of the next step.
+        flagged_step: (R, N) int64: the first step a hook flagged each robot, -1 if never.
+        running: (R,) bool: the run has neither converged nor reached ``max_steps``.
+        n_steps: (R,) int64: steps taken. converged: (R,) bool.
+        broadcast_record, true_record: (R, T + 1, N, 2) float64, metres, at every boundary.
+        targets_record: (R, T, N, 2) float64, metres: every robot's target at every step.
+    """
+
+    step: int
+    true_positions: NDArray[np.float64]
+    broadcast: NDArray[np.float64]
+    dynamics: Any
+    behaviour_states: list[Any]
+    excluded: NDArray[np.bool_]
+    flagged_step: NDArray[np.int64]
+    running: NDArray[np.bool_]
+    n_steps: NDArray[np.int64]
+    converged: NDArray[np.bool_]
+    broadcast_record: NDArray[np.float64]
+    true_record: NDArray[np.float64]
+    targets_record: NDArray[np.float64]
+
+
+class Deployment:
+    """R runs advancing together one deployment step at a time: what :func:`simulate` loops
+    over, for callers that act between steps (an online detector, a simulated lab on a bus).
+
+    Example:
+        >>> square = ConvexPolygon([[0, 0], [4, 0], [4, 4], [0, 4]])
+        >>> from swarmguard.behaviours import Normal
+        >>> starts = [[1.0, 1.0], [1.2, 1.0], [1.0, 1.2]]
+        >>> deployment = Deployment([Scenario(square, starts, [Normal()] * 3)],
+        ...                         SimulationConfig(dynamics="kinematic"))
+        >>> view = deployment.step()
+        >>> view.step, view.actions.shape, deployment.state.step
+        (0, (1, 3, 2), 1)
+    """
+
+    def __init__(self, scenarios: Sequence[Scenario], config: SimulationConfig | None = None):
+        """Set up every run at its start positions, with the first broadcast sent.
+
+        Raises:
+            InputError: no scenarios.
+        """
+        scenarios = tuple(scenarios)
+        if not scenarios:
+            raise InputError("scenarios: give at least one scenario")
+        config = config or SimulationConfig()
+        self.scenarios, self.config = scenarios, config
+        n_runs = len(scenarios)
+        self.n_robots = np.array([s.n_robots for s in scenarios], dtype=np.int64)
+        width, horizon = int(self.n_robots.max()), config.max_steps
+        self.present = np.arange(width) < self.n_robots[:, None]
+        self.polygon_vertices, self.polygon_counts = pad_polygons([s.polygon for s in scenarios])
+        self.table, self.behaviour_index = _behaviour_table(scenarios, width)
+        self.drives = self.present & np.array(
+            [[b.drives for b in s.behaviours] + [False] * (width - s.n_robots) for s in scenarios]
+        )
+        self.speed_limits = config.max_speed_per_axis * _padded(
+            scenarios, width, lambda s: s.variation.speed_limit_factors, 1.0, np.float64
+        )
+        self.gain_scales = _padded(
+            scenarios, width, lambda s: s.variation.gain_scales, 1.0, np.float64
+        )
+        faulty_wheels = _padded(scenarios, width, lambda s: s.lagging_wheels, -1, np.int64)
+        weak_wheels = _padded(scenarios, width, lambda s: s.variation.weak_wheels, -1, np.int64)
+        weak_factors = _padded(
+            scenarios, width, lambda s: s.variation.weak_wheel_factors, 1.0, float
+        )
+        self.lagging = np.where(faulty_wheels >= 0, faulty_wheels, weak_wheels)
+        self.lag_factors = np.where(
+            faulty_wheels >= 0, config.hera.wheel_lag_factor, np.nan_to_num(weak_factors, nan=1.0)
+        )
+        seeds = [s.seed for s in scenarios]
+        self.channel = BroadcastChannel(
+            config.realism, seeds, self.n_robots, config.control_intervals_per_step
+        )
+        self.motion = MotionPerturbation(config.realism, seeds, self.n_robots)
+        self.model = config.dynamics_model()
+        self.rois = _padded(scenarios, width, lambda s: s.rois, np.nan, np.float64)
+        true_positions = _padded(scenarios, width, lambda s: s.start_positions, np.nan, np.float64)
+        true_positions = np.where(
+            self.present[..., None], true_positions, self.polygon_vertices[:, :1]
+        )
+        behaviour_states = [
+            behaviour.initial_state(self.behaviour_index == code, true_positions)
+            for code, behaviour in enumerate(self.table)
         ]
-        run_broadcast, run_present = broadcast[rows], present[rows]
-        participating = run_present & ~excluded[rows]
-        cells = voronoi_cells(run_broadcast, polygon_vertices[rows], participating)
+        sent, claimed = _broadcast(
+            self.table,
+            self.behaviour_index,
+            BroadcastContext(0, true_positions, self.rois),
+            behaviour_states,
+        )
+        self.state = DeploymentState(
+            step=0,
+            true_positions=true_positions,
+            broadcast=self.channel.transmit(np.arange(n_runs), sent, claimed, None, None),
+            dynamics=self.model.initial_state(true_positions),
+            behaviour_states=behaviour_states,
+            excluded=np.zeros((n_runs, width), dtype=bool),
+            flagged_step=np.full((n_runs, width), -1, dtype=np.int64),
+            running=np.ones(n_runs, dtype=bool),
+            n_steps=np.zeros(n_runs, dtype=np.int64),
+            converged=np.zeros(n_runs, dtype=bool),
+            broadcast_record=np.full((n_runs, horizon + 1, width, 2), np.nan),
+            true_record=np.full((n_runs, horizon + 1, width, 2), np.nan),
+            targets_record=np.full((n_runs, horizon, width, 2), np.nan),
+        )
+
+    @property
+    def running(self) -> bool:
+        """Whether any run still takes steps."""
+        return bool(self.state.running.any()) and self.state.step < self.config.max_steps
+
+    def step(self) -> StepView:
+        """Advance every running run by one deployment step.
+
+        Returns:
+            What a detector sees of the step just taken.
+
+        Raises:
+            InputError: no run is running any more.
+        """
+        if not self.running:
+            raise InputError("step: every run has ended; read result()")
+        state, config, step = self.state, self.config, self.state.step
+        rows = np.flatnonzero(state.running)
+        state.broadcast_record[rows, step] = state.broadcast[rows]
+        state.true_record[rows, step] = state.true_positions[rows]
+        run_states = [
+            None if kept is None else take_rows(kept, rows) for kept in state.behaviour_states
+        ]
+        run_broadcast, run_present = state.broadcast[rows], self.present[rows]
+        participating = run_present & ~state.excluded[rows]
+        cells = voronoi_cells(run_broadcast, self.polygon_vertices[rows], participating)
         context = PlanContext(
             step=step,
             broadcast_positions=run_broadcast,
-            true_positions=true_positions[rows],
+            true_positions=state.true_positions[rows],
             cells=cells,
             centroids=cell_centroids(cells, run_broadcast),
             participating=participating,
-            polygons=tuple(scenarios[i].polygon for i in rows),
-            rois=rois[rows],
+            polygons=tuple(self.scenarios[i].polygon for i in rows),
+            rois=self.rois[rows],
         )
-        targets = _plan(table, behaviour_index[rows], context, run_states)
-        targets_record[rows, step] = np.where(run_present[..., None], targets, np.nan)
+        targets = _plan(self.table, self.behaviour_index[rows], context, run_states)
+        state.targets_record[rows, step] = np.where(run_present[..., None], targets, np.nan)
+        interval_positions = self._drive(rows, targets)
+        sent, claimed = _broadcast(
+            self.table,
+            self.behaviour_index[rows],
+            BroadcastContext(step + 1, state.true_positions[rows], self.rois[rows]),
+            run_states,
+        )
+        new_broadcast = self.channel.transmit(
+            rows,
+            sent,
+            claimed,
+            None
+            if interval_positions is None
+            else _interval_grid(interval_positions, state.true_positions[rows], run_present),
+            run_broadcast,
+        )
+        for kept, part in zip(state.behaviour_states, run_states, strict=True):
+            if kept is not None:
+                put_rows(kept, rows, part)
+        actions = new_broadcast - run_broadcast
+        still = np.all(
+            (np.abs(actions) < config.convergence_threshold) | ~run_present[..., None], axis=(1, 2)
+        )
+        state.broadcast[rows] = new_broadcast
+        state.broadcast_record[rows, step + 1] = new_broadcast
+        state.true_record[rows, step + 1] = state.true_positions[rows]
+        state.n_steps[rows] += 1
+        state.converged[rows] = still
+        state.running[rows] = ~still
+        state.step = step + 1
+        return StepView(
+            step=step,
+            runs=rows,
+            broadcast_positions=run_broadcast,
+            actions=actions,
+            present=run_present,
+            excluded=state.excluded[rows].copy(),
+            polygons=context.polygons,
+        )
 
-        moving = np.zeros((n_runs, width), dtype=bool)
+    def flag(self, view: StepView, flags: ArrayLike | None) -> None:
+        """Take a detector's flags after the step ``view`` shows: (K, N) bool, or None for none.
+        The first flag of each robot is recorded; with the countermeasure, the robots flagged
+        now are left out of everyone's tessellation from the next step on.
+
+        Raises:
+            InputError: flags of the wrong shape.
+        """
+        state = self.state
+        flagged = _check_flags(flags, view.present.shape) & view.present
+        rows = view.runs
+        first = flagged & (state.flagged_step[rows] < 0)
+        state.flagged_step[rows] = np.where(first, view.step, state.flagged_step[rows])
+        if self.config.countermeasure:
+            state.excluded[rows] = flagged
+
+    def result(self) -> SimulationResult:
+        """The padded results of all runs so far, in the order given."""
+        state, scenarios, present = self.state, self.scenarios, self.present
+        n_runs, width = present.shape
+        broadcast_record, true_record = state.broadcast_record.copy(), state.true_record.copy()
+        padding = ~present[:, None, :, None]
+        broadcast_record[np.broadcast_to(padding, broadcast_record.shape)] = np.nan
+        true_record[np.broadcast_to(padding, true_record.shape)] = np.nan
+        final_true = true_record[np.arange(n_runs), state.n_steps]
+        antagonist = present & np.array(
+            [
+                [b.is_antagonist for b in s.behaviours] + [False] * (width - s.n_robots)
+                for s in scenarios
+            ]
+        )
+        owns = nearest_site_owns(self.rois, np.nan_to_num(final_true), present & ~state.excluded)
+        return SimulationResult(
+            scenarios=scenarios,
+            n_steps=state.n_steps.copy(),
+            n_robots=self.n_robots,
+            converged=state.converged.copy(),
+            broadcast_positions=broadcast_record,
+            true_positions=true_record,
+            targets=state.targets_record.copy(),
+            behaviours=_padded(
+                scenarios, width, lambda s: [b.name for b in s.behaviours], "", "U32"
+            ),
+            labels=_final_labels(self.table, self.behaviour_index, state.behaviour_states),
+            success=antagonist & ~state.excluded & owns,
+            flagged_step=state.flagged_step.copy(),
+            config=self.config,
+        )
+
+    def _drive(
+        self, rows: NDArray[np.int64], targets: NDArray[np.float64]
+    ) -> list[NDArray[np.float64]] | None:
+        """Drive the robots of the running runs ``rows`` to ``targets`` (K, N, 2) for one step,
+        then perturb where they land; returns every control interval's positions when the
+        broadcast channel needs them (it delays broadcasts), else None."""
+        state, config, model = self.state, self.config, self.model
+        run_present = self.present[rows]
+        moving = np.zeros(self.present.shape, dtype=bool)
         moving[rows] = run_present
         robot_run = np.nonzero(moving)[0]
-        robot_polygons, robot_counts = polygon_vertices[robot_run], polygon_counts[robot_run]
-        robot_targets, robot_drives = targets[run_present], drives[moving]
-        robot_state = take_rows(state, moving)
-        start_positions = true_positions[rows] if config.realism.perturbs_motion else None
+        robot_polygons = self.polygon_vertices[robot_run]
+        robot_counts = self.polygon_counts[robot_run]
+        robot_targets, robot_drives = targets[run_present], self.drives[moving]
+        robot_state = take_rows(state.dynamics, moving)
+        perturbs = config.realism.perturbs_motion
+        start_positions = state.true_positions[rows] if perturbs else None
+        keeps_intervals = config.realism.broadcast_delay_max > 0
         interval_positions = [model.positions(robot_state)]
         for _ in range(config.control_intervals_per_step):
             positions = model.positions(robot_state)
@@ -193,95 +384,22 @@ def simulate(
             commands = np.where((inside & robot_drives)[:, None], robot_targets - positions, 0.0)
             robot_state = model.advance(
                 robot_state,
-                limit_speed(commands, speed_limits[moving]),
+                limit_speed(commands, self.speed_limits[moving]),
                 config.control_interval,
-                lagging_wheel=lagging[moving],
-                gain_scale=gain_scales[moving],
-                wheel_lag_factor=lag_factors[moving],
+                lagging_wheel=self.lagging[moving],
+                gain_scale=self.gain_scales[moving],
+                wheel_lag_factor=self.lag_factors[moving],
             )
             if keeps_intervals:
                 interval_positions.append(model.positions(robot_state))
-        put_rows(state, moving, robot_state)
-        true_positions[moving] = model.positions(robot_state)
-        if config.realism.perturbs_motion:
-            true_positions[rows] = motion.perturb(
-                rows, step, start_positions, true_positions[rows], run_present
+        put_rows(state.dynamics, moving, robot_state)
+        state.true_positions[moving] = model.positions(robot_state)
+        if perturbs:
+            state.true_positions[rows] = self.motion.perturb(
+                rows, state.step, start_positions, state.true_positions[rows], run_present
             )
-            model.positions(state)[moving] = true_positions[moving]
-
-        sent, claimed = _broadcast(
-            table,
-            behaviour_index[rows],
-            BroadcastContext(step + 1, true_positions[rows], rois[rows]),
-            run_states,
-        )
-        new_broadcast = channel.transmit(
-            rows,
-            sent,
-            claimed,
-            _interval_grid(interval_positions, true_positions[rows], run_present)
-            if keeps_intervals
-            else None,
-            run_broadcast,
-        )
-        for kept, part in zip(behaviour_states, run_states, strict=True):
-            if kept is not None:
-                put_rows(kept, rows, part)
-        actions = new_broadcast - run_broadcast
-        still = np.all(
-            (np.abs(actions) < config.convergence_threshold) | ~run_present[..., None], axis=(1, 2)
-        )
-        broadcast[rows] = new_broadcast
-        broadcast_record[rows, step + 1] = new_broadcast
-        true_record[rows, step + 1] = true_positions[rows]
-        n_steps[rows] += 1
-        converged[rows] = still
-
-        if step_hook is not None:
-            view = StepView(
-                step=step,
-                runs=rows,
-                broadcast_positions=run_broadcast,
-                actions=actions,
-                present=run_present,
-                excluded=excluded[rows].copy(),
-                polygons=context.polygons,
-            )
-            flags = _check_flags(step_hook(view), run_present.shape) & run_present
-            first = flags & (flagged_step[rows] < 0)
-            flagged_step[rows] = np.where(first, step, flagged_step[rows])
-            if config.countermeasure:
-                excluded[rows] = flags
-        running[rows] = ~still
-        if not running.any():
-            break
-
-    padding = ~present[:, None, :, None]
-    broadcast_record[np.broadcast_to(padding, broadcast_record.shape)] = np.nan
-    true_record[np.broadcast_to(padding, true_record.shape)] = np.nan
-    final_true = true_record[np.arange(n_runs), n_steps]
-    antagonist = present & np.array(
-        [
-            [b.is_antagonist for b in s.behaviours] + [False] * (width - s.n_robots)
-            for s in scenarios
-        ]
-    )
-    owns = nearest_site_owns(rois, np.nan_to_num(final_true), present & ~excluded)
-    success = antagonist & ~excluded & owns
-    return SimulationResult(
-        scenarios=scenarios,
-        n_steps=n_steps,
-        n_robots=n_robots,
-        converged=converged,
-        broadcast_positions=broadcast_record,
-        true_positions=true_record,
-        targets=targets_record,
-        behaviours=_padded(scenarios, width, lambda s: [b.name for b in s.behaviours], "", "U32"),
-        labels=_final_labels(table, behaviour_index, behaviour_states),
-        success=success,
-        flagged_step=flagged_step,
-        config=config,
-    )
+            model.positions(state.dynamics)[moving] = state.true_positions[moving]
+        return interval_positions if keeps_intervals else None
 
 
 def _behaviour_table(
