@@ -8,7 +8,8 @@ normal robot is flagged with probability at most the target false-positive rate,
 its run (``mode="anytime"``) or at its last one (``mode="final"``); the :class:`Calibration`
 flags new robots and gives conformal p-values. :func:`score_dataset` gives the per-action
 log-likelihoods of a dataset's robots under a motion model, and a :class:`Detector` (a model and
-a calibration, one file: :func:`save_detector`, :func:`load_detector`) decides on them.
+a calibration, one file: :func:`save_detector`, :func:`load_detector`) decides on them; an
+:class:`OnlineDetector` decides the same way one step at a time, beside a moving swarm.
 
 Example:
     >>> import numpy as np
@@ -49,6 +50,7 @@ from swarmguard.detection.detector import (
     load_detector,
     save_detector,
 )
+from swarmguard.detection.online import OnlineDetector, OnlineUpdate
 from swarmguard.detection.scores import (
     RobotScores,
     concatenate_scores,
@@ -71,6 +73,8 @@ __all__ = [
     "JointCriterion",
     "MeanCriterion",
     "NaiveCriterion",
+    "OnlineDetector",
+    "OnlineUpdate",
     "RobotScores",
     "calibrate",
     "calibrate_detector",

@@ -178,7 +178,9 @@ def score_run(
     name: str = "run",
 ) -> RobotScores:
     """Score one run given as arrays: what a detector sees of it, e.g. a
-    :class:`swarmguard.simulation.RunRecord`'s polygon and broadcast positions.
+    :class:`swarmguard.simulation.RunRecord`'s polygon and broadcast positions. Each step is
+    one forward pass of the model, as :class:`~swarmguard.detection.OnlineDetector` scores it,
+    so the two agree bit for bit.
 
     Args:
         model: a trained model.
@@ -198,12 +200,16 @@ def score_run(
     samples = samples_from_arrays(polygon, broadcast, run_id, encoder=model.encoder)
     n_robots = np.asarray(broadcast).shape[1]
     steps = len(samples) // max(n_robots, 1)
+    inputs = ModelInput.from_context(samples.context)
+    actions = torch.as_tensor(samples.actions, dtype=torch.float32)
     model.eval()
-    with torch.no_grad():
-        density, outside = model.log_score(
-            ModelInput.from_context(samples.context),
-            torch.as_tensor(samples.actions, dtype=torch.float32),
-        )
+    parts = []
+    with torch.no_grad():  # one pass per step, as an online detector scores (bit for bit)
+        for step in range(steps):
+            rows = slice(step * n_robots, (step + 1) * n_robots)
+            parts.append(model.log_score(inputs[rows], actions[rows]))
+    density = torch.cat([d for d, _ in parts]) if parts else torch.zeros(0)
+    outside = torch.cat([o for _, o in parts]) if parts else torch.zeros(0, dtype=torch.bool)
     return RobotScores(
         dataset=np.full(n_robots, name).astype(np.str_),
         run_id=np.full(n_robots, run_id, dtype=np.int64),

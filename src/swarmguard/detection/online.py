@@ -1,0 +1,301 @@
+"""Detection while the swarm moves: a detector fed one step of broadcasts at a time.
+
+An :class:`OnlineDetector` keeps, per swarm, the last boundary's broadcast positions and each
+robot's log-likelihoods so far. Every :meth:`~OnlineDetector.update` with the positions of the
+next boundary scores the action of every robot that broadcast at both boundaries, in the
+context of the earlier one (exactly as offline scoring does), and decides with the detector's
+calibrated criterion on each robot's actions so far: on a whole run its decisions equal
+:meth:`swarmguard.detection.Detector.decide` on the same run. Robots may miss a step (no
+action is scored for it), join late or leave; a step that repeats or goes back is refused and
+counted. The state is JSON-able (:meth:`~OnlineDetector.state`), so a restarted detector goes
+on where it stopped, and the detector is a :data:`swarmguard.simulation.StepHook`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+from numpy.typing import ArrayLike, NDArray
+
+from swarmguard.atomic import write_atomic
+from swarmguard.detection.calibration import calibrated_p_values
+from swarmguard.detection.detector import Detector, load_detector
+from swarmguard.errors import InputError
+from swarmguard.models import ModelInput
+
+if TYPE_CHECKING:
+    from swarmguard.simulation import StepView
+
+__all__ = ["OnlineDetector", "OnlineUpdate"]
+
+#: Version of :meth:`OnlineDetector.state`'s layout.
+STATE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class OnlineUpdate:
+    """What the detector says after one boundary, for the M robots that broadcast at it.
+
+    Attributes:
+        step: the boundary (0 before the first action).
+        accepted: False for a refused (repeated or earlier) step: then nothing else is set.
+        robot_ids: (M,) int64, as given.
+        log_likelihood: (M,) float64, log p of the action that ended here (NaN: none scored,
+            the robot was not at the boundary before).
+        statistic: (M,) float64, the criterion's running statistic over the robot's actions so
+            far (lower = more anomalous; NaN while undecided).
+        p_values: (M,) float64, its calibrated p-value (NaN while undecided).
+        flagged: (M,) bool, what the detector holds now (anytime: flagged at this step or
+            before; final: by this step's decision).
+        first_flag_step: (M,) int64, the action (0-based) after which the robot was first
+            flagged, -1 if never.
+    """
+
+    step: int
+    accepted: bool
+    robot_ids: NDArray[np.int64]
+    log_likelihood: NDArray[np.float64]
+    statistic: NDArray[np.float64]
+    p_values: NDArray[np.float64]
+    flagged: NDArray[np.bool_]
+    first_flag_step: NDArray[np.int64]
+
+
+@dataclass
+class _Swarm:
+    """One swarm's memory: the last boundary, and each robot's log p and first flag."""
+
+    step: int = -1
+    robot_ids: list[int] = field(default_factory=list)
+    positions: list[list[float]] = field(default_factory=list)
+    polygon: list[list[float]] = field(default_factory=list)
+    log_likelihood: dict[int, list[float]] = field(default_factory=dict)
+    first_flag_step: dict[int, int] = field(default_factory=dict)
+
+
+class OnlineDetector:
+    """A calibrated detector deciding step by step on one or more swarms.
+
+    Args:
+        detector: a :class:`Detector` (a shipped one: ``load_named_detector("hera-lab")``), or
+            a detector file's path.
+
+    Attributes:
+        refused: steps refused so far (repeated or earlier than the swarm's last).
+
+    Example:
+        >>> from swarmguard.pretrained import default_detector
+        >>> online = OnlineDetector(default_detector())
+        >>> square = [[0, 0], [4, 0], [4, 4], [0, 4]]
+        >>> _ = online.update(0, [7, 8], [[1.0, 1.0], [3.0, 1.0]], square)
+        >>> update = online.update(1, [7, 8], [[1.2, 1.1], [3.0, 1.4]], square)
+        >>> update.log_likelihood.shape, update.flagged.tolist(), online.update(1, [7], [[1, 1]],
+        ...     square).accepted
+        ((2,), [False, False], False)
+    """
+
+    def __init__(self, detector: Detector | str | os.PathLike[str]) -> None:
+        self.detector = detector if isinstance(detector, Detector) else load_detector(detector)
+        self.refused = 0
+        self._swarms: dict[int, _Swarm] = {}
+
+    def update(
+        self,
+        step: int,
+        robot_ids: ArrayLike,
+        broadcast_positions: ArrayLike,
+        polygon: ArrayLike,
+        *,
+        swarm: int = 0,
+    ) -> OnlineUpdate:
+        """Take the broadcasts of boundary ``step`` and decide.
+
+        Args:
+            step: the boundary's index (0 before the first action); one more than the last
+                accepted step scores actions, a later one only starts anew from here.
+            robot_ids: (M,) int, the robots that broadcast (any order, each once).
+            broadcast_positions: (M, 2) float64, metres.
+            polygon: (V, 2) float64, metres, the deployment area.
+            swarm: which swarm (one detector may watch several).
+
+        Raises:
+            InputError: ids and positions of different lengths, a repeated id, NaN or inf
+                positions, or a bad polygon.
+        """
+        ids = np.asarray(robot_ids, dtype=np.int64).reshape(-1)
+        positions = np.asarray(broadcast_positions, dtype=np.float64).reshape(-1, 2)
+        vertices = np.asarray(polygon, dtype=np.float64)
+        if len(ids) != len(positions):
+            raise InputError(
+                f"robot_ids ({len(ids)}) and broadcast_positions ({len(positions)}): one each"
+            )
+        if len(np.unique(ids)) != len(ids):
+            raise InputError(f"robot_ids: each robot once per step, got {ids.tolist()}")
+        if not np.all(np.isfinite(positions)):
+            raise InputError("broadcast_positions: NaN or inf; leave a robot out instead")
+        if vertices.ndim != 2 or vertices.shape[0] < 3 or vertices.shape[1] != 2:
+            raise InputError(f"polygon: expected (V >= 3, 2) metres, got {vertices.shape}")
+        state = self._swarms.setdefault(swarm, _Swarm())
+        if step <= state.step:
+            self.refused += 1
+            empty = np.zeros(0)
+            return OnlineUpdate(
+                step, False, ids, empty, empty, empty, np.zeros(0, bool), np.zeros(0, np.int64)
+            )
+        scored = np.full(len(ids), np.nan)
+        if step == state.step + 1 and state.robot_ids:
+            scored = self._score(state, ids, positions)
+        for robot, value in zip(ids.tolist(), scored.tolist(), strict=True):
+            if np.isfinite(value):
+                state.log_likelihood.setdefault(robot, []).append(value)
+        state.step = step
+        state.robot_ids = ids.tolist()
+        state.positions = positions.tolist()
+        state.polygon = vertices.tolist()
+        return self._decide(state, step, ids, scored)
+
+    def _score(
+        self, state: _Swarm, ids: NDArray[np.int64], positions: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """log p of the actions from the last boundary to this one, in its context."""
+        before_ids = np.asarray(state.robot_ids, dtype=np.int64)
+        before = np.asarray(state.positions, dtype=np.float64)
+        vertices = np.asarray(state.polygon, dtype=np.float64)
+        at = {robot: index for index, robot in enumerate(before_ids.tolist())}
+        both = np.array([robot in at for robot in ids.tolist()], dtype=bool)
+        scored = np.full(len(ids), np.nan)
+        if not both.any():
+            return scored
+        rows = np.array([at[robot] for robot in ids[both].tolist()], dtype=np.int64)
+        include = np.zeros((1, len(before_ids)), dtype=bool)
+        include[0, rows] = True
+        model = self.detector.model
+        batch = model.encoder.encode(
+            before[None],
+            np.ones((1, len(before_ids)), dtype=bool),
+            vertices[None],
+            [len(vertices)],
+            include=include,
+        )
+        order = np.argsort(rows)  # the encoder emits the included robots in index order
+        actions = positions[both][order] - before[rows[order]]
+        with torch.no_grad():
+            density, _ = model.log_score(
+                ModelInput.from_context(batch), torch.as_tensor(actions, dtype=torch.float32)
+            )
+        values = np.empty(len(rows))
+        values[order] = density.double().numpy()
+        scored[both] = values
+        return scored
+
+    def _decide(
+        self, state: _Swarm, step: int, ids: NDArray[np.int64], scored: NDArray[np.float64]
+    ) -> OnlineUpdate:
+        calibration = self.detector.calibration
+        statistic = np.full(len(ids), np.nan)
+        current = np.zeros(len(ids), dtype=bool)
+        for index, robot in enumerate(ids.tolist()):
+            history = state.log_likelihood.get(robot, [])
+            if not history:
+                continue
+            values = np.asarray(history, dtype=np.float64)[None]
+            running = calibration.statistic(values, np.ones(values.shape, dtype=bool))[0]
+            statistic[index] = running[-1]
+            current[index] = running[-1] < calibration.threshold
+            if current[index] and robot not in state.first_flag_step:
+                state.first_flag_step[robot] = len(history) - 1
+        first = np.array([state.first_flag_step.get(r, -1) for r in ids.tolist()], np.int64)
+        flagged = first >= 0 if calibration.mode == "anytime" else current
+        return OnlineUpdate(
+            step=step,
+            accepted=True,
+            robot_ids=ids,
+            log_likelihood=scored,
+            statistic=statistic,
+            p_values=calibrated_p_values(statistic, calibration.tuning_scores),
+            flagged=flagged,
+            first_flag_step=first,
+        )
+
+    def __call__(self, view: StepView) -> NDArray[np.bool_]:
+        """As a :data:`swarmguard.simulation.StepHook`: every run of the view is a swarm (by its
+        run index), its robots are its padding-free indices; returns the (K, N) robots held
+        flagged now."""
+        flags = np.zeros(view.present.shape, dtype=bool)
+        for k, run in enumerate(view.runs.tolist()):
+            robots = np.flatnonzero(view.present[k])
+            polygon = view.polygons[k].vertices
+            start = view.broadcast_positions[k, robots]
+            if run not in self._swarms:
+                self.update(view.step, robots, start, polygon, swarm=run)
+            end = start + view.actions[k, robots]
+            flags[k, robots] = self.update(view.step + 1, robots, end, polygon, swarm=run).flagged
+        return flags
+
+    def state(self) -> dict[str, object]:
+        """Everything the detector remembers, JSON-able (see :meth:`restore`)."""
+        return {
+            "version": STATE_VERSION,
+            "refused": self.refused,
+            "swarms": {
+                str(key): {
+                    "step": swarm.step,
+                    "robot_ids": swarm.robot_ids,
+                    "positions": swarm.positions,
+                    "polygon": swarm.polygon,
+                    "log_likelihood": {str(r): v for r, v in swarm.log_likelihood.items()},
+                    "first_flag_step": {str(r): v for r, v in swarm.first_flag_step.items()},
+                }
+                for key, swarm in self._swarms.items()
+            },
+        }
+
+    def restore(self, state: dict[str, object]) -> None:
+        """Go on from what :meth:`state` returned.
+
+        Raises:
+            InputError: a state of another version or layout.
+        """
+        if not isinstance(state, dict) or state.get("version") != STATE_VERSION:
+            raise InputError(f"state: expected an online detector state of version {STATE_VERSION}")
+        try:
+            swarms = {
+                int(key): _Swarm(
+                    step=int(value["step"]),
+                    robot_ids=[int(r) for r in value["robot_ids"]],
+                    positions=[[float(x), float(y)] for x, y in value["positions"]],
+                    polygon=[[float(x), float(y)] for x, y in value["polygon"]],
+                    log_likelihood={
+                        int(r): [float(x) for x in v] for r, v in value["log_likelihood"].items()
+                    },
+                    first_flag_step={int(r): int(v) for r, v in value["first_flag_step"].items()},
+                )
+                for key, value in state["swarms"].items()  # type: ignore[union-attr]
+            }
+        except (KeyError, TypeError, ValueError, AttributeError) as error:
+            raise InputError(f"state: not an online detector state ({error})") from None
+        self._swarms = swarms
+        self.refused = int(state.get("refused", 0))  # type: ignore[arg-type]
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write :meth:`state` to a JSON file, atomically."""
+        text = json.dumps(self.state())
+        return write_atomic(Path(path), lambda handle: handle.write(text.encode()))
+
+    def load(self, path: str | os.PathLike[str]) -> None:
+        """Go on from a file :meth:`save` wrote.
+
+        Raises:
+            InputError: a missing, unreadable or foreign file.
+        """
+        try:
+            state = json.loads(Path(path).read_text())
+        except (OSError, ValueError) as error:
+            raise InputError(f"{path}: not a readable online detector state: {error}") from None
+        self.restore(state)

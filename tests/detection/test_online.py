@@ -1,0 +1,138 @@
+"""The online detector: step by step, the same decisions as offline; faults counted, not fatal."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarmguard.behaviours import Normal
+from swarmguard.detection import Detector, OnlineDetector, calibrate, score_run
+from swarmguard.errors import InputError
+from swarmguard.geometry import ConvexPolygon
+from swarmguard.pretrained import default_detector
+from swarmguard.simulation import PRESETS, Scenario, SimulationConfig, simulate
+
+SIM = PRESETS["sim"]
+
+
+@pytest.fixture(scope="module")
+def runs() -> list:
+    """Six simulated runs with antagonists of two kinds, and the default detector's model."""
+    scenarios = [SIM.sample(seed, ["spoofing", "weibull"]) for seed in range(6)]
+    return list(simulate(scenarios, SIM.simulation_config()).runs())
+
+
+@pytest.fixture(scope="module", params=["mean", "naive", "binomial", "joint"])
+def detector(request: pytest.FixtureRequest) -> Detector:
+    shipped = default_detector()
+    tuning = simulate([SIM.sample(100 + s, []) for s in range(12)], SIM.simulation_config())
+    scores = [
+        score_run(shipped.model, run.scenario.polygon.vertices, run.broadcast_positions)
+        for run in tuning.runs()
+    ]
+    steps = max(s.log_likelihood.shape[1] for s in scores)
+    values = np.concatenate(
+        [np.pad(s.log_likelihood, ((0, 0), (0, steps - s.log_likelihood.shape[1])),
+                constant_values=np.nan) for s in scores]
+    )  # fmt: skip
+    calibration = calibrate(request.param, values, np.isfinite(values), fpr=0.1)
+    return dataclasses.replace(shipped, calibration=calibration)
+
+
+def test_step_by_step_decisions_equal_offline_bit_for_bit(runs: list, detector: Detector) -> None:
+    for run_id, run in enumerate(runs):
+        polygon = run.scenario.polygon.vertices
+        offline = detector.decide(score_run(detector.model, polygon, run.broadcast_positions))
+        online = OnlineDetector(detector)
+        ids = np.arange(run.broadcast_positions.shape[1]) + 100  # ids, not indices
+        for step, positions in enumerate(run.broadcast_positions):
+            update = online.update(step, ids, positions, polygon, swarm=run_id)
+            if step == 0:
+                assert np.isnan(update.log_likelihood).all()
+                continue
+            action = step - 1
+            np.testing.assert_array_equal(update.statistic, offline.statistic[:, action])
+            np.testing.assert_array_equal(update.p_values, offline.p_values[:, action])
+            np.testing.assert_array_equal(update.flagged, offline.standing[:, action])
+        np.testing.assert_array_equal(update.first_flag_step, offline.first_flag_step)
+
+
+def test_missing_late_and_repeated_robots_and_steps_are_handled(runs: list) -> None:
+    online = OnlineDetector(default_detector())
+    run = runs[0]
+    polygon, positions = run.scenario.polygon.vertices, run.broadcast_positions
+    ids = np.arange(positions.shape[1])
+    online.update(0, ids[1:], positions[0, 1:], polygon)  # robot 0 joins late
+    update = online.update(1, ids[:-1], positions[1, :-1], polygon)  # the last one is lost
+    assert np.isnan(update.log_likelihood[0])  # robot 0: no action yet
+    assert np.isfinite(update.log_likelihood[1:]).all()
+    assert not online.update(1, ids, positions[1], polygon).accepted  # a repeat
+    assert not online.update(0, ids, positions[0], polygon).accepted  # going back
+    assert online.refused == 2
+    after_gap = online.update(5, ids, positions[5], polygon)  # steps 2-4 never came
+    assert np.isnan(after_gap.log_likelihood).all()  # no one-step action across a gap
+    again = online.update(6, ids, positions[6], polygon)
+    assert np.isfinite(again.log_likelihood).all()
+    with pytest.raises(InputError, match="each robot once"):
+        online.update(7, [1, 1], positions[7, :2], polygon)
+    with pytest.raises(InputError, match="NaN or inf"):
+        online.update(7, [1], [[np.nan, 0.0]], polygon)
+
+
+def test_a_restarted_detector_goes_on_where_it_stopped(runs: list, tmp_path: Path) -> None:
+    run = runs[1]
+    polygon, positions = run.scenario.polygon.vertices, run.broadcast_positions
+    ids = np.arange(positions.shape[1])
+    whole, first = OnlineDetector(default_detector()), OnlineDetector(default_detector())
+    for step in range(len(positions)):
+        expected = whole.update(step, ids, positions[step], polygon)
+        if step < 4:
+            first.update(step, ids, positions[step], polygon)
+    path = first.save(tmp_path / "online.json")
+    resumed = OnlineDetector(default_detector())
+    resumed.load(path)
+    for step in range(4, len(positions)):
+        update = resumed.update(step, ids, positions[step], polygon)
+    np.testing.assert_array_equal(update.statistic, expected.statistic)
+    np.testing.assert_array_equal(update.first_flag_step, expected.first_flag_step)
+    path.write_text(json.dumps({"version": 99}))
+    with pytest.raises(InputError, match="version"):
+        resumed.load(path)
+
+
+def test_as_a_step_hook_with_the_countermeasure_it_excludes_the_antagonist() -> None:
+    detector = default_detector()
+    scenarios = [SIM.sample(seed, ["brute_force"]) for seed in range(4)]
+    config = dataclasses.replace(SIM.simulation_config(), countermeasure=True)
+    online = OnlineDetector(detector)
+    result = simulate(scenarios, config, step_hook=online)
+    for run_id, run in enumerate(result.runs()):
+        antagonist = int(np.flatnonzero(run.is_antagonist)[0])
+        assert run.flagged_step[antagonist] >= 0 and not run.success[antagonist]
+        offline = detector.decide(
+            score_run(detector.model, run.scenario.polygon.vertices, run.broadcast_positions)
+        )
+        np.testing.assert_array_equal(run.flagged_step, offline.first_flag_step, str(run_id))
+
+
+def test_a_lone_robot_and_a_square_work() -> None:
+    square = [[0, 0], [4, 0], [4, 4], [0, 4]]
+    result = simulate(
+        [Scenario(ConvexPolygon(square), [[1.0, 1.0]], [Normal()])],
+        SimulationConfig(dynamics="kinematic"),
+    )
+    online = OnlineDetector(default_detector())
+    for step, positions in enumerate(result.run(0).broadcast_positions):
+        update = online.update(step, [0], positions, square)
+    assert update.accepted and update.log_likelihood.shape == (1,)
+
+
+def test_it_is_made_from_a_detector_file_too(tmp_path: Path) -> None:
+    from swarmguard.detection import save_detector
+
+    path = save_detector(tmp_path / "d.detector", default_detector())
+    assert OnlineDetector(path).detector.calibration == default_detector().calibration
