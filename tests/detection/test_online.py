@@ -129,6 +129,8 @@ def test_a_lone_robot_and_a_square_work() -> None:
     for step, positions in enumerate(result.run(0).broadcast_positions):
         update = online.update(step, [0], positions, square)
     assert update.accepted and update.log_likelihood.shape == (1,)
+    silent = online.update(step + 1, [], np.zeros((0, 2)), square)  # every message lost
+    assert silent.accepted and silent.flagged.shape == (0,)
 
 
 def test_it_is_made_from_a_detector_file_too(tmp_path: Path) -> None:

@@ -198,18 +198,18 @@ class OnlineDetector:
         self, state: _Swarm, step: int, ids: NDArray[np.int64], scored: NDArray[np.float64]
     ) -> OnlineUpdate:
         calibration = self.detector.calibration
+        histories = [state.log_likelihood.get(robot, []) for robot in ids.tolist()]
+        lengths = np.array([len(history) for history in histories], dtype=np.int64)
+        values = np.full((len(ids), int(lengths.max(initial=0))), np.nan)
+        valid = np.arange(values.shape[1]) < lengths[:, None]
+        values[valid] = np.concatenate([np.asarray(h, dtype=np.float64) for h in histories] or [[]])
+        running = calibration.statistic(values, valid)  # every robot at once
+        decided = lengths > 0
         statistic = np.full(len(ids), np.nan)
-        current = np.zeros(len(ids), dtype=bool)
-        for index, robot in enumerate(ids.tolist()):
-            history = state.log_likelihood.get(robot, [])
-            if not history:
-                continue
-            values = np.asarray(history, dtype=np.float64)[None]
-            running = calibration.statistic(values, np.ones(values.shape, dtype=bool))[0]
-            statistic[index] = running[-1]
-            current[index] = running[-1] < calibration.threshold
-            if current[index] and robot not in state.first_flag_step:
-                state.first_flag_step[robot] = len(history) - 1
+        statistic[decided] = running[np.flatnonzero(decided), lengths[decided] - 1]
+        current = statistic < calibration.threshold
+        for robot, length in zip(ids[current].tolist(), lengths[current].tolist(), strict=True):
+            state.first_flag_step.setdefault(robot, length - 1)
         first = np.array([state.first_flag_step.get(r, -1) for r in ids.tolist()], np.int64)
         flagged = first >= 0 if calibration.mode == "anytime" else current
         return OnlineUpdate(
