@@ -13,6 +13,7 @@ from rich.console import Console
 from swarmguard import __version__
 from swarmguard.behaviours import BEHAVIOURS
 from swarmguard.checks import check_probability
+from swarmguard.cli.animate import animate_run
 from swarmguard.cli.demo import run_demo
 from swarmguard.cli.detect import (
     calibrate_with_progress,
@@ -101,6 +102,23 @@ def demo(
         figure, report = run_demo(out, antagonist, robots, seed, detector)
     typer.echo(f"figure: {figure}")
     typer.echo(f"report: {report}")
+
+
+@app.command("animate")
+def animate_command(
+    data: Annotated[Path, typer.Argument(help="A dataset folder (simulated, imported or lab).")],
+    run: Annotated[int, typer.Option(help="The run id to animate.")],
+    out: Annotated[Path, typer.Option(help="The animation to write: .gif, or .mp4 (ffmpeg).")],
+    detector: Annotated[
+        str | None,
+        typer.Option(help="Draw this detector's view: a shipped name or a detector file."),
+    ] = None,
+) -> None:
+    """Animate one run step by step: cells, trajectories, ROIs and, with --detector, each
+    robot's p-value and flags."""
+    with _exit_on_error():
+        path = animate_run(data, run, out, detector)
+    typer.echo(f"animation: {path}")
 
 
 @app.command()
