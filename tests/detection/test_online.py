@@ -115,8 +115,24 @@ def test_as_a_step_hook_with_the_countermeasure_it_excludes_the_antagonist() -> 
         assert run.flagged_step[antagonist] >= 0 and not run.success[antagonist]
         offline = detector.decide(
             score_run(detector.model, run.scenario.polygon.vertices, run.broadcast_positions)
-        )
-        np.testing.assert_array_equal(run.flagged_step, offline.first_flag_step, str(run_id))
+        ).first_flag_step
+        # until the first exclusion the swarm is whole, and both views agree
+        first = run.flagged_step[run.flagged_step >= 0].min()
+        assert offline[offline >= 0].min() == first, run_id
+        np.testing.assert_array_equal(run.flagged_step == first, offline == first)
+
+
+def test_excluded_robots_are_in_no_context_and_score_no_action(runs: list) -> None:
+    detector = default_detector()
+    run = runs[2]
+    polygon, positions = run.scenario.polygon.vertices, run.broadcast_positions
+    ids = np.arange(positions.shape[1])
+    online = OnlineDetector(detector)
+    online.update(0, ids, positions[0], polygon)
+    update = online.update(1, ids, positions[1], polygon, excluded_ids=[0])
+    assert np.isnan(update.log_likelihood[0])
+    without_zero = score_run(detector.model, polygon, positions[:2, 1:]).log_likelihood[:, 0]
+    np.testing.assert_allclose(update.log_likelihood[1:], without_zero, rtol=1e-5)
 
 
 def test_a_lone_robot_and_a_square_work() -> None:

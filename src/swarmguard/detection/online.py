@@ -113,6 +113,7 @@ class OnlineDetector:
         polygon: ArrayLike,
         *,
         swarm: int = 0,
+        excluded_ids: ArrayLike = (),
     ) -> OnlineUpdate:
         """Take the broadcasts of boundary ``step`` and decide.
 
@@ -123,6 +124,9 @@ class OnlineDetector:
             broadcast_positions: (M, 2) float64, metres.
             polygon: (V, 2) float64, metres, the deployment area.
             swarm: which swarm (one detector may watch several).
+            excluded_ids: robots the swarm left out of its tessellation during the step that
+                ends here (the countermeasure): they are in no one's context, as in no one's
+                cell, and no action of theirs is scored (their flag stands).
 
         Raises:
             InputError: ids and positions of different lengths, a repeated id, NaN or inf
@@ -150,7 +154,8 @@ class OnlineDetector:
             )
         scored = np.full(len(ids), np.nan)
         if step == state.step + 1 and state.robot_ids:
-            scored = self._score(state, ids, positions)
+            left_out = np.asarray(excluded_ids, dtype=np.int64).reshape(-1)
+            scored = self._score(state, ids, positions, left_out)
         for robot, value in zip(ids.tolist(), scored.tolist(), strict=True):
             if np.isfinite(value):
                 state.log_likelihood.setdefault(robot, []).append(value)
@@ -161,13 +166,19 @@ class OnlineDetector:
         return self._decide(state, step, ids, scored)
 
     def _score(
-        self, state: _Swarm, ids: NDArray[np.int64], positions: NDArray[np.float64]
+        self,
+        state: _Swarm,
+        ids: NDArray[np.int64],
+        positions: NDArray[np.float64],
+        excluded: NDArray[np.int64],
     ) -> NDArray[np.float64]:
-        """log p of the actions from the last boundary to this one, in its context."""
+        """log p of the actions from the last boundary to this one, in its context (without the
+        ``excluded`` robots)."""
         before_ids = np.asarray(state.robot_ids, dtype=np.int64)
         before = np.asarray(state.positions, dtype=np.float64)
         vertices = np.asarray(state.polygon, dtype=np.float64)
-        at = {robot: index for index, robot in enumerate(before_ids.tolist())}
+        taking_part = ~np.isin(before_ids, excluded)
+        at = {r: i for i, r in enumerate(before_ids.tolist()) if taking_part[i]}
         both = np.array([robot in at for robot in ids.tolist()], dtype=bool)
         scored = np.full(len(ids), np.nan)
         if not both.any():
@@ -178,7 +189,7 @@ class OnlineDetector:
         model = self.detector.model
         batch = model.encoder.encode(
             before[None],
-            np.ones((1, len(before_ids)), dtype=bool),
+            taking_part[None],
             vertices[None],
             [len(vertices)],
             include=include,
@@ -235,7 +246,11 @@ class OnlineDetector:
             if run not in self._swarms:
                 self.update(view.step, robots, start, polygon, swarm=run)
             end = start + view.actions[k, robots]
-            flags[k, robots] = self.update(view.step + 1, robots, end, polygon, swarm=run).flagged
+            left_out = np.flatnonzero(view.excluded[k] & view.present[k])
+            update = self.update(
+                view.step + 1, robots, end, polygon, swarm=run, excluded_ids=left_out
+            )
+            flags[k, robots] = update.flagged
         return flags
 
     def state(self) -> dict[str, object]:
