@@ -15,7 +15,7 @@ bit-for-bit the same whatever batch it is simulated in.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -418,6 +418,16 @@ def _behaviour_table(
     return table, index
 
 
+def _groups(
+    table: list[Behaviour], behaviour_index: NDArray[np.int64]
+) -> Iterator[tuple[int, Behaviour, NDArray[np.bool_]]]:
+    """(code, behaviour, its (R, N) robots) of every behaviour that has robots here."""
+    for code, behaviour in enumerate(table):
+        robots = behaviour_index == code
+        if robots.any():
+            yield code, behaviour, robots
+
+
 def _per_behaviour(
     table: list[Behaviour],
     behaviour_index: NDArray[np.int64],
@@ -427,10 +437,8 @@ def _per_behaviour(
     """Start from ``defaults`` (R, N, ...) and let each behaviour (by its code) decide for its
     own robots."""
     result = defaults.copy()
-    for code, behaviour in enumerate(table):
-        robots = behaviour_index == code
-        if robots.any():
-            result[robots] = decide(code, behaviour, robots)
+    for code, behaviour, robots in _groups(table, behaviour_index):
+        result[robots] = decide(code, behaviour, robots)
     return result
 
 
@@ -444,12 +452,10 @@ def _broadcast(
     (padding: its true position, measured)."""
     sent = context.true_positions.copy()
     claimed = np.zeros(sent.shape[:2], dtype=bool)
-    for code, behaviour in enumerate(table):
-        robots = behaviour_index == code
-        if robots.any():
-            message = behaviour.broadcast(context, robots, states[code])
-            sent[robots] = message.positions
-            claimed[robots] = message.claimed
+    for code, behaviour, robots in _groups(table, behaviour_index):
+        message = behaviour.broadcast(context, robots, states[code])
+        sent[robots] = message.positions
+        claimed[robots] = message.claimed
     return sent, claimed
 
 
