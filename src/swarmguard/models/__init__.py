@@ -39,6 +39,7 @@ from swarmguard.models.base import (
     build_saved_model,
     count_weights,
     load_model,
+    model_class,
     save_model,
 )
 from swarmguard.models.baseline import BaselineModel
@@ -58,5 +59,6 @@ __all__ = [
     "build_saved_model",
     "count_weights",
     "load_model",
+    "model_class",
     "save_model",
 ]

@@ -41,6 +41,7 @@ __all__ = [
     "build_model",
     "count_weights",
     "load_model",
+    "model_class",
     "save_model",
 ]
 
@@ -378,6 +379,22 @@ def floored(log_density: torch.Tensor, outside: torch.Tensor) -> tuple[torch.Ten
     return torch.where(outside, LOG_DENSITY_FLOOR, log_density), outside
 
 
+def model_class(name: str) -> type[MotionModel]:
+    """The model class :func:`build_model` knows by ``name``.
+
+    Raises:
+        ConfigurationError: an unknown name.
+
+    Example:
+        >>> model_class("lloyd").encoder.name
+        'lloyd'
+    """
+    if name not in MotionModel.registry:
+        known = ", ".join(sorted(MotionModel.registry))
+        raise ConfigurationError(f"model: expected one of {known}, got {name!r}")
+    return MotionModel.registry[name]
+
+
 def build_model(name: str, **hyperparameters: JSON) -> MotionModel:
     """A new, untrained model by name.
 
@@ -395,10 +412,7 @@ def build_model(name: str, **hyperparameters: JSON) -> MotionModel:
         >>> build_model("set", bins=8).hyperparameters["bins"]
         8
     """
-    if name not in MotionModel.registry:
-        known = ", ".join(sorted(MotionModel.registry))
-        raise ConfigurationError(f"model: expected one of {known}, got {name!r}")
-    cls = MotionModel.registry[name]
+    cls = model_class(name)
     allowed = set(inspect.signature(cls.__init__).parameters) - {"self"}
     unknown = sorted(set(hyperparameters) - allowed)
     if unknown:

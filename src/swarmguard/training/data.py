@@ -9,9 +9,9 @@ import numpy as np
 import torch
 
 from swarmguard.data import Dataset, read_dataset
-from swarmguard.errors import ConfigurationError, DatasetError
+from swarmguard.errors import DatasetError
 from swarmguard.features import ContextEncoder, samples_from_dataset
-from swarmguard.models import ModelInput, MotionModel
+from swarmguard.models import ModelInput, model_class
 
 __all__ = ["TrainingData", "load_training_data", "training_data_for"]
 
@@ -108,8 +108,4 @@ def training_data_for(model_name: str, data: Dataset | str | Path, seed: int = 0
         ConfigurationError: an unknown model name.
         DatasetError: as :func:`load_training_data`.
     """
-    model = MotionModel.registry.get(model_name)
-    if model is None:
-        known = ", ".join(sorted(MotionModel.registry))
-        raise ConfigurationError(f"model: expected one of {known}, got {model_name!r}")
-    return load_training_data(data, model.encoder, seed=seed)
+    return load_training_data(data, model_class(model_name).encoder, seed=seed)
