@@ -19,8 +19,9 @@ def animate_run(data: Path, run_id: int, out: Path, detector: str | None = None)
     run = dataset.arrays(run_id)
     p_values = first_flag_step = None
     if detector is not None:
-        judge = load_named_detector(detector)
-        decisions = judge.decide(score_run(judge.model, run.polygon, run.broadcast, run_id=run_id))
+        viewer = load_named_detector(detector)
+        scores = score_run(viewer.model, run.polygon, run.broadcast, run_id=run_id)
+        decisions = viewer.decide(scores)
         p_values, first_flag_step = decisions.p_values, decisions.first_flag_step
     return save_run_animation(
         out,

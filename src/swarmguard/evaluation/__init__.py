@@ -10,7 +10,6 @@ tables (figures are :mod:`swarmguard.viz`'s: ``viz.save_report`` writes both).
 from __future__ import annotations
 
 from swarmguard.evaluation.metrics import (
-    MODES,
     Metrics,
     Rate,
     RateSeries,
@@ -24,7 +23,6 @@ from swarmguard.evaluation.pipeline import Judgement, Scorer, evaluate, judge
 from swarmguard.evaluation.report import PUBLISHABLE, write_report
 
 __all__ = [
-    "MODES",
     "PUBLISHABLE",
     "Judgement",
     "Metrics",

@@ -31,11 +31,11 @@ from numpy.typing import NDArray
 from swarmguard.behaviours import BEHAVIOURS
 from swarmguard.behaviours.normal import Normal
 from swarmguard.checks import check_count
+from swarmguard.detection import MODES
 from swarmguard.errors import InputError
 from swarmguard.evaluation._bootstrap import auroc_bootstrap, ratio_bootstrap
 
 __all__ = [
-    "MODES",
     "Metrics",
     "Rate",
     "RateSeries",
@@ -46,9 +46,6 @@ __all__ = [
 ]
 
 NORMAL = Normal.name
-
-#: The decision modes a verdict can have.
-MODES = ("anytime", "final")
 
 
 def _json_float(value: float) -> float | None:
