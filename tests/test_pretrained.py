@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from swarmguard.data import read_dataset
 from swarmguard.data.importers.reference import import_reference
+from swarmguard.detection import score_run
 from swarmguard.errors import ModelFileError
 from swarmguard.evaluation import judge
 from swarmguard.pretrained import (
@@ -77,3 +79,21 @@ def test_the_hera_lab_detector_holds_on_the_runs_its_identification_left_out(
     found = {"sneaky": 0.94, "weibull": 1.0, "aggressive_weibull": 0.71, "spoofing": 1.0}
     for behaviour, least in {**found, "brute_force": 1.0}.items():
         assert verdict[outcomes.behaviour == behaviour].mean() >= least, behaviour
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED_DETECTORS))
+def test_shipped_detectors_read_19_neighbours_and_score_small_swarms_as_reading_all(
+    name: str,
+) -> None:
+    detector = load_named_detector(name)
+    assert detector.model.encoder.neighbours == 19
+    everyone = detector.reading(None)
+    assert everyone.model.encoder.neighbours is None
+    rng = np.random.default_rng(0)
+    square = [[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]]
+    broadcast = np.cumsum(rng.normal(0.0, 0.2, (4, 20, 2)), axis=0) + rng.uniform(2, 18, (20, 2))
+    near, full = (score_run(d.model, square, broadcast) for d in (detector, everyone))
+    np.testing.assert_array_equal(near.log_likelihood, full.log_likelihood)
+    bigger = np.concatenate([broadcast, broadcast[:, :5] + 0.5], axis=1)  # 25 robots: it differs
+    near, full = (score_run(d.model, square, bigger) for d in (detector, everyone))
+    assert not np.array_equal(near.log_likelihood, full.log_likelihood)

@@ -387,3 +387,43 @@ def test_the_lloyd_context_is_the_paper_context_and_one_target_row(scene: Scene,
     shuffled = lloyd_context(*scene, rng=np.random.default_rng(seed))
     assert_same_multisets(shuffled, lloyd, atol=0.0)
     np.testing.assert_array_equal(np.sort(shuffled.kinds, axis=1), np.sort(lloyd.kinds, axis=1))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n_robots=st.integers(1, 30),
+    neighbours=st.integers(1, 12),
+    encode=st.sampled_from([relative_context, paper_context, lloyd_context]),
+)
+def test_a_context_of_the_nearest_robots_is_the_full_context_without_the_others(
+    seed: int, n_robots: int, neighbours: int, encode: object
+) -> None:
+    rng = np.random.default_rng(seed)
+    positions = rng.uniform(0.0, 4.0, (2, n_robots, 2))
+    present = rng.random((2, n_robots)) > 0.2
+    include = present | (rng.random((2, n_robots)) > 0.7)
+    scene = (positions, present, np.repeat(SQUARE, 2, axis=0), [4, 4])
+    near = encode(*scene, include=include, neighbours=neighbours)
+    full = encode(*scene, include=include)
+    scene_index, robot = np.nonzero(include)
+    for sample in range(len(full)):
+        others = np.flatnonzero(present[scene_index[sample]])
+        others = others[others != robot[sample]]
+        gaps = np.linalg.norm(
+            positions[scene_index[sample], others] - positions[scene_index[sample], robot[sample]],
+            axis=1,
+        )
+        kept = np.isin(others, others[np.argsort(gaps, kind="stable")[:neighbours]])
+        robots_full = full.kinds[sample] == KIND_ROBOT
+        keep = full.mask[sample].copy()
+        keep[np.flatnonzero(robots_full)[~kept]] = False
+        count = int(near.mask[sample].sum())
+        assert count == keep.sum()
+        np.testing.assert_array_equal(near.rows[sample, :count], full.rows[sample][keep])
+        np.testing.assert_array_equal(near.kinds[sample, :count], full.kinds[sample][keep])
+    if n_robots - 1 <= neighbours:  # nobody to leave out: the same arrays
+        np.testing.assert_array_equal(near.rows, full.rows)
+        np.testing.assert_array_equal(near.mask, full.mask)
+    with pytest.raises(InputError, match="neighbours"):
+        encode(*scene, neighbours=0)

@@ -35,7 +35,7 @@ def test_batches_of_two_encodings_do_not_mix() -> None:
 @pytest.mark.parametrize("name", sorted(MotionModel.registry))
 def test_every_model_holds_an_encoder_that_fits_it(name: str) -> None:
     model = build_model(name)
-    assert model.encoder is ENCODERS[model.encoder.name]
+    assert model.encoder == ENCODERS[model.encoder.name]
     positions = np.array([[[1.0, 1.0], [3.0, 1.0]]])
     inputs = ModelInput.from_context(model.encoder.encode(positions, [[True, True]], SQUARE, [4]))
     model.check_inputs(inputs)  # raises if the widths do not fit

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from unittest import mock
+
 import numpy as np
 import pytest
 import shapely
@@ -15,6 +17,7 @@ from swarmguard.geometry import (
     convex_hull_polygon,
     nearest_site_owns,
     pad_polygons,
+    voronoi,
     voronoi_cells,
 )
 
@@ -161,3 +164,33 @@ def test_bad_sites_are_rejected() -> None:
         voronoi_cells(np.zeros((3, 2)), SQUARE.vertices)
     with pytest.raises(InputError, match="participating"):
         voronoi_cells(np.zeros((1, 2, 2)), SQUARE.vertices, participating=[True])
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.integers(voronoi.ALL_PAIRS_ROBOTS + 1, 400),
+    st.sampled_from(["spread", "clustered", "coincident", "strip"]),
+)
+def test_large_swarms_clip_by_their_neighbours_and_get_the_same_cells(
+    seed: int, n_robots: int, layout: str
+) -> None:
+    rng = np.random.default_rng(seed)
+    polygon = convex_hull_polygon(rng.uniform(-30, 30, size=(8, 2)))
+    weights = rng.dirichlet(np.ones(polygon.n_vertices), size=n_robots)
+    sites = weights @ polygon.vertices
+    if layout == "clustered":  # a start: every robot in one small patch, huge hull cells
+        sites = sites[0] + 0.02 * (sites - sites.mean(axis=0))
+    elif layout == "coincident":
+        sites[1::3] = sites[::3][: len(sites[1::3])]
+    elif layout == "strip":  # nearly collinear
+        sites[:, 1] = sites[0, 1] + 1e-3 * rng.standard_normal(n_robots)
+    participating = rng.random((1, n_robots)) > 0.1
+    near = voronoi_cells(sites[None], polygon.vertices, participating)
+    with mock.patch.object(voronoi, "ALL_PAIRS_ROBOTS", 10**9):
+        every = voronoi_cells(sites[None], polygon.vertices, participating)
+    assert near.vertices.shape[2] < every.vertices.shape[2]
+    assert np.array_equal(near.counts > 0, every.counts > 0)  # counts may differ by repeats
+    np.testing.assert_allclose(near.areas, every.areas, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(near.centroids, every.centroids, rtol=1e-9, atol=1e-9)
+    assert near.areas[participating].sum() == pytest.approx(polygon.area, rel=1e-9)

@@ -18,6 +18,7 @@ from swarmguard.errors import ConfigurationError, InputError, ModelFileError
 from swarmguard.features import (
     A_MAX,
     PAPER_ENCODER,
+    ContextEncoder,
     encode_actions_3d,
     log_jacobian_3d,
 )
@@ -446,18 +447,25 @@ def test_slicing_drops_padding_columns_no_sample_needs() -> None:
 def test_set_model_with_neighbours_ignores_robots_beyond_the_nearest() -> None:
     torch.manual_seed(0)
     model = build_model("set", neighbours=2, row_hidden=[8], embedding=4, bins=4, hidden=[8])
+    assert model.encoder == PAPER_ENCODER.reading(2) and model.hyperparameters["neighbours"] == 2
+    assert type(model).encoder == PAPER_ENCODER
     square = [[[0, 0], [40, 0], [40, 40], [0, 40]]]
     near = [[5.0, 5.0], [6.0, 5.0], [5.0, 6.5]]
     far = [[35.0, 35.0], [30.0, 36.0]]
-    contexts = [
-        PAPER_ENCODER.encode([positions], [[True] * len(positions)], square, [4])
-        for positions in (near, near + far)
-    ]
-    first, second = (ModelInput.from_context(c)[0] for c in contexts)
+
+    def first_robot(encoder: ContextEncoder, positions: list) -> ModelInput:
+        context = encoder.encode([positions], [[True] * len(positions)], square, [4])
+        return ModelInput.from_context(context)[0]
+
     with torch.no_grad():
-        torch.testing.assert_close(model.embed(first), model.embed(second))
-        assert model.hyperparameters["neighbours"] == 2
+        torch.testing.assert_close(
+            model.embed(first_robot(model.encoder, near)),
+            model.embed(first_robot(model.encoder, near + far)),
+        )
         everyone = build_model("set", row_hidden=[8], embedding=4, bins=4, hidden=[8])
-        assert not torch.allclose(everyone.embed(first), everyone.embed(second))
+        assert not torch.allclose(
+            everyone.embed(first_robot(everyone.encoder, near)),
+            everyone.embed(first_robot(everyone.encoder, near + far)),
+        )
     with pytest.raises(ConfigurationError, match="neighbours"):
         build_model("set", neighbours=0)

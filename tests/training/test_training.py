@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 from swarmguard.cli import app
 from swarmguard.errors import ConfigurationError, InputError
-from swarmguard.features import PAPER_ENCODER
+from swarmguard.features import KIND_ROBOT, PAPER_ENCODER
 from swarmguard.models import load_model
 from swarmguard.simulation import ScenarioPreset
 from swarmguard.simulation.generate import DatasetJob, generate_dataset
@@ -131,6 +131,11 @@ def test_samples_of_another_context_are_refused(dataset: Path, tmp_path: Path) -
     lloyd = training_data_for("lloyd", dataset)
     with pytest.raises(InputError, match="reads 'paper'"):
         train(lloyd, "set", tmp_path / "model.pt", CONFIG)
+    with pytest.raises(InputError, match="reads 'lloyd, 3 nearest robots'"):
+        train(lloyd, "lloyd", tmp_path / "model.pt", CONFIG, hyperparameters={"neighbours": 3})
+    near = training_data_for("lloyd", dataset, hyperparameters={"neighbours": 3})
+    assert near.encoder.neighbours == 3
+    assert near.train_inputs.kinds.eq(KIND_ROBOT).sum(dim=1).max() <= 3
 
 
 def test_cli_train_end_to_end(dataset: Path, tmp_path: Path) -> None:

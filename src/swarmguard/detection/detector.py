@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -118,6 +118,30 @@ class Detector:
     def decide(self, scores: RobotScores) -> Decisions:
         """Every decision of the calibrated criterion on ``scores``."""
         return decide(self.calibration, scores)
+
+    def reading(self, neighbours: int | None) -> Detector:
+        """The same detector (weights, calibration) reading contexts of only the
+        ``neighbours`` nearest other robots, so its cost per robot stays bounded in a large
+        swarm; on swarms of at most ``neighbours + 1`` robots it scores exactly as before.
+
+        Raises:
+            ConfigurationError: a model that reads every robot by design (``paper``,
+                ``baseline``), or a bad count.
+
+        Example:
+            >>> from swarmguard.pretrained import default_detector
+            >>> default_detector().reading(8).model.encoder.neighbours
+            8
+        """
+        if "neighbours" not in self.model.hyperparameters:
+            raise ConfigurationError(
+                f"neighbours: model {self.model.name!r} reads every robot; the set and lloyd "
+                "models can read only the nearest ones"
+            )
+        settings = {**self.model.hyperparameters, "neighbours": neighbours}
+        model = build_saved_model(self.model.name, settings)
+        model.load_state_dict(self.model.state_dict())
+        return replace(self, model=model.eval())
 
 
 def decide(calibration: Calibration, scores: RobotScores) -> Decisions:

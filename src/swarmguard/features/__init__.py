@@ -46,6 +46,7 @@ from swarmguard.features.context import (
     distance_scale,
     lloyd_context,
     lloyd_targets,
+    nearest_others,
     paper_context,
     relative_context,
 )
@@ -90,6 +91,7 @@ __all__ = [
     "lloyd_targets",
     "log_jacobian_2d",
     "log_jacobian_3d",
+    "nearest_others",
     "paper_context",
     "relative_context",
     "samples_from_arrays",

@@ -1,8 +1,10 @@
 """Context encodings: what a robot sees of its swarm and polygon at one step, as a set of rows.
 
 A *scene* is one swarm at one step: robot positions, which robots are present, and the polygon.
-For each robot to encode, the entities of its context are every other present robot, every
-polygon vertex and, for every polygon edge, the edge's point closest to the robot. Their
+For each robot to encode, the entities of its context are every other present robot (or only
+its k nearest, ``neighbours=k``, so that a robot of a large swarm costs what one of a small
+swarm does), every polygon vertex and, for every polygon edge, the edge's point closest to the
+robot. Their
 positions relative to the robot (``d = entity − p_i``, metres) are the raw context
 (:func:`relative_context`); :func:`paper_context` encodes them as the paper proposes (SPEC §5)
 and :func:`baseline_context` as the earlier paper did (SPEC §6). :func:`lloyd_context` (ours)
@@ -22,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
 from swarmguard.errors import InputError
 from swarmguard.features.actions import A_MAX
@@ -42,6 +45,7 @@ __all__ = [
     "distance_scale",
     "lloyd_context",
     "lloyd_targets",
+    "nearest_others",
     "paper_context",
     "relative_context",
 ]
@@ -168,6 +172,16 @@ def _check_scenes(
     return pos, present, verts, counts, include
 
 
+def _check_neighbours(neighbours: int | None) -> int | None:
+    if neighbours is not None and (
+        isinstance(neighbours, bool)
+        or not isinstance(neighbours, int | np.integer)
+        or neighbours < 1
+    ):
+        raise InputError(f"neighbours: expected a positive integer or None, got {neighbours!r}")
+    return None if neighbours is None else int(neighbours)
+
+
 def _following_vertices(
     verts: NDArray[np.float64], counts: NDArray[np.int_]
 ) -> NDArray[np.float64]:
@@ -177,18 +191,71 @@ def _following_vertices(
     return np.take_along_axis(verts, following[..., None], axis=1)
 
 
+def nearest_others(
+    positions: NDArray[np.float64],
+    present: NDArray[np.bool_],
+    include: NDArray[np.bool_],
+    neighbours: int,
+) -> NDArray[np.int64]:
+    """Each included robot's ``neighbours`` nearest other present robots (a k-d tree per scene).
+
+    Args:
+        positions: (S, N, 2) float64, metres. present, include: (S, N) bool.
+        neighbours: how many, >= 1.
+
+    Returns:
+        (B, k) int64 robot indices in index order, -1 padding where a scene has fewer others; B
+        in row-major order of ``include``.
+
+    Example:
+        >>> positions = np.array([[[0.0, 0.0], [5.0, 0.0], [1.0, 0.0], [2.0, 0.0]]])
+        >>> nearest_others(positions, np.ones((1, 4), bool), np.ones((1, 4), bool), 2).tolist()
+        [[2, 3], [2, 3], [0, 3], [0, 2]]
+    """
+    scene, robot = np.nonzero(include)
+    chosen = np.full((len(scene), neighbours), -1, dtype=np.int64)
+    bounds = np.searchsorted(scene, np.arange(present.shape[0] + 1))
+    for index in np.flatnonzero(np.diff(bounds)):
+        members = np.flatnonzero(present[index])
+        rows = np.arange(bounds[index], bounds[index + 1])
+        wanted = min(neighbours + 1, len(members))  # the robot itself may be one of them
+        if wanted == 0:
+            continue
+        _, found = cKDTree(positions[index, members]).query(positions[index, robot[rows]], wanted)
+        found = members[np.reshape(found, (len(rows), wanted))]  # nearest first
+        keep = found != robot[rows, None]
+        keep[keep.all(axis=1) & (wanted > neighbours), -1] = False  # not itself: the farthest
+        width = int(keep.sum(axis=1).max())
+        order = np.argsort(~keep, axis=1, kind="stable")[:, :width]
+        picked = np.where(
+            np.take_along_axis(keep, order, 1), np.take_along_axis(found, order, 1), -1
+        )
+        picked = np.sort(np.where(picked < 0, present.shape[1], picked), axis=1)
+        chosen[rows, :width] = np.where(picked < present.shape[1], picked, -1)
+    return chosen
+
+
 def _entities(
     pos: NDArray[np.float64],
     present: NDArray[np.bool_],
     verts: NDArray[np.float64],
     counts: NDArray[np.int_],
     include: NDArray[np.bool_],
-) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.int8], NDArray[np.float64]]:
-    """Every entity slot of every sample: (B, N + 2V, 2) offsets, validity, kinds, extents."""
+    neighbours: int | None,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.int8], NDArray[np.float64], int]:
+    """Every entity slot of every sample: (B, R + 2V, 2) offsets, validity, kinds, extents, and
+    R, the robot slots (N, or ``neighbours`` where fewer than every other robot are read)."""
     N, V = present.shape[1], verts.shape[1]
     scene, robot = np.nonzero(include)  # row-major order of include
     p = pos[scene, robot][:, None, :]  # (B, 1, 2)
-    others = present[scene] & (np.arange(N) != robot[:, None])  # (B, N)
+    if neighbours is None or neighbours >= N - 1:
+        others = present[scene] & (np.arange(N) != robot[:, None])  # (B, N)
+        robot_offsets = pos[scene] - p
+    else:
+        chosen = nearest_others(pos, present, include, neighbours)  # (B, k)
+        others = chosen >= 0
+        robot_offsets = pos[scene[:, None], np.maximum(chosen, 0)] - p
+    R = others.shape[1]
     slot = np.arange(V)
     real = slot < counts[:, None]  # (S, V)
     # edge k runs from vertex k to vertex k + 1 (cyclic), the same arithmetic as
@@ -200,13 +267,13 @@ def _entities(
     to_start = start - p
     fraction = np.clip(np.sum(-to_start * direction, axis=-1) / length_sq[scene], 0.0, 1.0)
     offsets = np.concatenate(
-        [pos[scene] - p, to_start, to_start + fraction[..., None] * direction], axis=1
+        [robot_offsets, to_start, to_start + fraction[..., None] * direction], axis=1
     )
     valid = np.concatenate([others, real[scene], real[scene]], axis=1)
-    kinds = np.repeat(np.array([KIND_ROBOT, KIND_VERTEX, KIND_EDGE_POINT], np.int8), [N, V, V])
+    kinds = np.repeat(np.array([KIND_ROBOT, KIND_VERTEX, KIND_EDGE_POINT], np.int8), [R, V, V])
     span = np.where(real[..., None], verts, np.inf).min(axis=1)
     span = np.where(real[..., None], verts, -np.inf).max(axis=1) - span
-    return offsets, valid, np.broadcast_to(kinds, valid.shape), span.max(axis=-1)[scene]
+    return offsets, valid, np.broadcast_to(kinds, valid.shape), span.max(axis=-1)[scene], R
 
 
 def _compact(
@@ -244,6 +311,7 @@ def relative_context(
     *,
     rng: np.random.Generator | None = None,
     include: ArrayLike | None = None,
+    neighbours: int | None = None,
 ) -> ContextSet:
     """The raw context: each entity's position relative to the robot, ``d = entity − p_i``.
 
@@ -263,7 +331,7 @@ def relative_context(
         [[2.0, 0.0], [0.0, -1.0], [3.0, 0.0]]
     """
     arrays = _check_scenes(positions, present, polygon_vertices, polygon_counts, include, rng)
-    offsets, valid, kinds, _ = _entities(*arrays)
+    offsets, valid, kinds, _, _ = _entities(*arrays, _check_neighbours(neighbours))
     return _compact(offsets, valid, kinds, rng)
 
 
@@ -275,6 +343,7 @@ def paper_context(
     *,
     rng: np.random.Generator | None = None,
     include: ArrayLike | None = None,
+    neighbours: int | None = None,
 ) -> ContextSet:
     """The paper's context (SPEC §5) of every included robot of S scenes, as one batch.
 
@@ -296,6 +365,9 @@ def paper_context(
             :func:`relative_context`.
         include: (S, N) bool, the robots to encode (default: ``present``); a robot that is not
             present may be included (it sees the present robots and nobody sees it).
+        neighbours: read only this many nearest other robots (:func:`nearest_others`), in
+            index order; None: every other robot. A scene with no more others than that is
+            encoded as with None, so the cost per robot stays bounded however large the swarm.
 
     Returns:
         B = ``include.sum()`` samples in row-major order of ``include`` (scene, then robot);
@@ -314,7 +386,13 @@ def paper_context(
         (dtype('float32'), [1.0, 0.0, 0.4317, 0.0, 1.0])
     """
     relative = relative_context(
-        positions, present, polygon_vertices, polygon_counts, rng=rng, include=include
+        positions,
+        present,
+        polygon_vertices,
+        polygon_counts,
+        rng=rng,
+        include=include,
+        neighbours=neighbours,
     )
     d, kinds = relative.rows, relative.kinds
     distance = np.hypot(d[..., 0], d[..., 1])
@@ -374,6 +452,7 @@ def lloyd_context(
     *,
     rng: np.random.Generator | None = None,
     include: ArrayLike | None = None,
+    neighbours: int | None = None,
 ) -> ContextSet:
     """The paper's context plus one row for the robot's Lloyd target (:func:`lloyd_targets`).
 
@@ -395,7 +474,9 @@ def lloyd_context(
         >>> context.rows[0, -1].astype(float).round(4).tolist()  # the centroid (1, 2): 1 m north
         [0.0, 1.0, 0.3177, 0.0, 0.0, 0.0, 0.5893]
     """
-    paper = paper_context(positions, present, polygon_vertices, polygon_counts, include=include)
+    paper = paper_context(
+        positions, present, polygon_vertices, polygon_counts, include=include, neighbours=neighbours
+    )
     targets = lloyd_targets(positions, present, polygon_vertices, polygon_counts, include=include)
     count = paper.mask.sum(axis=1)
     B, K = paper.mask.shape
@@ -426,6 +507,7 @@ def baseline_context(
     *,
     rng: np.random.Generator | None = None,
     include: ArrayLike | None = None,
+    neighbours: int | None = None,
 ) -> tuple[ContextSet, ContextSet]:
     """The earlier paper's context (SPEC §6): separate sets of other robots and of vertices.
 
@@ -450,9 +532,9 @@ def baseline_context(
         ([[0.5, 0.0]], [[-0.25, -0.25], [0.75, -0.25]])
     """
     arrays = _check_scenes(positions, present, polygon_vertices, polygon_counts, include, rng)
-    offsets, valid, kinds, extent = _entities(*arrays)
+    offsets, valid, kinds, extent, N = _entities(*arrays, _check_neighbours(neighbours))
     # extent > 0: a polygon of equal vertices repeats its first vertex, which is refused
-    N, V = arrays[1].shape[1], arrays[2].shape[1]
+    V = arrays[2].shape[1]
     scaled = offsets / extent[:, None, None]
     sets = []
     for part in (slice(0, N), slice(N, N + V)):

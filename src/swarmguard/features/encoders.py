@@ -9,7 +9,7 @@ baseline's robots and vertices), so callers never tell encodings apart.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -80,11 +80,31 @@ class ContextEncoder:
     Attributes:
         name: what files and messages call it (``"paper"``, ``"lloyd"``, ``"baseline"``).
         row_features: F of each set's rows, e.g. ``(5,)`` for the paper's.
+        neighbours: how many nearest other robots a context holds (None: all of them).
     """
 
     name: str
     row_features: tuple[int, ...]
     _encode: Callable[..., ContextSet | tuple[ContextSet, ...]] = field(repr=False, compare=False)
+    neighbours: int | None = None
+
+    @property
+    def label(self) -> str:
+        """The name, and how many neighbours where not all: ``"lloyd, 19 nearest robots"``."""
+        return (
+            self.name
+            if self.neighbours is None
+            else f"{self.name}, {self.neighbours} nearest robots"
+        )
+
+    def reading(self, neighbours: int | None) -> ContextEncoder:
+        """This encoding with contexts of only the ``neighbours`` nearest other robots.
+
+        Example:
+            >>> LLOYD_ENCODER.reading(19).neighbours, LLOYD_ENCODER.reading(19) == LLOYD_ENCODER
+            (19, False)
+        """
+        return replace(self, neighbours=neighbours)
 
     def encode(
         self,
@@ -107,7 +127,13 @@ class ContextEncoder:
             (2, 1, 5)
         """
         encoded = self._encode(
-            positions, present, polygon_vertices, polygon_counts, rng=rng, include=include
+            positions,
+            present,
+            polygon_vertices,
+            polygon_counts,
+            rng=rng,
+            include=include,
+            neighbours=self.neighbours,
         )
         return ContextBatch(encoded if isinstance(encoded, tuple) else (encoded,))
 

@@ -4,6 +4,11 @@ A robot's cell is its polygon intersected with the half-planes closer to it than
 participating robot. Cells are built by clipping the polygon with the bisector of every robot
 pair (Sutherland-Hodgman), in one compiled kernel over all runs and robots: exact, and tens of
 times faster than shapely's per-swarm ``voronoi_polygons`` (``python -m benchmarks.simulation``).
+A swarm of more than :data:`ALL_PAIRS_ROBOTS` robots clips each cell by its
+:data:`NEAR_CANDIDATES` nearest robots only (a k-d tree finds them) and checks the result: a cell
+that reaches beyond half the distance to the farthest of them could be cut by another robot, so
+it is clipped again by every robot near enough to cut it. The cells are the same (to rounding),
+the cost linear in the swarm.
 
 Degenerate swarms follow three rules, never a crash or a NaN:
 
@@ -22,10 +27,13 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
 from swarmguard.errors import InputError
 
 __all__ = [
+    "ALL_PAIRS_ROBOTS",
+    "NEAR_CANDIDATES",
     "Cells",
     "cell_centroids",
     "nearest_other_distances",
@@ -35,14 +43,24 @@ __all__ = [
 
 _GOLDEN_ANGLE = np.pi * (3.0 - np.sqrt(5.0))
 
+#: Swarms up to this size clip every cell by every other robot (the simulated swarms' path).
+ALL_PAIRS_ROBOTS = 64
+
+#: Larger swarms clip each cell by this many nearest robots first.
+NEAR_CANDIDATES = 24
+
+#: Relative margin of the check that no robot beyond the candidates can cut a cell.
+_REACH_MARGIN = 1e-9
+
 
 @dataclass(frozen=True)
 class Cells:
     """Convex cells, one per robot, padded to a common vertex count.
 
     Attributes:
-        vertices: (R, N, M, 2) float64, metres, counter-clockwise; slots at and beyond
-            ``counts`` repeat the last valid vertex (zeros for empty cells).
+        vertices: (R, N, M, 2) float64, metres, counter-clockwise, M at least the largest
+            count; slots at and beyond ``counts`` repeat the last valid vertex (zeros for empty
+            cells).
         counts: (R, N) int64, the number of valid vertices (0 for an empty or absent cell).
         areas: (R, N) float64, square metres.
         centroids: (R, N, 2) float64, metres; NaN where the area is 0.
@@ -77,7 +95,8 @@ def voronoi_cells(
             All True if None.
 
     Returns:
-        Cells with vertices (R, N, V + 2N, 2) and counts (R, N).
+        Cells with vertices (R, N, M, 2) and counts (R, N): M = V + 2N up to
+        :data:`ALL_PAIRS_ROBOTS` robots, V + 2 (:data:`NEAR_CANDIDATES` + 1) beyond.
 
     Raises:
         InputError: wrong shapes or NaN/inf sites.
@@ -111,28 +130,168 @@ def voronoi_cells(
     if active.shape != (n_runs, n_robots):
         raise InputError(f"participating must have shape {(n_runs, n_robots)}, got {active.shape}")
 
-    n_slots = polygon.shape[1] + 2 * n_robots
-    vertices = np.zeros((n_runs, n_robots, n_slots, 2))
-    counts = np.zeros((n_runs, n_robots), dtype=np.int64)
-    areas = np.zeros((n_runs, n_robots))
-    centroids = np.full((n_runs, n_robots, 2), np.nan)
     virtual_offset = np.stack(
         [np.cos(np.arange(n_robots) * _GOLDEN_ANGLE), np.sin(np.arange(n_robots) * _GOLDEN_ANGLE)],
         axis=-1,
     )
-    overflowed = _clip_cells(
-        np.array(points, order="C"),
-        np.array(active, order="C"),
-        np.array(polygon, order="C"),
-        virtual_offset,
-        vertices,
-        counts,
-        areas,
-        centroids,
-    )
-    if overflowed:
+    points, active, polygon = (np.ascontiguousarray(a) for a in (points, active, polygon))
+    if n_robots > ALL_PAIRS_ROBOTS:
+        cells = _cells_near(points, active, polygon, virtual_offset)
+        if cells is not None:
+            return cells
+    everyone = np.broadcast_to(np.arange(n_robots), (n_runs, n_robots, n_robots))
+    cells = _Clipping(points, active, polygon, virtual_offset, width=n_robots)
+    if not cells.clip(everyone, np.ones((n_runs, n_robots), dtype=bool)):
         raise RuntimeError("Voronoi clipping overflowed its vertex buffer; please report this")
-    return Cells(vertices=vertices, counts=counts, areas=areas, centroids=centroids)
+    return cells.result()
+
+
+class _Clipping:
+    """The output buffers of one tessellation, filled by :func:`_clip_cells` a subset at a time."""
+
+    def __init__(
+        self,
+        points: NDArray[np.float64],
+        active: NDArray[np.bool_],
+        polygon: NDArray[np.float64],
+        virtual_offset: NDArray[np.float64],
+        width: int,
+    ) -> None:
+        n_runs, n_robots, _ = points.shape
+        self.inputs = (points, active, polygon, virtual_offset)
+        self.vertices = np.zeros((n_runs, n_robots, polygon.shape[1] + 2 * width, 2))
+        self.counts = np.zeros((n_runs, n_robots), dtype=np.int64)
+        self.areas = np.zeros((n_runs, n_robots))
+        self.centroids = np.full((n_runs, n_robots, 2), np.nan)
+        self.extents = np.zeros((n_runs, n_robots))
+
+    def clip(self, candidates: NDArray[np.int64], todo: NDArray[np.bool_]) -> bool:
+        """Clip the ``todo`` cells by their candidates; False if a cell outgrew the buffer."""
+        buffers = (self.vertices, self.counts, self.areas, self.centroids, self.extents)
+        return not _clip_cells(*self.inputs, candidates, todo, *buffers)
+
+    def result(self) -> Cells:
+        return Cells(self.vertices, self.counts, self.areas, self.centroids)
+
+
+def _cells_near(
+    points: NDArray[np.float64],
+    active: NDArray[np.bool_],
+    polygon: NDArray[np.float64],
+    virtual_offset: NDArray[np.float64],
+) -> Cells | None:
+    """The cells of large swarms, clipped by each robot's nearest participating others.
+
+    Every robot strictly closer than the farthest of a robot's :data:`NEAR_CANDIDATES` nearest
+    is one of them. A robot beyond can cut the cell only if it lies within twice the distance
+    from the robot to its cell's farthest vertex; where that reaches past the candidates, the
+    cell is clipped again by every robot closer to one of its vertices than the robot is (the
+    only robots that can cut it; k-d tree ball queries). None if a cell outgrew the buffer.
+    """
+    n_runs, n_robots, _ = points.shape
+    wanted = NEAR_CANDIDATES + 1  # the robot itself may be among them
+    candidates = np.full((n_runs, n_robots, wanted), -1, dtype=np.int64)
+    reach = np.full((n_runs, n_robots), np.inf)
+    trees: dict[int, tuple[cKDTree, NDArray[np.int64]]] = {}
+    for run in range(n_runs):
+        members = np.flatnonzero(active[run])
+        if len(members) <= wanted:
+            candidates[run, :, : len(members)] = members
+            continue
+        trees[run] = (cKDTree(points[run, members]), members)
+        distances, found = trees[run][0].query(points[run], k=wanted)
+        candidates[run] = np.sort(members[found], axis=1)
+        reach[run] = distances[:, -1]
+    cells = _Clipping(points, active, polygon, virtual_offset, width=wanted)
+    if not cells.clip(candidates, np.ones((n_runs, n_robots), dtype=bool)):
+        return None
+    unsure = 2.0 * np.sqrt(cells.extents) * (1.0 + _REACH_MARGIN) >= reach
+    if not unsure.any():
+        return cells.result()
+    lists: list[tuple[int, int, NDArray[np.int64]]] = []
+    for run, robots in ((r, np.flatnonzero(unsure[r])) for r in np.flatnonzero(unsure.any(1))):
+        tree, members = trees[run]
+        counts = cells.counts[run, robots]
+        corners = cells.vertices[run, robots][np.arange(cells.vertices.shape[2]) < counts[:, None]]
+        owner = np.repeat(robots, counts)
+        radius = np.linalg.norm(corners - points[run, owner], axis=-1) * (1.0 + _REACH_MARGIN)
+        found = tree.query_ball_point(corners, radius)
+        starts = np.concatenate([[0], np.cumsum(counts)])
+        for robot, first, last in zip(robots, starts[:-1], starts[1:], strict=True):
+            near = np.unique(np.concatenate([np.asarray(f, np.int64) for f in found[first:last]]))
+            lists.append((run, robot, members[near]))
+    wider = np.full((n_runs, n_robots, max(len(near) for *_, near in lists)), -1, np.int64)
+    for run, robot, near in lists:
+        wider[run, robot, : len(near)] = near
+    return cells.result() if cells.clip(wider, unsure) else None
+
+
+@numba.njit(cache=True)
+def _clip_by(
+    points: NDArray[np.float64],
+    active: NDArray[np.bool_],
+    polygon: NDArray[np.float64],
+    virtual_offset: NDArray[np.float64],
+    run: int,
+    robot: int,
+    others: NDArray[np.int64],
+    current: NDArray[np.float64],
+    clipped: NDArray[np.float64],
+) -> int:
+    """Clip run ``run``'s polygon by the bisectors of ``robot`` and each of ``others`` (in
+    their order; -1, the robot itself and non-participants are skipped); the cell ends in
+    ``current``. Returns its vertex count, or -1 on buffer overflow."""
+    n_polygon = polygon.shape[1]
+    n_slots = current.shape[0]
+    count = 0
+    for k in range(n_polygon):
+        if count == 0 or (
+            polygon[run, k, 0] != current[count - 1, 0]
+            or polygon[run, k, 1] != current[count - 1, 1]
+        ):
+            current[count, 0] = polygon[run, k, 0]
+            current[count, 1] = polygon[run, k, 1]
+            count += 1
+    if (
+        count > 1
+        and current[0, 0] == current[count - 1, 0]
+        and current[0, 1] == current[count - 1, 1]
+    ):
+        count -= 1
+    px, py = points[run, robot, 0], points[run, robot, 1]
+    for other in others:
+        if other < 0 or other == robot or not active[run, other] or count == 0:
+            continue
+        nx = points[run, other, 0] - px
+        ny = points[run, other, 1] - py
+        if nx == 0.0 and ny == 0.0:
+            nx = virtual_offset[other, 0] - virtual_offset[robot, 0]
+            ny = virtual_offset[other, 1] - virtual_offset[robot, 1]
+        mx = 0.5 * (points[run, other, 0] + px)
+        my = 0.5 * (points[run, other, 1] + py)
+        new_count = 0
+        for k in range(count):
+            nxt = k + 1 if k + 1 < count else 0
+            side = (current[k, 0] - mx) * nx + (current[k, 1] - my) * ny
+            next_side = (current[nxt, 0] - mx) * nx + (current[nxt, 1] - my) * ny
+            if side <= 0.0:
+                if new_count >= n_slots:
+                    return -1
+                clipped[new_count, 0] = current[k, 0]
+                clipped[new_count, 1] = current[k, 1]
+                new_count += 1
+            if (side <= 0.0) != (next_side <= 0.0):
+                if new_count >= n_slots:
+                    return -1
+                fraction = side / (side - next_side)
+                clipped[new_count, 0] = current[k, 0] + fraction * (current[nxt, 0] - current[k, 0])
+                clipped[new_count, 1] = current[k, 1] + fraction * (current[nxt, 1] - current[k, 1])
+                new_count += 1
+        for k in range(new_count):
+            current[k, 0] = clipped[k, 0]
+            current[k, 1] = clipped[k, 1]
+        count = new_count
+    return count
 
 
 @numba.njit(cache=True)
@@ -141,77 +300,48 @@ def _clip_cells(
     active: NDArray[np.bool_],
     polygon: NDArray[np.float64],
     virtual_offset: NDArray[np.float64],
+    candidates: NDArray[np.int64],
+    todo: NDArray[np.bool_],
     out_vertices: NDArray[np.float64],
     out_counts: NDArray[np.int64],
     out_areas: NDArray[np.float64],
     out_centroids: NDArray[np.float64],
+    out_extents: NDArray[np.float64],
 ) -> bool:
-    """Sutherland-Hodgman clipping of each run's polygon by every bisector, per cell.
+    """Sutherland-Hodgman clipping of each ``todo`` cell of each run by the bisectors of its
+    candidates (R, N, C), in their order.
 
     Keeps, for cell i and site j, the points q with dot(q - (p_i + p_j)/2, p_j - p_i) <= 0.
-    Writes out_vertices (R, N, M, 2), out_counts (R, N), and the cells' areas and centroids
-    (summed in vertex order about the first vertex, as polygon_area_centroid does); returns
-    True on buffer overflow.
+    Writes out_vertices (R, N, M, 2), out_counts (R, N), the cells' areas and centroids (summed
+    in vertex order about the first vertex, as polygon_area_centroid does) and extents (the
+    squared distance from the site to the farthest vertex); returns True when a cell has more
+    than M vertices.
     """
     n_runs, n_robots = points.shape[0], points.shape[1]
-    n_polygon = polygon.shape[1]
-    n_slots = out_vertices.shape[2]
-    current = np.empty((n_slots, 2))
-    clipped = np.empty((n_slots, 2))
+    n_out = out_vertices.shape[2]
+    n_work = polygon.shape[1] + 2 * n_robots
+    current = np.empty((n_work, 2))
+    clipped = np.empty((n_work, 2))
     for run in range(n_runs):
         for robot in range(n_robots):
-            count = 0
-            for k in range(n_polygon):
-                if count == 0 or (
-                    polygon[run, k, 0] != current[count - 1, 0]
-                    or polygon[run, k, 1] != current[count - 1, 1]
-                ):
-                    current[count, 0] = polygon[run, k, 0]
-                    current[count, 1] = polygon[run, k, 1]
-                    count += 1
-            if (
-                count > 1
-                and current[0, 0] == current[count - 1, 0]
-                and (current[0, 1] == current[count - 1, 1])
-            ):
-                count -= 1
-            px, py = points[run, robot, 0], points[run, robot, 1]
-            for other in range(n_robots):
-                if other == robot or not active[run, other] or count == 0:
-                    continue
-                nx = points[run, other, 0] - px
-                ny = points[run, other, 1] - py
-                if nx == 0.0 and ny == 0.0:
-                    nx = virtual_offset[other, 0] - virtual_offset[robot, 0]
-                    ny = virtual_offset[other, 1] - virtual_offset[robot, 1]
-                mx = 0.5 * (points[run, other, 0] + px)
-                my = 0.5 * (points[run, other, 1] + py)
-                new_count = 0
-                for k in range(count):
-                    nxt = k + 1 if k + 1 < count else 0
-                    side = (current[k, 0] - mx) * nx + (current[k, 1] - my) * ny
-                    next_side = (current[nxt, 0] - mx) * nx + (current[nxt, 1] - my) * ny
-                    if side <= 0.0:
-                        if new_count >= n_slots:
-                            return True
-                        clipped[new_count, 0] = current[k, 0]
-                        clipped[new_count, 1] = current[k, 1]
-                        new_count += 1
-                    if (side <= 0.0) != (next_side <= 0.0):
-                        if new_count >= n_slots:
-                            return True
-                        fraction = side / (side - next_side)
-                        clipped[new_count, 0] = current[k, 0] + fraction * (
-                            current[nxt, 0] - current[k, 0]
-                        )
-                        clipped[new_count, 1] = current[k, 1] + fraction * (
-                            current[nxt, 1] - current[k, 1]
-                        )
-                        new_count += 1
-                current, clipped = clipped, current
-                count = new_count
+            if not todo[run, robot]:
+                continue
+            count = _clip_by(
+                points,
+                active,
+                polygon,
+                virtual_offset,
+                run,
+                robot,
+                candidates[run, robot],
+                current,
+                clipped,
+            )
+            if count < 0 or count > n_out:
+                return True
             out_counts[run, robot] = count
-            twice_area, moment_x, moment_y = 0.0, 0.0, 0.0
+            twice_area, moment_x, moment_y, extent = 0.0, 0.0, 0.0, 0.0
+            px, py = points[run, robot, 0], points[run, robot, 1]
             for k in range(count):
                 nxt = k + 1 if k + 1 < count else 0
                 ax, ay = current[k, 0] - current[0, 0], current[k, 1] - current[0, 1]
@@ -220,15 +350,20 @@ def _clip_cells(
                 twice_area += cross
                 moment_x += cross * (ax + bx)
                 moment_y += cross * (ay + by)
+                extent = max(extent, (current[k, 0] - px) ** 2 + (current[k, 1] - py) ** 2)
+            out_extents[run, robot] = extent
             if twice_area > 0.0:
                 out_areas[run, robot] = 0.5 * twice_area
                 out_centroids[run, robot, 0] = moment_x / (3.0 * twice_area) + current[0, 0]
                 out_centroids[run, robot, 1] = moment_y / (3.0 * twice_area) + current[0, 1]
-            for k in range(n_slots):
+            else:
+                out_areas[run, robot] = 0.0
+                out_centroids[run, robot, 0] = np.nan
+                out_centroids[run, robot, 1] = np.nan
+            for k in range(n_out):
                 source = k if k < count else count - 1
-                if count > 0:
-                    out_vertices[run, robot, k, 0] = current[source, 0]
-                    out_vertices[run, robot, k, 1] = current[source, 1]
+                out_vertices[run, robot, k, 0] = current[source, 0] if count > 0 else 0.0
+                out_vertices[run, robot, k, 1] = current[source, 1] if count > 0 else 0.0
     return False
 
 

@@ -229,12 +229,13 @@ class MotionModel(nn.Module, ABC):
     Attributes:
         name: the name :func:`build_model` knows the model by.
         encoder: the context encoding it reads (:class:`swarmguard.features.ContextEncoder`);
-            samples for it are built with it.
+            samples for it are built with it. The class holds the default; a model may read
+            fewer neighbours (``model.encoder.neighbours``).
         hyperparameters: what the model was built with (defaults filled in), JSON-able.
     """
 
     name: ClassVar[str]
-    encoder: ClassVar[ContextEncoder]
+    encoder: ContextEncoder
     #: Hyper-parameters added after files of this model were first written, with the value
     #: such a file was built with (a saved file names every hyper-parameter it knew of).
     added_hyperparameters: ClassVar[dict[str, JSON]] = {}

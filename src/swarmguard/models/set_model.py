@@ -10,8 +10,9 @@ layers (zuko's ``MaskedAutoregressiveTransform`` with rational-quadratic splines
 alternating order) model the dependence between ``a_x`` and ``a_y``. The density is in m⁻²: the
 scaling adds ``−2 log bound``.
 
-With ``neighbours=k`` the encoder reads only the k nearest other robots (and every polygon
-row), so its cost per robot stays the same however large the swarm grows.
+With ``neighbours=k`` the model's :attr:`encoder` gives it contexts of only the k nearest other
+robots (and every polygon row), so its cost per robot stays the same however large the swarm
+grows; a model trained on swarms of at most k + 1 robots reads them exactly as before.
 """
 
 from __future__ import annotations
@@ -25,11 +26,8 @@ from torch import nn
 
 from swarmguard.errors import ConfigurationError
 from swarmguard.features import (
-    DISTANCE_COLUMN,
-    KIND_ROBOT,
     LLOYD_ENCODER,
     PAPER_ENCODER,
-    ContextEncoder,
 )
 from swarmguard.models.base import (
     ModelInput,
@@ -39,7 +37,7 @@ from swarmguard.models.base import (
 )
 from swarmguard.models.planar import PlanarBox, autoregressive_planar_flow
 
-__all__ = ["LloydModel", "SetModel", "masked_pool", "nearest_rows"]
+__all__ = ["LloydModel", "SetModel", "masked_pool"]
 
 
 def masked_pool(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -65,32 +63,6 @@ def masked_pool(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return torch.cat([mean, torch.where(count > 0, largest, 0.0)], dim=-1)
 
 
-def nearest_rows(inputs: ModelInput, neighbours: int) -> ModelInput:
-    """The same contexts with only the ``neighbours`` nearest robot rows of each (every
-    polygon row kept), real rows first and the padding no sample needs dropped.
-
-    Example:
-        >>> rows = torch.zeros(1, 4, 5)
-        >>> rows[0, :, 2] = torch.tensor([0.9, 0.1, 0.5, 0.3])
-        >>> kinds = torch.tensor([[1, 1, 1, 2]])
-        >>> kept = nearest_rows(ModelInput(rows, torch.ones(1, 4, dtype=torch.bool), kinds), 1)
-        >>> kept.rows[0, :, 2].tolist(), kept.kinds.tolist()
-        ([0.10000000149011612, 0.30000001192092896], [[1, 2]])
-    """
-    robot = (inputs.kinds == KIND_ROBOT) & inputs.mask
-    distance = torch.where(robot, inputs.rows[..., DISTANCE_COLUMN], torch.inf)
-    rank = distance.argsort(dim=1, stable=True).argsort(dim=1)
-    keep = inputs.mask & (~robot | (rank < neighbours))
-    order = (~keep).to(torch.int8).argsort(dim=1, stable=True)
-    width = int(keep.sum(dim=1).max()) if len(keep) else 0
-    order = order[:, :width]
-    return ModelInput(
-        inputs.rows.gather(1, order[..., None].expand(-1, -1, inputs.rows.shape[2])),
-        keep.gather(1, order),
-        torch.where(keep.gather(1, order), inputs.kinds.gather(1, order), 0),
-    )
-
-
 class SetModel(PlanarBox, MotionModel):
     """Deep-sets encoder of the paper context and a 2-D spline flow on a ±``bound`` m box.
 
@@ -102,7 +74,8 @@ class SetModel(PlanarBox, MotionModel):
         bins: spline bins.
         hidden: hidden layer sizes of each layer's conditioner.
         bound: metres, half the side of the support box of the action.
-        neighbours: read only this many nearest other robots (None: all).
+        neighbours: read contexts of only this many nearest other robots (None: all); the
+            model's :attr:`encoder` makes them.
 
     Raises:
         ConfigurationError: a value of the wrong type or out of range.
@@ -114,7 +87,7 @@ class SetModel(PlanarBox, MotionModel):
     """
 
     name: ClassVar[str] = "set"
-    encoder: ClassVar[ContextEncoder] = PAPER_ENCODER
+    encoder = PAPER_ENCODER
     #: Row kinds the context holds (``swarmguard.features.KIND_*``: padding, robot, vertex,
     #: edge point).
     row_kinds: ClassVar[int] = 4
@@ -147,7 +120,7 @@ class SetModel(PlanarBox, MotionModel):
             }
         )
         self.bound = float(bound)
-        self.neighbours = neighbours
+        self.encoder = type(self).encoder.reading(neighbours)
         self.kinds = nn.Embedding(self.row_kinds, kind_embedding)
         self.rows = zuko.nn.MLP(
             self.encoder.row_features[0] + kind_embedding,
@@ -159,8 +132,6 @@ class SetModel(PlanarBox, MotionModel):
 
     def embed(self, inputs: ModelInput) -> torch.Tensor:
         """Per-row MLP → masked mean and max → MLP: (B, embedding), order-invariant."""
-        if self.neighbours is not None:
-            inputs = nearest_rows(inputs, self.neighbours)
         rows = torch.cat(
             [inputs.rows, self.kinds(inputs.kinds.clamp(0, self.row_kinds - 1))], dim=-1
         )
@@ -184,5 +155,5 @@ class LloydModel(SetModel):
     """
 
     name: ClassVar[str] = "lloyd"
-    encoder: ClassVar[ContextEncoder] = LLOYD_ENCODER
+    encoder = LLOYD_ENCODER
     row_kinds: ClassVar[int] = 5

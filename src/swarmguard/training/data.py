@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,7 +12,8 @@ import torch
 from swarmguard.data import Dataset, read_dataset
 from swarmguard.errors import DatasetError
 from swarmguard.features import ContextEncoder, samples_from_dataset
-from swarmguard.models import ModelInput, model_class
+from swarmguard.models import ModelInput, build_model, model_class
+from swarmguard.models.base import JSON
 
 __all__ = ["TrainingData", "load_training_data", "training_data_for"]
 
@@ -101,11 +103,22 @@ def load_training_data(
     )
 
 
-def training_data_for(model_name: str, data: Dataset | str | Path, seed: int = 0) -> TrainingData:
-    """:func:`load_training_data` in the encoding the model ``model_name`` reads.
+def training_data_for(
+    model_name: str,
+    data: Dataset | str | Path,
+    seed: int = 0,
+    hyperparameters: Mapping[str, JSON] | None = None,
+) -> TrainingData:
+    """:func:`load_training_data` in the encoding the model ``model_name`` reads, built with
+    ``hyperparameters`` (some change the encoding, e.g. ``{"neighbours": 8}``).
 
     Raises:
-        ConfigurationError: an unknown model name.
+        ConfigurationError: an unknown model name or hyper-parameter.
         DatasetError: as :func:`load_training_data`.
     """
-    return load_training_data(data, model_class(model_name).encoder, seed=seed)
+    encoder = (
+        build_model(model_name, **hyperparameters).encoder
+        if hyperparameters
+        else model_class(model_name).encoder
+    )
+    return load_training_data(data, encoder, seed=seed)

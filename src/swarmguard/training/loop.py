@@ -169,9 +169,10 @@ def _train(
     model = build_model(model_name, **hyperparameters)
     if samples.encoder != model.encoder:
         raise InputError(
-            f"samples: encoded in the {samples.encoder.name!r} context, but model "
-            f"{model_name!r} reads {model.encoder.name!r}; make them with "
-            f"training_data_for({model_name!r}, ...)"
+            f"samples: encoded in the {samples.encoder.label!r} context, but model "
+            f"{model_name!r} reads {model.encoder.label!r}; make them with "
+            f"training_data_for({model_name!r}, data, hyperparameters=...) with the model's "
+            "hyper-parameters"
         )
     target = Path(out)
     checkpoint_path = target.with_name(target.name + ".checkpoint")
