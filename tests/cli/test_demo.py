@@ -22,12 +22,16 @@ def test_demo_detects_with_the_shipped_detector_and_writes_a_figure_and_a_report
     )
     assert result.exit_code == 0, result.output
     assert f"figure: {out / 'demo.png'}" in result.output
+    assert f"animation: {out / 'demo.gif'}" in result.output
     assert (out / "demo.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "demo.gif").read_bytes()[:6] == b"GIF89a"
     report = (out / "demo.md").read_text()
     assert "| 4 | brute_force |" in report
     assert report.count("| normal | - |") == 4
     assert "The antagonist (robot 4) was flagged after step" in report
     assert "calibrated on" in report and "false-positive rate of 5%" in report
+    assert "## With the countermeasure" in report and "Excluded: robot 4 after step" in report
+    assert "| with it | did not get its ROI |" in report
     assert not list(out.glob(".*"))  # no temporary file left
 
 

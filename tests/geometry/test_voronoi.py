@@ -14,7 +14,9 @@ from swarmguard.errors import InputError
 from swarmguard.geometry import (
     ConvexPolygon,
     cell_centroids,
+    cell_second_moments,
     convex_hull_polygon,
+    coverage_cost,
     nearest_site_owns,
     pad_polygons,
     voronoi,
@@ -194,3 +196,25 @@ def test_large_swarms_clip_by_their_neighbours_and_get_the_same_cells(
     np.testing.assert_allclose(near.areas, every.areas, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(near.centroids, every.centroids, rtol=1e-9, atol=1e-9)
     assert near.areas[participating].sum() == pytest.approx(polygon.area, rel=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(swarms())
+def test_a_lloyd_step_never_raises_the_coverage_cost(swarm: tuple) -> None:
+    polygon, sites = swarm
+    cells = voronoi_cells(sites[None], polygon.vertices)
+    moments = cell_second_moments(cells, sites[None])
+    assert np.all(moments >= -1e-12)
+    before = coverage_cost(sites[None], polygon.vertices)
+    after = coverage_cost(cell_centroids(cells, sites[None]), polygon.vertices)
+    assert after[0] <= before[0] * (1 + 1e-9) + 1e-12
+    assert before[0] == pytest.approx(moments.sum(), rel=1e-12)
+
+
+def test_coverage_cost_of_a_square_and_of_the_robots_that_cover() -> None:
+    side = 4.0
+    assert coverage_cost([[[2.0, 2.0]]], SQUARE.vertices)[0] == pytest.approx(side**4 / 6)
+    two = np.array([[[1.0, 2.0], [3.0, 2.0]]])
+    assert coverage_cost(two, SQUARE.vertices)[0] == pytest.approx(2 * (8 / 12) * (4 + 16))
+    alone = coverage_cost(two, SQUARE.vertices, [[True, False]])[0]
+    assert alone == pytest.approx(16 / 12 * 32 + 16 * 1.0)  # 1 m off centre: + area · 1²

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -34,6 +35,8 @@ from swarmguard.experiments import (
     LAB_LIGHTER_PENALTY,
     LAB_TRAIN_RUNS,
     LAB_TUNING_RUNS,
+    countermeasure_lines,
+    run_countermeasure_experiment,
     run_lab_experiment,
     run_paper_experiment,
 )
@@ -97,10 +100,12 @@ def demo(
         ),
     ] = None,
 ) -> None:
-    """Simulate a swarm with one antagonist, detect it, and write a figure and a short report."""
+    """Simulate a swarm with one antagonist without and with the detector in the loop excluding
+    what it flags, and write a figure, an animation and a short report."""
     with _exit_on_error():
-        figure, report = run_demo(out, antagonist, robots, seed, detector)
+        figure, report, animation = run_demo(out, antagonist, robots, seed, detector)
     typer.echo(f"figure: {figure}")
+    typer.echo(f"animation: {animation}")
     typer.echo(f"report: {report}")
 
 
@@ -440,7 +445,7 @@ def detectors_command() -> None:
 
 @app.command("experiment")
 def experiment_command(
-    name: Annotated[str, typer.Argument(help="Which experiment: paper or lab.")],
+    name: Annotated[str, typer.Argument(help="Which experiment: paper, lab or countermeasure.")],
     out: Annotated[Path, typer.Option(help="Folder for data, models, detectors and the report.")],
     reference: Annotated[
         Path | None,
@@ -500,9 +505,17 @@ def experiment_command(
         float | None,
         typer.Option(min=0.0, help="paper: training time per model (default: each model's own)."),
     ] = None,
+    detector: Annotated[
+        str,
+        typer.Option(help="countermeasure: the detector in the loop (a shipped name or a file)."),
+    ] = "default",
+    preset: Annotated[
+        str, typer.Option(help="countermeasure: the scenarios' preset (a name or a file).")
+    ] = "sim",
 ) -> None:
-    """Run an experiment end to end and write its report: the paper's (simulated) or the lab's
-    (real runs, cross-validated). Rerun the same command to resume after an interrupt."""
+    """Run an experiment end to end and write its report: the paper's (simulated), the lab's
+    (real runs, cross-validated) or the countermeasure's (an online detector in the loop, the
+    flagged robots excluded). Rerun the same command to resume after an interrupt."""
     with _exit_on_error():
         if name == "paper":
             report = run_experiment_with_progress(
@@ -536,8 +549,22 @@ def experiment_command(
                 cautious_lighter_penalty=cautious_lighter_penalty,
                 workers=workers,
             )
+        elif name == "countermeasure":
+            report = run_experiment_with_progress(
+                run_countermeasure_experiment,
+                out,
+                detector=detector,
+                preset=preset,
+                scale=scale,
+                seed=seed,
+            )
+            summaries = json.loads((report.parent / "countermeasure.json").read_text())["kinds"]
+            for line in countermeasure_lines(summaries):
+                typer.echo(line)
         else:
-            raise ConfigurationError(f"experiment: expected 'paper' or 'lab', got {name!r}")
+            raise ConfigurationError(
+                f"experiment: expected 'paper', 'lab' or 'countermeasure', got {name!r}"
+            )
     typer.echo(f"report: {report}")
 
 

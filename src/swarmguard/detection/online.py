@@ -88,6 +88,8 @@ class OnlineDetector:
 
     Attributes:
         refused: steps refused so far (repeated or earlier than the swarm's last).
+        latest: each swarm's last accepted :class:`OnlineUpdate`, by swarm (what a hook's
+            caller reads to see the p-values behind the flags).
 
     Example:
         >>> from swarmguard.pretrained import default_detector
@@ -103,6 +105,7 @@ class OnlineDetector:
     def __init__(self, detector: Detector | str | os.PathLike[str]) -> None:
         self.detector = detector if isinstance(detector, Detector) else load_detector(detector)
         self.refused = 0
+        self.latest: dict[int, OnlineUpdate] = {}
         self._swarms: dict[int, _Swarm] = {}
 
     def update(
@@ -163,7 +166,8 @@ class OnlineDetector:
         state.robot_ids = ids.tolist()
         state.positions = positions.tolist()
         state.polygon = vertices.tolist()
-        return self._decide(state, step, ids, scored)
+        self.latest[swarm] = self._decide(state, step, ids, scored)
+        return self.latest[swarm]
 
     def _score(
         self,
@@ -296,6 +300,7 @@ class OnlineDetector:
         except (KeyError, TypeError, ValueError, AttributeError) as error:
             raise InputError(f"state: not an online detector state ({error})") from None
         self._swarms = swarms
+        self.latest = {}
         self.refused = int(state.get("refused", 0))  # type: ignore[arg-type]
 
     def save(self, path: str | os.PathLike[str]) -> Path:

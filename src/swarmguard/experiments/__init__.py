@@ -2,11 +2,18 @@
 protocol simulated, models trained, detectors calibrated and measured
 (:func:`run_paper_experiment`); and the lab's real runs cross-validated, the lab identified,
 learnt from its simulation and measured on runs nothing was fitted to
-(:func:`run_lab_experiment`).
+(:func:`run_lab_experiment`); and what the countermeasure, an online detector whose flagged
+robots the swarm leaves out, buys a swarm (:func:`run_countermeasure_experiment`).
 """
 
 from __future__ import annotations
 
+from swarmguard.experiments.countermeasure import (
+    ANTAGONIST_TYPES,
+    COUNTERMEASURE_RUNS,
+    countermeasure_lines,
+    run_countermeasure_experiment,
+)
 from swarmguard.experiments.lab import (
     LAB_CAUTIOUS_LIGHTER_PENALTY,
     LAB_DETECTORS,
@@ -27,7 +34,9 @@ from swarmguard.experiments.paper import (
 )
 
 __all__ = [
+    "ANTAGONIST_TYPES",
     "CONFIDENCE_REPORTED",
+    "COUNTERMEASURE_RUNS",
     "CRITERIA_REPORTED",
     "EXPERIMENT_TRAIN_RUNS",
     "EXPERIMENT_TUNING_RUNS",
@@ -39,6 +48,8 @@ __all__ = [
     "LAB_TUNING_RUNS",
     "PUBLISHED",
     "PUBLISHED_HARDWARE",
+    "countermeasure_lines",
+    "run_countermeasure_experiment",
     "run_lab_experiment",
     "run_paper_experiment",
 ]

@@ -36,6 +36,8 @@ __all__ = [
     "NEAR_CANDIDATES",
     "Cells",
     "cell_centroids",
+    "cell_second_moments",
+    "coverage_cost",
     "nearest_other_distances",
     "nearest_site_owns",
     "voronoi_cells",
@@ -378,6 +380,62 @@ def cell_centroids(cells: Cells, sites: ArrayLike) -> NDArray[np.float64]:
         (R, N, 2) float64, metres.
     """
     return np.where(np.isnan(cells.centroids), np.asarray(sites, dtype=np.float64), cells.centroids)
+
+
+def cell_second_moments(cells: Cells, sites: ArrayLike) -> NDArray[np.float64]:
+    """Each cell's second moment about its robot, ``∫_cell ‖q − p_i‖² dq``.
+
+    Args:
+        cells: from :func:`voronoi_cells`.
+        sites: (R, N, 2) float64, metres, the positions the cells were built from.
+
+    Returns:
+        (R, N) float64, m⁴; 0 for an empty cell.
+
+    Example:
+        >>> square = np.array([[0.0, 0], [2, 0], [2, 2], [0, 2]])
+        >>> sites = np.array([[[1.0, 1.0]]])
+        >>> cell_second_moments(voronoi_cells(sites, square), sites).round(4).tolist()  # 2⁴/6
+        [[2.6667]]
+    """
+    here = np.asarray(sites, dtype=np.float64)[:, :, None, :]
+    start = cells.vertices - here  # (R, N, M, 2), slots past the count repeat the last vertex
+    slot = np.arange(cells.vertices.shape[2])
+    following = np.where(slot + 1 < cells.counts[..., None], slot + 1, 0)
+    end = np.take_along_axis(start, following[..., None], axis=2)
+    cross = start[..., 0] * end[..., 1] - start[..., 1] * end[..., 0]
+    spread = np.sum(start * start + start * end + end * end, axis=-1)
+    real = slot < cells.counts[..., None]
+    return np.sum(np.where(real, cross * spread, 0.0), axis=-1) / 12.0
+
+
+def coverage_cost(
+    sites: ArrayLike, polygon_vertices: ArrayLike, participating: ArrayLike | None = None
+) -> NDArray[np.float64]:
+    """The Lloyd (coverage) cost of each run: ``Σ_i ∫_{V_i} ‖q − p_i‖² dq`` over the Voronoi
+    cells V_i of the participating robots alone, clipped to the polygon; what Lloyd's
+    algorithm lowers, and lower is better covered.
+
+    Args:
+        sites: (R, N, 2) float64, metres. polygon_vertices: as :func:`voronoi_cells`.
+        participating: (R, N) bool, the robots that cover (all if None).
+
+    Returns:
+        (R,) float64, m⁴.
+
+    Example:
+        >>> square = np.array([[0.0, 0], [2, 0], [2, 2], [0, 2]])
+        >>> coverage_cost(np.array([[[0.5, 1.0], [1.5, 1.0]]]), square).round(4).tolist()
+        [1.6667]
+    """
+    points = np.asarray(sites, dtype=np.float64)
+    active = (
+        np.ones(points.shape[:2], dtype=bool)
+        if participating is None
+        else np.asarray(participating, dtype=bool)
+    )
+    moments = cell_second_moments(voronoi_cells(points, polygon_vertices, active), points)
+    return np.sum(np.where(active, moments, 0.0), axis=1)
 
 
 def nearest_site_owns(

@@ -7,6 +7,7 @@ Delaunay triangle of the polygon (SPEC §2) and each antagonist's ROI.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -102,6 +103,39 @@ class Scenario:
     def n_robots(self) -> int:
         """Number of robots N."""
         return len(self.behaviours)
+
+    def without(self, robots: ArrayLike) -> Scenario:
+        """The same run with the given robots removed (the others keep their starts, ROIs,
+        faults and differences, and the seed).
+
+        Raises:
+            InputError: a robot index out of range, or every robot removed.
+
+        Example:
+            >>> square = ConvexPolygon([[0, 0], [4, 0], [4, 4], [0, 4]])
+            >>> scenario = Scenario.sample(square, 3, seed=7)
+            >>> honest = scenario.without([1])
+            >>> honest.n_robots, np.array_equal(honest.rois[1], scenario.rois[2], equal_nan=True)
+            (2, True)
+        """
+        removed = np.asarray(robots, dtype=np.int64).reshape(-1)
+        if np.any((removed < 0) | (removed >= self.n_robots)):
+            raise InputError(f"robots: expected indices in 0..{self.n_robots - 1}, got {removed}")
+        keep = np.setdiff1d(np.arange(self.n_robots), removed)
+        if len(keep) == 0:
+            raise InputError("robots: a scenario needs at least one robot left")
+        variation = RobotVariation(
+            *(getattr(self.variation, f.name)[keep] for f in dataclasses.fields(RobotVariation))
+        )
+        return Scenario(
+            self.polygon,
+            self.start_positions[keep],
+            tuple(self.behaviours[i] for i in keep),
+            self.rois[keep],
+            self.lagging_wheels[keep],
+            self.seed,
+            variation,
+        )
 
     @classmethod
     def sample(

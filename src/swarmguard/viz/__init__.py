@@ -3,6 +3,7 @@ embed them. matplotlib is imported only when a figure is drawn."""
 
 from __future__ import annotations
 
+from swarmguard.viz.countermeasure import save_countermeasure_figures
 from swarmguard.viz.metrics import save_report
 from swarmguard.viz.outcomes import save_scenario_figures
 from swarmguard.viz.residuals import save_residual_figure
@@ -19,6 +20,7 @@ __all__ = [
     "plot_run",
     "plot_trajectories",
     "save_axes",
+    "save_countermeasure_figures",
     "save_figure",
     "save_replay_figure",
     "save_report",

@@ -1,0 +1,49 @@
+"""`swarmguard experiment countermeasure` end to end on a tiny scale, and its measurements."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from typer.testing import CliRunner
+
+from swarmguard.cli import app
+from swarmguard.experiments.countermeasure import ANTAGONIST_TYPES, countermeasure_outcomes
+from swarmguard.pretrained import default_detector
+from swarmguard.simulation import PRESETS
+
+runner = CliRunner()
+
+
+def test_experiment_countermeasure_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
+    args = ["experiment", "countermeasure", "--out", str(tmp_path), "--scale", "0.01"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    for kind in ANTAGONIST_TYPES:
+        for name in ("success_without_countermeasure", "success_with_countermeasure"):
+            assert f"{name}_{kind}: " in result.output
+        assert f"coverage_cost_ratio_median_{kind}: " in result.output
+    summary = json.loads((tmp_path / "countermeasure.json").read_text())
+    assert summary["job"]["runs"] == 2 and set(summary["kinds"]) == {*ANTAGONIST_TYPES, "normal"}
+    assert summary["kinds"]["brute_force"]["success_without"] == 1.0
+    assert summary["kinds"]["normal"]["coverage_cost_ratio_median_without"] == 1.0
+    report = (tmp_path / "countermeasure.md").read_text()
+    for figure in ("success", "coverage", "delay"):
+        assert (tmp_path / "figures" / f"{figure}.png").stat().st_size > 0
+        assert f"figures/{figure}.png" in report
+    again = runner.invoke(app, args)  # resumes: every kind is read back, the same figures
+    assert again.exit_code == 0 and again.output == result.output
+    other = runner.invoke(app, [*args[:-1], "0.02"])
+    assert other.exit_code != 0 and "other settings" in other.output
+
+
+def test_the_countermeasure_stops_a_brute_force_antagonist_at_no_coverage_cost() -> None:
+    outcomes = countermeasure_outcomes(PRESETS["sim"], default_detector(), "brute_force", [3, 4])
+    assert outcomes.success_without.all() and not outcomes.success_with.any()
+    assert np.all(outcomes.cost_ratio_without > 1.0)  # it pushed the honest robots aside
+    assert np.all(outcomes.delay_steps >= 1)
+    clean = outcomes.false_exclusions == 0
+    np.testing.assert_allclose(outcomes.cost_ratio_with[clean], 1.0, atol=0.05)
+    normal = countermeasure_outcomes(PRESETS["sim"], default_detector(), "normal", [3])
+    assert normal.cost_ratio_without.tolist() == [1.0] and normal.delay_steps.tolist() == [0]
