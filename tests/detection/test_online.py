@@ -127,12 +127,36 @@ def test_excluded_robots_are_in_no_context_and_score_no_action(runs: list) -> No
     run = runs[2]
     polygon, positions = run.scenario.polygon.vertices, run.broadcast_positions
     ids = np.arange(positions.shape[1])
-    online = OnlineDetector(detector)
+    online = OnlineDetector(detector, settle_steps=0)
     online.update(0, ids, positions[0], polygon)
     update = online.update(1, ids, positions[1], polygon, excluded_ids=[0])
     assert np.isnan(update.log_likelihood[0])
     without_zero = score_run(detector.model, polygon, positions[:2, 1:]).log_likelihood[:, 0]
     np.testing.assert_allclose(update.log_likelihood[1:], without_zero, rtol=1e-5)
+
+
+def test_robots_whose_cell_an_exclusion_changed_settle_before_they_are_scored(
+    runs: list, tmp_path: Path
+) -> None:
+    run = runs[2]
+    polygon, positions = run.scenario.polygon.vertices, run.broadcast_positions
+    ids = np.arange(positions.shape[1])
+    online = OnlineDetector(default_detector(), settle_steps=2)
+    for step in range(3):
+        online.update(step, ids, positions[step], polygon)
+    first = online.update(3, ids, positions[3], polygon, excluded_ids=[0])
+    settling = np.isnan(first.log_likelihood[1:])
+    assert settling.any() and not settling.all()  # the neighbours of robot 0, not everyone
+    online.save(tmp_path / "online.json")
+    restarted = OnlineDetector(default_detector(), settle_steps=2)
+    restarted.load(tmp_path / "online.json")
+    for detector in (online, restarted):
+        second = detector.update(4, ids, positions[4], polygon, excluded_ids=[0])
+        np.testing.assert_array_equal(np.isnan(second.log_likelihood[1:]), settling)
+        third = detector.update(5, ids, positions[5], polygon, excluded_ids=[0])
+        assert np.isfinite(third.log_likelihood[1:]).all()  # settled; no new exclusion
+    with pytest.raises(InputError, match="settle_steps"):
+        OnlineDetector(default_detector(), settle_steps=-1)
 
 
 def test_a_lone_robot_and_a_square_work() -> None:

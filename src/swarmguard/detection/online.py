@@ -27,6 +27,7 @@ from swarmguard.atomic import write_atomic
 from swarmguard.detection.calibration import calibrated_p_values
 from swarmguard.detection.detector import Detector, load_detector
 from swarmguard.errors import InputError
+from swarmguard.features import lloyd_targets
 from swarmguard.models import ModelInput
 
 if TYPE_CHECKING:
@@ -35,7 +36,13 @@ if TYPE_CHECKING:
 __all__ = ["OnlineDetector", "OnlineUpdate"]
 
 #: Version of :meth:`OnlineDetector.state`'s layout.
-STATE_VERSION = 1
+STATE_VERSION = 2
+
+#: Actions left unscored of a robot whose cell an exclusion just changed (see below).
+SETTLE_STEPS = 2
+
+#: Metres: the shift of a robot's Lloyd target by an exclusion that makes it settle.
+SETTLE_TARGET_SHIFT_M = 0.01
 
 
 @dataclass(frozen=True)
@@ -77,6 +84,8 @@ class _Swarm:
     polygon: list[list[float]] = field(default_factory=list)
     log_likelihood: dict[int, list[float]] = field(default_factory=dict)
     first_flag_step: dict[int, int] = field(default_factory=dict)
+    excluded: list[int] = field(default_factory=list)
+    settling: dict[int, int] = field(default_factory=dict)
 
 
 class OnlineDetector:
@@ -102,8 +111,13 @@ class OnlineDetector:
         ((2,), [False, False], False)
     """
 
-    def __init__(self, detector: Detector | str | os.PathLike[str]) -> None:
+    def __init__(
+        self, detector: Detector | str | os.PathLike[str], *, settle_steps: int = SETTLE_STEPS
+    ) -> None:
         self.detector = detector if isinstance(detector, Detector) else load_detector(detector)
+        if isinstance(settle_steps, bool) or not isinstance(settle_steps, int) or settle_steps < 0:
+            raise InputError(f"settle_steps: expected an integer >= 0, got {settle_steps!r}")
+        self.settle_steps = settle_steps
         self.refused = 0
         self.latest: dict[int, OnlineUpdate] = {}
         self._swarms: dict[int, _Swarm] = {}
@@ -156,9 +170,16 @@ class OnlineDetector:
                 step, False, ids, empty, empty, empty, np.zeros(0, bool), np.zeros(0, np.int64)
             )
         scored = np.full(len(ids), np.nan)
+        left_out = np.asarray(excluded_ids, dtype=np.int64).reshape(-1)
         if step == state.step + 1 and state.robot_ids:
-            left_out = np.asarray(excluded_ids, dtype=np.int64).reshape(-1)
+            self._note_exclusions(state, left_out)
             scored = self._score(state, ids, positions, left_out)
+            for robot in ids[np.isin(ids, list(state.settling))].tolist():
+                scored[ids == robot] = np.nan
+                state.settling[robot] -= 1
+                if state.settling[robot] <= 0:
+                    del state.settling[robot]
+        state.excluded = sorted(set(left_out.tolist()))
         for robot, value in zip(ids.tolist(), scored.tolist(), strict=True):
             if np.isfinite(value):
                 state.log_likelihood.setdefault(robot, []).append(value)
@@ -168,6 +189,26 @@ class OnlineDetector:
         state.polygon = vertices.tolist()
         self.latest[swarm] = self._decide(state, step, ids, scored)
         return self.latest[swarm]
+
+    def _note_exclusions(self, state: _Swarm, excluded: NDArray[np.int64]) -> None:
+        """Robots whose Lloyd target the newly excluded robots moved by more than
+        :data:`SETTLE_TARGET_SHIFT_M` settle: their next ``settle_steps`` actions go unscored."""
+        new = np.setdiff1d(excluded, state.excluded)
+        if self.settle_steps == 0 or len(new) == 0:
+            return
+        before_ids = np.asarray(state.robot_ids, dtype=np.int64)
+        before = np.asarray(state.positions, dtype=np.float64)[None]
+        vertices = np.asarray(state.polygon, dtype=np.float64)[None]
+        earlier = ~np.isin(before_ids, state.excluded)[None]
+        now = ~np.isin(before_ids, excluded)[None]
+        shift = np.linalg.norm(
+            lloyd_targets(before, now, vertices, [vertices.shape[1]], include=earlier & now)
+            - lloyd_targets(before, earlier, vertices, [vertices.shape[1]], include=earlier & now),
+            axis=-1,
+        )
+        moved = before_ids[(earlier & now)[0]][shift > SETTLE_TARGET_SHIFT_M]
+        for robot in moved.tolist():
+            state.settling[robot] = self.settle_steps
 
     def _score(
         self,
@@ -270,6 +311,8 @@ class OnlineDetector:
                     "polygon": swarm.polygon,
                     "log_likelihood": {str(r): v for r, v in swarm.log_likelihood.items()},
                     "first_flag_step": {str(r): v for r, v in swarm.first_flag_step.items()},
+                    "excluded": swarm.excluded,
+                    "settling": {str(r): v for r, v in swarm.settling.items()},
                 }
                 for key, swarm in self._swarms.items()
             },
@@ -294,6 +337,8 @@ class OnlineDetector:
                         int(r): [float(x) for x in v] for r, v in value["log_likelihood"].items()
                     },
                     first_flag_step={int(r): int(v) for r, v in value["first_flag_step"].items()},
+                    excluded=[int(r) for r in value["excluded"]],
+                    settling={int(r): int(v) for r, v in value["settling"].items()},
                 )
                 for key, value in state["swarms"].items()  # type: ignore[union-attr]
             }

@@ -82,8 +82,8 @@ class CountermeasureOutcomes:
         cost_ratio_without, cost_ratio_with: (runs,) float64, the honest robots' coverage cost
             relative to the honest robots alone (for normal runs: the run without the
             countermeasure, so ``cost_ratio_without`` is 1).
-        delay_steps: (runs,) int64, steps from the attack's onset to the first flag (-1: never
-            flagged; 0 for normal runs).
+        delay_steps: (runs,) int64, steps from the attack's onset to the first flag (0: flagged
+            before the onset; -1: never flagged; 0 for normal runs).
         false_exclusions: (runs,) int64, normal robots flagged and left out.
         normal_robots: (runs,) int64.
     """
@@ -185,8 +185,8 @@ def _coverage_costs(
 
 
 def _delay(result: SimulationResult, run: int, antagonists: NDArray[np.int64]) -> int:
-    """Steps from the antagonist's onset to its first flag in ``run`` (-1: never flagged, 0:
-    no antagonist)."""
+    """Steps from the antagonist's onset to its first flag in ``run`` (0 if flagged before the
+    onset or no antagonist, -1: never flagged)."""
     if len(antagonists) == 0:
         return 0
     record = result.run(run)
@@ -207,7 +207,7 @@ def _delay(result: SimulationResult, run: int, antagonists: NDArray[np.int64]) -
         > ONSET_DEVIATION_M
     )
     onset = int(np.argmax(departs | lies)) if np.any(departs | lies) else 0
-    return first - onset + 1
+    return max(first - onset + 1, 0)  # 0: flagged before it departed that far
 
 
 def _job_key(
@@ -366,8 +366,8 @@ step). *Coverage cost* is the Lloyd cost of the polygon over the honest robots t
 counts, relative to the honest robots alone (for normal runs: relative to the run without the
 countermeasure). *Delay* counts the steps from the attack's onset (target or broadcast more than
 {ONSET_DEVIATION_M * 100:.0f} cm from a normal robot's) to the step after which the antagonist
-was first flagged, among the flagged ones. *False exclusions* are normal robots flagged and left
-out.
+was first flagged, among the flagged ones (0 if it was flagged before it departed that far).
+*False exclusions* are normal robots flagged and left out.
 
 {_HEADER}
 {chr(10).join(rows)}
