@@ -19,6 +19,7 @@ from swarmguard.data import (
 from swarmguard.errors import DatasetError, InputError
 from swarmguard.features import (
     BASELINE_ENCODER,
+    KIND_ROBOT,
     ContextBatch,
     ContextSet,
     Samples,
@@ -221,14 +222,31 @@ def test_a_dataset_needs_all_its_tables(dataset: Dataset) -> None:
         samples_from_dataset(runs_only)
 
 
-def test_nan_broadcasts_are_refused(tmp_path: Path) -> None:
-    tables = example_tables(n_runs=1, n_robots=2, n_steps=2)
+def _with_broadcast_x(tmp_path: Path, row: int, value: float) -> Dataset:
+    tables = example_tables(n_runs=1, n_robots=3, n_steps=3)
     steps = tables.steps
     index = steps.schema.get_field_index("broadcast_x")
     values = steps["broadcast_x"].to_numpy().copy()
-    values[3] = np.nan  # step 1, robot 1
+    values[row] = value
     steps = steps.set_column(index, steps.schema.field(index), pa.array(values))
-    writer = DatasetWriter(tmp_path / "nan", {"command": "test"})
+    writer = DatasetWriter(tmp_path / str(value), {"command": "test", "value": str(value)})
     writer.write_shard(0, DatasetTables(runs=tables.runs, robots=tables.robots, steps=steps))
-    with pytest.raises(InputError, match="run_id 0, step 1, robot 1 is NaN"):
-        samples_from_dataset(read_dataset(writer.finish()))
+    return read_dataset(writer.finish())
+
+
+def test_a_broadcast_that_did_not_arrive_leaves_its_actions_out_and_inf_is_refused(
+    tmp_path: Path,
+) -> None:
+    full = samples_from_dataset(_with_broadcast_x(tmp_path, 0, 0.5))
+    lost = samples_from_dataset(_with_broadcast_x(tmp_path, 4, np.nan))  # step 1, robot 1
+    assert len(full) == 9 and len(lost) == 7  # robot 1 has no action 0 -> 1 nor 1 -> 2
+    pairs = set(zip(lost.steps.tolist(), lost.robots.tolist(), strict=True))
+    assert (0, 1) not in pairs and (1, 1) not in pairs and (2, 1) in pairs
+    at_one = lost.steps == 1  # the others still see robot 1, where it broadcast at step 0
+    robot_rows = lost.context.sets[0].kinds[at_one] == KIND_ROBOT
+    assert robot_rows.sum(axis=1).tolist() == [2, 2]
+    full_at_one = full.context.sets[0].rows[full.steps == 1][[0, 2]]
+    assert not np.array_equal(lost.context.sets[0].rows[at_one], full_at_one)
+    assert np.isfinite(lost.actions).all()
+    with pytest.raises(InputError, match="run_id 0, step 1, robot 1 is infinite"):
+        samples_from_dataset(_with_broadcast_x(tmp_path, 4, np.inf))

@@ -13,8 +13,11 @@ from rich.console import Console
 
 from swarmguard import __version__
 from swarmguard.behaviours import BEHAVIOURS
+from swarmguard.bridge import FLAGS_CHANNEL, BroadcastLayout
+from swarmguard.bridge.bus import LAB_URL
 from swarmguard.checks import check_probability
 from swarmguard.cli.animate import animate_run
+from swarmguard.cli.bridge import WatchOptions, describe_run, import_lcm, run_lab_sim, watch
 from swarmguard.cli.demo import run_demo
 from swarmguard.cli.detect import (
     calibrate_with_progress,
@@ -433,6 +436,150 @@ def evaluate_command(
     with _exit_on_error():
         paths = evaluate_with_progress(detector, data, out, seed, parse_runs(runs))
     typer.echo(f"report: {out / 'report.md'} ({len(paths)} files)")
+
+
+def _layout(channel: str, length: int, x_index: int, y_index: int) -> BroadcastLayout:
+    return BroadcastLayout(channel=channel, length=length, x_index=x_index, y_index=y_index)
+
+
+_CHANNEL_HELP = "The channel the robots broadcast on (SPEC §10)."
+_LENGTH_HELP = "Values in a broadcast vector_t."
+_X_HELP, _Y_HELP = "Index of x (metres) in a broadcast.", "Index of y (metres) in a broadcast."
+
+
+@app.command("watch")
+def watch_command(
+    area: Annotated[
+        Path,
+        typer.Option(help="The polygon: the lab's hw_config.yaml with vertices, or TOML/JSON."),
+    ],
+    lcm: Annotated[
+        str | None,
+        typer.Option(help=f"Watch live on this LCM bus (the lab: {LAB_URL})."),
+    ] = None,
+    log: Annotated[
+        Path | None, typer.Option(help="Replay an LCM log instead, as fast as possible.")
+    ] = None,
+    detector: Annotated[
+        str, typer.Option(help="A shipped detector's name or a detector file.")
+    ] = "hera-lab",
+    out: Annotated[
+        Path, typer.Option(help="Where the received run is written as a dataset when it stops.")
+    ] = Path("swarmguard-watch"),
+    record: Annotated[
+        Path | None, typer.Option(help="Also record every broadcast to this LCM log.")
+    ] = None,
+    countermeasure: Annotated[
+        bool, typer.Option(help="The swarm excludes the robots flagged (as lab-sim does).")
+    ] = False,
+    channel: Annotated[str, typer.Option(help=_CHANNEL_HELP)] = "/robot/euler",
+    flags_channel: Annotated[str, typer.Option(help="Where decisions go.")] = FLAGS_CHANNEL,
+    length: Annotated[int, typer.Option(min=1, help=_LENGTH_HELP)] = 6,
+    x_index: Annotated[int, typer.Option(min=0, help=_X_HELP)] = 0,
+    y_index: Annotated[int, typer.Option(min=0, help=_Y_HELP)] = 1,
+    duration: Annotated[
+        float | None, typer.Option(min=0.0, help="Stop after this many seconds (live).")
+    ] = None,
+    steps: Annotated[int | None, typer.Option(min=1, help="Stop after this many steps.")] = None,
+    overwrite: Annotated[bool, typer.Option(help="Replace what is in --out.")] = False,
+) -> None:
+    """Watch a swarm on its LCM bus (or replay a log): group the broadcasts into steps, run the
+    online detector, publish its decisions, show them live, and write the run as a dataset.
+    Stop with Ctrl-C."""
+    with _exit_on_error():
+        options = WatchOptions(
+            area=area,
+            out=out,
+            detector=detector,
+            lcm=lcm,
+            log=log,
+            record=record,
+            countermeasure=countermeasure,
+            layout=_layout(channel, length, x_index, y_index),
+            flags_channel=flags_channel,
+            duration_s=duration,
+            steps=steps,
+            overwrite=overwrite,
+        )
+        path, _ = watch(options, console)
+    typer.echo(f"dataset: {path}")
+
+
+@app.command("lab-sim")
+def lab_sim_command(
+    lcm: Annotated[str, typer.Option(help="The LCM bus to broadcast on.")] = LAB_URL,
+    preset: Annotated[str, typer.Option(help="The scenarios' preset (a name or a file).")] = (
+        "hera-lab"
+    ),
+    antagonist: Annotated[
+        str, typer.Option(help=f"One of {', '.join(sorted(BEHAVIOURS))}, or none.")
+    ] = "sneaky",
+    robots: Annotated[
+        int | None, typer.Option(min=2, help="Robots (default: drawn by the preset).")
+    ] = None,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the scenario.")] = 0,
+    speed: Annotated[
+        float, typer.Option(min=0.0, help="1: real time; 0: as fast as the watcher decides.")
+    ] = 1.0,
+    countermeasure: Annotated[
+        bool, typer.Option(help="The robots exclude the ones the flags name.")
+    ] = False,
+    flags_timeout: Annotated[
+        float, typer.Option(min=0.0, help="Seconds to wait for a step's flags.")
+    ] = 2.0,
+    channel: Annotated[str, typer.Option(help=_CHANNEL_HELP)] = "/robot/euler",
+    flags_channel: Annotated[str, typer.Option(help="Where the flags come from.")] = (
+        FLAGS_CHANNEL
+    ),
+    length: Annotated[int, typer.Option(min=1, help=_LENGTH_HELP)] = 6,
+    x_index: Annotated[int, typer.Option(min=0, help=_X_HELP)] = 0,
+    y_index: Annotated[int, typer.Option(min=0, help=_Y_HELP)] = 1,
+    area_out: Annotated[
+        Path | None, typer.Option(help="Write the run's area file here, for watch --area.")
+    ] = None,
+    start_delay: Annotated[
+        float, typer.Option(min=0.0, help="Seconds to wait after writing it, for watch to start.")
+    ] = 0.0,
+) -> None:
+    """A simulated lab: simulated robots broadcast on the bus as the lab's do and, with
+    --countermeasure, exclude the robots that swarmguard watch flags."""
+    with _exit_on_error():
+        run = run_lab_sim(
+            lcm,
+            preset,
+            antagonist,
+            robots,
+            seed,
+            speed=speed,
+            countermeasure=countermeasure,
+            flags_timeout_s=flags_timeout,
+            layout=_layout(channel, length, x_index, y_index),
+            flags_channel=flags_channel,
+            area_out=area_out,
+            start_delay_s=start_delay,
+        )
+    for line in describe_run(run):
+        typer.echo(line)
+
+
+@app.command("import-lcm")
+def import_lcm_command(
+    log: Annotated[Path, typer.Argument(help="An LCM log (lcm-logger's or watch --record's).")],
+    area: Annotated[Path, typer.Option(help="The polygon file (as for watch).")],
+    out: Annotated[Path, typer.Option(help="The dataset folder to write.")],
+    channel: Annotated[str, typer.Option(help=_CHANNEL_HELP)] = "/robot/euler",
+    length: Annotated[int, typer.Option(min=1, help=_LENGTH_HELP)] = 6,
+    x_index: Annotated[int, typer.Option(min=0, help=_X_HELP)] = 0,
+    y_index: Annotated[int, typer.Option(min=0, help=_Y_HELP)] = 1,
+    overwrite: Annotated[bool, typer.Option(help="Replace what is in --out.")] = False,
+) -> None:
+    """Turn an LCM log of the robots' broadcasts into a swarmguard dataset."""
+    with _exit_on_error():
+        path, watcher = import_lcm(
+            log, area, out, _layout(channel, length, x_index, y_index), overwrite
+        )
+    typer.echo(f"{len(watcher.boundaries)} steps; faults: {dict(watcher.faults)}")
+    typer.echo(f"dataset: {path}")
 
 
 @app.command("detectors")

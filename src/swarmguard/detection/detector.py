@@ -157,23 +157,36 @@ def decide(calibration: Calibration, scores: RobotScores) -> Decisions:
         >>> decide(calibration, scores).final.tolist()
         [False, True]
     """
-    statistic = calibration.statistic(scores.log_likelihood, scores.valid)
+    # a robot whose broadcasts did not all arrive has gaps: decide on its actions in order, as
+    # the online detector does, then put every step's decision back in its column
+    order = np.argsort(~scores.valid, axis=1, kind="stable")
+    valid = np.take_along_axis(scores.valid, order, axis=1)
+    statistic = calibration.statistic(np.take_along_axis(scores.log_likelihood, order, 1), valid)
     flags = statistic < calibration.threshold
-    final = at_last_action(flags, scores.valid, False)
+    final = at_last_action(flags, valid, False)
     if calibration.mode == "anytime":
         verdict = flags.any(axis=1)
-        standing = np.logical_or.accumulate(flags, axis=1) & scores.valid
+        standing = np.logical_or.accumulate(flags, axis=1) & valid
     else:
         verdict, standing = final, flags
+    first = first_flag_steps(flags)
+    rows = np.flatnonzero(first >= 0)
+
+    def in_columns(values: NDArray) -> NDArray:
+        placed = np.empty_like(values)
+        np.put_along_axis(placed, order, values, axis=1)
+        return placed
+
+    first[rows] = order[rows, first[rows]]
     return Decisions(
-        statistic=statistic,
-        p_values=calibrated_p_values(statistic, calibration.tuning_scores),
-        flags=flags,
-        standing=standing,
-        first_flag_step=first_flag_steps(flags),
+        statistic=in_columns(statistic),
+        p_values=in_columns(calibrated_p_values(statistic, calibration.tuning_scores)),
+        flags=in_columns(flags),
+        standing=in_columns(standing),
+        first_flag_step=first,
         final=final,
-        final_statistic=at_last_action(statistic, scores.valid, np.nan),
-        run_statistic=robot_scores(statistic, scores.valid, calibration.mode),
+        final_statistic=at_last_action(statistic, valid, np.nan),
+        run_statistic=robot_scores(statistic, valid, calibration.mode),
         verdict=verdict,
         mode=calibration.mode,
     )

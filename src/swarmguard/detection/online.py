@@ -5,7 +5,8 @@ robot's log-likelihoods so far. Every :meth:`~OnlineDetector.update` with the po
 next boundary scores the action of every robot that broadcast at both boundaries, in the
 context of the earlier one (exactly as offline scoring does), and decides with the detector's
 calibrated criterion on each robot's actions so far: on a whole run its decisions equal
-:meth:`swarmguard.detection.Detector.decide` on the same run. Robots may miss a step (no
+:meth:`swarmguard.detection.Detector.decide` on the same run (a dataset's missing broadcasts
+included, see :func:`swarmguard.features.held_broadcasts`). Robots may miss a step (no
 action is scored for it), join late or leave; a step that repeats or goes back is refused and
 counted. The state is JSON-able (:meth:`~OnlineDetector.state`), so a restarted detector goes
 on where it stopped, and the detector is a :data:`swarmguard.simulation.StepHook`.
@@ -27,7 +28,7 @@ from swarmguard.atomic import write_atomic
 from swarmguard.detection.calibration import calibrated_p_values
 from swarmguard.detection.detector import Detector, load_detector
 from swarmguard.errors import InputError
-from swarmguard.features import lloyd_targets
+from swarmguard.features import HELD_BROADCAST_STEPS, lloyd_targets
 from swarmguard.models import ModelInput
 
 if TYPE_CHECKING:
@@ -86,6 +87,7 @@ class _Swarm:
     first_flag_step: dict[int, int] = field(default_factory=dict)
     excluded: list[int] = field(default_factory=list)
     settling: dict[int, int] = field(default_factory=dict)
+    last_seen: dict[int, list[float]] = field(default_factory=dict)  # id: [x, y, step]
 
 
 class OnlineDetector:
@@ -183,6 +185,8 @@ class OnlineDetector:
         for robot, value in zip(ids.tolist(), scored.tolist(), strict=True):
             if np.isfinite(value):
                 state.log_likelihood.setdefault(robot, []).append(value)
+        for robot, (x, y) in zip(ids.tolist(), positions.tolist(), strict=True):
+            state.last_seen[robot] = [x, y, step]
         state.step = step
         state.robot_ids = ids.tolist()
         state.positions = positions.tolist()
@@ -196,8 +200,8 @@ class OnlineDetector:
         new = np.setdiff1d(excluded, state.excluded)
         if self.settle_steps == 0 or len(new) == 0:
             return
-        before_ids = np.asarray(state.robot_ids, dtype=np.int64)
-        before = np.asarray(state.positions, dtype=np.float64)[None]
+        before_ids, seen, _ = self._seen(state)
+        before = seen[None]
         vertices = np.asarray(state.polygon, dtype=np.float64)[None]
         earlier = ~np.isin(before_ids, state.excluded)[None]
         now = ~np.isin(before_ids, excluded)[None]
@@ -210,6 +214,25 @@ class OnlineDetector:
         for robot in moved.tolist():
             state.settling[robot] = self.settle_steps
 
+    @staticmethod
+    def _seen(state: _Swarm) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.bool_]]:
+        """What the swarm saw at the last boundary, by robot id: its broadcasts, and the last
+        broadcast of each robot missing there for at most ``HELD_BROADCAST_STEPS`` boundaries
+        (the robots keep the last message they received); and which of them arrived there."""
+        ids = list(state.robot_ids)
+        positions = list(state.positions)
+        for robot, (x, y, seen_at) in state.last_seen.items():
+            if robot not in state.robot_ids and 0 < state.step - seen_at <= HELD_BROADCAST_STEPS:
+                ids.append(robot)
+                positions.append([x, y])
+        order = np.argsort(np.asarray(ids, dtype=np.int64), kind="stable")
+        real = np.arange(len(ids)) < len(state.robot_ids)
+        return (
+            np.asarray(ids, dtype=np.int64)[order],
+            np.asarray(positions, dtype=np.float64).reshape(-1, 2)[order],
+            real[order],
+        )
+
     def _score(
         self,
         state: _Swarm,
@@ -219,11 +242,10 @@ class OnlineDetector:
     ) -> NDArray[np.float64]:
         """log p of the actions from the last boundary to this one, in its context (without the
         ``excluded`` robots)."""
-        before_ids = np.asarray(state.robot_ids, dtype=np.int64)
-        before = np.asarray(state.positions, dtype=np.float64)
+        before_ids, before, real = self._seen(state)
         vertices = np.asarray(state.polygon, dtype=np.float64)
         taking_part = ~np.isin(before_ids, excluded)
-        at = {r: i for i, r in enumerate(before_ids.tolist()) if taking_part[i]}
+        at = {r: i for i, r in enumerate(before_ids.tolist()) if taking_part[i] and real[i]}
         both = np.array([robot in at for robot in ids.tolist()], dtype=bool)
         scored = np.full(len(ids), np.nan)
         if not both.any():
@@ -313,6 +335,7 @@ class OnlineDetector:
                     "first_flag_step": {str(r): v for r, v in swarm.first_flag_step.items()},
                     "excluded": swarm.excluded,
                     "settling": {str(r): v for r, v in swarm.settling.items()},
+                    "last_seen": {str(r): v for r, v in swarm.last_seen.items()},
                 }
                 for key, swarm in self._swarms.items()
             },
@@ -339,6 +362,10 @@ class OnlineDetector:
                     first_flag_step={int(r): int(v) for r, v in value["first_flag_step"].items()},
                     excluded=[int(r) for r in value["excluded"]],
                     settling={int(r): int(v) for r, v in value["settling"].items()},
+                    last_seen={
+                        int(r): [float(x), float(y), int(t)]
+                        for r, (x, y, t) in value["last_seen"].items()
+                    },
                 )
                 for key, value in state["swarms"].items()  # type: ignore[union-attr]
             }

@@ -141,7 +141,7 @@ def score_dataset(
     first_row = np.concatenate([[0], first_row[:-1]])
     log_likelihood = np.full((len(run_id), steps), np.nan)
     out_of_support = np.zeros((len(run_id), steps), dtype=bool)
-    valid = np.arange(steps) < n_steps[np.searchsorted(wanted, run_id)][:, None]
+    valid = np.zeros((len(run_id), steps), dtype=bool)  # an action is valid once it is scored
 
     model.eval()
     for start in range(0, len(wanted), _RUNS_PER_CHUNK):
@@ -157,6 +157,7 @@ def score_dataset(
                 at = (rows[part], samples.steps[part])
                 log_likelihood[at] = density.double().numpy()
                 out_of_support[at] = outside.numpy()
+                valid[at] = True
         if on_runs is not None:
             on_runs(len(chunk))
     return RobotScores(

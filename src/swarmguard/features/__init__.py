@@ -59,13 +59,20 @@ from swarmguard.features.encoders import (
     ContextEncoder,
     encoder_named,
 )
-from swarmguard.features.samples import Samples, samples_from_arrays, samples_from_dataset
+from swarmguard.features.samples import (
+    HELD_BROADCAST_STEPS,
+    Samples,
+    held_broadcasts,
+    samples_from_arrays,
+    samples_from_dataset,
+)
 
 __all__ = [
     "A_MAX",
     "BASELINE_ENCODER",
     "DISTANCE_COLUMN",
     "ENCODERS",
+    "HELD_BROADCAST_STEPS",
     "KIND_EDGE_POINT",
     "KIND_PADDING",
     "KIND_ROBOT",
@@ -87,6 +94,7 @@ __all__ = [
     "encode_actions_2d",
     "encode_actions_3d",
     "encoder_named",
+    "held_broadcasts",
     "lloyd_context",
     "lloyd_targets",
     "log_jacobian_2d",

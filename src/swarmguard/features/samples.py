@@ -3,7 +3,10 @@
 One sample per robot per step ``t = 0..T−1``: the context is encoded from the broadcast positions
 at ``t`` and the action is ``broadcast[t + 1] − broadcast[t]`` in metres. Every robot of a run is
 present in every context: a dataset stores only the first step a robot was flagged, not which
-robots a countermeasure excluded at each step, so no robot is left out here.
+robots a countermeasure excluded at each step, so no robot is left out here. A broadcast that did
+not arrive (NaN in a dataset observed on a bus) gives its robot no action that starts or ends at
+that boundary; the others see it where it last broadcast, for up to
+:data:`HELD_BROADCAST_STEPS` boundaries, as robots keep the last message they received.
 """
 
 from __future__ import annotations
@@ -18,7 +21,17 @@ from swarmguard.data import Dataset
 from swarmguard.errors import DatasetError, InputError
 from swarmguard.features.encoders import PAPER_ENCODER, ContextBatch, ContextEncoder
 
-__all__ = ["Samples", "samples_from_arrays", "samples_from_dataset"]
+__all__ = [
+    "HELD_BROADCAST_STEPS",
+    "Samples",
+    "held_broadcasts",
+    "samples_from_arrays",
+    "samples_from_dataset",
+]
+
+#: Boundaries for which a robot whose broadcasts stopped arriving stays in the others' contexts
+#: at its last broadcast position.
+HELD_BROADCAST_STEPS = 3
 
 #: Samples per encoder call of :func:`samples_from_dataset` (bounds its temporary memory).
 _CHUNK_SAMPLES = 1 << 16
@@ -164,7 +177,7 @@ class _Scenes:
     names: NDArray[np.str_]  # (R, N_max) behaviour names, "" for padding
     run: NDArray[np.int64]  # (S,) index into the runs used
     step: NDArray[np.int64]  # (S,)
-    positions: NDArray[np.float64]  # (S, N_max, 2) metres, NaN for padding
+    positions: NDArray[np.float64]  # (S, N_max, 2) metres, NaN for padding or no broadcast
     present: NDArray[np.bool_]  # (S, N_max)
 
 
@@ -179,10 +192,10 @@ def _scenes(dataset: Dataset, keep: NDArray[np.bool_]) -> _Scenes:
 
     rows, row_run = _grid(run_ids, steps["run_id"].to_numpy())
     xy = np.stack([steps[c].to_numpy()[rows] for c in ("broadcast_x", "broadcast_y")], axis=-1)
-    if not np.all(np.isfinite(xy)):
-        bad = rows[np.flatnonzero(~np.isfinite(xy).all(axis=-1))[0]]
+    if np.any(np.isinf(xy)):
+        bad = rows[np.flatnonzero(np.isinf(xy).any(axis=-1))[0]]
         where = ", ".join(f"{c} {steps[c].iat[bad]}" for c in ("run_id", "step", "robot"))
-        raise InputError(f"dataset broadcasts: {where} is NaN or inf")
+        raise InputError(f"dataset broadcasts: {where} is infinite")
     positions = np.full((len(scene_run), N, 2), np.nan)
     scene = first_scene[row_run] + steps["step"].to_numpy()[rows]
     positions[scene, steps["robot"].to_numpy()[rows]] = xy
@@ -201,8 +214,36 @@ def _scenes(dataset: Dataset, keep: NDArray[np.bool_]) -> _Scenes:
         run=scene_run,
         step=np.arange(len(scene_run)) - first_scene[scene_run],
         positions=positions,
-        present=np.arange(N) < N_r[scene_run][:, None],
+        present=np.isfinite(positions).all(axis=-1),  # NaN: no broadcast arrived, or padding
     )
+
+
+def held_broadcasts(
+    positions: NDArray[np.float64], steps: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """What the swarm sees at each boundary: a robot whose broadcast did not arrive (NaN) at its
+    last broadcast position for up to :data:`HELD_BROADCAST_STEPS` boundaries.
+
+    Args:
+        positions: (S, N, 2) float64, metres, scenes in (run, step) order, NaN where missing.
+        steps: (S,) int, each scene's step (0 starts a run).
+
+    Returns:
+        The positions with the held ones filled in, and (S, N) bool which are there.
+
+    Example:
+        >>> p = np.array([[[0.0, 0.0]], [[np.nan, np.nan]], [[2.0, 0.0]], [[np.nan, np.nan]]])
+        >>> held, there = held_broadcasts(p, np.array([0, 1, 0, 1]))
+        >>> held[:, 0, 0].tolist(), there[:, 0].tolist()
+        ([0.0, 0.0, 2.0, 2.0], [True, True, True, True])
+    """
+    held = positions.copy()
+    for back in range(1, HELD_BROADCAST_STEPS + 1):
+        missing = np.isnan(held[back:]).any(axis=-1) & (steps[back:] >= back)[:, None]
+        earlier = positions[:-back]
+        known = missing & np.isfinite(earlier).all(axis=-1)
+        held[back:][known] = earlier[known]
+    return held, np.isfinite(held).all(axis=-1)
 
 
 def samples_from_dataset(
@@ -257,12 +298,15 @@ def samples_from_dataset(
         include = include & np.isin(scenes.names, wanted)[scenes.run]
 
     starts = np.flatnonzero(scenes.step < scenes.n_steps[scenes.run])  # boundaries t < T
+    # an action needs a broadcast at both of its boundaries (t + 1 is in the same run for t < T)
+    include = include & np.concatenate([scenes.present[1:], np.zeros_like(scenes.present[:1])])
     size = max(1, _CHUNK_SAMPLES // scenes.present.shape[1])
     chunks = [starts[i : i + size] for i in range(0, max(len(starts), 1), size)]  # >= 1 chunk
+    seen, seen_present = held_broadcasts(scenes.positions, scenes.step)
     parts = [
         encoder.encode(
-            scenes.positions[chunk],
-            scenes.present[chunk],
+            seen[chunk],
+            seen_present[chunk],
             scenes.vertices[scenes.run[chunk]],
             scenes.n_vertices[scenes.run[chunk]],
             rng=rng,

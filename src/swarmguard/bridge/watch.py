@@ -1,0 +1,254 @@
+"""The watcher beside a swarm: broadcasts in, an online detector's decisions out.
+
+A :class:`Watcher` takes raw LCM messages (live from a bus, or from a log), assembles them into
+step boundaries (:class:`~swarmguard.bridge.steps.StepAssembler`), runs an
+:class:`~swarmguard.detection.OnlineDetector` on each and publishes its decisions as a
+``swarmguard_lcm.flags_t`` on the flags channel. It keeps what it received, so that the run can
+be written as a dataset when it stops; ``swarmguard evaluate`` on that dataset gives the same
+decisions. With ``countermeasure``, it tells the detector that the swarm leaves every flagged
+robot out of its tessellation from the next step on, as the robots do that obey the flags.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from swarmguard.bridge.area import LabSetup
+from swarmguard.bridge.lcmtypes import flags_t
+from swarmguard.bridge.messages import (
+    DEFAULT_LAYOUT,
+    Broadcast,
+    BroadcastLayout,
+    MalformedMessageError,
+)
+from swarmguard.bridge.steps import Boundary, StepAssembler
+from swarmguard.data import DatasetTables, DatasetWriter
+from swarmguard.data.observed import observed_run_tables
+from swarmguard.detection import Detector, OnlineDetector, OnlineUpdate
+from swarmguard.errors import InputError
+
+__all__ = ["FLAGS_CHANNEL", "RobotStatus", "Watcher"]
+
+#: The channel our decisions go on.
+FLAGS_CHANNEL = "/swarmguard/flags"
+
+#: Publishes one message: ``publish(channel, data)`` (``lcm.LCM.publish``).
+Publish = Callable[[str, bytes], None]
+
+
+@dataclass(frozen=True)
+class RobotStatus:
+    """One robot as the live table shows it.
+
+    Attributes:
+        robot: its id. last_seen_s: when its last broadcast arrived (the watcher's clock).
+        log_likelihood: log p of its last scored action (NaN: none). p_value: of its statistic
+        (NaN: undecided). flagged_since: the boundary it was first flagged at (-1: never).
+    """
+
+    robot: int
+    last_seen_s: float
+    log_likelihood: float
+    p_value: float
+    flagged_since: int
+
+
+def _warm_up(detector: Detector, setup: LabSetup) -> None:
+    """Decide one made-up step, so the first real decision does not wait for compilation."""
+    centre = setup.polygon.vertices.mean(axis=0)
+    starts = np.stack([centre, 0.5 * (centre + setup.polygon.vertices[0])])
+    online = OnlineDetector(detector)
+    online.update(0, [0, 1], starts, setup.polygon.vertices)
+    online.update(1, [0, 1], starts + 0.01, setup.polygon.vertices)
+
+
+class Watcher:
+    """An online detector fed by a swarm's broadcasts (see the module's docstring).
+
+    Args:
+        detector: the detector (``load_named_detector("hera-lab")``); None only records.
+        setup: the lab's polygon, robots and interval.
+        layout: where the broadcasts are and what they hold.
+        flags_channel: where decisions are published.
+        countermeasure: the swarm excludes the robots flagged (the detector is told so).
+        publish: sends a message (``lcm.LCM(url).publish``); None publishes nothing.
+
+    Attributes:
+        decisions: every boundary's :class:`~swarmguard.detection.OnlineUpdate`, in order.
+        faults: counts of malformed, unknown, duplicate, reordered, late and refused messages.
+    """
+
+    def __init__(
+        self,
+        detector: Detector | None,
+        setup: LabSetup,
+        *,
+        layout: BroadcastLayout = DEFAULT_LAYOUT,
+        flags_channel: str = FLAGS_CHANNEL,
+        countermeasure: bool = False,
+        publish: Publish | None = None,
+    ) -> None:
+        self.setup, self.layout, self.flags_channel = setup, layout, flags_channel
+        self.countermeasure, self.publish = countermeasure, publish
+        self.online = None if detector is None else OnlineDetector(detector)
+        if detector is not None:
+            _warm_up(detector, setup)
+        self.assembler = StepAssembler(setup.interval_s, setup.robots)
+        self.boundaries: list[Boundary] = []
+        self.decisions: list[OnlineUpdate] = []
+        self._malformed = 0
+        self._flagged_at: dict[int, int] = {}
+        self._last_seen: dict[int, float] = {}
+
+    @property
+    def faults(self) -> Counter[str]:
+        """Every fault counted so far, by kind."""
+        counts = Counter(self.assembler.faults)
+        counts["malformed"] += self._malformed
+        counts["refused"] += self.online.refused if self.online is not None else 0
+        return counts
+
+    def receive(self, channel: str, data: bytes, time_s: float | None = None) -> list[OnlineUpdate]:
+        """Take one message received on ``channel`` at ``time_s`` (default: now); returns the
+        decisions of the boundaries it closed."""
+        if channel != self.layout.channel:
+            return []
+        now = time.monotonic() if time_s is None else time_s
+        try:
+            broadcast = Broadcast.decode(data, self.layout)
+        except MalformedMessageError:
+            self._malformed += 1
+            return []
+        if self.setup.robots is None or broadcast.sender in self.setup.robots:
+            self._last_seen[broadcast.sender] = now
+        return self._decide(self.assembler.offer(broadcast, now))
+
+    def tick(self, time_s: float | None = None) -> list[OnlineUpdate]:
+        """Close a boundary that has waited half an interval; call it between messages."""
+        return self._decide(self.assembler.tick(time.monotonic() if time_s is None else time_s))
+
+    def finish(self) -> list[OnlineUpdate]:
+        """Decide the boundary still open (the stream ended)."""
+        return self._decide(self.assembler.finish())
+
+    def _decide(self, boundaries: list[Boundary]) -> list[OnlineUpdate]:
+        if self.online is None:
+            self.boundaries += boundaries
+            return []
+        updates = []
+        for boundary in boundaries:
+            ids = np.array(sorted(boundary.broadcasts), dtype=np.int64)
+            positions = np.array(
+                [[boundary.broadcasts[r].x, boundary.broadcasts[r].y] for r in ids]
+            )
+            excluded = (
+                [r for r, at in self._flagged_at.items() if at < boundary.step]
+                if self.countermeasure
+                else []
+            )
+            update = self.online.update(
+                boundary.step,
+                ids,
+                positions.reshape(-1, 2),
+                self.setup.polygon.vertices,
+                excluded_ids=excluded,
+            )
+            if not update.accepted:
+                continue
+            for robot in ids[update.flagged].tolist():
+                self._flagged_at.setdefault(robot, boundary.step)
+            self.boundaries.append(boundary)
+            self.decisions.append(update)
+            updates.append(update)
+            if self.publish is not None:
+                self.publish(self.flags_channel, self._message(update, boundary))
+        return updates
+
+    def _message(self, update: OnlineUpdate, boundary: Boundary) -> bytes:
+        message = flags_t()
+        message.utime = time.time_ns() // 1000
+        message.step = update.step
+        message.n_robots = len(update.robot_ids)
+        message.robot_ids = update.robot_ids.tolist()
+        message.sequences = [boundary.broadcasts[r].sequence for r in update.robot_ids.tolist()]
+        message.log_likelihood = update.log_likelihood.tolist()
+        message.p_values = update.p_values.tolist()
+        message.flagged = update.flagged.tolist()
+        message.flagged_since = [self._flagged_at.get(r, -1) for r in update.robot_ids.tolist()]
+        faults = self.faults
+        message.duplicates, message.reordered = faults["duplicates"], faults["reordered"]
+        message.malformed, message.unknown_senders = faults["malformed"], faults["unknown_senders"]
+        return message.encode()
+
+    def statuses(self) -> list[RobotStatus]:
+        """Every robot seen, for the live table."""
+        latest: dict[int, tuple[float, float]] = {}
+        for update in self.decisions:
+            for robot, log_p, p in zip(
+                update.robot_ids.tolist(),
+                update.log_likelihood.tolist(),
+                update.p_values.tolist(),
+                strict=True,
+            ):
+                previous = latest.get(robot, (np.nan, np.nan))
+                latest[robot] = (log_p if np.isfinite(log_p) else previous[0], p)
+        return [
+            RobotStatus(
+                robot, seen, *latest.get(robot, (np.nan, np.nan)), self._flagged_at.get(robot, -1)
+            )
+            for robot, seen in sorted(self._last_seen.items())
+        ]
+
+    def dataset_tables(self, run_id: int = 0) -> DatasetTables:
+        """The run received so far as dataset tables: one robot per sender (in id order, its
+        id in ``hardware_id``), NaN where a robot's broadcast of a boundary did not arrive.
+
+        """
+        senders = sorted({r for boundary in self.boundaries for r in boundary.broadcasts})
+        steps = self.boundaries[-1].step + 1 if self.boundaries else 0
+        broadcast = np.full((steps, len(senders), 2), np.nan)
+        times = np.full(steps, np.nan)
+        for boundary in self.boundaries:
+            times[boundary.step] = boundary.opened_s
+            for column, robot in enumerate(senders):
+                if robot in boundary.broadcasts:
+                    message = boundary.broadcasts[robot]
+                    broadcast[boundary.step, column] = (message.x, message.y)
+        first = times[np.isfinite(times)][0] if np.isfinite(times).any() else 0.0
+        return observed_run_tables(
+            run_id=run_id,
+            polygon=self.setup.polygon.vertices,
+            broadcast=broadcast,
+            robot_ids=np.array(senders, dtype=np.int64),
+            times_s=times - first,
+            interval_s=self.setup.interval_s,
+            countermeasure=self.countermeasure,
+        )
+
+    def write_dataset(
+        self, path: str | Path, job: dict | None = None, *, overwrite: bool = False
+    ) -> Path:
+        """Write the run received so far as a dataset folder (atomically); returns it.
+
+        Raises:
+            InputError: nothing received, or ``path`` holds another dataset (and not
+                ``overwrite``).
+        """
+        if not self.boundaries:
+            raise InputError("watch: no step was received, so there is no run to write")
+        tables = self.dataset_tables()
+        content = hashlib.sha256()
+        for column in ("broadcast_x", "broadcast_y", "time_s"):
+            content.update(tables.steps.column(column).to_numpy().tobytes())
+        job = {**(job or {"command": "swarmguard watch"}), "content_sha256": content.hexdigest()}
+        writer = DatasetWriter(path, job, overwrite=overwrite)
+        if 0 not in writer.completed_shards():  # else: this very run is there already
+            writer.write_shard(0, tables)
+        return writer.finish()

@@ -1,0 +1,230 @@
+"""``swarmguard watch``, ``lab-sim`` and ``import-lcm``: the lab bridge from the command line."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.live import Live
+from rich.table import Table
+
+from swarmguard.atomic import write_atomic
+from swarmguard.bridge import (
+    DEFAULT_LAYOUT,
+    FLAGS_CHANNEL,
+    BroadcastLayout,
+    Watcher,
+    load_lab_setup,
+)
+from swarmguard.bridge.bus import LogRecorder, open_bus, read_log
+from swarmguard.bridge.labsim import LabSimulation
+from swarmguard.errors import InputError
+from swarmguard.pretrained import load_named_detector
+from swarmguard.simulation import RunRecord, load_preset
+from swarmguard.simulation.presets import override_preset
+
+__all__ = ["WatchOptions", "describe_run", "import_lcm", "run_lab_sim", "status_table", "watch"]
+
+
+@dataclass(frozen=True)
+class WatchOptions:
+    """What ``swarmguard watch`` was asked to do (see its ``--help``)."""
+
+    area: Path
+    out: Path
+    detector: str = "hera-lab"
+    lcm: str | None = None
+    log: Path | None = None
+    record: Path | None = None
+    countermeasure: bool = False
+    layout: BroadcastLayout = DEFAULT_LAYOUT
+    flags_channel: str = FLAGS_CHANNEL
+    duration_s: float | None = None
+    steps: int | None = None
+    overwrite: bool = False
+
+
+def status_table(watcher: Watcher) -> Table:
+    """The live table: each robot's last broadcast, log p, p-value and first flag."""
+    table = Table(title="swarmguard watch", caption=_faults(watcher))
+    for column in ("robot", "last seen", "log p", "p-value", "flagged since"):
+        table.add_column(column, justify="right")
+    now = time.monotonic()
+    for status in watcher.statuses():
+        flagged = status.flagged_since >= 0
+        table.add_row(
+            str(status.robot),
+            f"{now - status.last_seen_s:.1f} s ago" if status.last_seen_s <= now else "-",
+            "-" if math.isnan(status.log_likelihood) else f"{status.log_likelihood:.2f}",
+            "-" if math.isnan(status.p_value) else f"{status.p_value:.3f}",
+            f"[red]step {status.flagged_since}[/red]" if flagged else "-",
+        )
+    return table
+
+
+def _faults(watcher: Watcher) -> str:
+    faults = watcher.faults
+    kinds = (
+        "missing",
+        "malformed",
+        "unknown_senders",
+        "duplicates",
+        "reordered",
+        "late",
+        "refused",
+    )
+    steps = len(watcher.boundaries)
+    return f"{steps} steps; " + ", ".join(f"{kind} {faults[kind]}" for kind in kinds)
+
+
+def watch(options: WatchOptions, console: Console) -> tuple[Path, Watcher]:
+    """Run a watcher live on a bus or on a log, then write the run received as a dataset."""
+    setup = load_lab_setup(options.area)
+    detector = load_named_detector(options.detector)
+    if options.log is not None and options.record is not None:
+        raise InputError("--record: a replay of --log records nothing; record while live")
+    if options.log is None and options.lcm is None:
+        raise InputError("watch: give --lcm URL (live) or --log FILE (a replay)")
+    _refuse_other_dataset(options.out, options.overwrite)
+    bus = open_bus(options.lcm) if options.lcm is not None else None
+    watcher = Watcher(
+        detector,
+        setup,
+        layout=options.layout,
+        flags_channel=options.flags_channel,
+        countermeasure=options.countermeasure,
+        publish=None if bus is None else bus.publish,
+    )
+    if options.log is not None:
+        _replay(watcher, read_log(options.log), options.steps)
+    else:
+        _live(watcher, bus, options, console)
+    job = {"command": "swarmguard watch", "source": str(options.log or options.lcm)}
+    path = watcher.write_dataset(options.out, job, overwrite=True)
+    console.print(status_table(watcher))
+    return path, watcher
+
+
+def _refuse_other_dataset(out: Path, overwrite: bool) -> None:
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise InputError(f"{out}: not empty; give another --out or --overwrite to replace it")
+
+
+def _replay(
+    watcher: Watcher, events: Iterable[tuple[str, bytes, float]], steps: int | None
+) -> None:
+    for channel, data, time_s in events:
+        watcher.tick(time_s)
+        watcher.receive(channel, data, time_s)
+        if steps is not None and len(watcher.boundaries) >= steps:
+            return
+    watcher.finish()
+
+
+def _live(watcher: Watcher, bus: Any, options: WatchOptions, console: Console) -> None:
+    recorder = None if options.record is None else LogRecorder(options.record)
+
+    def received(channel: str, data: bytes) -> None:
+        if recorder is not None:
+            recorder.write(channel, data, time.time())
+        watcher.receive(channel, data)
+
+    subscription = bus.subscribe(options.layout.channel, received)
+    started = time.monotonic()
+    try:
+        with Live(status_table(watcher), console=console, refresh_per_second=4) as live:
+            while options.duration_s is None or time.monotonic() - started < options.duration_s:
+                bus.handle_timeout(50)
+                watcher.tick()
+                live.update(status_table(watcher))
+                if options.steps is not None and len(watcher.boundaries) >= options.steps:
+                    break
+    except KeyboardInterrupt:
+        console.print("stopped")
+    finally:
+        bus.unsubscribe(subscription)
+        watcher.finish()
+        if recorder is not None:
+            console.print(f"log: {recorder.close()}")
+
+
+def import_lcm(
+    log: Path, area: Path, out: Path, layout: BroadcastLayout, overwrite: bool
+) -> tuple[Path, Watcher]:
+    """Turn an LCM log of broadcasts into a dataset (no detector runs)."""
+    _refuse_other_dataset(out, overwrite)
+    watcher = Watcher(None, load_lab_setup(area), layout=layout)
+    _replay(watcher, read_log(log), None)
+    job = {"command": "swarmguard import-lcm", "source": str(log)}
+    return watcher.write_dataset(out, job, overwrite=True), watcher
+
+
+def run_lab_sim(
+    url: str,
+    preset_name: str,
+    antagonist: str,
+    robots: int | None,
+    seed: int,
+    *,
+    speed: float,
+    countermeasure: bool,
+    flags_timeout_s: float,
+    layout: BroadcastLayout,
+    flags_channel: str,
+    area_out: Path | None = None,
+    start_delay_s: float = 0.0,
+) -> RunRecord:
+    """Simulate one run of a preset on the bus ``url`` (see :class:`LabSimulation`); with
+    ``area_out``, first write the run's area file there (what ``watch --area`` reads) and wait
+    ``start_delay_s`` for a watcher to start."""
+    preset = load_preset(preset_name)
+    if robots is not None:
+        preset = override_preset(preset, [f"robots=[{robots}, {robots}]"])
+    antagonists = () if antagonist == "none" else (antagonist,)
+    scenario = preset.sample(seed, antagonists=antagonists)
+    simulation = LabSimulation(
+        scenario,
+        preset.simulation_config(),
+        layout=layout,
+        flags_channel=flags_channel,
+        countermeasure=countermeasure,
+        speed=speed,
+        flags_timeout_s=flags_timeout_s,
+    )
+    bus = open_bus(url)
+    if area_out is not None:
+        text = area_toml(
+            scenario.polygon.vertices,
+            simulation.robot_ids.tolist(),
+            simulation.config.communication_interval,
+        )
+        write_atomic(area_out, lambda handle: handle.write(text.encode()))
+    time.sleep(start_delay_s)
+    return simulation.run(bus)
+
+
+def area_toml(vertices: Any, robot_ids: list[int], interval_s: float) -> str:
+    """An area file for ``watch --area``."""
+    points = ", ".join(f"[{x!r}, {y!r}]" for x, y in vertices.tolist())
+    return (
+        f"vertices = [{points}]\ncommunication_ids = {robot_ids}\nts_communicate = {interval_s!r}\n"
+    )
+
+
+def describe_run(run: RunRecord, robot_ids: Iterable[int] | None = None) -> list[str]:
+    """Lines saying who did what in a simulated lab run."""
+    ids = list(robot_ids or range(1, len(run.behaviours) + 1))
+    lines = [f"{run.n_steps} steps, {'converged' if run.converged else 'step limit'}"]
+    for index, (robot, behaviour) in enumerate(zip(ids, run.behaviours.tolist(), strict=True)):
+        flag = run.flagged_step[index]
+        lines.append(
+            f"robot {robot}: {behaviour}"
+            + (f", flagged after step {flag}" if flag >= 0 else "")
+            + (", got its ROI" if run.success[index] else "")
+        )
+    return lines

@@ -1,0 +1,173 @@
+"""The watcher on a stream of broadcasts, the simulated lab on an in-process bus, logs, the CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from swarmguard.bridge import Broadcast, LabSetup, Watcher
+from swarmguard.bridge.bus import LogRecorder, open_bus, require_lcm
+from swarmguard.bridge.labsim import LabSimulation
+from swarmguard.bridge.lcmtypes import flags_t
+from swarmguard.cli import app
+from swarmguard.cli.bridge import area_toml
+from swarmguard.data import read_dataset
+from swarmguard.detection import OnlineDetector, score_run
+from swarmguard.errors import ConfigurationError
+from swarmguard.pretrained import default_detector
+from swarmguard.simulation import PRESETS, simulate
+
+SIM = PRESETS["sim"]
+CHANNEL = "/robot/euler"
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def run() -> object:
+    scenario = SIM.sample(5, antagonists=("weibull",))
+    return simulate([scenario], SIM.simulation_config()).run(0)
+
+
+def _feed(watcher: Watcher, run: object, lost: set = frozenset(), faults: bool = False) -> None:
+    """Every broadcast of ``run``, robots in a shuffled order each boundary (ids 1..N)."""
+    rng = np.random.default_rng(0)
+    for step, positions in enumerate(run.broadcast_positions):
+        for robot in rng.permutation(len(positions)).tolist():
+            if (step, robot) in lost:
+                continue
+            data = Broadcast(robot + 1, step, *positions[robot]).encode()
+            time_s = 3.0 * step + 0.01 * robot
+            watcher.receive(CHANNEL, data, time_s)
+            if faults:
+                watcher.receive(CHANNEL, data, time_s)  # a duplicate
+                watcher.receive(CHANNEL, b"\x00" * 5, time_s)  # malformed
+                watcher.receive(CHANNEL, Broadcast(99, step, 0.0, 0.0).encode(), time_s)
+                watcher.receive("/robot7/euler", data, time_s)  # another channel: ignored
+    watcher.finish()
+
+
+def _watcher(run: object, **settings: object) -> Watcher:
+    ids = tuple(range(1, len(run.behaviours) + 1))
+    return Watcher(default_detector(), LabSetup(run.scenario.polygon, ids), **settings)
+
+
+def test_the_watcher_decides_as_offline_and_its_dataset_scores_the_same(
+    run: object, tmp_path: Path
+) -> None:
+    watcher = _watcher(run)
+    _feed(watcher, run, faults=True)
+    detector = default_detector()
+    offline = detector.decide(score_run(detector.model, run.scenario.polygon.vertices,
+                                        run.broadcast_positions))  # fmt: skip
+    last = watcher.decisions[-1]
+    assert [u.step for u in watcher.decisions] == list(range(run.n_steps + 1))
+    np.testing.assert_array_equal(last.statistic, offline.final_statistic)
+    np.testing.assert_array_equal(last.first_flag_step, offline.first_flag_step)
+    assert (
+        watcher.faults["duplicates"]
+        == watcher.faults["malformed"]
+        == len(run.behaviours) * (run.n_steps + 1)
+    )
+    assert watcher.faults["unknown_senders"] > 0 and watcher.faults["missing"] == 0
+    dataset = read_dataset(watcher.write_dataset(tmp_path / "run"))
+    assert dataset.robots["hardware_id"].tolist() == list(range(1, len(run.behaviours) + 1))
+    again = detector.decide(detector.score(dataset))
+    np.testing.assert_array_equal(again.statistic, offline.statistic)
+    assert watcher.write_dataset(tmp_path / "run") == tmp_path / "run"  # the same run: kept
+
+
+def test_lost_broadcasts_are_counted_and_offline_decides_the_same_on_the_dataset(
+    run: object, tmp_path: Path
+) -> None:
+    watcher = _watcher(run)
+    _feed(watcher, run, lost={(3, 2), (4, 2), (6, 5), (7, 0)})
+    # robot 3 (index 2) is missed at step 3 and no longer waited for at step 4; back at step 5,
+    # it is late if the others closed the boundary first, and then waited for again
+    assert watcher.faults["missing"] == 3
+    dataset = read_dataset(watcher.write_dataset(tmp_path / "lossy"))
+    assert np.isnan(dataset.steps["broadcast_x"]).sum() == 4 + watcher.faults["late"]
+    detector = default_detector()
+    offline = detector.decide(detector.score(dataset))
+    np.testing.assert_array_equal(watcher.decisions[-1].statistic, offline.final_statistic)
+    flagged_online = {r - 1 for u in watcher.decisions for r in u.robot_ids[u.flagged].tolist()}
+    assert flagged_online == set(np.flatnonzero(offline.verdict).tolist())
+
+
+def test_the_loop_closes_over_an_in_process_bus_as_with_the_hook() -> None:
+    scenario = SIM.sample(3, antagonists=("spoofing",))
+    config = SIM.simulation_config()
+    bus = open_bus("memq://")
+    ids = tuple(range(1, scenario.n_robots + 1))
+    watcher = Watcher(
+        default_detector(),
+        LabSetup(scenario.polygon, ids),
+        countermeasure=True,
+        publish=bus.publish,
+    )
+    bus.subscribe(CHANNEL, lambda channel, data: watcher.receive(channel, data))
+    lab = LabSimulation(scenario, config, countermeasure=True, speed=0)
+    over_the_bus = lab.run(bus)
+    hooked = simulate(
+        [scenario], dataclasses.replace(config, countermeasure=True), step_hook=OnlineDetector(
+            default_detector())
+    ).run(0)  # fmt: skip
+    antagonist = int(np.flatnonzero(over_the_bus.is_antagonist)[0])
+    assert over_the_bus.flagged_step[antagonist] >= 0 and not over_the_bus.success.any()
+    np.testing.assert_array_equal(over_the_bus.flagged_step, hooked.flagged_step)
+    np.testing.assert_array_equal(over_the_bus.true_positions, hooked.true_positions)
+    heard = lab.flags_heard[over_the_bus.n_steps]
+    assert isinstance(heard, flags_t) and heard.flagged[antagonist]
+    assert heard.flagged_since[antagonist] == over_the_bus.flagged_step[antagonist] + 1
+
+
+def test_a_recorded_log_replays_and_imports_to_the_same_decisions(
+    run: object, tmp_path: Path
+) -> None:
+    log = tmp_path / "run.lcmlog"
+    with LogRecorder(log) as recorder:
+        for step, positions in enumerate(run.broadcast_positions):
+            for robot, (x, y) in enumerate(positions.tolist()):
+                recorder.write(CHANNEL, Broadcast(robot + 1, step, x, y).encode(), 1e9 + 3 * step)
+    area = tmp_path / "area.toml"
+    ids = list(range(1, len(run.behaviours) + 1))
+    area.write_text(area_toml(run.scenario.polygon.vertices, ids, 3.0))
+    replay = ["watch", "--log", str(log), "--area", str(area), "--detector", "default"]
+    result = runner.invoke(app, [*replay, "--out", str(tmp_path / "replayed")])
+    assert result.exit_code == 0, result.output
+    assert "flagged since" in result.output and f"{run.n_steps + 1} steps" in result.output
+    imported = runner.invoke(
+        app, ["import-lcm", str(log), "--area", str(area), "--out", str(tmp_path / "imported")]
+    )
+    assert imported.exit_code == 0, imported.output
+    detector = default_detector()
+    offline = detector.decide(score_run(detector.model, run.scenario.polygon.vertices,
+                                        run.broadcast_positions))  # fmt: skip
+    for name in ("replayed", "imported"):
+        decided = detector.decide(detector.score(read_dataset(tmp_path / name)))
+        np.testing.assert_array_equal(decided.first_flag_step, offline.first_flag_step)
+    again = runner.invoke(app, [*replay, "--out", str(tmp_path / "replayed")])
+    assert again.exit_code == 2 and "--overwrite" in again.output
+
+
+def test_lab_sim_runs_alone_on_a_bus_and_writes_its_area_file(tmp_path: Path) -> None:
+    area = tmp_path / "area.toml"
+    args = ["lab-sim", "--lcm", "memq://", "--speed", "0", "--flags-timeout", "0", "--seed", "3"]
+    result = runner.invoke(app, [*args, "--robots", "4", "--area-out", str(area)])
+    assert result.exit_code == 0, result.output
+    assert "robot 1:" in result.output and "sneaky" in result.output
+    assert "communication_ids = [1, 2, 3, 4]" in area.read_text()
+
+
+def test_without_lcm_the_commands_say_which_extra_to_install(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    monkeypatch.setitem(sys.modules, "lcm", None)
+    with pytest.raises(ConfigurationError, match=r"pip install -e \"\.\[lcm\]\""):
+        require_lcm()
+    result = runner.invoke(app, ["lab-sim", "--lcm", "memq://", "--speed", "0"])
+    assert result.exit_code == 2 and "optional extra" in result.output
