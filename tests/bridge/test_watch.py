@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -98,7 +100,7 @@ def test_lost_broadcasts_are_counted_and_offline_decides_the_same_on_the_dataset
     assert flagged_online == set(np.flatnonzero(offline.verdict).tolist())
 
 
-def test_the_loop_closes_over_an_in_process_bus_as_with_the_hook() -> None:
+def test_the_loop_closes_over_an_in_process_bus_as_with_the_hook(tmp_path: Path) -> None:
     scenario = SIM.sample(3, antagonists=("spoofing",))
     config = SIM.simulation_config()
     bus = open_bus("memq://")
@@ -123,6 +125,12 @@ def test_the_loop_closes_over_an_in_process_bus_as_with_the_hook() -> None:
     heard = lab.flags_heard[over_the_bus.n_steps]
     assert isinstance(heard, flags_t) and heard.flagged[antagonist]
     assert heard.flagged_since[antagonist] == over_the_bus.flagged_step[antagonist] + 1
+    # the dataset records the flags and the countermeasure: offline leaves the excluded robot
+    # out of the others' contexts and lets the robots it displaced settle, as online did
+    dataset = read_dataset(watcher.write_dataset(tmp_path / "guarded"))
+    assert dataset.robots["flagged_step"].tolist() == over_the_bus.flagged_step.tolist()
+    offline = default_detector().decide(default_detector().score(dataset))
+    np.testing.assert_array_equal(watcher.decisions[-1].statistic, offline.final_statistic)
 
 
 def test_a_recorded_log_replays_and_imports_to_the_same_decisions(
@@ -152,6 +160,22 @@ def test_a_recorded_log_replays_and_imports_to_the_same_decisions(
         np.testing.assert_array_equal(decided.first_flag_step, offline.first_flag_step)
     again = runner.invoke(app, [*replay, "--out", str(tmp_path / "replayed")])
     assert again.exit_code == 2 and "--overwrite" in again.output
+
+
+def test_a_log_written_here_replays_in_another_process(run: object, tmp_path: Path) -> None:
+    log = tmp_path / "run.lcmlog"
+    with LogRecorder(log) as recorder:
+        for step, positions in enumerate(run.broadcast_positions):
+            for robot, (x, y) in enumerate(positions.tolist()):
+                recorder.write(CHANNEL, Broadcast(robot + 1, step, x, y).encode(), 1e9 + 3 * step)
+    area = tmp_path / "area.json"
+    area.write_text(json.dumps({"vertices": run.scenario.polygon.vertices.tolist()}))
+    command = [sys.executable, "-m", "swarmguard", "import-lcm", str(log), "--area", str(area)]
+    done = subprocess.run([*command, "--out", str(tmp_path / "data")], capture_output=True)
+    assert done.returncode == 0, done.stderr.decode()
+    dataset = read_dataset(tmp_path / "data")
+    broadcast = dataset.steps[["broadcast_x", "broadcast_y"]].to_numpy()
+    np.testing.assert_array_equal(broadcast, run.broadcast_positions.reshape(-1, 2))
 
 
 def test_lab_sim_runs_alone_on_a_bus_and_writes_its_area_file(tmp_path: Path) -> None:

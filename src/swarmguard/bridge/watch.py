@@ -208,7 +208,8 @@ class Watcher:
 
     def dataset_tables(self, run_id: int = 0) -> DatasetTables:
         """The run received so far as dataset tables: one robot per sender (in id order, its
-        id in ``hardware_id``), NaN where a robot's broadcast of a boundary did not arrive.
+        id in ``hardware_id``), NaN where a robot's broadcast of a boundary did not arrive, and
+        the step after which the detector first flagged it (``flagged_step``).
 
         """
         senders = sorted({r for boundary in self.boundaries for r in boundary.broadcasts})
@@ -230,6 +231,7 @@ class Watcher:
             times_s=times - first,
             interval_s=self.setup.interval_s,
             countermeasure=self.countermeasure,
+            flagged_step=[self._flagged_at.get(robot, 0) - 1 for robot in senders],
         )
 
     def write_dataset(

@@ -25,6 +25,7 @@ def observed_run_tables(
     times_s: ArrayLike,
     interval_s: float,
     countermeasure: bool = False,
+    flagged_step: ArrayLike | None = None,
     source: str = "lcm",
 ) -> DatasetTables:
     """One observed run as dataset tables.
@@ -39,6 +40,8 @@ def observed_run_tables(
             whole).
         interval_s: seconds between the robots' broadcasts.
         countermeasure: the swarm excluded the robots flagged.
+        flagged_step: (N,) int, the step after which a detector watching first flagged each
+            robot (-1: never; default: none flagged).
         source: where it came from, recorded in ``preset``.
 
     Raises:
@@ -100,7 +103,9 @@ def observed_run_tables(
         "lagging_wheel": np.full(n_robots, -1),
         "speed_limit_mps": np.full(n_robots, np.nan),
         "gain_scale": np.full(n_robots, np.nan),
-        "flagged_step": np.full(n_robots, -1),
+        "flagged_step": (
+            np.full(n_robots, -1) if flagged_step is None else np.asarray(flagged_step, np.int64)
+        ),
         "behaviour_parameters_json": ["{}"] * n_robots,
         "hardware_id": ids,
     }

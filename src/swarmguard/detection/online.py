@@ -28,7 +28,12 @@ from swarmguard.atomic import write_atomic
 from swarmguard.detection.calibration import calibrated_p_values
 from swarmguard.detection.detector import Detector, load_detector
 from swarmguard.errors import InputError
-from swarmguard.features import HELD_BROADCAST_STEPS, lloyd_targets
+from swarmguard.features import (
+    HELD_BROADCAST_STEPS,
+    SETTLE_STEPS,
+    SETTLE_TARGET_SHIFT_M,
+    lloyd_targets,
+)
 from swarmguard.models import ModelInput
 
 if TYPE_CHECKING:
@@ -38,12 +43,6 @@ __all__ = ["OnlineDetector", "OnlineUpdate"]
 
 #: Version of :meth:`OnlineDetector.state`'s layout.
 STATE_VERSION = 2
-
-#: Actions left unscored of a robot whose cell an exclusion just changed (see below).
-SETTLE_STEPS = 2
-
-#: Metres: the shift of a robot's Lloyd target by an exclusion that makes it settle.
-SETTLE_TARGET_SHIFT_M = 0.01
 
 
 @dataclass(frozen=True)

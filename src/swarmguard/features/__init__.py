@@ -61,6 +61,8 @@ from swarmguard.features.encoders import (
 )
 from swarmguard.features.samples import (
     HELD_BROADCAST_STEPS,
+    SETTLE_STEPS,
+    SETTLE_TARGET_SHIFT_M,
     Samples,
     held_broadcasts,
     samples_from_arrays,
@@ -83,6 +85,8 @@ __all__ = [
     "MIN_ACTION_NORM",
     "MIN_DISTANCE_M",
     "PAPER_ENCODER",
+    "SETTLE_STEPS",
+    "SETTLE_TARGET_SHIFT_M",
     "ContextBatch",
     "ContextEncoder",
     "ContextSet",

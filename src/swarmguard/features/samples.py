@@ -19,10 +19,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarmguard.data import Dataset
 from swarmguard.errors import DatasetError, InputError
+from swarmguard.features.context import lloyd_targets
 from swarmguard.features.encoders import PAPER_ENCODER, ContextBatch, ContextEncoder
 
 __all__ = [
     "HELD_BROADCAST_STEPS",
+    "SETTLE_STEPS",
+    "SETTLE_TARGET_SHIFT_M",
     "Samples",
     "held_broadcasts",
     "samples_from_arrays",
@@ -32,6 +35,14 @@ __all__ = [
 #: Boundaries for which a robot whose broadcasts stopped arriving stays in the others' contexts
 #: at its last broadcast position.
 HELD_BROADCAST_STEPS = 3
+
+#: Actions left unscored of a robot whose cell an exclusion just changed: the models learned
+#: from swarms that never lose a robot, and a robot swerving to its new target is what they
+#: find improbable (docs/detection.md measures it).
+SETTLE_STEPS = 2
+
+#: Metres: the shift of a robot's Lloyd target by an exclusion that makes it settle.
+SETTLE_TARGET_SHIFT_M = 0.01
 
 #: Samples per encoder call of :func:`samples_from_dataset` (bounds its temporary memory).
 _CHUNK_SAMPLES = 1 << 16
@@ -179,6 +190,7 @@ class _Scenes:
     step: NDArray[np.int64]  # (S,)
     positions: NDArray[np.float64]  # (S, N_max, 2) metres, NaN for padding or no broadcast
     present: NDArray[np.bool_]  # (S, N_max)
+    excluded_from: NDArray[np.float64]  # (R, N_max): boundary the countermeasure excluded from
 
 
 def _scenes(dataset: Dataset, keep: NDArray[np.bool_]) -> _Scenes:
@@ -203,6 +215,13 @@ def _scenes(dataset: Dataset, keep: NDArray[np.bool_]) -> _Scenes:
     rows, row_run = _grid(run_ids, robots["run_id"].to_numpy())
     names = np.full((R, N), "", dtype=object)
     names[row_run, robots["robot"].to_numpy()[rows]] = robots["behaviour"].to_numpy()[rows]
+    # with the countermeasure on, a robot flagged after step f was left out from boundary f + 1
+    flagged = robots["flagged_step"].to_numpy()[rows]
+    guarded = table["countermeasure"].to_numpy()[keep].astype(bool)[row_run]
+    excluded_from = np.full((R, N), np.inf)
+    excluded_from[row_run, robots["robot"].to_numpy()[rows]] = np.where(
+        guarded & (flagged >= 0), flagged + 1.0, np.inf
+    )
     return _Scenes(
         run_ids=run_ids,
         n_steps=T_r,
@@ -215,7 +234,37 @@ def _scenes(dataset: Dataset, keep: NDArray[np.bool_]) -> _Scenes:
         step=np.arange(len(scene_run)) - first_scene[scene_run],
         positions=positions,
         present=np.isfinite(positions).all(axis=-1),  # NaN: no broadcast arrived, or padding
+        excluded_from=excluded_from,
     )
+
+
+def settling_actions(
+    scenes: _Scenes, seen: NDArray[np.float64], seen_present: NDArray[np.bool_]
+) -> NDArray[np.bool_]:
+    """(S, N) bool: the actions that go unscored because an exclusion just moved the robot's
+    cell: at the boundary where robots are first left out, those whose Lloyd target moved by
+    more than :data:`SETTLE_TARGET_SHIFT_M` settle for :data:`SETTLE_STEPS` actions."""
+    settling = np.zeros(seen_present.shape, dtype=bool)
+    step = scenes.step[:, None]
+    new = np.flatnonzero((step == scenes.excluded_from[scenes.run]).any(axis=1))
+    if len(new) == 0:
+        return settling
+    before = seen_present[new] & ~(step[new] > scenes.excluded_from[scenes.run[new]])
+    after = before & ~(step[new] == scenes.excluded_from[scenes.run[new]])
+    vertices = scenes.vertices[scenes.run[new]]
+    counts = scenes.n_vertices[scenes.run[new]]
+    shift = np.full(after.shape, 0.0)
+    shift[after] = np.linalg.norm(
+        lloyd_targets(seen[new], after, vertices, counts, include=after)
+        - lloyd_targets(seen[new], before, vertices, counts, include=after),
+        axis=-1,
+    )
+    moved = shift > SETTLE_TARGET_SHIFT_M
+    for later in range(SETTLE_STEPS):
+        rows = np.minimum(new + later, len(scenes.run) - 1)
+        same_run = (new + later < len(scenes.run)) & (scenes.run[rows] == scenes.run[new])
+        settling[rows[same_run]] |= moved[same_run]
+    return settling
 
 
 def held_broadcasts(
@@ -303,6 +352,9 @@ def samples_from_dataset(
     size = max(1, _CHUNK_SAMPLES // scenes.present.shape[1])
     chunks = [starts[i : i + size] for i in range(0, max(len(starts), 1), size)]  # >= 1 chunk
     seen, seen_present = held_broadcasts(scenes.positions, scenes.step)
+    excluded = scenes.step[:, None] >= scenes.excluded_from[scenes.run]  # (S, N)
+    include = include & ~excluded & ~settling_actions(scenes, seen, seen_present)
+    seen_present = seen_present & ~excluded
     parts = [
         encoder.encode(
             seen[chunk],
