@@ -53,6 +53,15 @@ def _feed(watcher: Watcher, run: object, lost: set = frozenset(), faults: bool =
     watcher.finish()
 
 
+def _record(run: object, log: Path) -> Path:
+    """``run``'s broadcasts as an LCM log, one boundary every 3 s."""
+    with LogRecorder(log) as recorder:
+        for step, positions in enumerate(run.broadcast_positions):
+            for robot, (x, y) in enumerate(positions.tolist()):
+                recorder.write(CHANNEL, Broadcast(robot + 1, step, x, y).encode(), 1e9 + 3 * step)
+    return log
+
+
 def _watcher(run: object, **settings: object) -> Watcher:
     ids = tuple(range(1, len(run.behaviours) + 1))
     return Watcher(default_detector(), LabSetup(run.scenario.polygon, ids), **settings)
@@ -136,11 +145,7 @@ def test_the_loop_closes_over_an_in_process_bus_as_with_the_hook(tmp_path: Path)
 def test_a_recorded_log_replays_and_imports_to_the_same_decisions(
     run: object, tmp_path: Path
 ) -> None:
-    log = tmp_path / "run.lcmlog"
-    with LogRecorder(log) as recorder:
-        for step, positions in enumerate(run.broadcast_positions):
-            for robot, (x, y) in enumerate(positions.tolist()):
-                recorder.write(CHANNEL, Broadcast(robot + 1, step, x, y).encode(), 1e9 + 3 * step)
+    log = _record(run, tmp_path / "run.lcmlog")
     area = tmp_path / "area.toml"
     ids = list(range(1, len(run.behaviours) + 1))
     area.write_text(area_toml(run.scenario.polygon.vertices, ids, 3.0))
@@ -163,11 +168,7 @@ def test_a_recorded_log_replays_and_imports_to_the_same_decisions(
 
 
 def test_a_log_written_here_replays_in_another_process(run: object, tmp_path: Path) -> None:
-    log = tmp_path / "run.lcmlog"
-    with LogRecorder(log) as recorder:
-        for step, positions in enumerate(run.broadcast_positions):
-            for robot, (x, y) in enumerate(positions.tolist()):
-                recorder.write(CHANNEL, Broadcast(robot + 1, step, x, y).encode(), 1e9 + 3 * step)
+    log = _record(run, tmp_path / "run.lcmlog")
     area = tmp_path / "area.json"
     area.write_text(json.dumps({"vertices": run.scenario.polygon.vertices.tolist()}))
     command = [sys.executable, "-m", "swarmguard", "import-lcm", str(log), "--area", str(area)]

@@ -442,9 +442,11 @@ def _layout(channel: str, length: int, x_index: int, y_index: int) -> BroadcastL
     return BroadcastLayout(channel=channel, length=length, x_index=x_index, y_index=y_index)
 
 
-_CHANNEL_HELP = "The channel the robots broadcast on (SPEC §10)."
-_LENGTH_HELP = "Values in a broadcast vector_t."
-_X_HELP, _Y_HELP = "Index of x (metres) in a broadcast.", "Index of y (metres) in a broadcast."
+#: The options that say where broadcasts are and what they hold (watch, lab-sim, import-lcm).
+_Channel = Annotated[str, typer.Option(help="The channel the robots broadcast on (SPEC §10).")]
+_Length = Annotated[int, typer.Option(min=1, help="Values in a broadcast vector_t.")]
+_XIndex = Annotated[int, typer.Option(min=0, help="Index of x (metres) in a broadcast.")]
+_YIndex = Annotated[int, typer.Option(min=0, help="Index of y (metres) in a broadcast.")]
 
 
 @app.command("watch")
@@ -472,11 +474,11 @@ def watch_command(
     countermeasure: Annotated[
         bool, typer.Option(help="The swarm excludes the robots flagged (as lab-sim does).")
     ] = False,
-    channel: Annotated[str, typer.Option(help=_CHANNEL_HELP)] = "/robot/euler",
+    channel: _Channel = "/robot/euler",
     flags_channel: Annotated[str, typer.Option(help="Where decisions go.")] = FLAGS_CHANNEL,
-    length: Annotated[int, typer.Option(min=1, help=_LENGTH_HELP)] = 6,
-    x_index: Annotated[int, typer.Option(min=0, help=_X_HELP)] = 0,
-    y_index: Annotated[int, typer.Option(min=0, help=_Y_HELP)] = 1,
+    length: _Length = 6,
+    x_index: _XIndex = 0,
+    y_index: _YIndex = 1,
     duration: Annotated[
         float | None, typer.Option(min=0.0, help="Stop after this many seconds (live).")
     ] = None,
@@ -527,13 +529,13 @@ def lab_sim_command(
     flags_timeout: Annotated[
         float, typer.Option(min=0.0, help="Seconds to wait for a step's flags.")
     ] = 2.0,
-    channel: Annotated[str, typer.Option(help=_CHANNEL_HELP)] = "/robot/euler",
+    channel: _Channel = "/robot/euler",
     flags_channel: Annotated[str, typer.Option(help="Where the flags come from.")] = (
         FLAGS_CHANNEL
     ),
-    length: Annotated[int, typer.Option(min=1, help=_LENGTH_HELP)] = 6,
-    x_index: Annotated[int, typer.Option(min=0, help=_X_HELP)] = 0,
-    y_index: Annotated[int, typer.Option(min=0, help=_Y_HELP)] = 1,
+    length: _Length = 6,
+    x_index: _XIndex = 0,
+    y_index: _YIndex = 1,
     area_out: Annotated[
         Path | None, typer.Option(help="Write the run's area file here, for watch --area.")
     ] = None,
@@ -567,10 +569,10 @@ def import_lcm_command(
     log: Annotated[Path, typer.Argument(help="An LCM log (lcm-logger's or watch --record's).")],
     area: Annotated[Path, typer.Option(help="The polygon file (as for watch).")],
     out: Annotated[Path, typer.Option(help="The dataset folder to write.")],
-    channel: Annotated[str, typer.Option(help=_CHANNEL_HELP)] = "/robot/euler",
-    length: Annotated[int, typer.Option(min=1, help=_LENGTH_HELP)] = 6,
-    x_index: Annotated[int, typer.Option(min=0, help=_X_HELP)] = 0,
-    y_index: Annotated[int, typer.Option(min=0, help=_Y_HELP)] = 1,
+    channel: _Channel = "/robot/euler",
+    length: _Length = 6,
+    x_index: _XIndex = 0,
+    y_index: _YIndex = 1,
     overwrite: Annotated[bool, typer.Option(help="Replace what is in --out.")] = False,
 ) -> None:
     """Turn an LCM log of the robots' broadcasts into a swarmguard dataset."""
