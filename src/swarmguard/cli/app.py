@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -46,6 +47,7 @@ from swarmguard.experiments import (
 from swarmguard.simulation.generate import PAPER_TRAIN_RUNS, PAPER_TUNING_RUNS
 from swarmguard.simulation.presets import load_preset, override_preset
 from swarmguard.training import TrainingConfig
+from swarmguard.training.search import TrainingPlan, load_training_plan, run_search
 
 __all__ = ["app", "main"]
 
@@ -304,31 +306,99 @@ def identify_command(
 @app.command("train")
 def train_command(
     data: Annotated[Path, typer.Option(help="A dataset of normal runs (swarmguard simulate).")],
-    model: Annotated[str, typer.Option(help="paper, baseline, set or lloyd.")],
     out: Annotated[Path, typer.Option(help="The model file to write.")],
-    epochs: Annotated[int, typer.Option(min=1, help="Most passes over the data.")] = 200,
-    batch_size: Annotated[int, typer.Option(min=1, help="Samples per step.")] = 512,
-    lr: Annotated[float, typer.Option(min=0.0, help="Adam's learning rate.")] = 0.009,
-    seed: Annotated[int, typer.Option(min=0, help="Seed of every random choice.")] = 0,
+    model: Annotated[
+        str | None, typer.Option(help="paper, baseline, set or lloyd (or the --config's).")
+    ] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            help="A training config (a search's best.toml): model, hyper-parameters and "
+            "training settings; the options below override it."
+        ),
+    ] = None,
+    epochs: Annotated[int | None, typer.Option(min=1, help="Most passes over the data.")] = None,
+    batch_size: Annotated[int | None, typer.Option(min=1, help="Samples per step.")] = None,
+    lr: Annotated[float | None, typer.Option(min=0.0, help="Adam's learning rate.")] = None,
+    seed: Annotated[int | None, typer.Option(min=0, help="Seed of every random choice.")] = None,
     patience: Annotated[
-        int, typer.Option(min=1, help="Epochs without improvement before stopping.")
-    ] = 20,
+        int | None, typer.Option(min=1, help="Epochs without improvement before stopping.")
+    ] = None,
     max_minutes: Annotated[
         float | None, typer.Option(min=0.0, help="Stop after this much training time.")
     ] = None,
     schedule: Annotated[
-        str, typer.Option(help="Learning rate: cosine (decays over --epochs) or constant.")
-    ] = "cosine",
+        str | None, typer.Option(help="Learning rate: cosine (decays over --epochs) or constant.")
+    ] = None,
 ) -> None:
-    """Train a model of normal motion; rerun the same command to resume after an interrupt."""
+    """Train a model of normal motion; rerun the same command to resume after an interrupt.
+    Without --config the settings default to 200 epochs, batch 512, learning rate 0.009,
+    patience 20, cosine schedule, seed 0."""
     with _exit_on_error():
-        config = TrainingConfig(epochs, batch_size, lr, seed, patience, max_minutes, schedule)
-        result = train_with_progress(data, model, out, config)
+        plan = (
+            load_training_plan(config)
+            if config is not None
+            else TrainingPlan(model or "", {}, TrainingConfig())
+        )
+        if model is not None and config is not None and model != plan.model:
+            raise ConfigurationError(f"--model {model}: the config {config} trains {plan.model}")
+        if not plan.model:
+            raise ConfigurationError("train: give --model NAME or --config FILE")
+        overrides = {
+            "epochs": epochs,
+            "batch_size": batch_size,
+            "learning_rate": lr,
+            "seed": seed,
+            "patience": patience,
+            "max_minutes": max_minutes,
+            "schedule": schedule,
+        }
+        settings = dataclasses.replace(
+            plan.training, **{k: v for k, v in overrides.items() if v is not None}
+        )
+        result = train_with_progress(data, plan.model, out, settings, plan.hyperparameters)
     typer.echo(f"model: {result.model_path}")
     typer.echo(
         f"best epoch {result.best_epoch}: validation log-likelihood "
         f"{result.best_validation_loglik:.3f} (2-D action, m^-2), {result.weights} weights"
     )
+
+
+@app.command("search")
+def search_command(
+    data: Annotated[Path, typer.Option(help="A dataset of normal runs to train on.")],
+    model: Annotated[str, typer.Option(help="paper, baseline, set or lloyd.")],
+    study: Annotated[Path, typer.Option(help="The study's folder: journal, models, report.")],
+    trials: Annotated[int, typer.Option(min=1, help="Finished trials the study should hold.")],
+    workers: Annotated[int, typer.Option(min=1, help="Trials run at once (processes).")] = 1,
+    pruner: Annotated[str, typer.Option(help="median, hyperband or none.")] = "median",
+    storage: Annotated[
+        str | None,
+        typer.Option(help="An Optuna storage URL (a database, for a cluster) instead of DIR."),
+    ] = None,
+    max_epochs: Annotated[int, typer.Option(min=1, help="The most epochs a trial draws.")] = 60,
+    max_minutes: Annotated[
+        float | None, typer.Option(min=0.0, help="Each trial's training time limit.")
+    ] = None,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the sampler and the trials.")] = 0,
+) -> None:
+    """Search a model's hyper-parameters with Optuna; rerun to resume or add trials."""
+    with _exit_on_error():
+        found = run_search(
+            data,
+            model,
+            study,
+            trials,
+            seed=seed,
+            pruner=pruner,
+            workers=workers,
+            storage=storage,
+            max_epochs=max_epochs,
+            max_minutes=max_minutes,
+        )
+    typer.echo(f"{found.trials} trials ({found.pruned} pruned); best {found.best_value:.3f}")
+    typer.echo(f"config: {found.config}")
+    typer.echo(f"report: {found.report}")
 
 
 def _confidence_or_none(value: float | None) -> float | None:

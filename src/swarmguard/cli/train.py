@@ -13,7 +13,11 @@ __all__ = ["train_with_progress"]
 
 
 def train_with_progress(
-    data: Path, model: str, out: Path, config: TrainingConfig
+    data: Path,
+    model: str,
+    out: Path,
+    config: TrainingConfig,
+    hyperparameters: dict | None = None,
 ) -> TrainingResult:
     """Train, showing epoch, training and validation log-likelihood and the best so far."""
     columns = (
@@ -38,5 +42,5 @@ def train_with_progress(
                 best=f"{best:.3f}",
             )
 
-        samples = training_data_for(model, data, seed=config.seed)
-        return train(samples, model, out, config, on_epoch=report)
+        samples = training_data_for(model, data, seed=config.seed, hyperparameters=hyperparameters)
+        return train(samples, model, out, config, hyperparameters, on_epoch=report)
