@@ -27,6 +27,7 @@ from swarmguard.cli.detect import (
     run_experiment_with_progress,
 )
 from swarmguard.cli.identify import identify_with_report
+from swarmguard.cli.progress import progress_bar
 from swarmguard.cli.reference import import_with_progress, replay_with_report
 from swarmguard.cli.shipped import shipped_detector_table
 from swarmguard.cli.simulate import simulate_datasets
@@ -47,6 +48,7 @@ from swarmguard.experiments import (
 from swarmguard.simulation.generate import PAPER_TRAIN_RUNS, PAPER_TUNING_RUNS
 from swarmguard.simulation.presets import load_preset, override_preset
 from swarmguard.training import TrainingConfig
+from swarmguard.training.ablation import ABLATIONS, run_ablation
 from swarmguard.training.search import TrainingPlan, load_training_plan, run_search
 
 __all__ = ["app", "main"]
@@ -362,6 +364,39 @@ def train_command(
         f"best epoch {result.best_epoch}: validation log-likelihood "
         f"{result.best_validation_loglik:.3f} (2-D action, m^-2), {result.weights} weights"
     )
+
+
+@app.command("ablation")
+def ablation_command(
+    data: Annotated[Path, typer.Option(help="A dataset of normal runs to train on.")],
+    out: Annotated[Path, typer.Option(help="The ablation's folder: networks, report.")],
+    ablations: Annotated[
+        str, typer.Option(help=f"Comma-separated, from {', '.join(ABLATIONS)}.")
+    ] = ",".join(ABLATIONS),
+    networks: Annotated[int, typer.Option(min=1, help="Networks per arm, each its own seed.")] = 10,
+    epochs: Annotated[int, typer.Option(min=1, help="Epochs per network.")] = 20,
+    batch_size: Annotated[int, typer.Option(min=1, help="Samples per step.")] = 512,
+    lr: Annotated[float, typer.Option(min=0.0, help="Adam's learning rate.")] = 0.005,
+    seed: Annotated[int, typer.Option(min=0, help="The first network's seed.")] = 0,
+) -> None:
+    """Train N networks per arm of each ablation and compare the arms (Brunner–Munzel); rerun
+    the same command to resume."""
+    with _exit_on_error():
+        names = [name.strip() for name in ablations.split(",") if name.strip()]
+        config = TrainingConfig(epochs, batch_size, lr, seed, patience=epochs)
+        with progress_bar() as progress:
+            task = progress.add_task("networks", total=2 * networks * len(names))
+            results = run_ablation(
+                data,
+                out,
+                ablations=names,
+                networks=networks,
+                config=config,
+                on_network=lambda name, done: progress.advance(task, done),
+            )
+    for result in results:
+        typer.echo(f"{result.ablation.name}: p = {result.p_value:.3g}")
+    typer.echo(f"report: {out / 'ablation.md'}")
 
 
 @app.command("search")

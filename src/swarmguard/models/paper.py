@@ -126,6 +126,7 @@ class PaperModel(MotionModel):
         activation: the embedding's activation: ``"elu"`` or ``"relu"`` (published).
         row_order: ``"nearest_first"``: the LSTM reads the rows sorted by distance, the
             nearest entity first; ``"given"``: as they come (published: shuffled).
+        bidirectional: read the rows both ways (published) or forwards only (the ablation).
 
     Raises:
         ConfigurationError: a value of the wrong type or out of range.
@@ -139,7 +140,11 @@ class PaperModel(MotionModel):
 
     name: ClassVar[str] = "paper"
     encoder: ClassVar[ContextEncoder] = PAPER_ENCODER
-    added_hyperparameters: ClassVar[dict[str, str]] = {"activation": "relu", "row_order": "given"}
+    added_hyperparameters: ClassVar[dict[str, str | bool]] = {
+        "activation": "relu",
+        "row_order": "given",
+        "bidirectional": True,
+    }
 
     def __init__(
         self,
@@ -154,8 +159,13 @@ class PaperModel(MotionModel):
         tanh_output: bool = True,
         activation: str = "elu",
         row_order: str = "nearest_first",
+        bidirectional: bool = True,
     ) -> None:
-        for flag, value in (("factorised", factorised), ("tanh_output", tanh_output)):
+        for flag, value in (
+            ("factorised", factorised),
+            ("tanh_output", tanh_output),
+            ("bidirectional", bidirectional),
+        ):
             if not isinstance(value, bool):
                 raise ConfigurationError(f"{flag}: expected True or False, got {value!r}")
         if activation not in _ACTIVATIONS:
@@ -179,6 +189,7 @@ class PaperModel(MotionModel):
                 "tanh_output": tanh_output,
                 "activation": activation,
                 "row_order": row_order,
+                "bidirectional": bidirectional,
             }
         )
         self.lstm = nn.LSTM(
@@ -186,10 +197,11 @@ class PaperModel(MotionModel):
             lstm_hidden,
             lstm_layers,
             batch_first=True,
-            bidirectional=True,
+            bidirectional=bidirectional,
         )
+        directions = 2 if bidirectional else 1
         self.project = nn.Sequential(
-            nn.Linear(2 * lstm_hidden, embedding), _ACTIVATIONS[activation]()
+            nn.Linear(directions * lstm_hidden, embedding), _ACTIVATIONS[activation]()
         )
         layers = []
         for i in range(transforms):
@@ -211,7 +223,7 @@ class PaperModel(MotionModel):
         self.flow = box_flow(layers, 3)
 
     def embed(self, inputs: ModelInput) -> torch.Tensor:
-        """Bidirectional LSTM over the rows → Linear → ReLU: (B, embedding) float32."""
+        """(Bidirectional) LSTM over the rows → Linear → activation: (B, embedding) float32."""
         rows = inputs.rows
         if self.hyperparameters["row_order"] == "nearest_first":
             distance = torch.where(inputs.mask, rows[..., DISTANCE_COLUMN], torch.inf)
