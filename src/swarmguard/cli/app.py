@@ -45,6 +45,7 @@ from swarmguard.experiments import (
     run_lab_experiment,
     run_paper_experiment,
 )
+from swarmguard.scaleout import executor_for
 from swarmguard.simulation.generate import PAPER_TRAIN_RUNS, PAPER_TUNING_RUNS
 from swarmguard.simulation.presets import load_preset, override_preset
 from swarmguard.training import TrainingConfig
@@ -71,6 +72,16 @@ def _exit_on_error() -> Iterator[None]:
     except SwarmguardError as error:
         error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
         raise typer.Exit(code=2) from error
+
+
+#: Where parallel work runs (simulate, search, ablation).
+_Backend = Annotated[
+    str, typer.Option(help="local (processes here) or ray (a Ray cluster, --address).")
+]
+_Address = Annotated[
+    str | None,
+    typer.Option(help="With --backend ray: the cluster's HOST:PORT (default: Ray on 127.0.0.1)."),
+]
 
 
 def _version(show: bool) -> None:
@@ -181,6 +192,8 @@ def simulate(
             "--set robots=[3,5] --set realism.broadcast_noise_std=0.004.",
         ),
     ] = None,
+    backend: _Backend = "local",
+    address: _Address = None,
 ) -> None:
     """Simulate seeded runs into Parquet datasets; rerun the same command to resume."""
     with _exit_on_error():
@@ -204,6 +217,8 @@ def simulate(
             scale=scale,
             train_runs=train_runs,
             tuning_runs=tuning_runs,
+            backend=backend,
+            address=address,
         )
     for folder in folders:
         typer.echo(f"dataset: {folder}")
@@ -378,13 +393,15 @@ def ablation_command(
     batch_size: Annotated[int, typer.Option(min=1, help="Samples per step.")] = 512,
     lr: Annotated[float, typer.Option(min=0.0, help="Adam's learning rate.")] = 0.005,
     seed: Annotated[int, typer.Option(min=0, help="The first network's seed.")] = 0,
+    backend: _Backend = "local",
+    address: _Address = None,
 ) -> None:
     """Train N networks per arm of each ablation and compare the arms (Brunner–Munzel); rerun
     the same command to resume."""
     with _exit_on_error():
         names = [name.strip() for name in ablations.split(",") if name.strip()]
         config = TrainingConfig(epochs, batch_size, lr, seed, patience=epochs)
-        with progress_bar() as progress:
+        with executor_for(backend, address, 1) as pool, progress_bar() as progress:
             task = progress.add_task("networks", total=2 * networks * len(names))
             results = run_ablation(
                 data,
@@ -393,6 +410,7 @@ def ablation_command(
                 networks=networks,
                 config=config,
                 on_network=lambda name, done: progress.advance(task, done),
+                pool=pool,
             )
     for result in results:
         typer.echo(f"{result.ablation.name}: p = {result.p_value:.3g}")
@@ -416,6 +434,8 @@ def search_command(
         float | None, typer.Option(min=0.0, help="Each trial's training time limit.")
     ] = None,
     seed: Annotated[int, typer.Option(min=0, help="Seed of the sampler and the trials.")] = 0,
+    backend: _Backend = "local",
+    address: _Address = None,
 ) -> None:
     """Search a model's hyper-parameters with Optuna; rerun to resume or add trials."""
     with _exit_on_error():
@@ -430,6 +450,8 @@ def search_command(
             storage=storage,
             max_epochs=max_epochs,
             max_minutes=max_minutes,
+            backend=backend,
+            address=address,
         )
     typer.echo(f"{found.trials} trials ({found.pruned} pruned); best {found.best_value:.3f}")
     typer.echo(f"config: {found.config}")

@@ -18,13 +18,13 @@ from rich.progress import (
 )
 from rich.text import Text
 
+from swarmguard.scaleout import executor_for
 from swarmguard.simulation.generate import (
     PAPER_TRAIN_RUNS,
     PAPER_TUNING_RUNS,
     DatasetJob,
     generate_dataset,
     paper_jobs,
-    worker_pool,
 )
 from swarmguard.simulation.presets import ScenarioPreset
 
@@ -63,9 +63,11 @@ def simulate_datasets(
     scale: float = 1.0,
     train_runs: int = PAPER_TRAIN_RUNS,
     tuning_runs: int = PAPER_TUNING_RUNS,
+    backend: str = "local",
+    address: str | None = None,
 ) -> list[Path]:
     """Write one dataset (``runs`` runs) or, with ``paper``, the paper's protocol (one dataset per
-    role under ``out``); returns the dataset folders."""
+    role under ``out``), on local processes or on Ray (``backend``); returns the folders."""
     if paper:
         protocol = paper_jobs(seed, scale, preset, train_runs, tuning_runs)
         jobs = {out / name: job for name, job in protocol.items()}
@@ -74,7 +76,7 @@ def simulate_datasets(
     written = []
     n_workers = workers or os.cpu_count() or 1
     with ExitStack() as stack:
-        pool = stack.enter_context(worker_pool(n_workers)) if n_workers > 1 else None
+        pool = stack.enter_context(executor_for(backend, address, n_workers))
         progress = stack.enter_context(_progress())
         for folder, job in jobs.items():
             task = progress.add_task(folder.name, total=job.runs)

@@ -11,9 +11,11 @@ the ablation's folder, so a rerun resumes where it stopped.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -22,6 +24,7 @@ from scipy.stats import brunnermunzel
 
 from swarmguard.atomic import write_atomic
 from swarmguard.errors import ConfigurationError
+from swarmguard.features import ContextEncoder
 from swarmguard.models import build_model
 from swarmguard.models.base import JSON
 from swarmguard.training.data import TrainingData, load_training_data
@@ -98,17 +101,18 @@ class AblationResult:
     p_value: float
 
 
-def _network(
-    arm: Arm,
-    index: int,
-    folder: Path,
-    data: TrainingData,
-    config: TrainingConfig,
-) -> float:
+@functools.lru_cache(maxsize=4)
+def _data(path: str, encoder: ContextEncoder, seed: int) -> TrainingData:
+    """A training dataset's samples in ``encoder``'s context, read once per process."""
+    return load_training_data(path, encoder, seed=seed)
+
+
+def _network(arm: Arm, index: int, folder: Path, data: str, config: TrainingConfig) -> float:
     """Train (or read back) network ``index`` of ``arm``; its best validation log-likelihood."""
+    samples = _data(data, build_model(arm.model, **arm.hyperparameters).encoder, config.seed)
     seeded = replace(config, seed=config.seed + index)
     slug = arm.model + "".join(f"-{k}={v}" for k, v in sorted(arm.hyperparameters.items()))
-    result = train(data, arm.model, folder / slug / f"network-{index}.pt", seeded,
+    result = train(samples, arm.model, folder / slug / f"network-{index}.pt", seeded,
                    arm.hyperparameters)  # fmt: skip
     return float(result.best_validation_loglik)
 
@@ -121,6 +125,7 @@ def run_ablation(
     networks: int = 10,
     config: TrainingConfig | None = None,
     on_network: Callable[[str, int], None] | None = None,
+    pool: Executor | None = None,
 ) -> list[AblationResult]:
     """Train every arm's networks, test the arms, write ``out/ablation.md`` (a table of
     p-values), ``out/ablation.json`` and ``out/figures/ablation.png`` (box plots).
@@ -132,6 +137,8 @@ def run_ablation(
         networks: networks per arm, seeds ``config.seed ..``.
         config: every network's training settings (default: 20 epochs, batch 512, lr 0.005).
         on_network: called with (ablation name, networks done) after each network.
+        pool: where the networks train (e.g. a :class:`~swarmguard.scaleout.RayExecutor`);
+            None: here, one after another. The figures are the same either way.
 
     Raises:
         ConfigurationError: an unknown ablation or fewer than one network.
@@ -143,27 +150,40 @@ def run_ablation(
         raise ConfigurationError(f"networks: expected an integer >= 1, got {networks!r}")
     settings = config or TrainingConfig(epochs=20, learning_rate=0.005, patience=20)
     folder = Path(out)
-    cache: dict[object, TrainingData] = {}
+    networks_folder = folder / "networks"
+    jobs = [
+        (name, arm, index)
+        for name in ablations
+        for arm in ABLATIONS[name].arms
+        for index in range(networks)
+    ]
+    figures: dict[tuple[str, str], list[float]] = {}
+    if pool is None:
+        outcomes = []
+        for name, arm, index in jobs:
+            outcomes.append(_network(arm, index, networks_folder, str(data), settings))
+            if on_network is not None:
+                on_network(name, 1)
+    else:
+        futures = [pool.submit(_network, arm, i, networks_folder, str(data), settings)
+                   for _, arm, i in jobs]  # fmt: skip
+        outcomes = []
+        for (name, _, _), future in zip(jobs, futures, strict=True):
+            outcomes.append(future.result())
+            if on_network is not None:
+                on_network(name, 1)
+    for (name, arm, _), value in zip(jobs, outcomes, strict=True):
+        figures.setdefault((name, arm.label), []).append(value)
     results = []
     for name in ablations:
         ablation = ABLATIONS[name]
-        figures = []
-        for arm in ablation.arms:
-            encoder = build_model(arm.model, **arm.hyperparameters).encoder
-            if encoder not in cache:
-                cache[encoder] = load_training_data(data, encoder, seed=settings.seed)
-            values = []
-            for index in range(networks):
-                values.append(_network(arm, index, folder / "networks", cache[encoder], settings))
-                if on_network is not None:
-                    on_network(name, 1)
-            figures.append(np.array(values))
+        first, second = (np.array(figures[(name, arm.label)]) for arm in ablation.arms)
         if networks >= 2:
-            test = brunnermunzel(figures[0], figures[1])
+            test = brunnermunzel(first, second)
             statistic, p_value = float(test.statistic), float(test.pvalue)
         else:
             statistic = p_value = float("nan")
-        results.append(AblationResult(ablation, (figures[0], figures[1]), statistic, p_value))
+        results.append(AblationResult(ablation, (first, second), statistic, p_value))
     _write_report(results, folder, networks, settings)
     return results
 

@@ -23,6 +23,7 @@ from typing import Any
 from swarmguard.atomic import write_atomic
 from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.models.base import JSON, model_class
+from swarmguard.scaleout import BACKENDS, RayExecutor
 from swarmguard.training.data import TrainingData, training_data_for
 from swarmguard.training.loop import TrainingConfig, train
 from swarmguard.viz.search import save_search_figures
@@ -261,6 +262,8 @@ def run_search(
     storage: str | None = None,
     max_epochs: int = 60,
     max_minutes: float | None = None,
+    backend: str = "local",
+    address: str | None = None,
 ) -> SearchResult:
     """Run (or resume) a study of ``trials`` trials and write its best config and report.
 
@@ -276,6 +279,8 @@ def run_search(
             the journal file; other machines can join the same study with it.
         max_epochs: the most epochs a trial may draw.
         max_minutes: each trial's training time limit.
+        backend: ``"local"`` (worker processes here) or ``"ray"`` (workers as Ray tasks, on
+            the cluster at ``address``; give a ``storage`` URL all its machines reach).
 
     Raises:
         ConfigurationError: an unknown model or pruner, or a bad count.
@@ -286,6 +291,8 @@ def run_search(
         )
     model_class(model)
     _pruner(pruner)
+    if backend not in BACKENDS:
+        raise ConfigurationError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
     for name, value in (("trials", trials), ("workers", workers), ("max_epochs", max_epochs)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ConfigurationError(f"{name}: expected an integer >= 1, got {value!r}")
@@ -293,13 +300,23 @@ def run_search(
     job = _Job(
         str(data), model, str(folder), storage, trials, seed, pruner, max_epochs, max_minutes
     )
-    if workers == 1:
+    if backend == "local" and workers == 1:
         _work(job)
-    else:
-        optuna = _optuna()
-        finished = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
-        left = max(0, trials - len(_open_study(job).get_trials(states=finished)))
-        shares = [left // workers + (k < left % workers) for k in range(workers)]
+        return _write_outputs(job)
+    optuna = _optuna()
+    finished = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+    left = max(0, trials - len(_open_study(job).get_trials(states=finished)))
+    shares = [left // workers + (k < left % workers) for k in range(workers)]
+    if backend == "ray":
+        with RayExecutor(address) as pool:
+            futures = [
+                pool.submit(_work, dataclasses.replace(job, worker=k), share)
+                for k, share in enumerate(shares)
+                if share > 0
+            ]
+            for future in futures:
+                future.result()
+    elif backend == "local":
         context = multiprocessing.get_context("spawn")
         processes = [
             context.Process(target=_work, args=(dataclasses.replace(job, worker=k), shares[k]))
