@@ -469,3 +469,23 @@ def test_set_model_with_neighbours_ignores_robots_beyond_the_nearest() -> None:
         )
     with pytest.raises(ConfigurationError, match="neighbours"):
         build_model("set", neighbours=0)
+
+
+def test_the_paper_model_on_the_2d_action_is_a_density_in_the_plane() -> None:
+    torch.manual_seed(0)
+    model = build_model("paper", action_encoding="2d", lstm_hidden=4, embedding=3, bins=6)
+    square = [[[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]]]
+    context = PAPER_ENCODER.encode([[[1.0, 1.0], [3.0, 1.0]]], [[True, True]], square, [4])
+    one = ModelInput.from_context(context)[0:1]
+    grid = torch.linspace(-1.29, 1.29, 81)
+    points = torch.stack(torch.meshgrid(grid, grid, indexing="ij"), dim=-1).reshape(-1, 2)
+    inputs = ModelInput(*(t.expand(len(points), *t.shape[1:]) for t in (one.rows, one.mask,
+                                                                         one.kinds)))  # fmt: skip
+    with torch.no_grad():
+        log_density, _ = model.log_prob(inputs, points)
+        torch.testing.assert_close(model.log_score(inputs, points)[0], log_density)
+    assert float(log_density.exp().sum() * (grid[1] - grid[0]) ** 2) == pytest.approx(1, abs=0.02)
+    with pytest.raises(ConfigurationError, match="action_encoding"):
+        build_model("paper", action_encoding="polar")
+    with pytest.raises(InputError, match="2-D action"):
+        model.log_prob_encoded(one, torch.zeros(1, 3))

@@ -71,6 +71,12 @@ __all__ = ["PaperModel", "lstm_summary"]
 #: How the LSTM may read the rows.
 _ROW_ORDERS = ("given", "nearest_first")
 
+#: How the flow sees an action: the paper's 3-D encoding, or the raw 2-D action (the ablation).
+_ACTION_ENCODINGS = ("3d", "2d")
+
+#: Metres: half the side of the 2-D encoding's box (a step moves at most 1.2 m per axis).
+_PLANAR_BOUND = 1.3
+
 #: Activations the embedding may end with.
 _ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "elu": nn.ELU}
 
@@ -127,6 +133,9 @@ class PaperModel(MotionModel):
         row_order: ``"nearest_first"``: the LSTM reads the rows sorted by distance, the
             nearest entity first; ``"given"``: as they come (published: shuffled).
         bidirectional: read the rows both ways (published) or forwards only (the ablation).
+        action_encoding: ``"3d"``: the flow models the paper's 3-D encoding (published);
+            ``"2d"``: the raw action in the box ±1.3 m (the paper's ablation), scored by its
+            2-D density.
 
     Raises:
         ConfigurationError: a value of the wrong type or out of range.
@@ -144,6 +153,7 @@ class PaperModel(MotionModel):
         "activation": "relu",
         "row_order": "given",
         "bidirectional": True,
+        "action_encoding": "3d",
     }
 
     def __init__(
@@ -160,6 +170,7 @@ class PaperModel(MotionModel):
         activation: str = "elu",
         row_order: str = "nearest_first",
         bidirectional: bool = True,
+        action_encoding: str = "3d",
     ) -> None:
         for flag, value in (
             ("factorised", factorised),
@@ -171,6 +182,11 @@ class PaperModel(MotionModel):
         if activation not in _ACTIVATIONS:
             raise ConfigurationError(
                 f"activation: expected one of {', '.join(_ACTIVATIONS)}, got {activation!r}"
+            )
+        if action_encoding not in _ACTION_ENCODINGS:
+            raise ConfigurationError(
+                f"action_encoding: expected one of {', '.join(_ACTION_ENCODINGS)}, "
+                f"got {action_encoding!r}"
             )
         if row_order not in _ROW_ORDERS:
             raise ConfigurationError(
@@ -190,8 +206,10 @@ class PaperModel(MotionModel):
                 "activation": activation,
                 "row_order": row_order,
                 "bidirectional": bidirectional,
+                "action_encoding": action_encoding,
             }
         )
+        dimensions = 3 if action_encoding == "3d" else 2
         self.lstm = nn.LSTM(
             self.encoder.row_features[0],
             lstm_hidden,
@@ -211,16 +229,17 @@ class PaperModel(MotionModel):
                 "hidden_features": hidden,
             }
             if factorised:
-                layer = zuko.flows.ElementWiseTransform(3, embedding, **options)
+                layer = zuko.flows.ElementWiseTransform(dimensions, embedding, **options)
             else:
-                order = torch.arange(3) if i % 2 == 0 else torch.arange(2, -1, -1)
+                order = torch.arange(dimensions)
+                order = order if i % 2 == 0 else order.flip(0)
                 layer = zuko.flows.MaskedAutoregressiveTransform(
-                    3, embedding, order=order, **options
+                    dimensions, embedding, order=order, **options
                 )
             if tanh_output:
                 layer.hyper.append(nn.Tanh())
             layers.append(layer)
-        self.flow = box_flow(layers, 3)
+        self.flow = box_flow(layers, dimensions)
 
     def embed(self, inputs: ModelInput) -> torch.Tensor:
         """(Bidirectional) LSTM over the rows → Linear → activation: (B, embedding) float32."""
@@ -236,7 +255,11 @@ class PaperModel(MotionModel):
 
         ``log 2`` (from ``2 e_z − 1``) plus ``−log A_MAX − log max(‖a‖, MIN_ACTION_NORM)``
         (:func:`swarmguard.features.log_jacobian_3d`). The zero action encodes to (0, 0, −1).
+        With ``action_encoding="2d"``: ``u = a / 1.3 m``, log-Jacobian ``−2 log 1.3``.
         """
+        if self.hyperparameters["action_encoding"] == "2d":
+            log_jacobian = torch.full_like(actions[..., 0], -2.0 * math.log(_PLANAR_BOUND))
+            return actions / _PLANAR_BOUND, log_jacobian
         norm = torch.hypot(actions[..., 0], actions[..., 1])
         direction = actions / torch.where(norm > 0, norm, 1.0)[..., None]
         points = torch.cat([direction, (2.0 * norm / A_MAX - 1.0)[..., None]], dim=-1)
@@ -244,7 +267,10 @@ class PaperModel(MotionModel):
         return points, log_jacobian
 
     def from_box(self, points: torch.Tensor) -> torch.Tensor:
-        """Decode ``u`` as :func:`swarmguard.features.decode_actions_3d` decodes ``e``."""
+        """Decode ``u`` as :func:`swarmguard.features.decode_actions_3d` decodes ``e`` (2-D:
+        ``a = 1.3 m · u``)."""
+        if self.hyperparameters["action_encoding"] == "2d":
+            return points * _PLANAR_BOUND
         norm = torch.hypot(points[..., 0], points[..., 1])
         direction = points[..., :2] / torch.where(norm > 0, norm, 1.0)[..., None]
         length = A_MAX * ((points[..., 2:3] + 1.0) / 2.0).clamp(min=0.0)
@@ -273,6 +299,8 @@ class PaperModel(MotionModel):
             >>> [round(value, 3) for value in gap.tolist()]  # log(2 / (A_MAX ‖a‖)) − log 2
             [6.379, -0.182]
         """
+        if self.hyperparameters["action_encoding"] == "2d":
+            return self.log_prob(inputs, actions)  # the flow's own space is the action's
         log_box_density, _, outside = self.box_log_density(inputs, actions)
         return floored(log_box_density + math.log(2.0), outside)  # p_e = 2 p_u (e_z ↦ u_z)
 
@@ -288,8 +316,11 @@ class PaperModel(MotionModel):
             (B,) float32: log density per unit volume of ``e``; −∞ outside the box.
 
         Raises:
-            InputError: inputs of another context kind, ``encoded`` of a wrong shape.
+            InputError: inputs of another context kind, ``encoded`` of a wrong shape, or a
+                model of the 2-D encoding.
         """
+        if self.hyperparameters["action_encoding"] == "2d":
+            raise InputError("log_prob_encoded: this model's flow models the 2-D action")
         self.check_inputs(inputs)
         if encoded.shape != (len(inputs), 3) or not encoded.is_floating_point():
             raise InputError(

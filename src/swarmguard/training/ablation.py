@@ -74,6 +74,14 @@ ABLATIONS: dict[str, Ablation] = {
             ),
         ),
         Ablation(
+            "action-encoding",
+            "the paper's flow on the 3-D encoding of the action against on the raw 2-D action",
+            (
+                Arm("3-D encoding", "paper", {}),
+                Arm("2-D action", "paper", {"action_encoding": "2d"}),
+            ),
+        ),
+        Ablation(
             "row-order",
             "the paper's LSTM reading the rows nearest first against shuffled",
             (
