@@ -100,3 +100,19 @@ def test_two_workers_share_one_study(dataset: Path, tmp_path: Path) -> None:
         "trial-0.pt",
         "trial-1.pt",
     ]
+
+
+def test_a_study_can_judge_trials_by_their_auroc_against_antagonists(
+    dataset: Path, tmp_path: Path
+) -> None:
+    job = DatasetJob(6, SMALL, ("brute_force", "spoofing"), seed=9)
+    validation = generate_dataset(tmp_path / "validation", job, workers=1)
+    args = ["search", "--data", str(dataset), "--model", "set", "--study", str(tmp_path / "s")]
+    judged = ["--objective", "auroc", "--validation-data", str(validation)]
+    result = runner.invoke(app, [*args, "--trials", "2", "--max-epochs", "1", *judged])
+    assert result.exit_code == 0, result.output
+    best = float(result.output.split("best ")[1].split()[0])
+    assert 0.0 <= best <= 1.0
+    assert "| AUROC |" in (tmp_path / "s" / "report.md").read_text()
+    with pytest.raises(ConfigurationError, match="needs --validation-data"):
+        run_search(dataset, "set", tmp_path / "t", 1, objective="auroc")

@@ -434,6 +434,16 @@ def search_command(
         float | None, typer.Option(min=0.0, help="Each trial's training time limit.")
     ] = None,
     seed: Annotated[int, typer.Option(min=0, help="Seed of the sampler and the trials.")] = 0,
+    objective: Annotated[
+        str,
+        typer.Option(
+            help="loglik (validation log-likelihood) or auroc (against --validation-data)."
+        ),
+    ] = "loglik",
+    validation_data: Annotated[
+        Path | None,
+        typer.Option(help="auroc: simulated runs with antagonists to judge each trial on."),
+    ] = None,
     backend: _Backend = "local",
     address: _Address = None,
 ) -> None:
@@ -452,6 +462,8 @@ def search_command(
             max_minutes=max_minutes,
             backend=backend,
             address=address,
+            objective=objective,
+            validation=validation_data,
         )
     typer.echo(f"{found.trials} trials ({found.pruned} pruned); best {found.best_value:.3f}")
     typer.echo(f"config: {found.config}")

@@ -20,8 +20,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from scipy.stats import rankdata
+
 from swarmguard.atomic import write_atomic
+from swarmguard.data import read_dataset, robot_truth
+from swarmguard.detection.scores import score_dataset
 from swarmguard.errors import ConfigurationError, InputError
+from swarmguard.models import load_model
 from swarmguard.models.base import JSON, model_class
 from swarmguard.scaleout import BACKENDS, RayExecutor
 from swarmguard.training.data import TrainingData, training_data_for
@@ -29,10 +35,12 @@ from swarmguard.training.loop import TrainingConfig, train
 from swarmguard.viz.search import save_search_figures
 
 __all__ = [
+    "OBJECTIVES",
     "PRUNERS",
     "SEARCH_SPACES",
     "SearchResult",
     "TrainingPlan",
+    "detection_auroc",
     "load_training_plan",
     "load_training_plan_text",
     "run_search",
@@ -179,6 +187,8 @@ class _Job:
     pruner: str
     max_epochs: int
     max_minutes: float | None
+    objective: str = "loglik"
+    validation: str | None = None
     worker: int = 0  # each worker samples with its own seed; trials train with seed + number
 
 
@@ -235,6 +245,9 @@ def _work(job: _Job, share: int | None = None, samples: TrainingData | None = No
             on_epoch=on_epoch,
         )
         trial.set_user_attr("plan", training_plan_toml(plan))
+        trial.set_user_attr("validation_loglik", float(result.best_validation_loglik))
+        if job.objective == "auroc":
+            return detection_auroc(result.model_path, job.validation)
         return float(result.best_validation_loglik)
 
     finished = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
@@ -248,6 +261,38 @@ def _work(job: _Job, share: int | None = None, samples: TrainingData | None = No
             callbacks=[optuna.study.MaxTrialsCallback(job.trials, states=finished)],
             gc_after_trial=True,
         )
+
+
+#: What a trial is judged by.
+OBJECTIVES = ("loglik", "auroc")
+
+
+def detection_auroc(model_path: str | os.PathLike[str], validation: str | None) -> float:
+    """The AUROC of a model's mean log-likelihood per robot against the antagonists of a
+    validation dataset with antagonists (the chance that an antagonist's mean is lower than a
+    normal robot's; ties count half).
+
+    Raises:
+        InputError: no validation dataset, or one without both normal robots and antagonists.
+    """
+    if validation is None:
+        raise InputError(
+            "--objective auroc needs --validation-data: simulated runs with antagonists"
+        )
+    model, _ = load_model(model_path)
+    dataset = read_dataset(validation)
+    scores = score_dataset(model, dataset)
+    truth = robot_truth(dataset, scores.run_id, scores.robot)
+    counts = scores.valid.sum(axis=1)
+    total = np.where(scores.valid, scores.log_likelihood, 0.0).sum(axis=1)
+    mean = np.where(counts > 0, total / np.maximum(counts, 1), np.nan)
+    scored = np.isfinite(mean)
+    antagonist, normal = mean[scored & truth.is_antagonist], mean[scored & truth.normal]
+    if len(antagonist) == 0 or len(normal) == 0:
+        raise InputError(f"{validation}: the AUROC needs normal robots and antagonists")
+    ranks = rankdata(np.concatenate([antagonist, normal]))
+    below = ranks[len(antagonist) :].sum() - len(normal) * (len(normal) + 1) / 2
+    return float(below / (len(antagonist) * len(normal)))
 
 
 def run_search(
@@ -264,6 +309,8 @@ def run_search(
     max_minutes: float | None = None,
     backend: str = "local",
     address: str | None = None,
+    objective: str = "loglik",
+    validation: str | os.PathLike[str] | None = None,
 ) -> SearchResult:
     """Run (or resume) a study of ``trials`` trials and write its best config and report.
 
@@ -281,6 +328,9 @@ def run_search(
         max_minutes: each trial's training time limit.
         backend: ``"local"`` (worker processes here) or ``"ray"`` (workers as Ray tasks, on
             the cluster at ``address``; give a ``storage`` URL all its machines reach).
+        objective: ``"loglik"``, the best validation log-likelihood, or ``"auroc"``, the
+            trained model's :func:`detection_auroc` on ``validation`` (pruning still follows
+            the epochs' validation log-likelihood).
 
     Raises:
         ConfigurationError: an unknown model or pruner, or a bad count.
@@ -291,6 +341,10 @@ def run_search(
         )
     model_class(model)
     _pruner(pruner)
+    if objective not in OBJECTIVES:
+        raise ConfigurationError(f"objective: expected loglik or auroc, got {objective!r}")
+    if objective == "auroc" and validation is None:
+        raise ConfigurationError("--objective auroc needs --validation-data")
     if backend not in BACKENDS:
         raise ConfigurationError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
     for name, value in (("trials", trials), ("workers", workers), ("max_epochs", max_epochs)):
@@ -298,7 +352,17 @@ def run_search(
             raise ConfigurationError(f"{name}: expected an integer >= 1, got {value!r}")
     folder = Path(study)
     job = _Job(
-        str(data), model, str(folder), storage, trials, seed, pruner, max_epochs, max_minutes
+        str(data),
+        model,
+        str(folder),
+        storage,
+        trials,
+        seed,
+        pruner,
+        max_epochs,
+        max_minutes,
+        objective,
+        None if validation is None else str(validation),
     )
     if backend == "local" and workers == 1:
         _work(job)
@@ -352,13 +416,19 @@ def _write_outputs(job: _Job) -> SearchResult:
         + f" | {len(t.intermediate_values)} |"
         for t in study.get_trials()
     ]
+    judged = "validation log-likelihood" if job.objective == "loglik" else "AUROC"
     text = "\n".join(
         [
             f"# Model search: `{job.model}`",
             "",
             f"{len(complete) + len(pruned)} trials finished ({len(pruned)} pruned by the "
-            f"{job.pruner} pruner), on `{job.data}`, seed {job.seed}. The objective is the best "
-            "2-D validation log-likelihood of the trial's training (m⁻²).",
+            f"{job.pruner} pruner), on `{job.data}`, seed {job.seed}. The objective is "
+            + (
+                "the best 2-D validation log-likelihood of the trial's training (m⁻²)."
+                if job.objective == "loglik"
+                else f"the AUROC of the mean log-likelihood against the antagonists of "
+                f"`{job.validation}`; pruning follows the validation log-likelihood."
+            ),
             "",
             f"Best: trial {best.number}, **{best.value:.3f}**. Its settings (`best.toml`, for "
             "`swarmguard train --config`):",
@@ -369,7 +439,7 @@ def _write_outputs(job: _Job) -> SearchResult:
             "",
             *(f"![{path.stem}](figures/{path.name})" for path in figures),
             "",
-            "| trial | state | validation log-likelihood | epochs reported |",
+            f"| trial | state | {judged} | epochs reported |",
             "|---|---|---|---|",
             *rows,
             "",
