@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import os
+import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass, replace
@@ -99,8 +101,8 @@ class AblationResult:
 
     Attributes:
         ablation: what was compared. figures: per arm, (networks,) float64, m⁻².
-        statistic, p_value: the Brunner–Munzel test of the two arms (NaN with fewer than two
-            networks an arm).
+        statistic, p_value: the Brunner–Munzel test of the two arms (see
+            :func:`_brunner_munzel`).
     """
 
     ablation: Ablation
@@ -123,6 +125,27 @@ def _network(arm: Arm, index: int, folder: Path, data: str, config: TrainingConf
     result = train(samples, arm.model, folder / slug / f"network-{index}.pt", seeded,
                    arm.hyperparameters)  # fmt: skip
     return float(result.best_validation_loglik)
+
+
+def _brunner_munzel(first: np.ndarray, second: np.ndarray) -> tuple[float, float]:
+    """The two-sided Brunner-Munzel statistic and p-value; where the arms do not overlap at all
+    the statistic is infinite and scipy gives no p-value, so the exact permutation p-value of
+    complete separation, ``2 / C(n + m, n)``, is given instead (NaN with fewer than two
+    networks an arm).
+
+    Example:
+        >>> _brunner_munzel(np.array([1.0, 2.0, 3.0]), np.array([4.0, 5.0, 6.0]))
+        (inf, 0.1)
+    """
+    if min(len(first), len(second)) < 2:
+        return float("nan"), float("nan")
+    with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)  # complete separation, handled below
+        test = brunnermunzel(first, second)
+    statistic, p_value = float(test.statistic), float(test.pvalue)
+    if not np.isfinite(statistic):
+        p_value = 2.0 / math.comb(len(first) + len(second), len(first))
+    return statistic, p_value
 
 
 def run_ablation(
@@ -186,11 +209,7 @@ def run_ablation(
     for name in ablations:
         ablation = ABLATIONS[name]
         first, second = (np.array(figures[(name, arm.label)]) for arm in ablation.arms)
-        if networks >= 2:
-            test = brunnermunzel(first, second)
-            statistic, p_value = float(test.statistic), float(test.pvalue)
-        else:
-            statistic = p_value = float("nan")
+        statistic, p_value = _brunner_munzel(first, second)
         results.append(AblationResult(ablation, (first, second), statistic, p_value))
     _write_report(results, folder, networks, settings)
     return results
@@ -219,7 +238,8 @@ def _write_report(
             f"{config.epochs} epochs each at batch {config.batch_size}, learning rate "
             f"{config.learning_rate}; the figure is each network's best 2-D validation "
             "log-likelihood (m⁻², mean ± standard deviation over networks). The test is "
-            "Brunner-Munzel, two-sided.",
+            "Brunner-Munzel, two-sided; where the arms do not overlap at all its statistic is "
+            "infinite and the p-value is the exact permutation one of complete separation.",
             "",
             "| ablation | first arm | second arm | statistic | p-value |",
             "|---|---|---|---|---|",
@@ -235,7 +255,7 @@ def _write_report(
             "ablation": r.ablation.name,
             "arms": [a.label for a in r.ablation.arms],
             "figures": [f.tolist() for f in r.figures],
-            "statistic": None if np.isnan(r.statistic) else r.statistic,
+            "statistic": r.statistic if np.isfinite(r.statistic) else None,
             "p_value": None if np.isnan(r.p_value) else r.p_value,
         }
         for r in results
