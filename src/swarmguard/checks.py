@@ -6,13 +6,41 @@ expected and what arrived; booleans are never accepted as numbers.
 
 from __future__ import annotations
 
+import importlib
 import math
+from types import ModuleType
 
 import numpy as np
 
 from swarmguard.errors import ConfigurationError
 
-__all__ = ["check_count", "check_non_negative", "check_positive", "check_probability"]
+__all__ = [
+    "check_count",
+    "check_non_negative",
+    "check_positive",
+    "check_probability",
+    "import_extra",
+]
+
+
+def import_extra(module: str, extra: str, needed_for: str) -> ModuleType:
+    """Import an optional extra's module.
+
+    Raises:
+        ConfigurationError: it is not installed; the message says what needs it and how to
+            install it.
+
+    Example:
+        >>> import_extra("math", "none", "nothing").pi > 3
+        True
+    """
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        raise ConfigurationError(
+            f'{needed_for} needs {module}, an optional extra: pip install -e ".[{extra}]" '
+            f"(or pip install {module})"
+        ) from None
 
 
 def _is_number(value: object) -> bool:

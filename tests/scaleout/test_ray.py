@@ -13,7 +13,7 @@ import pytest
 from swarmguard.data import read_dataset
 from swarmguard.errors import ConfigurationError
 from swarmguard.scaleout import RayExecutor, executor_for
-from swarmguard.simulation import PRESETS, ScenarioPreset
+from swarmguard.simulation import PRESETS
 from swarmguard.simulation.generate import DatasetJob, generate_dataset
 from swarmguard.training import TrainingConfig
 from swarmguard.training.ablation import run_ablation
@@ -21,7 +21,6 @@ from swarmguard.training.search import run_search
 
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # Ray on 127.0.0.1 only
 ray = pytest.importorskip("ray")
-SMALL = ScenarioPreset(name="small", robots=(3, 5), max_steps=6, dynamics="kinematic")
 
 
 @pytest.fixture(scope="module")
@@ -33,10 +32,8 @@ def pool() -> Iterator[RayExecutor]:
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("data") / "normal"
-    job = DatasetJob(8, SMALL, seed=4, splits=(("train", 6), ("validation", 2)), shard_size=4)
-    return generate_dataset(folder, job, workers=1)
+def dataset(small_training_data: Path) -> Path:
+    return small_training_data
 
 
 def test_a_simulation_on_ray_is_the_local_one(pool: RayExecutor, tmp_path: Path) -> None:

@@ -11,19 +11,14 @@ from typer.testing import CliRunner
 
 from swarmguard.cli import app
 from swarmguard.errors import ConfigurationError
-from swarmguard.simulation import ScenarioPreset
-from swarmguard.simulation.generate import DatasetJob, generate_dataset
 from swarmguard.training.ablation import ABLATIONS, run_ablation
 
 runner = CliRunner()
-SMALL = ScenarioPreset(name="small", robots=(3, 5), max_steps=6, dynamics="kinematic")
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("data") / "normal"
-    job = DatasetJob(8, SMALL, seed=4, splits=(("train", 6), ("validation", 2)), shard_size=4)
-    return generate_dataset(folder, job, workers=1)
+def dataset(small_training_data: Path) -> Path:
+    return small_training_data
 
 
 def test_an_ablation_trains_each_arm_and_tests_them(dataset: Path, tmp_path: Path) -> None:

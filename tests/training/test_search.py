@@ -23,14 +23,11 @@ from swarmguard.training.search import (
 )
 
 runner = CliRunner()
-SMALL = ScenarioPreset(name="small", robots=(3, 5), max_steps=6, dynamics="kinematic")
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("data") / "normal"
-    job = DatasetJob(8, SMALL, seed=4, splits=(("train", 6), ("validation", 2)), shard_size=4)
-    return generate_dataset(folder, job, workers=1)
+def dataset(small_training_data: Path) -> Path:
+    return small_training_data
 
 
 def test_a_tiny_study_writes_its_best_config_and_resumes(dataset: Path, tmp_path: Path) -> None:
@@ -103,9 +100,9 @@ def test_two_workers_share_one_study(dataset: Path, tmp_path: Path) -> None:
 
 
 def test_a_study_can_judge_trials_by_their_auroc_against_antagonists(
-    dataset: Path, tmp_path: Path
+    dataset: Path, small_preset: ScenarioPreset, tmp_path: Path
 ) -> None:
-    job = DatasetJob(6, SMALL, ("brute_force", "spoofing"), seed=9)
+    job = DatasetJob(6, small_preset, ("brute_force", "spoofing"), seed=9)
     validation = generate_dataset(tmp_path / "validation", job, workers=1)
     args = ["search", "--data", str(dataset), "--model", "set", "--study", str(tmp_path / "s")]
     judged = ["--objective", "auroc", "--validation-data", str(validation)]

@@ -17,21 +17,16 @@ from swarmguard.cli import app
 from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.features import KIND_ROBOT, PAPER_ENCODER
 from swarmguard.models import load_model
-from swarmguard.simulation import ScenarioPreset
-from swarmguard.simulation.generate import DatasetJob, generate_dataset
 from swarmguard.training import TrainingConfig, load_training_data, train, training_data_for
 from swarmguard.training.data import TrainingData
 from swarmguard.training.loop import evaluate, length_buckets
 
-SMALL = ScenarioPreset(name="small", robots=(3, 5), max_steps=6, dynamics="kinematic")
 CONFIG = TrainingConfig(epochs=3, batch_size=64, learning_rate=0.003, seed=1, patience=5)
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("data") / "normal"
-    job = DatasetJob(8, SMALL, seed=4, splits=(("train", 6), ("validation", 2)), shard_size=4)
-    return generate_dataset(folder, job, workers=1)
+def dataset(small_training_data: Path) -> Path:
+    return small_training_data
 
 
 @pytest.fixture(scope="module")

@@ -15,6 +15,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+from swarmguard.checks import import_extra
 from swarmguard.errors import ConfigurationError, InputError
 
 __all__ = ["LAB_URL", "LogRecorder", "open_bus", "read_log", "require_lcm"]
@@ -29,13 +30,7 @@ def require_lcm() -> ModuleType:
     Raises:
         ConfigurationError: it is not installed; the message says how to install it.
     """
-    try:
-        import lcm
-    except ImportError:
-        raise ConfigurationError(
-            'this needs LCM, an optional extra: pip install -e ".[lcm]" (or pip install lcm)'
-        ) from None
-    return lcm
+    return import_extra("lcm", "lcm", "the LCM bus and its logs")
 
 
 def open_bus(url: str) -> Any:

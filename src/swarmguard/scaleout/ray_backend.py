@@ -9,6 +9,7 @@ from contextlib import AbstractContextManager, nullcontext
 from types import ModuleType
 from typing import Any
 
+from swarmguard.checks import import_extra
 from swarmguard.errors import ConfigurationError
 
 __all__ = ["BACKENDS", "RayExecutor", "executor_for", "require_ray"]
@@ -26,14 +27,7 @@ def require_ray() -> ModuleType:
     Raises:
         ConfigurationError: it is not installed; the message says how to install it.
     """
-    try:
-        import ray
-    except ImportError:
-        raise ConfigurationError(
-            '--backend ray needs Ray, an optional extra: pip install -e ".[ray]" '
-            "(or pip install ray)"
-        ) from None
-    return ray
+    return import_extra("ray", "ray", "--backend ray")
 
 
 class RayExecutor(Executor):
