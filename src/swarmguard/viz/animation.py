@@ -60,7 +60,7 @@ def save_run_animation(
         InputError: another suffix, arrays whose shapes disagree, or an mp4 without ffmpeg.
     """
     import matplotlib.pyplot as plt
-    from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
+    from matplotlib.animation import FFMpegWriter, PillowWriter
 
     target = Path(path)
     if target.suffix not in ANIMATION_FORMATS:
@@ -82,7 +82,8 @@ def save_run_animation(
             f"({n_robots}, 2)"
         )
     colours = [BEHAVIOUR_COLOURS.get(name, "#333333") for name in names]
-    fig, ax = plt.subplots(figsize=(7, 6), layout="constrained")
+    fig, ax = plt.subplots(figsize=(7, 6))
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.06, top=0.94)  # fixed: no layout solver
     low, high = vertices.min(axis=0), vertices.max(axis=0)
     margin = 0.05 * float(np.max(high - low))
 
@@ -113,12 +114,14 @@ def save_run_animation(
                             xytext=(4, 4), textcoords="offset points")  # fmt: skip
         ax.set_title(f"{title} step {t}".strip())
 
-    animation = FuncAnimation(fig, draw, frames=frames, repeat=False)
     writer = FFMpegWriter(fps=fps) if target.suffix == ".mp4" else PillowWriter(fps=fps)
     target.parent.mkdir(parents=True, exist_ok=True)
     temporary = target.with_name(f".{target.stem}.{uuid.uuid4().hex}.tmp{target.suffix}")
     try:
-        animation.save(temporary, writer=writer)
+        with writer.saving(fig, str(temporary), dpi=100):
+            for t in range(frames):  # each frame drawn once, as it is grabbed
+                draw(t)
+                writer.grab_frame()
         os.replace(temporary, target)
     finally:
         plt.close(fig)
