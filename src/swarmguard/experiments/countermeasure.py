@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from swarmguard.atomic import write_atomic
 from swarmguard.detection import Detector, OnlineDetector
 from swarmguard.errors import ConfigurationError
+from swarmguard.experiments.progress import Progress, no_progress
 from swarmguard.geometry import cell_centroids, coverage_cost, pad_polygons, voronoi_cells
 from swarmguard.pretrained import load_named_detector
 from swarmguard.simulation import SimulationResult, simulate
@@ -63,12 +64,6 @@ ONSET_DEVIATION_M = 0.05
 
 #: Runs simulated together in one batch.
 _BATCH_RUNS = 50
-
-Progress = Callable[[str, int, int], None]
-
-
-def _no_progress(stage: str, advance: int, total: int) -> None:
-    """The default progress callback: say nothing."""
 
 
 @dataclass(frozen=True)
@@ -241,7 +236,7 @@ def run_countermeasure_experiment(
     preset: str = "sim",
     scale: float = 1.0,
     seed: int = 0,
-    on_progress: Progress = _no_progress,
+    on_progress: Progress = no_progress,
 ) -> Path:
     """Measure the countermeasure for every antagonist type and for normal runs, write
     ``out/countermeasure.md`` with its figures and ``out/countermeasure.json``, and return the

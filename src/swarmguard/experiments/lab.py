@@ -21,7 +21,6 @@ import dataclasses
 import json
 import os
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +37,7 @@ from swarmguard.evaluation import (
     judge,
     summarise,
 )
+from swarmguard.experiments.progress import Progress, no_progress
 from swarmguard.identification import identify, shuffled_runs_by_variant
 from swarmguard.models import load_model
 from swarmguard.simulation import PRESETS, ScenarioPreset, load_preset
@@ -89,13 +89,6 @@ LAB_DETECTORS: tuple[tuple[str, str, str, float, float | None], ...] = (
     ("lab mean 1%", "lab", "mean", 0.01, None),
 )
 
-#: ``on_progress(stage, advance, total)``.
-Progress = Callable[[str, int, int], None]
-
-
-def _no_progress(stage: str, advance: int, total: int) -> None:
-    """Progress that shows nothing."""
-
 
 def assign_folds(dataset: Dataset, folds: int, seed: int) -> dict[int, int]:
     """Each run's fold, 0..folds-1: every variant's runs shuffled (seeded) and dealt in turn.
@@ -144,7 +137,7 @@ def run_lab_experiment(
     lighter_penalty: float = LAB_LIGHTER_PENALTY,
     cautious_lighter_penalty: float = LAB_CAUTIOUS_LIGHTER_PENALTY,
     workers: int | None = None,
-    on_progress: Progress = _no_progress,
+    on_progress: Progress = no_progress,
 ) -> Path:
     """Cross-validate identification, training and calibration over the lab's real runs.
 

@@ -30,6 +30,7 @@ from swarmguard.detection import (
 )
 from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.evaluation import Metrics, judge
+from swarmguard.experiments.progress import Progress, no_progress
 from swarmguard.models import MotionModel, load_model
 from swarmguard.simulation.generate import (
     PAPER_PROTOCOL,
@@ -90,13 +91,6 @@ PUBLISHED = {
     "fpr": 0.05,
 }
 
-#: ``on_progress(stage, advance, total)``: a stage (e.g. "simulate training") advanced.
-Progress = Callable[[str, int, int], None]
-
-
-def _quiet(stage: str, advance: int, total: int) -> None:
-    """The default progress callback: say nothing."""
-
 
 def run_paper_experiment(
     out: str | Path,
@@ -108,7 +102,7 @@ def run_paper_experiment(
     models: Sequence[str] = ("paper", "baseline", "set", "lloyd"),
     workers: int | None = None,
     max_minutes: float | None = None,
-    on_progress: Progress = _quiet,
+    on_progress: Progress = no_progress,
 ) -> Path:
     """Run the whole experiment into ``out`` and return the report's Markdown file.
 
