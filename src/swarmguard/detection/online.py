@@ -28,12 +28,7 @@ from swarmguard.atomic import write_atomic
 from swarmguard.detection.calibration import calibrated_p_values
 from swarmguard.detection.detector import Detector, load_detector
 from swarmguard.errors import InputError
-from swarmguard.features import (
-    HELD_BROADCAST_STEPS,
-    SETTLE_STEPS,
-    SETTLE_TARGET_SHIFT_M,
-    lloyd_targets,
-)
+from swarmguard.features import HELD_BROADCAST_STEPS, SETTLE_STEPS, displaced_by_exclusion
 from swarmguard.models import ModelInput
 
 if TYPE_CHECKING:
@@ -194,22 +189,18 @@ class OnlineDetector:
         return self.latest[swarm]
 
     def _note_exclusions(self, state: _Swarm, excluded: NDArray[np.int64]) -> None:
-        """Robots whose Lloyd target the newly excluded robots moved by more than
-        :data:`SETTLE_TARGET_SHIFT_M` settle: their next ``settle_steps`` actions go unscored."""
+        """Robots the newly excluded ones displaced (:func:`swarmguard.features.
+        displaced_by_exclusion`) settle: their next ``settle_steps`` actions go unscored."""
         new = np.setdiff1d(excluded, state.excluded)
         if self.settle_steps == 0 or len(new) == 0:
             return
         before_ids, seen, _ = self._seen(state)
-        before = seen[None]
         vertices = np.asarray(state.polygon, dtype=np.float64)[None]
         earlier = ~np.isin(before_ids, state.excluded)[None]
         now = ~np.isin(before_ids, excluded)[None]
-        shift = np.linalg.norm(
-            lloyd_targets(before, now, vertices, [vertices.shape[1]], include=earlier & now)
-            - lloyd_targets(before, earlier, vertices, [vertices.shape[1]], include=earlier & now),
-            axis=-1,
-        )
-        moved = before_ids[(earlier & now)[0]][shift > SETTLE_TARGET_SHIFT_M]
+        moved = before_ids[
+            displaced_by_exclusion(seen[None], earlier, now, vertices, [vertices.shape[1]])[0]
+        ]
         for robot in moved.tolist():
             state.settling[robot] = self.settle_steps
 

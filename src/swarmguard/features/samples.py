@@ -27,6 +27,7 @@ __all__ = [
     "SETTLE_STEPS",
     "SETTLE_TARGET_SHIFT_M",
     "Samples",
+    "displaced_by_exclusion",
     "held_broadcasts",
     "samples_from_arrays",
     "samples_from_dataset",
@@ -238,6 +239,34 @@ def _scenes(dataset: Dataset, keep: NDArray[np.bool_]) -> _Scenes:
     )
 
 
+def displaced_by_exclusion(
+    positions: NDArray[np.float64],
+    before: NDArray[np.bool_],
+    after: NDArray[np.bool_],
+    polygon_vertices: NDArray[np.float64],
+    polygon_counts: NDArray[np.int_],
+) -> NDArray[np.bool_]:
+    """(S, N) bool: the robots present both ``before`` and ``after`` an exclusion whose Lloyd
+    target it moved by more than :data:`SETTLE_TARGET_SHIFT_M` (they settle); arguments as
+    :func:`swarmguard.features.lloyd_targets`, ``before`` and ``after`` the present robots.
+
+    Example:
+        >>> square = np.array([[[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]]])
+        >>> positions = np.array([[[1.0, 2.0], [3.0, 2.0], [3.0, 3.9]]])
+        >>> displaced_by_exclusion(positions, np.ones((1, 3), bool),
+        ...                        np.array([[True, False, True]]), square, [4]).tolist()
+        [[True, False, True]]
+    """
+    kept = before & after
+    shift = np.zeros(kept.shape)
+    shift[kept] = np.linalg.norm(
+        lloyd_targets(positions, after, polygon_vertices, polygon_counts, include=kept)
+        - lloyd_targets(positions, before, polygon_vertices, polygon_counts, include=kept),
+        axis=-1,
+    )
+    return shift > SETTLE_TARGET_SHIFT_M
+
+
 def settling_actions(
     scenes: _Scenes, seen: NDArray[np.float64], seen_present: NDArray[np.bool_]
 ) -> NDArray[np.bool_]:
@@ -251,15 +280,9 @@ def settling_actions(
         return settling
     before = seen_present[new] & ~(step[new] > scenes.excluded_from[scenes.run[new]])
     after = before & ~(step[new] == scenes.excluded_from[scenes.run[new]])
-    vertices = scenes.vertices[scenes.run[new]]
-    counts = scenes.n_vertices[scenes.run[new]]
-    shift = np.full(after.shape, 0.0)
-    shift[after] = np.linalg.norm(
-        lloyd_targets(seen[new], after, vertices, counts, include=after)
-        - lloyd_targets(seen[new], before, vertices, counts, include=after),
-        axis=-1,
-    )
-    moved = shift > SETTLE_TARGET_SHIFT_M
+    run = scenes.run[new]
+    moved = displaced_by_exclusion(seen[new], before, after, scenes.vertices[run],
+                                   scenes.n_vertices[run])  # fmt: skip
     for later in range(SETTLE_STEPS):
         rows = np.minimum(new + later, len(scenes.run) - 1)
         same_run = (new + later < len(scenes.run)) & (scenes.run[rows] == scenes.run[new])
