@@ -106,6 +106,7 @@ class Watcher:
         self._malformed = 0
         self._flagged_at: dict[int, int] = {}
         self._last_seen: dict[int, float] = {}
+        self._latest: dict[int, tuple[float, float]] = {}  # robot: last scored log p, p-value
 
     @property
     def faults(self) -> Counter[str]:
@@ -166,6 +167,14 @@ class Watcher:
                 self._flagged_at.setdefault(robot, boundary.step)
             self.boundaries.append(boundary)
             self.decisions.append(update)
+            for robot, log_p, p in zip(
+                update.robot_ids.tolist(),
+                update.log_likelihood.tolist(),
+                update.p_values.tolist(),
+                strict=True,
+            ):
+                previous = self._latest.get(robot, (np.nan, np.nan))[0]
+                self._latest[robot] = (log_p if np.isfinite(log_p) else previous, p)
             updates.append(update)
             if self.publish is not None:
                 self.publish(self.flags_channel, self._message(update, boundary))
@@ -189,19 +198,12 @@ class Watcher:
 
     def statuses(self) -> list[RobotStatus]:
         """Every robot seen, for the live table."""
-        latest: dict[int, tuple[float, float]] = {}
-        for update in self.decisions:
-            for robot, log_p, p in zip(
-                update.robot_ids.tolist(),
-                update.log_likelihood.tolist(),
-                update.p_values.tolist(),
-                strict=True,
-            ):
-                previous = latest.get(robot, (np.nan, np.nan))
-                latest[robot] = (log_p if np.isfinite(log_p) else previous[0], p)
         return [
             RobotStatus(
-                robot, seen, *latest.get(robot, (np.nan, np.nan)), self._flagged_at.get(robot, -1)
+                robot,
+                seen,
+                *self._latest.get(robot, (np.nan, np.nan)),
+                self._flagged_at.get(robot, -1),
             )
             for robot, seen in sorted(self._last_seen.items())
         ]
