@@ -17,7 +17,13 @@ from swarmguard.cli import app
 from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.features import KIND_ROBOT, PAPER_ENCODER
 from swarmguard.models import load_model
-from swarmguard.training import TrainingConfig, load_training_data, train, training_data_for
+from swarmguard.training import (
+    TrainingConfig,
+    load_training_data,
+    scheduled_learning_rate,
+    train,
+    training_data_for,
+)
 from swarmguard.training.data import TrainingData
 from swarmguard.training.loop import evaluate, length_buckets
 
@@ -179,3 +185,16 @@ def test_length_buckets_cover_every_sample_once_one_length_per_batch(
 def test_unknown_schedule_is_refused() -> None:
     with pytest.raises(ConfigurationError, match="schedule"):
         TrainingConfig(schedule="linear")
+
+
+def test_the_cosine_anneals_by_the_clock_when_the_time_limit_comes_first() -> None:
+    by_epochs = TrainingConfig(epochs=100, learning_rate=0.01)
+    by_clock = dataclasses.replace(by_epochs, max_minutes=10.0)
+    # ten minutes for 100 epochs: at 5 minutes and 10 epochs the clock says halfway
+    assert scheduled_learning_rate(by_clock, 10, 300.0) == pytest.approx(0.00505)
+    assert scheduled_learning_rate(by_epochs, 10, 300.0) > 0.009
+    # when the epochs run ahead of the clock they set the pace, as without a limit
+    assert scheduled_learning_rate(by_clock, 50, 60.0) == scheduled_learning_rate(by_epochs, 50, 0)
+    assert scheduled_learning_rate(by_clock, 3, 900.0) == pytest.approx(1e-4)
+    constant = dataclasses.replace(by_clock, schedule="constant")
+    assert scheduled_learning_rate(constant, 99, 900.0) == 0.01

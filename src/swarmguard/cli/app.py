@@ -342,10 +342,17 @@ def train_command(
         int | None, typer.Option(min=1, help="Epochs without improvement before stopping.")
     ] = None,
     max_minutes: Annotated[
-        float | None, typer.Option(min=0.0, help="Stop after this much training time.")
+        float | None,
+        typer.Option(
+            min=0.0,
+            help="Stop after this much training time; the cosine anneals by it if it comes first.",
+        ),
     ] = None,
     schedule: Annotated[
-        str | None, typer.Option(help="Learning rate: cosine (decays over --epochs) or constant.")
+        str | None,
+        typer.Option(
+            help="Learning rate: cosine (over --epochs, or --max-minutes if sooner) or constant."
+        ),
     ] = None,
 ) -> None:
     """Train a model of normal motion; rerun the same command to resume after an interrupt.
@@ -431,7 +438,8 @@ def search_command(
     ] = None,
     max_epochs: Annotated[int, typer.Option(min=1, help="The most epochs a trial draws.")] = 60,
     max_minutes: Annotated[
-        float | None, typer.Option(min=0.0, help="Each trial's training time limit.")
+        float | None,
+        typer.Option(min=0.0, help="Each trial's training time limit (its cosine anneals by it)."),
     ] = None,
     seed: Annotated[int, typer.Option(min=0, help="Seed of the sampler and the trials.")] = 0,
     objective: Annotated[

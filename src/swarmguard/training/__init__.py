@@ -6,7 +6,13 @@ resumable checkpoints and a log of the curves.
 from __future__ import annotations
 
 from swarmguard.training.data import TrainingData, load_training_data, training_data_for
-from swarmguard.training.loop import RECOMMENDED_TRAINING, TrainingConfig, TrainingResult, train
+from swarmguard.training.loop import (
+    RECOMMENDED_TRAINING,
+    TrainingConfig,
+    TrainingResult,
+    scheduled_learning_rate,
+    train,
+)
 
 __all__ = [
     "RECOMMENDED_TRAINING",
@@ -14,6 +20,7 @@ __all__ = [
     "TrainingData",
     "TrainingResult",
     "load_training_data",
+    "scheduled_learning_rate",
     "train",
     "training_data_for",
 ]

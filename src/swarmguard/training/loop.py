@@ -28,7 +28,14 @@ from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.models import ModelInput, MotionModel, build_model, count_weights, save_model
 from swarmguard.training.data import TrainingData
 
-__all__ = ["RECOMMENDED_TRAINING", "EpochRecord", "TrainingConfig", "TrainingResult", "train"]
+__all__ = [
+    "RECOMMENDED_TRAINING",
+    "EpochRecord",
+    "TrainingConfig",
+    "TrainingResult",
+    "scheduled_learning_rate",
+    "train",
+]
 
 #: Samples per forward pass when evaluating.
 _EVALUATION_BATCH = 8192
@@ -49,7 +56,11 @@ class TrainingConfig:
         patience: stop after this many epochs without a better validation likelihood.
         max_minutes: stop after this much training time (None: no limit).
         schedule: "cosine": the learning rate decays along a cosine from ``learning_rate`` to
-            1 % of it over ``epochs`` (settles the noisy late epochs); "constant": as published.
+            1 % of it (settles the noisy late epochs) over ``epochs``, or over ``max_minutes``
+            where the time limit comes first, so that a run cut by the clock still ends
+            annealed (:func:`scheduled_learning_rate`; such a run depends on the machine's
+            speed, while one that ends by its epochs is reproducible to the bit);
+            "constant": as published.
     """
 
     epochs: int = 200
@@ -183,28 +194,25 @@ def _train(
         "data": samples.fingerprint,
     }
     optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
-    floor = 0.01 if config.schedule == "cosine" else 1.0
-    scheduler = torch.optim.lr_scheduler.LambdaLR(
-        optimiser,
-        lambda epoch: floor + (1 - floor) * (1 + math.cos(math.pi * epoch / config.epochs)) / 2,
-    )
     generator = torch.Generator().manual_seed(config.seed)
     state = {"epoch": 0, "best_epoch": 0, "best": float("-inf"), "waited": 0, "history": []}
     if checkpoint_path.exists():
-        state = _resume(checkpoint_path, job, model, optimiser, scheduler, generator)
+        state = _resume(checkpoint_path, job, model, optimiser, generator)
     history = [EpochRecord(**record) for record in state["history"]]
     started = time.monotonic() - sum(record.seconds for record in history)
     for epoch in range(int(state["epoch"]) + 1, config.epochs + 1):
         if state["waited"] >= config.patience or state.get("out_of_time"):
             break
-        if config.max_minutes is not None and time.monotonic() - started > 60 * config.max_minutes:
+        elapsed = time.monotonic() - started
+        if config.max_minutes is not None and elapsed > 60 * config.max_minutes:
             # kept in the checkpoint: a rerun must not train on where this run stopped
             state["out_of_time"] = True
-            _write_checkpoint(checkpoint_path, job, model, optimiser, scheduler, generator, state)
+            _write_checkpoint(checkpoint_path, job, model, optimiser, generator, state)
             break
+        for group in optimiser.param_groups:
+            group["lr"] = scheduled_learning_rate(config, epoch - 1, elapsed)
         tic = time.monotonic()
         train_loglik = _train_epoch(model, optimiser, samples, config.batch_size, generator)
-        scheduler.step()
         validation, out_of_support = evaluate(
             model, samples.validation_inputs, samples.validation_actions
         )
@@ -218,7 +226,7 @@ def _train(
         else:
             state["waited"] += 1
         state.update(epoch=epoch, history=[dataclasses.asdict(r) for r in history])
-        _write_checkpoint(checkpoint_path, job, model, optimiser, scheduler, generator, state)
+        _write_checkpoint(checkpoint_path, job, model, optimiser, generator, state)
         _write_history(target, history)
         if on_epoch is not None:
             on_epoch(record, float(state["best"]))
@@ -228,6 +236,31 @@ def _train(
         best_validation_loglik=float(state["best"]),
         history=tuple(history),
         weights=count_weights(model),
+    )
+
+
+def scheduled_learning_rate(config: TrainingConfig, epochs_done: int, seconds: float) -> float:
+    """Adam's step size for the epoch after ``epochs_done`` epochs and ``seconds`` of training.
+
+    "cosine" follows the training's progress, the larger of ``epochs_done / epochs`` and
+    ``seconds / (60 · max_minutes)``, from ``learning_rate`` down to 1 % of it; "constant" is
+    ``learning_rate`` throughout.
+
+    Example:
+        >>> config = TrainingConfig(epochs=10, learning_rate=0.01, max_minutes=1.0)
+        >>> scheduled_learning_rate(config, 0, 0.0), scheduled_learning_rate(config, 5, 0.0)
+        (0.01, 0.00505)
+        >>> scheduled_learning_rate(config, 1, 60.0)  # the clock has run out: annealed
+        0.0001
+    """
+    if config.schedule == "constant":
+        return config.learning_rate
+    progress = epochs_done / config.epochs
+    if config.max_minutes is not None:
+        progress = max(progress, seconds / (60.0 * config.max_minutes))
+    floor = 0.01
+    return config.learning_rate * (
+        floor + (1 - floor) * (1 + math.cos(math.pi * min(progress, 1.0))) / 2
     )
 
 
@@ -306,7 +339,6 @@ def _write_checkpoint(
     job: dict,
     model: MotionModel,
     optimiser: torch.optim.Optimizer,
-    scheduler: torch.optim.lr_scheduler.LRScheduler,
     generator: torch.Generator,
     state: dict,
 ) -> None:
@@ -315,7 +347,6 @@ def _write_checkpoint(
         "state": json.dumps(state),
         "model": model.state_dict(),
         "optimiser": optimiser.state_dict(),
-        "scheduler": scheduler.state_dict(),
         "generator": generator.get_state(),
         "torch_rng": torch.get_rng_state(),
     }
@@ -327,7 +358,6 @@ def _resume(
     job: dict,
     model: MotionModel,
     optimiser: torch.optim.Optimizer,
-    scheduler: torch.optim.lr_scheduler.LRScheduler,
     generator: torch.Generator,
 ) -> dict:
     try:
@@ -341,7 +371,6 @@ def _resume(
         )
     model.load_state_dict(payload["model"])
     optimiser.load_state_dict(payload["optimiser"])
-    scheduler.load_state_dict(payload["scheduler"])
     generator.set_state(payload["generator"])
     torch.set_rng_state(payload["torch_rng"])
     return json.loads(payload["state"])
