@@ -61,6 +61,7 @@ def test_training_keeps_the_best_model_and_logs_the_curves(
     data = load_training_data(dataset, model.encoder, seed=CONFIG.seed)
     again, _ = evaluate(model, data.validation_inputs, data.validation_actions)
     assert again == pytest.approx(best.validation_loglik, rel=1e-6)
+    assert result.best_validation_score == pytest.approx(best.validation_loglik, rel=1e-6)
     with open(tmp_path / "set.pt.history.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
     assert [int(r["epoch"]) for r in rows] == [1, 2, 3]
@@ -161,6 +162,10 @@ def test_cli_train_end_to_end(dataset: Path, tmp_path: Path) -> None:
     assert f"model: {out}" in result.output
     model, _ = load_model(out)
     assert model.name == "paper"
+    # the paper model is also judged where it scores, in its 3-D encoding
+    data = load_training_data(dataset, model.encoder)
+    encoded, _ = evaluate(model, data.validation_inputs, data.validation_actions, space="score")
+    assert f"validation score, what detection thresholds: {encoded:.3f}" in result.output
     bad = CliRunner().invoke(
         app, ["train", "--data", str(tmp_path / "missing"), "--model", "paper", "--out", str(out)]
     )

@@ -25,7 +25,14 @@ import torch
 from swarmguard.atomic import write_atomic
 from swarmguard.checks import check_count, check_positive
 from swarmguard.errors import ConfigurationError, InputError
-from swarmguard.models import ModelInput, MotionModel, build_model, count_weights, save_model
+from swarmguard.models import (
+    ModelInput,
+    MotionModel,
+    build_model,
+    count_weights,
+    load_model,
+    save_model,
+)
 from swarmguard.training.data import TrainingData
 
 __all__ = [
@@ -120,6 +127,10 @@ class TrainingResult:
         best_validation_loglik: its mean validation log-likelihood (2-D action, m⁻²).
         history: every epoch's figures.
         weights: number of trainable weights.
+        best_validation_score: its mean validation :meth:`~swarmguard.models.MotionModel.
+            log_score`, what detection thresholds: the 2-D log-likelihood, or for the ``paper``
+            model the density of the 3-D encoding (the figure the paper publishes, 5.765); NaN
+            if no epoch was kept.
     """
 
     model_path: Path
@@ -127,6 +138,7 @@ class TrainingResult:
     best_validation_loglik: float
     history: tuple[EpochRecord, ...]
     weights: int
+    best_validation_score: float = math.nan
 
 
 def train(
@@ -230,12 +242,19 @@ def _train(
         _write_history(target, history)
         if on_epoch is not None:
             on_epoch(record, float(state["best"]))
+    score = math.nan
+    if target.exists() and state["best_epoch"]:
+        best_model, _ = load_model(target)
+        score = evaluate(
+            best_model, samples.validation_inputs, samples.validation_actions, space="score"
+        )[0]
     return TrainingResult(
         model_path=target,
         best_epoch=int(state["best_epoch"]),
         best_validation_loglik=float(state["best"]),
         history=tuple(history),
         weights=count_weights(model),
+        best_validation_score=score,
     )
 
 
@@ -264,14 +283,22 @@ def scheduled_learning_rate(config: TrainingConfig, epochs_done: int, seconds: f
     )
 
 
-def evaluate(model: MotionModel, inputs: ModelInput, actions: torch.Tensor) -> tuple[float, float]:
-    """Mean log-likelihood (2-D action, m⁻²) and the fraction of out-of-support actions."""
+def evaluate(
+    model: MotionModel, inputs: ModelInput, actions: torch.Tensor, space: str = "2d"
+) -> tuple[float, float]:
+    """Mean log-likelihood and the fraction of out-of-support actions: of the 2-D action
+    (``space="2d"``, m⁻², comparable across models) or of the model's
+    :meth:`~swarmguard.models.MotionModel.log_score` (``space="score"``: the paper model's 3-D
+    encoding)."""
+    if space not in ("2d", "score"):
+        raise ConfigurationError(f"space: expected 2d or score, got {space!r}")
+    density = model.log_prob if space == "2d" else model.log_score
     model.eval()
     total, outside = 0.0, 0
     with torch.no_grad():
         for start in range(0, len(actions), _EVALUATION_BATCH):
             chunk = slice(start, start + _EVALUATION_BATCH)
-            log_density, out_of_support = model.log_prob(inputs[chunk], actions[chunk])
+            log_density, out_of_support = density(inputs[chunk], actions[chunk])
             total += float(log_density.double().sum())
             outside += int(out_of_support.sum())
     return total / len(actions), outside / len(actions)
