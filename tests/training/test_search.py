@@ -16,6 +16,7 @@ from swarmguard.simulation.generate import DatasetJob, generate_dataset
 from swarmguard.training import TrainingConfig
 from swarmguard.training.search import (
     TrainingPlan,
+    default_parameters,
     load_training_plan,
     load_training_plan_text,
     run_search,
@@ -66,6 +67,9 @@ def test_every_epoch_reaches_the_pruner_and_pruned_trials_stop_early(
         optuna.storages.journal.JournalFileBackend(str(tmp_path / "s" / "journal.log"))
     )
     trials = optuna.load_study(study_name="swarmguard-search", storage=storage).get_trials()
+    # a study starts from the model's defaults and recommended training
+    assert trials[0].params == default_parameters("set", 4)
+    assert trials[0].params["learning_rate"] == 0.005 and trials[0].params["epochs"] == 4
     for trial in trials:
         reported = sorted(trial.intermediate_values)
         drawn = trial.params["epochs"]

@@ -31,7 +31,7 @@ from swarmguard.models import load_model
 from swarmguard.models.base import JSON, model_class
 from swarmguard.scaleout import BACKENDS, RayExecutor
 from swarmguard.training.data import TrainingData, training_data_for
-from swarmguard.training.loop import TrainingConfig, train
+from swarmguard.training.loop import RECOMMENDED_TRAINING, TrainingConfig, train
 from swarmguard.viz.search import save_search_figures
 
 __all__ = [
@@ -40,6 +40,7 @@ __all__ = [
     "SEARCH_SPACES",
     "SearchResult",
     "TrainingPlan",
+    "default_parameters",
     "detection_auroc",
     "load_training_plan",
     "load_training_plan_text",
@@ -204,6 +205,34 @@ def _open_study(job: _Job) -> Any:
     )
 
 
+def default_parameters(model: str, max_epochs: int) -> dict[str, JSON]:
+    """The model's defaults and recommended training as the parameters of its search space,
+    the study's first trial (the search then starts from the known settings; a study can only
+    end at or above them). Its epochs are the recommended ones, within the space's range.
+
+    Example:
+        >>> params = default_parameters("paper", 40)
+        >>> params["lstm_layers"], params["hidden_width"], params["learning_rate"], params["epochs"]
+        (3, 20, 0.009, 40)
+    """
+    optuna = _optuna()
+    defaults = model_class(model)().hyperparameters
+    recommended = RECOMMENDED_TRAINING[model]
+    params: dict[str, JSON] = {
+        "learning_rate": recommended.learning_rate,
+        "batch_size": recommended.batch_size,
+        "epochs": min(max(recommended.epochs, max(1, max_epochs // 4)), max_epochs),
+    }
+    for name, value in defaults.items():
+        if isinstance(value, list):
+            params[f"{name}_width"], params[f"{name}_depth"] = value[0], len(value)
+        else:
+            params[name] = value
+    trial = optuna.trial.FixedTrial(params)
+    SEARCH_SPACES[model](trial, max_epochs)
+    return trial.params
+
+
 def _plan(trial: Any, job: _Job) -> TrainingPlan:
     hyperparameters, training = SEARCH_SPACES[job.model](trial, job.max_epochs)
     config = TrainingConfig(
@@ -364,6 +393,9 @@ def run_search(
         objective,
         None if validation is None else str(validation),
     )
+    opened = _open_study(job)
+    if not opened.get_trials():
+        opened.enqueue_trial(default_parameters(model, max_epochs))
     if backend == "local" and workers == 1:
         _work(job)
         return _write_outputs(job)
