@@ -387,9 +387,10 @@ def train_command(
         f"best epoch {result.best_epoch}: validation log-likelihood "
         f"{result.best_validation_loglik:.3f} (2-D action, m^-2), {result.weights} weights"
     )
-    if not math.isclose(result.best_validation_score, result.best_validation_loglik):
+    score = result.best_validation_score
+    if math.isfinite(score) and not math.isclose(score, result.best_validation_loglik):
         typer.echo(
-            f"validation score, what detection thresholds: {result.best_validation_score:.3f} "
+            f"validation score, what detection thresholds: {score:.3f} "
             "(the model's own space: the paper model's 3-D encoding, as the paper reports)"
         )
 

@@ -225,6 +225,11 @@ def default_parameters(model: str, max_epochs: int) -> dict[str, JSON]:
     }
     for name, value in defaults.items():
         if isinstance(value, list):
+            if len(set(value)) != 1:
+                raise ConfigurationError(
+                    f"{model}: default {name} {value} has layers of different widths, which "
+                    "the search space (one width, a depth) cannot hold"
+                )
             params[f"{name}_width"], params[f"{name}_depth"] = value[0], len(value)
         else:
             params[name] = value
@@ -401,7 +406,7 @@ def run_search(
         return _write_outputs(job)
     optuna = _optuna()
     finished = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
-    left = max(0, trials - len(_open_study(job).get_trials(states=finished)))
+    left = max(0, trials - len(opened.get_trials(states=finished)))
     shares = [left // workers + (k < left % workers) for k in range(workers)]
     if backend == "ray":
         with RayExecutor(address) as pool:
