@@ -118,3 +118,24 @@ def test_identify_refuses_unknown_fixed_perturbations(tmp_path: Path) -> None:
 def test_identify_refuses_a_penalty_that_is_not_positive(tmp_path: Path) -> None:
     with pytest.raises(ConfigurationError, match="lighter_penalty"):
         identify(_simulated(tmp_path, Realism(), 4), PRESETS["hardware"], lighter_penalty=0.0)
+
+
+def test_residuals_of_antagonists_on_request(lab) -> None:
+    everyone = one_step_residuals(lab, behaviours=None)
+    normal = one_step_residuals(lab)
+    assert set(normal.behaviour.tolist()) == {"normal"}
+    assert {"normal", "weibull", "aggressive_weibull", "sneaky", "spoofing"} <= set(
+        everyone.behaviour.tolist()
+    )
+    # the normal robots' rows are the same, whoever else is reported
+    kept = everyone.select(everyone.behaviour == "normal")
+    np.testing.assert_array_equal(kept.residual, normal.residual)
+    weibull = one_step_residuals(lab, behaviours=["weibull"])
+    assert set(weibull.behaviour.tolist()) == {"weibull"}
+    # a biased antagonist errs more, for its step, than a normal robot does
+    assert np.median(weibull.relative_error) > 3 * np.median(normal.relative_error)
+
+
+def test_an_unknown_behaviour_is_refused(lab) -> None:
+    with pytest.raises(InputError, match="behaviours: unknown"):
+        one_step_residuals(lab, behaviours=["weibul"])

@@ -1,16 +1,17 @@
 """One-step residuals: how far each robot's real next position is from our simulator's prediction.
 
-For every normal robot and step t of a run, the simulator starts from what was measured — every
-robot at its broadcast position at t, the wheels' state carried on from the previous step's
-prediction — plans the Lloyd target of SPEC §2 from the broadcast positions, drives one step
-with the HERA model (SPEC §3) and predicts the broadcast position at t + 1. The residual is the
-recorded position minus that prediction (SPEC §11). The same function measures real runs and
-simulated ones, so identification can compare the two like for like.
+For every normal robot (or every robot, when asked) and step t of a run, the simulator starts
+from what was measured — every robot at its broadcast position at t, the wheels' state carried
+on from the previous step's prediction — plans the Lloyd target of SPEC §2 from the broadcast
+positions, drives one step with the HERA model (SPEC §3) and predicts the broadcast position at
+t + 1. The residual is the recorded position minus that prediction (SPEC §11). The same function
+measures real runs and simulated ones, so identification can compare the two like for like.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -18,6 +19,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from swarmguard.batched import put_rows, take_rows
+from swarmguard.behaviours import BEHAVIOURS
 from swarmguard.data import Dataset
 from swarmguard.dynamics import limit_speed
 from swarmguard.errors import InputError
@@ -42,10 +44,12 @@ __all__ = [
 
 @dataclass(frozen=True, eq=False)
 class Residuals:
-    """One row per normal robot-step: the real and the predicted action and what frames it.
+    """One row per robot-step (of normal robots unless asked otherwise): the real and the
+    predicted action and what frames it.
 
     Attributes:
         run_id: (K,) int64. robot: (K,) int32. step: (K,) int32, the step t (0 = first).
+        behaviour: (K,) str, the robot's behaviour (``normal``, ``weibull``, ...).
         variant: (K,) str, the run's layout (``hardware-full``, ``hardware-legacy``, a preset).
         nearest_neighbour_m: (K,) float64, metres, distance to the nearest other robot at t.
         predicted_action: (K, 2) float64, metres: the model's step from the measured state.
@@ -55,6 +59,7 @@ class Residuals:
     run_id: NDArray[np.int64]
     robot: NDArray[np.int32]
     step: NDArray[np.int32]
+    behaviour: NDArray[np.str_]
     variant: NDArray[np.str_]
     nearest_neighbour_m: NDArray[np.float64]
     predicted_action: NDArray[np.float64]
@@ -73,6 +78,13 @@ class Residuals:
     def error_m(self) -> NDArray[np.float64]:
         """(K,) float64, metres: the residual's length."""
         return np.hypot(*self.residual.T)
+
+    @property
+    def relative_error(self) -> NDArray[np.float64]:
+        """(K,) float64: the residual's length over the predicted step's length plus 1 cm (a
+        real robot errs in proportion to how far it drives; the centimetre keeps a robot at
+        rest finite)."""
+        return self.error_m / (np.hypot(*self.predicted_action.T) + 0.01)
 
     def select(self, rows: NDArray[np.bool_] | NDArray[np.int64]) -> Residuals:
         """The robot-steps at ``rows`` (a mask or indices)."""
@@ -105,21 +117,28 @@ def shuffled_runs_by_variant(dataset: Dataset, seed: int) -> list[NDArray[np.int
 
 
 def one_step_residuals(
-    dataset: Dataset, config: SimulationConfig | None = None, *, runs: list[int] | None = None
+    dataset: Dataset,
+    config: SimulationConfig | None = None,
+    *,
+    runs: list[int] | None = None,
+    behaviours: Sequence[str] | None = ("normal",),
 ) -> Residuals:
-    """The one-step residuals of every normal robot of a dataset's runs (SPEC §11).
+    """The one-step residuals of the robots of a dataset's runs (SPEC §11), normal ones unless
+    asked otherwise.
 
     Args:
         dataset: a dataset read with all three tables (real runs or simulated ones).
         config: the model that predicts; None: the timing, speed and dynamics the dataset
             recorded for its first run (HERA for real runs).
         runs: run ids to measure; None: all.
+        behaviours: the behaviours whose robots to report (every robot still moves the others'
+            cells); None: every robot.
 
     Returns:
-        One row per normal robot-step (see :func:`residuals_from_arrays`).
+        One row per robot-step reported (see :func:`residuals_from_arrays`).
 
     Raises:
-        InputError: no run to measure, or an unknown run id.
+        InputError: no run to measure, an unknown run id, or an unknown behaviour.
 
     Example:
         >>> import tempfile
@@ -139,24 +158,34 @@ def one_step_residuals(
         raise InputError(f"runs: {unknown[:5].tolist()} are not runs of {dataset.path}")
     if wanted.size == 0:
         raise InputError(f"runs: {dataset.path} has no run to measure")
+    if behaviours is not None:
+        unknown_behaviours = sorted(set(behaviours) - set(BEHAVIOURS) - {"unknown"})
+        if unknown_behaviours:
+            raise InputError(
+                f"behaviours: unknown {unknown_behaviours}; choose from {sorted(BEHAVIOURS)} "
+                "or 'unknown', or None for every robot"
+            )
     config = config or _dataset_config(table.loc[wanted[0]])
     arrays = [dataset.arrays(int(run_id)) for run_id in wanted]
     variants = run_variants(dataset)
     width = max(run.broadcast.shape[1] for run in arrays)
     horizon = max(run.broadcast.shape[0] - 1 for run in arrays)
     broadcast = np.full((len(arrays), horizon + 1, width, 2), np.nan)
-    normal = np.zeros((len(arrays), width), dtype=bool)
+    robot_behaviours = np.full((len(arrays), width), "", dtype=object)
     for k, run in enumerate(arrays):
         steps, robots = run.broadcast.shape[:2]
         broadcast[k, :steps, :robots] = run.broadcast
-        normal[k, :robots] = run.behaviours == "normal"
+        robot_behaviours[k, :robots] = run.behaviours
+    present = robot_behaviours != ""
+    reported = present if behaviours is None else np.isin(robot_behaviours, list(behaviours))
     return residuals_from_arrays(
         broadcast,
         np.array([run.broadcast.shape[0] - 1 for run in arrays]),
         np.array([run.broadcast.shape[1] for run in arrays]),
-        normal,
+        reported & present,
         [ConvexPolygon(run.polygon) for run in arrays],
         config,
+        behaviours=robot_behaviours.astype(np.str_),
         run_ids=wanted,
         variants=[variants[int(run_id)] for run_id in wanted],
     )
@@ -166,14 +195,15 @@ def residuals_from_arrays(
     broadcast: NDArray[np.float64],
     n_steps: NDArray[np.int64],
     n_robots: NDArray[np.int64],
-    normal: NDArray[np.bool_],
+    reported: NDArray[np.bool_],
     polygons: list[ConvexPolygon],
     config: SimulationConfig,
     *,
+    behaviours: NDArray[np.str_] | None = None,
     run_ids: NDArray[np.int64] | None = None,
     variants: list[str] | None = None,
 ) -> Residuals:
-    """The one-step residuals of the normal robots of R runs given as padded arrays.
+    """The one-step residuals of the chosen robots of R runs given as padded arrays.
 
     All runs advance together, one step at a time: the robots start each step at their
     broadcast positions, the wheels' state carried on from the previous step's prediction, and
@@ -183,17 +213,23 @@ def residuals_from_arrays(
         broadcast: (R, T + 1, N, 2) float64, metres, padded with anything past each run's
             steps and robots.
         n_steps: (R,) steps of each run. n_robots: (R,) robots of each run.
-        normal: (R, N) bool: the robots to report (normal ones).
+        reported: (R, N) bool: the robots to report (usually the normal ones).
         polygons: the R runs' polygons.
         config: the model that predicts.
+        behaviours: (R, N) str, each robot's behaviour (default ``normal`` for all).
         run_ids: (R,) ids to report (default 0..R-1). variants: R names (default "").
 
     Returns:
-        One row per normal robot-step, ordered by (step, run, robot).
+        One row per reported robot-step, ordered by (step, run, robot).
     """
     n_runs, _, width = broadcast.shape[:3]
     run_ids = np.arange(n_runs) if run_ids is None else np.asarray(run_ids, dtype=np.int64)
     variant_names = np.asarray(variants if variants is not None else [""] * n_runs, dtype=np.str_)
+    behaviour_names = (
+        np.full((n_runs, width), "normal")
+        if behaviours is None
+        else np.asarray(behaviours, dtype=np.str_)
+    )
     present = np.arange(width) < np.asarray(n_robots)[:, None]
     broadcast = np.where(present[:, None, :, None], broadcast, 0.0)
     vertices, counts = pad_polygons(polygons)
@@ -224,11 +260,12 @@ def residuals_from_arrays(
         put_rows(state, moving, robot_state)
         nearest = np.full(present.shape, np.inf)
         nearest[rows] = nearest_other_distances(here, present[rows])
-        keep = normal[moving]
+        keep = reported[moving]
         start = broadcast[:, step][moving][keep]
         parts["run_id"].append(run_ids[robot_run[keep]])
         parts["robot"].append(np.nonzero(moving)[1][keep].astype(np.int32))
         parts["step"].append(np.full(int(keep.sum()), step, dtype=np.int32))
+        parts["behaviour"].append(behaviour_names[moving][keep])
         parts["variant"].append(variant_names[robot_run[keep]])
         parts["nearest_neighbour_m"].append(nearest[moving][keep])
         parts["predicted_action"].append(model.positions(robot_state)[keep] - start)
