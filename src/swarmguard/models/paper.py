@@ -65,6 +65,7 @@ from swarmguard.models.base import (
     floored,
     spline_shapes,
 )
+from swarmguard.models.planar import from_planar_box, to_planar_box
 
 __all__ = ["PaperModel", "lstm_summary"]
 
@@ -258,8 +259,7 @@ class PaperModel(MotionModel):
         With ``action_encoding="2d"``: ``u = a / 1.3 m``, log-Jacobian ``−2 log 1.3``.
         """
         if self.hyperparameters["action_encoding"] == "2d":
-            log_jacobian = torch.full_like(actions[..., 0], -2.0 * math.log(_PLANAR_BOUND))
-            return actions / _PLANAR_BOUND, log_jacobian
+            return to_planar_box(actions, _PLANAR_BOUND)
         norm = torch.hypot(actions[..., 0], actions[..., 1])
         direction = actions / torch.where(norm > 0, norm, 1.0)[..., None]
         points = torch.cat([direction, (2.0 * norm / A_MAX - 1.0)[..., None]], dim=-1)
@@ -270,7 +270,7 @@ class PaperModel(MotionModel):
         """Decode ``u`` as :func:`swarmguard.features.decode_actions_3d` decodes ``e`` (2-D:
         ``a = 1.3 m · u``)."""
         if self.hyperparameters["action_encoding"] == "2d":
-            return points * _PLANAR_BOUND
+            return from_planar_box(points, _PLANAR_BOUND)
         norm = torch.hypot(points[..., 0], points[..., 1])
         direction = points[..., :2] / torch.where(norm > 0, norm, 1.0)[..., None]
         length = A_MAX * ((points[..., 2:3] + 1.0) / 2.0).clamp(min=0.0)

@@ -10,7 +10,24 @@ import zuko
 
 from swarmguard.models.base import box_flow, box_spline, spline_shapes
 
-__all__ = ["PlanarBox", "autoregressive_planar_flow"]
+__all__ = ["PlanarBox", "autoregressive_planar_flow", "from_planar_box", "to_planar_box"]
+
+
+def to_planar_box(actions: torch.Tensor, bound: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """``u = a / bound`` of (..., 2) actions (metres), and its log-Jacobian ``−2 log bound``.
+
+    Example:
+        >>> points, log_jacobian = to_planar_box(torch.tensor([[0.65, -1.3]]), 1.3)
+        >>> points.tolist(), round(float(log_jacobian[0]), 4)
+        ([[0.5, -1.0]], -0.5247)
+    """
+    log_jacobian = torch.full_like(actions[..., 0], -2.0 * math.log(bound))
+    return actions / bound, log_jacobian
+
+
+def from_planar_box(points: torch.Tensor, bound: float) -> torch.Tensor:
+    """``a = bound · u``: the actions (metres) of points of the box."""
+    return points * bound
 
 
 def autoregressive_planar_flow(
@@ -41,10 +58,9 @@ class PlanarBox:
     bound: float
 
     def to_box(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``u = a / bound``, log-Jacobian ``−2 log bound``."""
-        log_jacobian = torch.full_like(actions[..., 0], -2.0 * math.log(self.bound))
-        return actions / self.bound, log_jacobian
+        """``u = a / bound``, log-Jacobian ``−2 log bound`` (:func:`to_planar_box`)."""
+        return to_planar_box(actions, self.bound)
 
     def from_box(self, points: torch.Tensor) -> torch.Tensor:
         """``a = bound · u``."""
-        return points * self.bound
+        return from_planar_box(points, self.bound)
