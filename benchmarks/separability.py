@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 
 from swarmguard.data import read_dataset
 from swarmguard.data.importers.reference import import_reference
+from swarmguard.detection import MeanCriterion
 from swarmguard.experiments.lab import assign_folds
 from swarmguard.identification import Residuals, one_step_residuals
 
@@ -48,23 +49,18 @@ def anytime_relative_errors(
     from :data:`MIN_ACTIONS` actions on (its first action left out); robots with fewer actions
     are left out."""
     later = residuals.select(residuals.step >= 1)
-    keys = np.stack([later.run_id, later.robot])
-    robots, inverse = np.unique(keys, axis=1, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    order = np.lexsort((later.step, inverse))
-    error, owner = later.relative_error[order], inverse[order]
-    starts = np.searchsorted(owner, np.arange(robots.shape[1]))
-    counts = np.bincount(owner, minlength=robots.shape[1])
-    position = np.arange(owner.size) - starts[owner]
-    running = (np.cumsum(error) - np.concatenate([[0.0], np.cumsum(error)])[starts][owner]) / (
-        position + 1
-    )
-    worst = np.full(robots.shape[1], -np.inf)
-    decided = position + 1 >= MIN_ACTIONS
-    np.maximum.at(worst, owner[decided], running[decided])
-    behaviour = later.behaviour[order][starts]
-    kept = counts >= MIN_ACTIONS
-    return robots[0][kept], robots[1][kept].astype(np.int32), behaviour[kept], worst[kept]
+    robots, row = np.unique(np.stack([later.run_id, later.robot]), axis=1, return_inverse=True)
+    row = row.reshape(-1)
+    errors = np.zeros((robots.shape[1], int(later.step.max())))
+    valid = np.zeros(errors.shape, dtype=bool)
+    errors[row, later.step - 1], valid[row, later.step - 1] = later.relative_error, True
+    behaviour = np.empty(robots.shape[1], dtype=later.behaviour.dtype)
+    behaviour[row] = later.behaviour
+    # the criteria's running mean, of −error: lower is more anomalous there
+    running = MeanCriterion(MIN_ACTIONS).statistic(-errors, valid)
+    kept = valid.sum(axis=1) >= MIN_ACTIONS
+    worst = -np.nanmin(running[kept], axis=1)
+    return robots[0][kept], robots[1][kept].astype(np.int32), behaviour[kept], worst
 
 
 def hindsight_flags(scores: NDArray[np.float64], normal: NDArray[np.bool_], fpr: float):

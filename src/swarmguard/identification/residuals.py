@@ -176,13 +176,16 @@ def one_step_residuals(
         steps, robots = run.broadcast.shape[:2]
         broadcast[k, :steps, :robots] = run.broadcast
         robot_behaviours[k, :robots] = run.behaviours
-    present = robot_behaviours != ""
-    reported = present if behaviours is None else np.isin(robot_behaviours, list(behaviours))
+    reported = (
+        robot_behaviours != ""  # padding is no robot
+        if behaviours is None
+        else np.isin(robot_behaviours, list(behaviours))
+    )
     return residuals_from_arrays(
         broadcast,
         np.array([run.broadcast.shape[0] - 1 for run in arrays]),
         np.array([run.broadcast.shape[1] for run in arrays]),
-        reported & present,
+        reported,
         [ConvexPolygon(run.polygon) for run in arrays],
         config,
         behaviours=robot_behaviours.astype(np.str_),
