@@ -19,6 +19,11 @@ For each false-positive rate it prints two sets of rates:
   ``swarmguard experiment lab``), as a lab calibrating on its own runs would.
 
 and the normal robots that are the most anomalous: at 1 % they set the threshold.
+
+Two options ask whether a detector that forgave the stalls or the bumps of real normal robots
+would do better: ``--statistic cross-track`` or ``beyond-reach`` count only the error a stall
+cannot make (across the predicted step's line, or beyond the way from rest to the predicted
+step), and ``--excuse-within METRES`` leaves out the actions taken that close to another robot.
 """
 
 from __future__ import annotations
@@ -42,25 +47,66 @@ MIN_ACTIONS = 3
 SHARED_LAB_RUNS = Path(__file__).resolve().parents[2] / "shared" / "lab-runs"
 
 
-def anytime_relative_errors(
-    residuals: Residuals,
+def relative_error(residuals: Residuals) -> NDArray[np.float64]:
+    """(K,) the whole residual over the predicted step plus 1 cm."""
+    return residuals.relative_error
+
+
+def cross_track_error(residuals: Residuals) -> NDArray[np.float64]:
+    """(K,) the residual's part across the predicted step's line, over the predicted step
+    plus 1 cm: falling short along the line (a stall) costs nothing."""
+    predicted, residual = residuals.predicted_action, residuals.residual
+    length = np.hypot(*predicted.T)
+    across = np.abs(predicted[:, 0] * residual[:, 1] - predicted[:, 1] * residual[:, 0])
+    across /= np.maximum(length, 1e-12)
+    return across / (length + 0.01)
+
+
+def beyond_reach_error(residuals: Residuals) -> NDArray[np.float64]:
+    """(K,) the real step's distance from the segment between rest and the predicted step,
+    over the predicted step plus 1 cm: stopping anywhere short of the target costs nothing."""
+    predicted, real = residuals.predicted_action, residuals.real_action
+    length_squared = np.maximum((predicted**2).sum(axis=1), 1e-24)
+    reach = np.clip((real * predicted).sum(axis=1) / length_squared, 0.0, 1.0)
+    return np.hypot(*(real - reach[:, None] * predicted).T) / (np.sqrt(length_squared) + 0.01)
+
+
+STATISTICS = {
+    "relative": relative_error,
+    "cross-track": cross_track_error,
+    "beyond-reach": beyond_reach_error,
+}
+
+
+def anytime_errors(
+    residuals: Residuals, statistic: str = "relative", excuse_within_m: float = 0.0
 ) -> tuple[NDArray[np.int64], NDArray[np.int32], NDArray[np.str_], NDArray[np.float64]]:
-    """Per robot: run id, robot, behaviour, and its worst running mean of the relative error
-    from :data:`MIN_ACTIONS` actions on (its first action left out); robots with fewer actions
-    are left out."""
+    """Per robot that acted after its first action: run id, robot, behaviour, and its worst
+    running mean of ``statistic`` (a name in :data:`STATISTICS`) from :data:`MIN_ACTIONS`
+    actions on. Its first action is left out, and so are the actions it took within
+    ``excuse_within_m`` metres of another robot (where neighbours bump it); a robot left with
+    fewer than :data:`MIN_ACTIONS` actions is never flagged (its score is −inf)."""
     later = residuals.select(residuals.step >= 1)
     robots, row = np.unique(np.stack([later.run_id, later.robot]), axis=1, return_inverse=True)
     row = row.reshape(-1)
-    errors = np.zeros((robots.shape[1], int(later.step.max())))
-    valid = np.zeros(errors.shape, dtype=bool)
-    errors[row, later.step - 1], valid[row, later.step - 1] = later.relative_error, True
     behaviour = np.empty(robots.shape[1], dtype=later.behaviour.dtype)
     behaviour[row] = later.behaviour
+    judged = later.nearest_neighbour_m >= excuse_within_m
+    later, row = later.select(judged), row[judged]
+    # each robot's judged actions, packed from column 0 in the order it took them
+    order = np.lexsort((later.step, row))
+    first_of_robot = np.searchsorted(row[order], np.arange(robots.shape[1]))
+    column = np.empty(len(row), dtype=np.int64)
+    column[order] = np.arange(len(row)) - first_of_robot[row[order]]
+    errors = np.zeros((robots.shape[1], int(column.max()) + 1))
+    valid = np.zeros(errors.shape, dtype=bool)
+    errors[row, column], valid[row, column] = STATISTICS[statistic](later), True
     # the criteria's running mean, of −error: lower is more anomalous there
     running = MeanCriterion(MIN_ACTIONS).statistic(-errors, valid)
     kept = valid.sum(axis=1) >= MIN_ACTIONS
-    worst = -np.nanmin(running[kept], axis=1)
-    return robots[0][kept], robots[1][kept].astype(np.int32), behaviour[kept], worst
+    worst = np.full(robots.shape[1], -np.inf)
+    worst[kept] = -np.nanmin(running[kept], axis=1)
+    return robots[0], robots[1].astype(np.int32), behaviour, worst
 
 
 def hindsight_flags(scores: NDArray[np.float64], normal: NDArray[np.bool_], fpr: float):
@@ -90,13 +136,27 @@ def main() -> None:
     parser.add_argument("--reference", type=Path, default=SHARED_LAB_RUNS)
     parser.add_argument("--fpr", type=float, nargs="+", default=[0.05, 0.01])
     parser.add_argument("--worst", type=int, default=3, help="most anomalous normal robots")
+    parser.add_argument(
+        "--statistic",
+        choices=sorted(STATISTICS),
+        default="relative",
+        help="per action: the relative error, its cross-track part, or how far the real step "
+        "lies beyond the way from rest to the predicted step",
+    )
+    parser.add_argument(
+        "--excuse-within",
+        type=float,
+        default=0.0,
+        metavar="METRES",
+        help="leave out the actions a robot took this close to another robot",
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
         report = import_reference(args.reference, Path(folder))
         lab = read_dataset(report.datasets["hardware"])
         fold_of_run = assign_folds(lab, 3, 0)
-        run_id, robot, behaviour, scores = anytime_relative_errors(
-            one_step_residuals(lab, behaviours=None)
+        run_id, robot, behaviour, scores = anytime_errors(
+            one_step_residuals(lab, behaviours=None), args.statistic, args.excuse_within
         )
     normal = behaviour == "normal"
     fold = np.array([fold_of_run[int(run)] for run in run_id])
@@ -119,7 +179,7 @@ def main() -> None:
     for index in np.flatnonzero(normal)[np.argsort(scores[normal])[::-1][: args.worst]]:
         print(
             f"anomalous_normal_run{run_id[index]}_robot{robot[index]}: "
-            f"{scores[index]:.3f} relative_error"
+            f"{scores[index]:.3f} {args.statistic.replace('-', '_')}_error"
         )
 
 
