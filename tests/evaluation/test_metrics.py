@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from swarmguard.errors import InputError
-from swarmguard.evaluation import RobotOutcomes, RocCurve, rate_with_interval, summarise
+from swarmguard.evaluation import (
+    RobotOutcomes,
+    RocCurve,
+    auroc,
+    rate_with_interval,
+    summarise,
+)
 from swarmguard.evaluation._bootstrap import _resample_weights, auroc_bootstrap
 
 NAN = float("nan")
@@ -147,6 +153,46 @@ def test_auroc_matches_all_pairs_and_the_roc_area() -> None:
     pair_weights = weights[:, runs_positive, None] * weights[:, None, runs_negative]
     resampled = (pair_weights * pairs).sum(axis=(1, 2)) / pair_weights.sum(axis=(1, 2))
     assert (low, high) == pytest.approx(tuple(np.quantile(resampled, [0.05, 0.95])))
+
+
+def test_point_auroc_is_the_all_pairs_chance_and_the_bootstrap_estimate() -> None:
+    rng = np.random.default_rng(6)
+    positive = rng.integers(0, 6, size=30).astype(float)
+    negative = rng.integers(2, 9, size=50).astype(float)
+    positive[:3] = np.nan  # undecidable: least anomalous, tied with +inf
+    negative[:2] = np.inf
+    ranked_positive, ranked_negative = np.nan_to_num(positive, nan=np.inf), negative
+    pairs = (ranked_positive[:, None] < ranked_negative[None]) + 0.5 * (
+        ranked_positive[:, None] == ranked_negative[None]
+    )
+    assert auroc(positive, negative) == pytest.approx(pairs.mean())
+    estimate, _, _ = auroc_bootstrap(
+        ranked_positive,
+        np.arange(30) % 7,
+        ranked_negative,
+        np.arange(50) % 7,
+        np.random.default_rng(0),
+        10,
+        0.9,
+    )
+    assert auroc(positive, negative) == pytest.approx(estimate)
+    assert auroc(np.array([-9]), np.array([1, 2])) == 1.0
+
+
+@pytest.mark.parametrize(
+    ("anomalous", "normal", "message"),
+    [
+        (np.array([]), np.array([1.0]), "anomalous: the AUROC needs at least one robot"),
+        (np.array([1.0]), np.array([]), "normal: the AUROC needs at least one robot"),
+        (np.array(["a"]), np.array([1.0]), "anomalous: expected a 1-D array of numbers"),
+        (np.array([1.0]), np.ones((2, 2)), "normal: expected a 1-D array of numbers"),
+    ],
+)
+def test_point_auroc_names_the_bad_array(
+    anomalous: np.ndarray, normal: np.ndarray, message: str
+) -> None:
+    with pytest.raises(InputError, match=message):
+        auroc(anomalous, normal)
 
 
 def test_interval_contains_estimate_and_shrinks_with_runs() -> None:

@@ -15,6 +15,7 @@ from swarmguard.evaluation.metrics import (
     RateSeries,
     RobotOutcomes,
     RocCurve,
+    auroc,
     rate_with_interval,
     summarise,
 )
@@ -31,6 +32,7 @@ __all__ = [
     "RobotOutcomes",
     "RocCurve",
     "Scorer",
+    "auroc",
     "concatenate_outcomes",
     "evaluate",
     "judge",

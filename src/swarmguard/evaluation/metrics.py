@@ -41,6 +41,7 @@ __all__ = [
     "RateSeries",
     "RobotOutcomes",
     "RocCurve",
+    "auroc",
     "rate_with_interval",
     "summarise",
 ]
@@ -379,6 +380,34 @@ def rate_with_interval(
     _check_level(level)
     _check_generator(rng)
     return _rate(columns["successes"], columns["trials"], cluster, rng, resamples, level)
+
+
+def auroc(anomalous: NDArray[np.float64], normal: NDArray[np.float64]) -> float:
+    """The AUROC of a statistic that is lower for the more anomalous: the chance that an
+    anomalous robot's value lies below a normal robot's, ties counting half, NaN ranked as
+    least anomalous (tied with +inf). :func:`summarise` gives it per behaviour with an interval.
+
+    Args:
+        anomalous: (P,) float64, the positives' statistic (antagonists, say).
+        normal: (Q,) float64, the negatives' statistic.
+
+    Raises:
+        InputError: an empty or non-numeric array, or one that is not 1-D.
+
+    Example:
+        >>> auroc(np.array([-3.0, 0.0]), np.array([-1.0, 0.0, 2.0]))
+        0.75
+    """
+    positive = _array("anomalous", anomalous, "fiu", "numbers", 1).astype(np.float64)
+    negative = _array("normal", normal, "fiu", "numbers", 1).astype(np.float64)
+    for name, array in (("anomalous", positive), ("normal", negative)):
+        if array.size == 0:
+            raise InputError(f"{name}: the AUROC needs at least one robot")
+    positive, negative = (np.where(np.isnan(a), np.inf, a) for a in (positive, negative))
+    ordered = np.sort(positive)
+    below = np.searchsorted(ordered, negative, side="left")
+    up_to = np.searchsorted(ordered, negative, side="right")
+    return float((below + up_to).sum() / (2 * positive.size * negative.size))
 
 
 def _rate(

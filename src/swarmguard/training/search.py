@@ -21,12 +21,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.stats import rankdata
 
 from swarmguard.atomic import write_atomic
 from swarmguard.data import read_dataset, robot_truth
 from swarmguard.detection.scores import score_dataset
 from swarmguard.errors import ConfigurationError, InputError
+from swarmguard.evaluation import auroc
 from swarmguard.models import load_model
 from swarmguard.models.base import JSON, model_class
 from swarmguard.scaleout import BACKENDS, RayExecutor
@@ -324,9 +324,7 @@ def detection_auroc(model_path: str | os.PathLike[str], validation: str | None) 
     antagonist, normal = mean[scored & truth.is_antagonist], mean[scored & truth.normal]
     if len(antagonist) == 0 or len(normal) == 0:
         raise InputError(f"{validation}: the AUROC needs normal robots and antagonists")
-    ranks = rankdata(np.concatenate([antagonist, normal]))
-    below = ranks[len(antagonist) :].sum() - len(normal) * (len(normal) + 1) / 2
-    return float(below / (len(antagonist) * len(normal)))
+    return auroc(antagonist, normal)
 
 
 def run_search(
