@@ -109,7 +109,9 @@ def anytime_errors(
     return robots[0], robots[1].astype(np.int32), behaviour, worst
 
 
-def hindsight_flags(scores: NDArray[np.float64], normal: NDArray[np.bool_], fpr: float):
+def hindsight_flags(
+    scores: NDArray[np.float64], normal: NDArray[np.bool_], fpr: float
+) -> NDArray[np.bool_]:
     """Flags of the threshold that lets at most ``fpr`` of the normal robots through."""
     allowed = math.floor(fpr * normal.sum())
     threshold = np.sort(scores[normal])[::-1][allowed]
