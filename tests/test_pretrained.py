@@ -21,8 +21,6 @@ from swarmguard.pretrained import (
 )
 from swarmguard.simulation.presets import HERA_LAB_HELD_OUT_RUNS
 
-LAB_RUNS = Path(__file__).resolve().parents[1].parent / "shared" / "lab-runs"
-
 
 def test_the_shipped_detector_is_small_and_as_documented() -> None:
     assert default_detector_path().stat().st_size < 1_000_000
@@ -62,13 +60,12 @@ def test_the_hera_lab_detector_is_as_documented() -> None:
     assert detector.tuning["runs"] == 1000
 
 
-@pytest.mark.skipif(not LAB_RUNS.is_dir(), reason="../shared/lab-runs missing")
 def test_the_hera_lab_detector_holds_on_the_runs_its_identification_left_out(
-    tmp_path: Path,
+    lab_runs: Path, tmp_path: Path
 ) -> None:
     """docs/pretrained.md: FPR 3.3 % on the 36 held-out development runs; TPR 1.0 of brute
     force, Weibull and spoofing, 0.947 of sneaky, 0.714 of aggressive Weibull (5 of 7)."""
-    report = import_reference(LAB_RUNS, tmp_path)
+    report = import_reference(lab_runs, tmp_path)
     lab = read_dataset(report.datasets["hardware"])
     detector = load_named_detector("hera-lab")
     judged = judge({"hera-lab": detector}, {"lab": lab}, runs=list(HERA_LAB_HELD_OUT_RUNS))

@@ -22,7 +22,6 @@ from swarmguard.bridge.lcmtypes import vector_t
 from swarmguard.errors import InputError
 
 LCMTYPES = Path(__file__).resolve().parents[2] / "src" / "swarmguard" / "bridge" / "lcmtypes"
-SAMPLE = Path(__file__).resolve().parents[2].parent / "shared" / "reference-sample"
 
 
 @settings(max_examples=50, deadline=None)
@@ -84,9 +83,9 @@ def test_area_files_in_yaml_toml_and_json(tmp_path: Path) -> None:
         load_lab_setup(tmp_path / "area.txt")
 
 
-def test_the_labs_hw_config_needs_the_polygon_added() -> None:
+def test_the_labs_hw_config_needs_the_polygon_added(reference_sample: Path) -> None:
     with pytest.raises(InputError, match="no 'vertices'; add the deployment polygon"):
-        load_lab_setup(SAMPLE / "hardware_experiments" / "hw_config.yaml")
+        load_lab_setup(reference_sample / "hardware_experiments" / "hw_config.yaml")
 
 
 def _steps(boundaries: list) -> list[tuple[int, list[int]]]:

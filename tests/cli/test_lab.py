@@ -15,7 +15,6 @@ from swarmguard.simulation import PRESETS, Realism, load_preset
 from swarmguard.simulation.generate import DatasetJob, generate_dataset
 
 runner = CliRunner()
-LAB_RUNS = Path(__file__).resolve().parents[2].parent / "shared" / "lab-runs"
 
 
 @pytest.fixture(scope="module")
@@ -70,10 +69,9 @@ def test_a_shipped_detector_is_named_and_an_unknown_one_refused(tmp_path: Path) 
     assert result.exit_code == 2 and "swarmguard detectors" in result.output
 
 
-@pytest.mark.skipif(not LAB_RUNS.is_dir(), reason="../shared/lab-runs missing")
-def test_experiment_lab_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
+def test_experiment_lab_end_to_end_at_a_tiny_scale(lab_runs: Path, tmp_path: Path) -> None:
     out = tmp_path / "lab"
-    args = ["experiment", "lab", "--reference", str(LAB_RUNS), "--out", str(out), "--folds", "2"]
+    args = ["experiment", "lab", "--reference", str(lab_runs), "--out", str(out), "--folds", "2"]
     tiny = ["--train-runs", "30", "--tuning-runs", "60", "--trials", "2", "--epochs", "1"]
     result = runner.invoke(app, [*args, *tiny, "--workers", "1"])
     assert result.exit_code == 0, result.output

@@ -1,4 +1,4 @@
-"""Importing the published sample (../shared/reference-sample) and replaying it."""
+"""Importing the published sample (the reference_sample fixture) and replaying it."""
 
 from __future__ import annotations
 
@@ -16,15 +16,13 @@ from swarmguard.data.importers.reference import find_sources, import_reference
 from swarmguard.errors import DatasetError
 from swarmguard.simulation.replay import replay_dataset
 
-SAMPLE = Path(__file__).resolve().parents[2].parent / "shared" / "reference-sample"
-pytestmark = pytest.mark.skipif(not SAMPLE.is_dir(), reason="../shared/reference-sample missing")
 runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
-def imported(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def imported(tmp_path_factory: pytest.TempPathFactory, reference_sample: Path) -> Path:
     out = tmp_path_factory.mktemp("imported")
-    report = import_reference(SAMPLE, out)
+    report = import_reference(reference_sample, out)
     assert report.errors == {}
     return out
 
@@ -109,14 +107,15 @@ def test_replay_refuses_real_robot_runs(imported: Path) -> None:
         replay_dataset(read_dataset(imported / "hardware"))
 
 
-def test_bad_files_are_reported_and_the_rest_imported(tmp_path: Path) -> None:
+def test_bad_files_are_reported_and_the_rest_imported(
+    reference_sample: Path, tmp_path: Path
+) -> None:
     source = tmp_path / "test_data" / "sneaky"
     source.mkdir(parents=True)
-    shutil.copy(SAMPLE / "simulation_data/test_data/sneaky/rs_0", source / "rs_0")
-    shutil.copy(SAMPLE / "simulation_data/test_data/sneaky/config", source / "config")
-    (source / "rs_1").write_bytes(
-        (SAMPLE / "simulation_data/test_data/sneaky/rs_1").read_bytes()[:500]
-    )
+    published = reference_sample / "simulation_data/test_data/sneaky"
+    shutil.copy(published / "rs_0", source / "rs_0")
+    shutil.copy(published / "config", source / "config")
+    (source / "rs_1").write_bytes((published / "rs_1").read_bytes()[:500])
 
     class Hostile:
         def __reduce__(self) -> tuple:
@@ -134,11 +133,9 @@ def test_bad_files_are_reported_and_the_rest_imported(tmp_path: Path) -> None:
     assert len(read_dataset(tmp_path / "out" / "test-sneaky").runs) == 1
 
 
-def test_cli_import_and_replay(tmp_path: Path) -> None:
-    result = runner.invoke(
-        app,
-        ["import-reference", str(SAMPLE / "simulation_data/test_data/brute_force"), str(tmp_path)],
-    )
+def test_cli_import_and_replay(reference_sample: Path, tmp_path: Path) -> None:
+    published = reference_sample / "simulation_data/test_data/brute_force"
+    result = runner.invoke(app, ["import-reference", str(published), str(tmp_path)])
     assert result.exit_code == 0, result.output
     assert f"dataset: {tmp_path / 'test-brute_force'} (2 runs)" in result.output
     replayed = runner.invoke(

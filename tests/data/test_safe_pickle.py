@@ -34,14 +34,6 @@ from swarmguard.data.importers import (
 )
 from swarmguard.errors import DatasetError, InputError, UnsafePickleError
 
-SAMPLE = Path(__file__).resolve().parents[2].parent / "shared" / "reference-sample"
-NOT_PICKLES = ("README.md", "LICENSE", "hw_config.yaml")
-PICKLES = (
-    sorted(p for p in SAMPLE.rglob("*") if p.is_file() and p.name not in NOT_PICKLES)
-    if SAMPLE.is_dir()
-    else []
-)
-needs_sample = pytest.mark.skipif(not SAMPLE.is_dir(), reason="../shared/reference-sample absent")
 PROTOCOLS = range(pickle.HIGHEST_PROTOCOL + 1)
 ROBOTS = "src.robots.deployment_robot"
 MODULES = "src.robots.robot_modules"
@@ -89,10 +81,20 @@ def walk(obj: object) -> Iterator[object]:
             stack.extend([*item.args, item.state])
 
 
-def sample(relative: str) -> dict[str, object]:
-    run = load_pickle(SAMPLE / relative)
-    assert isinstance(run, dict)
-    return run
+#: Loads a pickle of the reference sample by its path relative to the sample.
+LoadSample = Callable[[str], dict[str, object]]
+
+
+@pytest.fixture
+def sample(reference_sample: Path) -> LoadSample:
+    """Load a pickle of the reference sample by its path relative to the sample."""
+
+    def load(relative: str) -> dict[str, object]:
+        run = load_pickle(reference_sample / relative)
+        assert isinstance(run, dict)
+        return run
+
+    return load
 
 
 def robot_of_class(run: dict[str, object], name: str) -> dict[str, object]:
@@ -104,36 +106,32 @@ def robot_of_class(run: dict[str, object], name: str) -> dict[str, object]:
 # --- the published sample ----------------------------------------------------------------------
 
 
-@needs_sample
-def test_sample_holds_38_pickles() -> None:
-    assert len(PICKLES) == 38
-    assert {path.parent.name for path in PICKLES} >= {"experiment_data", "spoofing", "Weibull"}
+def test_sample_holds_38_pickles(sample_pickles: list[Path]) -> None:
+    assert len(sample_pickles) == 38
+    folders = {path.parent.name for path in sample_pickles}
+    assert folders >= {"experiment_data", "spoofing", "Weibull"}
 
 
-@needs_sample
-@pytest.mark.parametrize("path", PICKLES, ids=lambda p: str(p.relative_to(SAMPLE)))
-def test_every_sample_pickle_loads_as_plain_data(path: Path) -> None:
+def test_every_sample_pickle_loads_as_plain_data(sample_pickle: Path) -> None:
     kinds = (dict, list, str, int, float, bool, type(None), np.float64, shapely.Polygon)
-    for item in walk(load_pickle(path)):
+    for item in walk(load_pickle(sample_pickle)):
         if isinstance(item, np.ndarray):
             assert item.dtype == np.float64
         else:  # classes are bare references: no PickledObject records in the published files
             assert isinstance(item, (*kinds, PickledGlobal)), type(item)
 
 
-@needs_sample
-def test_sample_placeholders_are_exactly_the_known_globals() -> None:
+def test_sample_placeholders_are_exactly_the_known_globals(sample_pickles: list[Path]) -> None:
     found = {
         (item.module, item.name)
-        for path in PICKLES
+        for path in sample_pickles
         for item in walk(load_pickle(path))
         if isinstance(item, PickledGlobal)
     }
     assert found == SAMPLE_PLACEHOLDERS
 
 
-@needs_sample
-def test_tuning_run_has_swarm_robots_and_area() -> None:
+def test_tuning_run_has_swarm_robots_and_area(sample: LoadSample) -> None:
     run = sample("simulation_data/validation_data_tune_model/rs_0")
     assert {"class", "swarm_robots", "deployment_area", "n_robots", "step"} <= run.keys()
     assert run["class"] == PickledGlobal("src.robots.robot_swarm", "RobotSwarm")
@@ -155,8 +153,7 @@ def test_tuning_run_has_swarm_robots_and_area() -> None:
     np.testing.assert_allclose(np.asarray(area["polygon"].exterior.coords), vertices)
 
 
-@needs_sample
-def test_training_run_has_the_old_flat_layout() -> None:
+def test_training_run_has_the_old_flat_layout(sample: LoadSample) -> None:
     run = sample("simulation_data/training_and_validation_data/rs_0")
     assert run.keys() == {"robot_swarm", "swarm_robots", "coverage_area"}
     history = run["swarm_robots"][0]["position_history"]
@@ -164,8 +161,7 @@ def test_training_run_has_the_old_flat_layout() -> None:
     assert run["coverage_area"]["vertices"].shape == (run["coverage_area"]["n_vertices"] + 1, 2)
 
 
-@needs_sample
-def test_spoofing_robot_has_its_feigned_history() -> None:
+def test_spoofing_robot_has_its_feigned_history(sample: LoadSample) -> None:
     run = sample("simulation_data/test_data/spoofing/rs_0")
     spoofer = robot_of_class(run, "SpoofingRobot")
     feigned = spoofer["feigned_state_handler"]
@@ -178,15 +174,13 @@ def test_spoofing_robot_has_its_feigned_history() -> None:
     assert others and all("feigned_state_handler" not in robot for robot in others)
 
 
-@needs_sample
-def test_weibull_robot_keeps_its_distribution_as_a_placeholder() -> None:
+def test_weibull_robot_keeps_its_distribution_as_a_placeholder(sample: LoadSample) -> None:
     weighted = robot_of_class(sample("simulation_data/test_data/Weibull/rs_0"), "WeightedRobot")
     frozen = PickledGlobal("scipy.stats._distn_infrastructure", "rv_continuous_frozen")
     assert frozen in [item for item in walk(weighted) if isinstance(item, PickledGlobal)]
 
 
-@needs_sample
-def test_hardware_runs_of_both_variants_load() -> None:
+def test_hardware_runs_of_both_variants_load(sample: LoadSample) -> None:
     legacy = sample("hardware_experiments/experiment_data/swarm_0")
     assert "step" not in legacy
     handler = legacy["swarm_robots"][0]["state_handler"]
@@ -206,19 +200,22 @@ def test_hardware_runs_of_both_variants_load() -> None:
     assert max(intermediate) >= 2
 
 
-@needs_sample
-@pytest.mark.parametrize("name", NOT_PICKLES)
-def test_the_sample_text_files_are_not_pickles(name: str) -> None:
-    path = next(SAMPLE.rglob(name))
-    with pytest.raises(DatasetError, match="not a pickle") as caught:
-        load_pickle(path)
-    assert str(path) in str(caught.value)
+def test_the_sample_text_files_are_not_pickles(
+    reference_sample: Path, sample_pickles: list[Path]
+) -> None:
+    texts = [p for p in reference_sample.rglob("*") if p.is_file() and p not in sample_pickles]
+    assert sorted(path.name for path in texts) == ["LICENSE", "README.md", "hw_config.yaml"]
+    for path in texts:
+        with pytest.raises(DatasetError, match="not a pickle") as caught:
+            load_pickle(path)
+        assert str(path) in str(caught.value)
 
 
-@needs_sample
 @pytest.mark.parametrize("fraction", [0.01, 0.5, 0.99])
-def test_a_cut_sample_file_is_truncated(tmp_path: Path, fraction: float) -> None:
-    data = (SAMPLE / "simulation_data/validation_data_tune_model/rs_1").read_bytes()
+def test_a_cut_sample_file_is_truncated(
+    reference_sample: Path, tmp_path: Path, fraction: float
+) -> None:
+    data = (reference_sample / "simulation_data/validation_data_tune_model/rs_1").read_bytes()
     path = tmp_path / "rs_1"
     path.write_bytes(data[: int(len(data) * fraction)])
     with pytest.raises(DatasetError, match="truncated") as caught:

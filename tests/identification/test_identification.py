@@ -20,17 +20,13 @@ from swarmguard.identification import (
 from swarmguard.simulation import PRESETS, Realism
 from swarmguard.simulation.generate import DatasetJob, generate_dataset
 
-LAB_RUNS = Path(__file__).resolve().parents[2].parent / "shared" / "lab-runs"
-
 
 @pytest.fixture(scope="module")
-def lab(tmp_path_factory: pytest.TempPathFactory):
-    if not LAB_RUNS.is_dir():
-        pytest.skip("../shared/lab-runs missing")
+def lab(tmp_path_factory: pytest.TempPathFactory, lab_runs: Path):
     from swarmguard.data.importers.reference import import_reference
 
     out = tmp_path_factory.mktemp("lab")
-    report = import_reference(LAB_RUNS, out)
+    report = import_reference(lab_runs, out)
     return read_dataset(report.datasets["hardware"])
 
 
