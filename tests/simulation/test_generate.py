@@ -8,7 +8,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -72,48 +71,76 @@ def test_a_rerun_resumes_and_a_different_job_is_refused(tmp_path: Path) -> None:
         generate_dataset(tmp_path / "whole", DatasetJob(runs=6, preset=SMALL, seed=2), workers=1)
 
 
-def test_resume_after_a_kill_gives_the_uninterrupted_dataset(tmp_path: Path) -> None:
-    command = [
-        sys.executable,
-        "-m",
-        "swarmguard",
-        "simulate",
-        "--runs",
-        "60",
-        "--preset",
-        "hardware",
-        "--antagonists",
-        "sneaky,spoofing",
-        "--seed",
-        "5",
-        "--workers",
-        "1",
-    ]
-    env = {**os.environ, "PYTHONHASHSEED": "0"}
+#: ``python DIES_AT.py K ARGS...`` runs ``swarmguard ARGS...`` and kills itself with SIGKILL as
+#: its K-th Parquet file (1-based, three a shard: runs, robots, steps) is about to be written:
+#: a crash at a known point, however fast the simulation.
+DIES_AT = """
+import os, signal, sys
+import swarmguard.data.store as store
+from swarmguard.cli import main
+kill_at, written = int(sys.argv[1]), []
+write = store._write_parquet
+
+def write_or_die(path, table):
+    written.append(path)
+    if len(written) == kill_at:
+        os.kill(os.getpid(), signal.SIGKILL)
+    write(path, table)
+
+store._write_parquet = write_or_die
+sys.argv = ["swarmguard", *sys.argv[2:]]
+main()
+"""
+
+
+#: 110 runs: shards of 50, 50 and 10 runs.
+SIMULATE = ["simulate", "--runs", "110", "--preset", "hardware", "--antagonists", "sneaky,spoofing",
+            "--seed", "5", "--workers", "1", "--set", "max_steps=8"]  # fmt: skip
+ENV = {**os.environ, "PYTHONHASHSEED": "0"}
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The dataset of :data:`SIMULATE`, written in one go."""
+    out = tmp_path_factory.mktemp("uninterrupted") / "whole"
+    subprocess.run([sys.executable, "-m", "swarmguard", *SIMULATE, "--out", str(out)], env=ENV,
+                   check=True, capture_output=True)  # fmt: skip
+    return out
+
+
+@pytest.mark.parametrize(
+    ("kill_at", "finished"), [(4, 1), (8, 2)], ids=["between-shards", "inside-a-shard"]
+)
+def test_resume_after_a_kill_gives_the_uninterrupted_dataset(
+    uninterrupted: Path, tmp_path: Path, kill_at: int, finished: int
+) -> None:
+    (tmp_path / "dies_at.py").write_text(DIES_AT)
     interrupted = tmp_path / "interrupted"
-    process = subprocess.Popen(
-        [*command, "--out", str(interrupted)],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    manifest = interrupted / "manifest.json"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and process.poll() is None:
-        if manifest.exists() and json.loads(manifest.read_text()).get("shards"):
-            break
-        time.sleep(0.05)
-    process.send_signal(signal.SIGKILL)
-    process.wait()
-    status = json.loads(manifest.read_text())
-    assert status["status"] == "incomplete", "the job finished before it could be interrupted"
+    killed = subprocess.run(
+        [sys.executable, str(tmp_path / "dies_at.py"), str(kill_at), *SIMULATE,
+         "--out", str(interrupted)],
+        env=ENV, capture_output=True, check=False,
+    )  # fmt: skip
+    assert killed.returncode == -signal.SIGKILL, killed.stderr.decode()
+    status = json.loads((interrupted / "manifest.json").read_text())
+    assert status["status"] == "incomplete" and len(status["shards"]) == finished
     with pytest.raises(DatasetError, match="incomplete"):
         read_dataset(interrupted)
-    subprocess.run([*command, "--out", str(interrupted)], env=env, check=True, capture_output=True)
-    subprocess.run(
-        [*command, "--out", str(tmp_path / "whole")], env=env, check=True, capture_output=True
-    )
-    assert_same_tables(interrupted, tmp_path / "whole")
+    kept = {path: _identity(path) for path in interrupted.glob("*/part-*.parquet")}
+    assert len(kept) == kill_at - 1  # every file written before the kill, and no other
+    subprocess.run([sys.executable, "-m", "swarmguard", *SIMULATE, "--out", str(interrupted)],
+                   env=ENV, check=True, capture_output=True)  # fmt: skip
+    assert_same_tables(interrupted, uninterrupted)
+    finished_files = {path for path in kept if int(path.stem[5:]) < finished}
+    assert len(finished_files) == 3 * finished
+    for path in finished_files:  # resumed: the finished shards' files were kept, not rewritten
+        assert _identity(path) == kept[path], path
+
+
+def _identity(path: Path) -> tuple[int, int]:
+    """A file's inode and modification time: both change when it is written anew."""
+    stat = path.stat()
+    return stat.st_ino, stat.st_mtime_ns
 
 
 def test_paper_protocol_counts_scale() -> None:
