@@ -116,6 +116,7 @@ class CountermeasureOutcomes:
         }
 
     def to_arrays(self) -> dict[str, NDArray]:
+        """Every attribute but ``kind``, by name: what the cache and the figures hold."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "kind"}
 
 
@@ -292,7 +293,9 @@ def run_countermeasure_experiment(
     summaries = {kind: outcomes.summary() for kind, outcomes in measured.items()}
     text = json.dumps({"job": key, "kinds": summaries}, indent=1)
     write_atomic(folder / "countermeasure.json", lambda handle: handle.write(text.encode()))
-    figures = save_countermeasure_figures(measured, folder)
+    figures = save_countermeasure_figures(
+        {kind: outcomes.to_arrays() for kind, outcomes in measured.items()}, folder
+    )
     report = _report(key, summaries, figures, folder)
     return write_atomic(folder / "countermeasure.md", lambda handle: handle.write(report.encode()))
 

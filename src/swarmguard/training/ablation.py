@@ -220,7 +220,15 @@ def _write_report(
 ) -> None:
     from swarmguard.viz.ablation import save_ablation_figure
 
-    figure = save_ablation_figure(results, folder / "figures" / "ablation.png")
+    arms = {
+        result.ablation.name: {
+            arm.label: figures
+            for arm, figures in zip(result.ablation.arms, result.figures, strict=True)
+        }
+        for result in results
+    }
+    p_values = {result.ablation.name: result.p_value for result in results}
+    figure = save_ablation_figure(arms, p_values, folder / "figures" / "ablation.png")
     rows = []
     for result in results:
         first, second = result.figures
