@@ -181,7 +181,7 @@ def test_spoofing_roi_lies_near_a_reachable_corner() -> None:
 
 
 def test_unknown_behaviours_and_parameters_are_errors() -> None:
-    with pytest.raises(ConfigurationError, match=r"unknown behaviour 'teleport'"):
+    with pytest.raises(ConfigurationError, match=r"behaviour: unknown 'teleport'"):
         behaviour_from_name("teleport")
     with pytest.raises(ConfigurationError, match="sneaky"):
         behaviour_from_name("sneaky", speed=3.0)

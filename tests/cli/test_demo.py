@@ -44,7 +44,7 @@ def test_demo_is_reproducible_from_its_seed(tmp_path: Path) -> None:
 def test_demo_rejects_an_unknown_antagonist(tmp_path: Path) -> None:
     result = runner.invoke(app, ["demo", "--out", str(tmp_path), "--antagonist", "teleport"])
     assert result.exit_code == 2
-    assert "unknown behaviour 'teleport'" in result.output
+    assert "--antagonist: unknown 'teleport'" in result.output
 
 
 def test_version() -> None:

@@ -83,7 +83,7 @@ def test_evaluate_writes_the_report_figures_and_scenarios(
     assert scenarios and all(n.startswith(("test-spoofing-run", "test-brute")) for n in scenarios)
     missing = runner.invoke(app, ["evaluate", "--detector", str(tmp_path / "none"), *data,
                                   "--out", str(out)])  # fmt: skip
-    assert missing.exit_code == 2 and "no such file, and not a shipped detector" in missing.output
+    assert missing.exit_code == 2 and "is no file and not a shipped detector" in missing.output
 
 
 def test_experiment_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:

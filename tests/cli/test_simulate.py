@@ -97,11 +97,11 @@ def test_simulate_reports_bad_arguments(tmp_path: Path) -> None:
     unknown = runner.invoke(
         app, ["simulate", "--runs", "2", "--antagonists", "teleport", "--out", str(tmp_path / "x")]
     )
-    assert unknown.exit_code == 2 and "unknown behaviour 'teleport'" in unknown.output
+    assert unknown.exit_code == 2 and "--antagonists: unknown 'teleport'" in unknown.output
     preset = runner.invoke(
         app, ["simulate", "--runs", "2", "--preset", "moon", "--out", str(tmp_path / "y")]
     )
-    assert preset.exit_code == 2 and "unknown preset 'moon'" in preset.output
+    assert preset.exit_code == 2 and "--preset: unknown 'moon'" in preset.output
 
 
 def test_simulate_set_overrides_preset_fields(tmp_path: Path) -> None:

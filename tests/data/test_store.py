@@ -275,7 +275,7 @@ def test_a_different_job_is_refused_with_the_keys(tmp_path: Path) -> None:
     assert "extra: (absent) here, true now" in message
     assert "presets: " in message and "seed: 1 here, 2 now" in message
     assert "n_runs" not in message and "command" not in message
-    assert message.endswith("choose another output folder or pass overwrite=True")
+    assert message.endswith("choose another output folder, or pass overwrite=True to replace it")
     with pytest.raises(DatasetError, match=r"expected_shards: 1 here, 5 now"):
         DatasetWriter(tmp_path, JOB, expected_shards=5)
 

@@ -67,7 +67,7 @@ def test_a_search_on_ray_finds_what_the_local_one_finds(
 def test_backends_are_named_and_ray_missing_is_explained(monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.raises(ConfigurationError, match="backend"):
         executor_for("slurm", None, 1)
-    with pytest.raises(ConfigurationError, match="only with --backend ray"):
+    with pytest.raises(ConfigurationError, match="address: only with backend 'ray'"):
         executor_for("local", "10.0.0.1:6379", 1)
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(ConfigurationError, match=r"pip install -e \"\.\[ray\]\""):

@@ -95,7 +95,7 @@ def test_settings_files_override_a_base_preset(tmp_path: Path) -> None:
     [
         ("robts = [3, 4]\n", "unknown preset setting.*robts.*known: "),
         ("robots = [9, 4]\n", "robots: expected low <= high"),
-        ('preset = "moon"\n', "unknown preset 'moon'"),
+        ('preset = "moon"\n', "preset: unknown 'moon'"),
         ("[realism]\nnoise = 1\n", "unknown realism setting.*noise"),
         ("[realism]\nbroadcast_loss_probability = 2\n", "broadcast_loss_probability"),
         ("max_steps = 0\n", "max_steps"),
@@ -111,13 +111,13 @@ def test_bad_settings_files_are_rejected(tmp_path: Path, text: str, message: str
 
 
 def test_unknown_names_and_missing_files_are_errors(tmp_path: Path) -> None:
-    with pytest.raises(ConfigurationError, match="unknown preset 'lab'"):
+    with pytest.raises(ConfigurationError, match="preset: unknown 'lab'"):
         load_preset("lab")
     with pytest.raises(ConfigurationError, match="cannot read"):
         load_preset(tmp_path / "missing.yaml")
     with pytest.raises(ConfigurationError, match="per_run"):
         PRESETS["hardware"].sample(0, antagonists=["sneaky"], per_run=3)
-    with pytest.raises(ConfigurationError, match="unknown behaviour"):
+    with pytest.raises(ConfigurationError, match="behaviour: unknown"):
         PRESETS["sim"].sample(0, antagonists=["teleport"])
     with pytest.raises(ConfigurationError, match="area_per_robot"):
         ScenarioPreset(area_per_robot=(-1.0, 2.0))

@@ -62,13 +62,13 @@ def behaviour_from_name(name: str, **parameters: float) -> Behaviour:
         >>> behaviour_from_name("teleport")  # doctest: +ELLIPSIS
         Traceback (most recent call last):
         ...
-        swarmguard.errors.ConfigurationError: unknown behaviour 'teleport'; choose one of: ...
+        swarmguard.errors.ConfigurationError: behaviour: unknown 'teleport'; choose one of: ...
     """
     try:
         cls = BEHAVIOURS[name]
     except KeyError:
         raise ConfigurationError(
-            f"unknown behaviour {name!r}; choose one of: {', '.join(BEHAVIOURS)}"
+            f"behaviour: unknown {name!r}; choose one of: {', '.join(BEHAVIOURS)}"
         ) from None
     try:
         return cls(**parameters)

@@ -43,7 +43,7 @@ def open_bus(url: str) -> Any:
     try:
         return lcm.LCM(url)
     except (RuntimeError, OSError, ValueError) as error:
-        raise ConfigurationError(f"--lcm {url!r}: cannot open the bus: {error}") from None
+        raise ConfigurationError(f"url: cannot open the bus {url!r}: {error}") from None
 
 
 def read_log(path: str | os.PathLike[str]) -> Iterator[tuple[str, bytes, float]]:

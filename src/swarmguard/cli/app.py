@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 from collections.abc import Iterator
@@ -12,6 +13,7 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from swarmguard import __version__
 from swarmguard.behaviours import BEHAVIOURS
@@ -28,6 +30,7 @@ from swarmguard.cli.detect import (
     run_experiment_with_progress,
 )
 from swarmguard.cli.identify import identify_with_report
+from swarmguard.cli.messages import CommandFlag, command_flags, command_line_message
 from swarmguard.cli.progress import progress_bar
 from swarmguard.cli.reference import import_with_progress, replay_with_report
 from swarmguard.cli.shipped import shipped_detector_table
@@ -65,14 +68,41 @@ console = Console()
 error_console = Console(stderr=True)
 
 
+#: Per command: library keyword -> the command's parameter that feeds it, where the names differ.
+KEYWORD_ALIASES: dict[str, dict[str, str]] = {
+    "demo": {"behaviour": "antagonist"},
+    "simulate": {"behaviour": "antagonists"},
+    "train": {"learning_rate": "lr"},
+    "ablation": {"learning_rate": "lr"},
+    "search": {"validation": "validation_data"},
+    "calibrate": {"tuning": "data", "detector": "model", "criterion_name": "criterion"},
+    "watch": {"duration_s": "duration", "url": "lcm"},
+    "lab-sim": {
+        "behaviour": "antagonist",
+        "flags_timeout_s": "flags_timeout",
+        "start_delay_s": "start_delay",
+        "url": "lcm",
+    },
+}
+
+
 @contextmanager
-def _exit_on_error() -> Iterator[None]:
-    """Report a :class:`SwarmguardError` in red on standard error and exit with status 2."""
+def _exit_on_error(command: str) -> Iterator[None]:
+    """Report a :class:`SwarmguardError` in red on standard error, naming ``command``'s flags
+    where it names keyword arguments (:data:`KEYWORD_ALIASES`), and exit with status 2."""
     try:
         yield
     except SwarmguardError as error:
-        error_console.print(f"[red]error:[/red] {error}", soft_wrap=True)
+        message = command_line_message(error, command_line_flags(command))
+        error_console.print(f"[red]error:[/red] {escape(message)}", soft_wrap=True)
         raise typer.Exit(code=2) from error
+
+
+@functools.cache
+def command_line_flags(command: str) -> dict[str, CommandFlag]:
+    """The flags of ``command`` (``"train"``) by the library keyword each sets."""
+    parameters = typer.main.get_command(app).commands[command]
+    return command_flags(parameters, KEYWORD_ALIASES.get(command))
 
 
 #: Where parallel work runs (simulate, search, ablation).
@@ -121,7 +151,7 @@ def demo(
 ) -> None:
     """Simulate a swarm with one antagonist without and with the detector in the loop excluding
     what it flags, and write a figure, an animation and a short report."""
-    with _exit_on_error():
+    with _exit_on_error("demo"):
         figure, report, animation = run_demo(out, antagonist, robots, seed, detector)
     typer.echo(f"figure: {figure}")
     typer.echo(f"animation: {animation}")
@@ -140,7 +170,7 @@ def animate_command(
 ) -> None:
     """Animate one run step by step: cells, trajectories, ROIs and, with --detector, each
     robot's p-value and flags."""
-    with _exit_on_error():
+    with _exit_on_error("animate"):
         path = animate_run(data, run, out, detector)
     typer.echo(f"animation: {path}")
 
@@ -197,7 +227,7 @@ def simulate(
     address: _Address = None,
 ) -> None:
     """Simulate seeded runs into Parquet datasets; rerun the same command to resume."""
-    with _exit_on_error():
+    with _exit_on_error("simulate"):
         if paper == (runs is not None):
             raise ConfigurationError("give either --runs N or --paper")
         kinds = (
@@ -233,12 +263,12 @@ def import_reference_command(
     out: Annotated[Path, typer.Argument(help="Folder for the datasets (one per source folder).")],
 ) -> None:
     """Convert the published AntagonisticAgents runs into swarmguard datasets, safely."""
-    with _exit_on_error():
+    with _exit_on_error("import-reference"):
         report = import_with_progress(src, out)
     for name, folder in report.datasets.items():
         typer.echo(f"dataset: {folder} ({report.runs[name]} runs)")
     for path, reason in report.errors.items():
-        error_console.print(f"[red]error:[/red] {path}: {reason}", soft_wrap=True)
+        error_console.print(f"[red]error:[/red] {escape(f'{path}: {reason}')}", soft_wrap=True)
     if report.errors:
         error_console.print(f"{len(report.errors)} file(s) could not be imported")
         raise typer.Exit(code=1)
@@ -252,7 +282,7 @@ def replay(
     ] = None,
 ) -> None:
     """Re-simulate imported published runs and print how far ours deviate from theirs."""
-    with _exit_on_error():
+    with _exit_on_error("replay"):
         replay_with_report(dataset, figure or dataset / "replay.png", console)
     typer.echo(f"figure: {figure or dataset / 'replay.png'}")
 
@@ -287,7 +317,7 @@ def identify_command(
     ] = 1.0,
 ) -> None:
     """Fit the simulator's motion perturbations to real runs and write them as a preset."""
-    with _exit_on_error():
+    with _exit_on_error("identify"):
         result = identify_with_report(
             data,
             out,
@@ -359,7 +389,7 @@ def train_command(
     """Train a model of normal motion; rerun the same command to resume after an interrupt.
     Without --config the settings default to 200 epochs, batch 512, learning rate 0.009,
     patience 20, cosine schedule, seed 0."""
-    with _exit_on_error():
+    with _exit_on_error("train"):
         plan = (
             load_training_plan(config)
             if config is not None
@@ -412,7 +442,7 @@ def ablation_command(
 ) -> None:
     """Train N networks per arm of each ablation and compare the arms (Brunner–Munzel); rerun
     the same command to resume."""
-    with _exit_on_error():
+    with _exit_on_error("ablation"):
         names = [name.strip() for name in ablations.split(",") if name.strip()]
         config = TrainingConfig(epochs, batch_size, lr, seed, patience=epochs)
         with executor_for(backend, address, 1) as pool, progress_bar() as progress:
@@ -463,7 +493,7 @@ def search_command(
     address: _Address = None,
 ) -> None:
     """Search a model's hyper-parameters with Optuna; rerun to resume or add trials."""
-    with _exit_on_error():
+    with _exit_on_error("search"):
         found = run_search(
             data,
             model,
@@ -546,7 +576,7 @@ def calibrate_command(
     ] = False,
 ) -> None:
     """Calibrate a criterion's threshold on normal tuning runs into a detector file."""
-    with _exit_on_error():
+    with _exit_on_error("calibrate"):
         detector = calibrate_with_progress(
             model,
             data,
@@ -587,7 +617,7 @@ def evaluate_command(
     ] = None,
 ) -> None:
     """Measure detectors on test runs: TPR, FPR, PPV with 95 % intervals, per-step rates, ROC."""
-    with _exit_on_error():
+    with _exit_on_error("evaluate"):
         paths = evaluate_with_progress(detector, data, out, seed, parse_runs(runs))
     typer.echo(f"report: {out / 'report.md'} ({len(paths)} files)")
 
@@ -642,7 +672,7 @@ def watch_command(
     """Watch a swarm on its LCM bus (or replay a log): group the broadcasts into steps, run the
     online detector, publish its decisions, show them live, and write the run as a dataset.
     Stop with Ctrl-C."""
-    with _exit_on_error():
+    with _exit_on_error("watch"):
         options = WatchOptions(
             area=area,
             out=out,
@@ -699,7 +729,7 @@ def lab_sim_command(
 ) -> None:
     """A simulated lab: simulated robots broadcast on the bus as the lab's do and, with
     --countermeasure, exclude the robots that swarmguard watch flags."""
-    with _exit_on_error():
+    with _exit_on_error("lab-sim"):
         run = run_lab_sim(
             lcm,
             preset,
@@ -730,7 +760,7 @@ def import_lcm_command(
     overwrite: Annotated[bool, typer.Option(help="Replace what is in --out.")] = False,
 ) -> None:
     """Turn an LCM log of the robots' broadcasts into a swarmguard dataset."""
-    with _exit_on_error():
+    with _exit_on_error("import-lcm"):
         path, watcher = import_lcm(
             log, area, out, _layout(channel, length, x_index, y_index), overwrite
         )
@@ -741,7 +771,7 @@ def import_lcm_command(
 @app.command("detectors")
 def detectors_command() -> None:
     """List the detectors that ship with swarmguard and how each was made."""
-    with _exit_on_error():
+    with _exit_on_error("detectors"):
         table = shipped_detector_table()
     console.print(table)
 
@@ -819,7 +849,7 @@ def experiment_command(
     """Run an experiment end to end and write its report: the paper's (simulated), the lab's
     (real runs, cross-validated) or the countermeasure's (an online detector in the loop, the
     flagged robots excluded). Rerun the same command to resume after an interrupt."""
-    with _exit_on_error():
+    with _exit_on_error("experiment"):
         if name == "paper":
             report = run_experiment_with_progress(
                 run_paper_experiment,

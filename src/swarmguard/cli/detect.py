@@ -19,7 +19,7 @@ from swarmguard.detection import (
     save_detector,
     score_dataset,
 )
-from swarmguard.errors import ConfigurationError, InputError
+from swarmguard.errors import ConfigurationError, InputError, ModelFileError
 from swarmguard.evaluation import judge
 from swarmguard.models import MotionModel, load_model
 from swarmguard.pretrained import SHIPPED_DETECTORS, load_named_detector
@@ -86,6 +86,11 @@ def load_model_or_detector(name_or_path: str) -> tuple[MotionModel, dict, Criter
     if name_or_path in SHIPPED_DETECTORS or name_or_path.endswith(".detector"):
         detector = load_named_detector(name_or_path)
         return detector.model, detector.model_metadata, detector.calibration.criterion
+    if not Path(name_or_path).is_file():
+        raise ModelFileError(
+            f"--model: {name_or_path!r} is no file and not a shipped detector "
+            f"({', '.join(SHIPPED_DETECTORS)}); give a model file (swarmguard train) or a detector"
+        )
     return (*load_model(name_or_path), None)
 
 

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from swarmguard.data.schema import TABLE_NAMES, TABLE_SCHEMAS, DatasetTables, conform_table
 from swarmguard.data.store import SORT_KEYS, JSONValue, load_manifest
-from swarmguard.errors import DatasetError, InputError
+from swarmguard.errors import DatasetError, InputError, KeywordFix
 
 __all__ = ["Dataset", "RunArrays", "read_dataset", "read_tables"]
 
@@ -253,8 +253,8 @@ def _read(
         expected = manifest.get("expected_shards")
         of = f"{len(shards)} of {expected} shards" if expected else f"{len(shards)} shards"
         raise DatasetError(
-            f"{folder} is incomplete ({of}): rerun the same command to resume "
-            "(or pass allow_incomplete=True to read the finished shards)"
+            f"{folder} is incomplete ({of}): rerun the command that wrote it to resume",
+            fix=KeywordFix("allow_incomplete", True, "to read the finished shards"),
         )
     tables = {}
     for name in names:

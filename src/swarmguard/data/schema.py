@@ -194,7 +194,11 @@ def _check_names(name: str, names: list[str]) -> None:
         )
     extra = [column for column in names if column not in expected]
     if extra:
-        hint = ", pass preserve_index=False" if extra[0].startswith("__index_level_") else ""
+        hint = (
+            " (pyarrow's Table.from_pandas keeps a DataFrame's index unless told not to)"
+            if extra[0].startswith("__index_level_")
+            else ""
+        )
         raise DatasetError(
             f"{name} table: unexpected column {extra[0]!r}; drop it{hint} "
             f"(version {SCHEMA_VERSION} has exactly the columns in docs/data-format.md)"

@@ -26,7 +26,7 @@ import pyarrow.parquet as pq
 from swarmguard import __version__
 from swarmguard.atomic import write_atomic
 from swarmguard.data.schema import SCHEMA_VERSION, TABLE_NAMES, DatasetTables
-from swarmguard.errors import DatasetError, InputError
+from swarmguard.errors import DatasetError, InputError, KeywordFix
 
 __all__ = ["FORMAT", "MANIFEST_NAME", "SORT_KEYS", "DatasetWriter", "JSONValue", "load_manifest"]
 
@@ -266,8 +266,9 @@ class DatasetWriter:
         if differences:
             if not overwrite:
                 raise DatasetError(
-                    f"{folder} holds a different dataset ({'; '.join(differences)}); "
-                    "choose another output folder or pass overwrite=True"
+                    f"{folder} holds a different dataset ({'; '.join(differences)}): "
+                    "choose another output folder",
+                    fix=KeywordFix("overwrite", True, "to replace it"),
                 )
             return self._start()
         if self._expected is None:
@@ -310,8 +311,8 @@ class DatasetWriter:
                 column = pq.read_table(file, columns=["run_id"]).column("run_id")
             except (pa.ArrowException, OSError) as error:
                 raise DatasetError(
-                    f"{file} cannot be read ({error}): the dataset is damaged; "
-                    "pass overwrite=True to start it again"
+                    f"{file} cannot be read ({error}): the dataset is damaged; delete its folder",
+                    fix=KeywordFix("overwrite", True, "to start it again"),
                 ) from None
             run_ids.update(column.to_pylist())
         return run_ids

@@ -31,7 +31,7 @@ from swarmguard.detection.calibration import (
 )
 from swarmguard.detection.criteria import JointCriterion
 from swarmguard.detection.scores import RobotScores, score_dataset
-from swarmguard.errors import ConfigurationError, InputError, ModelFileError
+from swarmguard.errors import ConfigurationError, InputError, KeywordFix, ModelFileError
 from swarmguard.models import MotionModel, build_saved_model
 
 __all__ = [
@@ -233,9 +233,9 @@ def calibrate_detector(
     if fingerprint == trained_on and not allow_training_data:
         raise InputError(
             f"tuning: the model was trained on this data (fingerprint {fingerprint}), so a "
-            "threshold set on it is too lenient for new runs; calibrate on held-out runs (e.g. "
-            "swarmguard simulate with another --seed), or allow it explicitly "
-            "(--allow-training-data)"
+            "threshold set on it is too lenient for new runs: calibrate on held-out runs "
+            "(simulated with another seed, say)",
+            fix=KeywordFix("allow_training_data", True, "to allow it all the same"),
         )
     if scores is None:
         scores = score_dataset(model, tuning)

@@ -262,8 +262,8 @@ def run_countermeasure_experiment(
     job_path = folder / "job.json"
     if job_path.exists() and json.loads(job_path.read_text()) != key:
         raise ConfigurationError(
-            f"{folder}: holds a countermeasure experiment of other settings (see {job_path}); "
-            "choose another --out"
+            f"out: {folder} holds a countermeasure experiment of other settings (see "
+            f"{job_path}); choose another folder"
         )
     write_atomic(job_path, lambda handle: handle.write(json.dumps(key, indent=1).encode()))
     measured = {}

@@ -120,7 +120,7 @@ def _lab_dataset(reference: Path, root: Path, on_progress: Progress) -> Dataset:
         progress=lambda n: on_progress("import", n, 0),
     )
     if "hardware" not in report.datasets:
-        raise InputError(f"--reference: {reference} holds no hardware runs (hardware_experiments)")
+        raise InputError(f"reference: {reference} holds no hardware runs (hardware_experiments)")
     return read_dataset(report.datasets["hardware"])
 
 

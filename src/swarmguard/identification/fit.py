@@ -422,7 +422,7 @@ def identify(
         if unknown.size:
             raise InputError(f"fit_runs: {unknown[:5].tolist()} are not runs of {dataset.path}")
     if fit_runs.size == 0:
-        raise InputError("holdout: no run is left to fit; lower --holdout")
+        raise InputError("holdout: no run is left to fit; lower it")
     config = base.simulation_config()
     real_fit = one_step_residuals(
         dataset, dataclasses.replace(config, realism=Realism()), runs=fit_runs.tolist()

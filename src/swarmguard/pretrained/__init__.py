@@ -100,7 +100,7 @@ def detector_path(name_or_path: str | os.PathLike[str]) -> Path:
     path = Path(text)
     if not path.is_file():
         raise ModelFileError(
-            f"detector {text!r}: no such file, and not a shipped detector "
+            f"detector: {text!r} is no file and not a shipped detector "
             f"({', '.join(SHIPPED_DETECTORS)}; `swarmguard detectors` lists them)"
         )
     return path

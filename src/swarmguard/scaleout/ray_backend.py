@@ -27,7 +27,7 @@ def require_ray() -> ModuleType:
     Raises:
         ConfigurationError: it is not installed; the message says how to install it.
     """
-    return import_extra("ray", "ray", "--backend ray")
+    return import_extra("ray", "ray", "backend 'ray'")
 
 
 class RayExecutor(Executor):
@@ -54,7 +54,7 @@ class RayExecutor(Executor):
                 if self._ray._private.ray_constants.ENABLE_RAY_CLUSTER:
                     raise ConfigurationError(
                         f"a local Ray instance must stay on 127.0.0.1: set {_LOOPBACK_ONLY}=0 "
-                        "before Ray is imported, or give --address"
+                        "before Ray is imported, or give a cluster's address"
                     )
                 settings["num_cpus"] = cpus or os.cpu_count() or 1
             else:
@@ -63,7 +63,7 @@ class RayExecutor(Executor):
                 self._ray.init(**settings)
             except (ConnectionError, RuntimeError, ValueError) as error:
                 raise ConfigurationError(
-                    f"--address {address}: cannot reach Ray: {error}"
+                    f"address: cannot reach Ray at {address}: {error}"
                 ) from None
             self._started = True
         self._remotes: dict[Callable[..., Any], Any] = {}
@@ -95,7 +95,7 @@ def executor_for(
     if backend == "ray":
         return RayExecutor(address)
     if address is not None:
-        raise ConfigurationError("--address: only with --backend ray")
+        raise ConfigurationError("address: only with backend 'ray'")
     if workers > 1:
         from swarmguard.simulation.generate import worker_pool
 

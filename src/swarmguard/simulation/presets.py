@@ -300,7 +300,7 @@ def load_preset(name_or_path: str | Path) -> ScenarioPreset:
     path = Path(text)
     if path.suffix.lower() not in (".toml", ".yaml", ".yml"):
         raise ConfigurationError(
-            f"unknown preset {text!r}: give one of {', '.join(PRESETS)} or a .toml/.yaml file"
+            f"preset: unknown {text!r}; give one of {', '.join(PRESETS)} or a .toml/.yaml file"
         )
     try:
         raw = path.read_text(encoding="utf-8")

@@ -176,7 +176,7 @@ def run_ablation(
     """
     unknown = sorted(set(ablations) - set(ABLATIONS))
     if unknown:
-        raise ConfigurationError(f"ablation: unknown {unknown}; known: {', '.join(ABLATIONS)}")
+        raise ConfigurationError(f"ablations: unknown {unknown}; known: {', '.join(ABLATIONS)}")
     if isinstance(networks, bool) or not isinstance(networks, int) or networks < 1:
         raise ConfigurationError(f"networks: expected an integer >= 1, got {networks!r}")
     settings = config or TrainingConfig(epochs=20, learning_rate=0.005, patience=20)

@@ -393,8 +393,8 @@ def _resume(
         raise InputError(f"{path} is not a readable checkpoint ({error}); delete it") from error
     if payload.get("job") != json.dumps(job, sort_keys=True):
         raise InputError(
-            f"{path} belongs to another training job (model, settings or data differ); "
-            "choose another --out or delete the checkpoint"
+            f"out: {path} belongs to another training job (model, settings or data differ); "
+            "choose another model file or delete the checkpoint"
         )
     model.load_state_dict(payload["model"])
     optimiser.load_state_dict(payload["optimiser"])

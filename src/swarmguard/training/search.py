@@ -311,7 +311,7 @@ def detection_auroc(model_path: str | os.PathLike[str], validation: str | None) 
     """
     if validation is None:
         raise InputError(
-            "--objective auroc needs --validation-data: simulated runs with antagonists"
+            "validation: the auroc objective needs a dataset of simulated runs with antagonists"
         )
     model, _ = load_model(model_path)
     dataset = read_dataset(validation)
@@ -376,7 +376,9 @@ def run_search(
     if objective not in OBJECTIVES:
         raise ConfigurationError(f"objective: expected loglik or auroc, got {objective!r}")
     if objective == "auroc" and validation is None:
-        raise ConfigurationError("--objective auroc needs --validation-data")
+        raise ConfigurationError(
+            "validation: the auroc objective needs a dataset of simulated runs with antagonists"
+        )
     if backend not in BACKENDS:
         raise ConfigurationError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
     for name, value in (("trials", trials), ("workers", workers), ("max_epochs", max_epochs)):
