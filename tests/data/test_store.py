@@ -391,7 +391,7 @@ def test_not_a_dataset(tmp_path: Path) -> None:
 def test_incomplete_dataset_is_refused_unless_allowed(tmp_path: Path) -> None:
     writer = DatasetWriter(tmp_path, JOB, expected_shards=3)
     writer.write_shard(1, example_tables(first_run_id=4))
-    message = f"{tmp_path} is incomplete (1 of 3 shards): rerun the same command to resume"
+    message = f"{tmp_path} is incomplete (1 of 3 shards): rerun the command that wrote it to resume"
     with pytest.raises(DatasetError, match=r"is incomplete") as caught:
         read_dataset(tmp_path)
     assert str(caught.value).startswith(message)

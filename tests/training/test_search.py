@@ -115,5 +115,5 @@ def test_a_study_can_judge_trials_by_their_auroc_against_antagonists(
     best = float(result.output.split("best ")[1].split()[0])
     assert 0.0 <= best <= 1.0
     assert "| AUROC |" in (tmp_path / "s" / "report.md").read_text()
-    with pytest.raises(ConfigurationError, match="needs --validation-data"):
+    with pytest.raises(ConfigurationError, match="validation: the auroc objective needs"):
         run_search(dataset, "set", tmp_path / "t", 1, objective="auroc")

@@ -195,7 +195,7 @@ def _check_names(name: str, names: list[str]) -> None:
     extra = [column for column in names if column not in expected]
     if extra:
         hint = (
-            " (pyarrow's Table.from_pandas keeps a DataFrame's index unless told not to)"
+            " (pyarrow's Table.from_pandas keeps the index unless preserve_index is False)"
             if extra[0].startswith("__index_level_")
             else ""
         )

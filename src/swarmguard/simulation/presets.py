@@ -243,7 +243,7 @@ def _pair(preset: ScenarioPreset, name: str, ordered: bool = True) -> tuple:
 
 def _known(kind: str, name: str, choices: Mapping[str, object]) -> str:
     if name not in choices:
-        raise ConfigurationError(f"unknown {kind} {name!r}; choose one of: {', '.join(choices)}")
+        raise ConfigurationError(f"{kind}: unknown {name!r}; choose one of: {', '.join(choices)}")
     return name
 
 
