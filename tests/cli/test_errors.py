@@ -169,3 +169,11 @@ def test_a_configuration_error_of_the_command_itself_is_shown_as_it_is() -> None
     assert command_line_message(ConfigurationError("give either --runs N or --paper"), {}) == (
         "give either --runs N or --paper"
     )
+
+
+def test_brackets_in_a_message_are_printed_not_read_as_markup(tmp_path: Path) -> None:
+    config = tmp_path / "best.toml"
+    config.write_text('model = "lloyd"\n[training]\nepochz = 3\n')
+    result = runner.invoke(app, ["train", "--config", str(config), "--data", str(tmp_path),
+                                 "--out", str(tmp_path / "m.pt")])  # fmt: skip
+    assert result.exit_code == 2 and "[training] does not know" in result.output
