@@ -94,3 +94,15 @@ def test_shipped_detectors_read_19_neighbours_and_score_small_swarms_as_reading_
     bigger = np.concatenate([broadcast, broadcast[:, :5] + 0.5], axis=1)  # 25 robots: it differs
     near, full = (score_run(d.model, square, bigger) for d in (detector, everyone))
     assert not np.array_equal(near.log_likelihood, full.log_likelihood)
+
+
+def test_the_shipped_detectors_carry_their_envelopes_as_documented() -> None:
+    """docs/detection.md, "The envelope": what each was trained and calibrated on."""
+    expected = {
+        "default": {"training": ((3, 20), (3, 10)), "tuning": ((3, 20), (3, 50))},
+        "hera-lab": {"training": ((3, 5), (2, 15)), "tuning": ((3, 5), (2, 15))},
+    }
+    for name, envelopes in expected.items():
+        found = load_named_detector(name).envelopes
+        assert {k: (e.robots, e.steps) for k, e in found.items()} == envelopes, name
+    assert load_named_detector("default").envelopes["tuning"].presets == ("sim",)

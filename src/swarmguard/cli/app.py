@@ -6,10 +6,11 @@ import dataclasses
 import functools
 import json
 import math
-from collections.abc import Iterator
+import warnings
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, TextIO
 
 import typer
 from rich.console import Console
@@ -36,6 +37,7 @@ from swarmguard.cli.reference import import_with_progress, replay_with_report
 from swarmguard.cli.shipped import shipped_detector_table
 from swarmguard.cli.simulate import simulate_datasets
 from swarmguard.cli.train import train_with_progress
+from swarmguard.detection.envelope import OutsideEnvelopeWarning
 from swarmguard.errors import ConfigurationError, SwarmguardError
 from swarmguard.experiments import (
     EXPERIMENT_TRAIN_RUNS,
@@ -89,13 +91,38 @@ KEYWORD_ALIASES: dict[str, dict[str, str]] = {
 @contextmanager
 def _exit_on_error(command: str) -> Iterator[None]:
     """Report a :class:`SwarmguardError` in red on standard error, naming ``command``'s flags
-    where it names keyword arguments (:data:`KEYWORD_ALIASES`), and exit with status 2."""
-    try:
-        yield
-    except SwarmguardError as error:
-        message = command_line_message(error, command_line_flags(command))
-        error_console.print(f"[red]error:[/red] {escape(message)}", soft_wrap=True)
-        raise typer.Exit(code=2) from error
+    where it names keyword arguments (:data:`KEYWORD_ALIASES`), and exit with status 2; show
+    each :class:`OutsideEnvelopeWarning` as a yellow ``warning:`` line."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", OutsideEnvelopeWarning)
+        warnings.showwarning = _printing_envelope_warnings(warnings.showwarning)
+        try:
+            yield
+        except SwarmguardError as error:
+            message = command_line_message(error, command_line_flags(command))
+            error_console.print(f"[red]error:[/red] {escape(message)}", soft_wrap=True)
+            raise typer.Exit(code=2) from error
+
+
+def _printing_envelope_warnings(shown: Callable[..., None]) -> Callable[..., None]:
+    """A ``warnings.showwarning`` that prints envelope warnings as ``warning:`` lines and
+    passes every other warning to ``shown``."""
+
+    def show(
+        message: Warning | str,
+        category: type[Warning],
+        filename: str,
+        lineno: int,
+        file: TextIO | None = None,
+        line: str | None = None,
+    ) -> None:
+        if issubclass(category, OutsideEnvelopeWarning):
+            text = escape(str(message))
+            error_console.print(f"[yellow]warning:[/yellow] {text}", soft_wrap=True)
+        else:
+            shown(message, category, filename, lineno, file, line)
+
+    return show
 
 
 @functools.cache

@@ -9,7 +9,9 @@ its run (``mode="anytime"``) or at its last one (``mode="final"``); the :class:`
 flags new robots and gives conformal p-values. :func:`score_dataset` gives the per-action
 log-likelihoods of a dataset's robots under a motion model, and a :class:`Detector` (a model and
 a calibration, one file: :func:`save_detector`, :func:`load_detector`) decides on them; an
-:class:`OnlineDetector` decides the same way one step at a time, beside a moving swarm.
+:class:`OnlineDetector` decides the same way one step at a time, beside a moving swarm. A
+detector's :class:`Envelope` records the swarms it was trained and calibrated on, and an
+:class:`OutsideEnvelopeWarning` says when a run leaves them.
 
 Example:
     >>> import numpy as np
@@ -50,6 +52,7 @@ from swarmguard.detection.detector import (
     load_detector,
     save_detector,
 )
+from swarmguard.detection.envelope import Envelope, OutsideEnvelopeWarning
 from swarmguard.detection.online import OnlineDetector, OnlineUpdate
 from swarmguard.detection.scores import (
     RobotScores,
@@ -70,11 +73,13 @@ __all__ = [
     "Criterion",
     "Decisions",
     "Detector",
+    "Envelope",
     "JointCriterion",
     "MeanCriterion",
     "NaiveCriterion",
     "OnlineDetector",
     "OnlineUpdate",
+    "OutsideEnvelopeWarning",
     "RobotScores",
     "calibrate",
     "calibrate_detector",

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import torch
 from numpy.typing import NDArray
 
@@ -30,6 +31,7 @@ from swarmguard.detection.calibration import (
     robot_scores,
 )
 from swarmguard.detection.criteria import JointCriterion
+from swarmguard.detection.envelope import Envelope
 from swarmguard.detection.scores import RobotScores, score_dataset
 from swarmguard.errors import ConfigurationError, InputError, KeywordFix, ModelFileError
 from swarmguard.models import MotionModel, build_saved_model
@@ -102,14 +104,57 @@ class Detector:
     Attributes:
         model: the motion model (eval mode).
         calibration: criterion, mode, target rate, threshold and tuning scores.
-        model_metadata: the model's training facts (data fingerprint, epoch, validation figure).
-        tuning: facts of the tuning data (``fingerprint``, ``runs``, ``robots``).
+        model_metadata: the model's training facts (data fingerprint, epoch, validation figure,
+            and the training runs' ``envelope``).
+        tuning: facts of the tuning data (``fingerprint``, ``runs``, ``robots``, and the tuning
+            runs' ``envelope``).
     """
 
     model: MotionModel
     calibration: Calibration
     model_metadata: dict
     tuning: dict
+
+    @property
+    def envelopes(self) -> dict[str, Envelope]:
+        """What the model was trained on (``"training"``) and the threshold calibrated on
+        (``"tuning"``), where the files record it (older ones do not).
+
+        Example:
+            >>> from swarmguard.pretrained import default_detector
+            >>> default_detector().envelopes["tuning"].robots
+            (3, 20)
+        """
+        recorded = {
+            "training": self.model_metadata.get("envelope"),
+            "tuning": self.tuning.get("envelope"),
+        }
+        return {name: Envelope.from_dict(facts) for name, facts in recorded.items() if facts}
+
+    def outside_envelope(
+        self, *, n_robots: int, n_steps: int | None = None, area_m2: float | None = None
+    ) -> dict[str, str]:
+        """How a swarm leaves the runs the threshold was calibrated on, where the rate is
+        promised: by way (``"robots"``, ``"steps"``, ``"area"``), a line such as
+        ``calibrated on 3-20 robots, ...: 100 robots (3-20)``; empty inside, or where the file
+        records no envelope. (The training envelope is a record: the conformal rate holds on
+        runs like the tuning runs whatever the model was trained on.)"""
+        envelope = self.envelopes.get("tuning")
+        if envelope is None:
+            return {}
+        return {
+            way: f"calibrated on {envelope.describe()}: {phrase}"
+            for way, phrase in envelope.departures(
+                n_robots=n_robots, n_steps=n_steps, area_m2=area_m2
+            ).items()
+        }
+
+    def runs_outside_envelope(self, runs: pd.DataFrame) -> str | None:
+        """For a runs table: how many runs leave the tuning envelope and how the first does,
+        naming the envelope; None where all lie inside (or no envelope is recorded)."""
+        envelope = self.envelopes.get("tuning")
+        said = None if envelope is None else envelope.runs_outside(runs)
+        return None if said is None else f"calibrated on {envelope.describe()}: {said}"
 
     def score(self, dataset: Dataset, *, name: str | None = None) -> RobotScores:
         """Log-likelihoods of every robot's actions in ``dataset`` (see :func:`score_dataset`)."""
@@ -252,10 +297,12 @@ def calibrate_detector(
         confidence=confidence,
         references=references,
     )
+    runs = np.unique(normal.run_id)
     facts = {
         "fingerprint": fingerprint,
-        "runs": len(np.unique(normal.run_id)),
+        "runs": len(runs),
         "robots": len(normal),
+        "envelope": Envelope.of_runs(tuning.runs[tuning.runs.run_id.isin(runs)]).to_dict(),
     }
     return Detector(model.eval(), calibration, dict(model_metadata), facts)
 

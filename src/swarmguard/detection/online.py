@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -27,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from swarmguard.atomic import write_atomic
 from swarmguard.detection.calibration import calibrated_p_values
 from swarmguard.detection.detector import Detector, load_detector
+from swarmguard.detection.envelope import OutsideEnvelopeWarning
 from swarmguard.errors import InputError
 from swarmguard.features import HELD_BROADCAST_STEPS, SETTLE_STEPS, displaced_by_exclusion
 from swarmguard.models import ModelInput
@@ -82,6 +84,7 @@ class _Swarm:
     excluded: list[int] = field(default_factory=list)
     settling: dict[int, int] = field(default_factory=dict)
     last_seen: dict[int, list[float]] = field(default_factory=dict)  # id: [x, y, step]
+    outside: set[str] = field(default_factory=set)  # the ways out of the envelope warned of
 
 
 class OnlineDetector:
@@ -99,12 +102,12 @@ class OnlineDetector:
     Example:
         >>> from swarmguard.pretrained import default_detector
         >>> online = OnlineDetector(default_detector())
-        >>> square = [[0, 0], [4, 0], [4, 4], [0, 4]]
-        >>> _ = online.update(0, [7, 8], [[1.0, 1.0], [3.0, 1.0]], square)
-        >>> update = online.update(1, [7, 8], [[1.2, 1.1], [3.0, 1.4]], square)
+        >>> square = [[0, 0], [6, 0], [6, 6], [0, 6]]
+        >>> _ = online.update(0, [7, 8, 9], [[1.0, 1.0], [3.0, 1.0], [3.0, 5.0]], square)
+        >>> update = online.update(1, [7, 8, 9], [[1.2, 1.1], [3.0, 1.4], [3.0, 4.6]], square)
         >>> update.log_likelihood.shape, update.flagged.tolist(), online.update(1, [7], [[1, 1]],
         ...     square).accepted
-        ((2,), [False, False], False)
+        ((3,), [False, False, False], False)
     """
 
     def __init__(
@@ -140,6 +143,10 @@ class OnlineDetector:
             excluded_ids: robots the swarm left out of its tessellation during the step that
                 ends here (the countermeasure): they are in no one's context, as in no one's
                 cell, and no action of theirs is scored (their flag stands).
+
+        Warns:
+            OutsideEnvelopeWarning: once per swarm and way, when the swarm leaves the sizes,
+                run length or area per robot the detector was calibrated on.
 
         Raises:
             InputError: ids and positions of different lengths, a repeated id, NaN or inf
@@ -181,12 +188,30 @@ class OnlineDetector:
                 state.log_likelihood.setdefault(robot, []).append(value)
         for robot, (x, y) in zip(ids.tolist(), positions.tolist(), strict=True):
             state.last_seen[robot] = [x, y, step]
+        self._warn_outside(state, swarm, len(ids), step, vertices)
         state.step = step
         state.robot_ids = ids.tolist()
         state.positions = positions.tolist()
         state.polygon = vertices.tolist()
         self.latest[swarm] = self._decide(state, step, ids, scored)
         return self.latest[swarm]
+
+    def _warn_outside(
+        self, state: _Swarm, swarm: int, robots: int, step: int, vertices: NDArray[np.float64]
+    ) -> None:
+        x, y = vertices[:, 0], vertices[:, 1]
+        area_m2 = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+        said = self.detector.outside_envelope(n_robots=robots, n_steps=step, area_m2=area_m2)
+        for way, line in said.items():
+            if way in state.outside:
+                continue
+            state.outside.add(way)
+            warnings.warn(
+                f"swarm {swarm} at step {step}: {line}; the false-positive rate is not "
+                "promised there",
+                OutsideEnvelopeWarning,
+                stacklevel=3,
+            )
 
     def _note_exclusions(self, state: _Swarm, excluded: NDArray[np.int64]) -> None:
         """Robots the newly excluded ones displaced (:func:`swarmguard.features.

@@ -7,6 +7,7 @@ is reported. Detectors that share one model object are scored once per dataset.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -18,6 +19,7 @@ from swarmguard.detection import (
     concatenate_scores,
     score_dataset,
 )
+from swarmguard.detection.envelope import OutsideEnvelopeWarning
 from swarmguard.errors import InputError
 from swarmguard.evaluation.metrics import Metrics, RobotOutcomes, summarise
 from swarmguard.evaluation.outcomes import robot_outcomes
@@ -66,11 +68,28 @@ def judge(
         runs: score only these run ids of every dataset (default: all; ignored with ``scorer``).
         scorer: how to score (default: :func:`~swarmguard.detection.score_dataset`).
 
+    Warns:
+        OutsideEnvelopeWarning: once per detector and dataset whose runs leave the swarm
+            sizes, run lengths or areas the detector was calibrated on.
+
     Raises:
         InputError: no detector or no dataset.
     """
     if not detectors or not datasets:
         raise InputError("evaluate: give at least one detector and one test dataset")
+    for label, detector in detectors.items():
+        for name, dataset in datasets.items():
+            measured = (
+                dataset.runs if runs is None else dataset.runs[dataset.runs.run_id.isin(runs)]
+            )
+            said = detector.runs_outside_envelope(measured)
+            if said is not None:
+                warnings.warn(
+                    f"detector {label!r} on {name}: {said}; its false-positive rate is not "
+                    "promised there",
+                    OutsideEnvelopeWarning,
+                    stacklevel=2,
+                )
 
     def default(model: MotionModel, name: str, dataset: Dataset) -> RobotScores:
         return score_dataset(model, dataset, runs=runs, name=name)

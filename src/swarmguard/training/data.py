@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from swarmguard.data import Dataset, read_dataset
+from swarmguard.detection.envelope import Envelope
 from swarmguard.errors import DatasetError
 from swarmguard.features import ContextEncoder, samples_from_dataset
 from swarmguard.models import ModelInput, build_model, model_class
@@ -31,6 +32,7 @@ class TrainingData:
         train_runs, validation_runs: the run ids of each part.
         fingerprint: identifies the dataset the samples came from.
         encoder: the context encoding they are in (a model's ``encoder``).
+        envelope: the swarm sizes, run lengths and areas of the training runs (None: unknown).
     """
 
     train_inputs: ModelInput
@@ -41,6 +43,7 @@ class TrainingData:
     validation_runs: tuple[int, ...]
     fingerprint: str
     encoder: ContextEncoder
+    envelope: Envelope | None = None
 
 
 def split_runs(dataset: Dataset) -> tuple[list[int], list[int]]:
@@ -100,6 +103,7 @@ def load_training_data(
         validation_runs=tuple(validation_runs),
         fingerprint=dataset.fingerprint,
         encoder=encoder,
+        envelope=Envelope.of_runs(dataset.runs[dataset.runs.run_id.isin(train_runs)]),
     )
 
 

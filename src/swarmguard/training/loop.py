@@ -358,6 +358,7 @@ def _metadata(job: dict, samples: TrainingData, record: EpochRecord) -> dict:
         "validation_runs": len(samples.validation_runs),
         "train_samples": len(samples.train_actions),
         "validation_samples": len(samples.validation_actions),
+        **({} if samples.envelope is None else {"envelope": samples.envelope.to_dict()}),
     }
 
 
