@@ -17,12 +17,13 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from swarmguard.data import read_dataset
-from swarmguard.detection import Detector, OnlineDetector
+from swarmguard.detection import Detector, OnlineDetector, OutsideEnvelopeWarning
 from swarmguard.evaluation import evaluate
 from swarmguard.pretrained import load_named_detector
 from swarmguard.simulation import PRESETS
@@ -41,7 +42,9 @@ def online_step_milliseconds(detector: Detector, robots: int, steps: int = 5) ->
     positions = rng.uniform(0.5, side - 0.5, size=(robots, 2))
     ids = np.arange(robots)
     online = OnlineDetector(detector)
-    online.update(0, ids, positions, square)
+    with warnings.catch_warnings():  # a swarm this large is outside the envelope: timed only
+        warnings.simplefilter("ignore", OutsideEnvelopeWarning)
+        online.update(0, ids, positions, square)
     times = []
     for step in range(1, steps + 1):
         positions = np.clip(positions + rng.normal(0.0, 0.05, positions.shape), 0.1, side - 0.1)
