@@ -9,6 +9,7 @@ fingerprint of the tuning dataset.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from dataclasses import dataclass, replace
@@ -115,7 +116,7 @@ class Detector:
     model_metadata: dict
     tuning: dict
 
-    @property
+    @functools.cached_property
     def envelopes(self) -> dict[str, Envelope]:
         """What the model was trained on (``"training"``) and the threshold calibrated on
         (``"tuning"``), where the files record it (older ones do not).

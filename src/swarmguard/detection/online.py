@@ -31,6 +31,7 @@ from swarmguard.detection.detector import Detector, load_detector
 from swarmguard.detection.envelope import OutsideEnvelopeWarning
 from swarmguard.errors import InputError
 from swarmguard.features import HELD_BROADCAST_STEPS, SETTLE_STEPS, displaced_by_exclusion
+from swarmguard.geometry import polygon_area_centroid
 from swarmguard.models import ModelInput
 
 if TYPE_CHECKING:
@@ -199,8 +200,7 @@ class OnlineDetector:
     def _warn_outside(
         self, state: _Swarm, swarm: int, robots: int, step: int, vertices: NDArray[np.float64]
     ) -> None:
-        x, y = vertices[:, 0], vertices[:, 1]
-        area_m2 = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+        area_m2 = abs(float(polygon_area_centroid(vertices)[0]))
         said = self.detector.outside_envelope(n_robots=robots, n_steps=step, area_m2=area_m2)
         for way, line in said.items():
             if way in state.outside:

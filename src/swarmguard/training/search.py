@@ -299,6 +299,10 @@ def _work(job: _Job, share: int | None = None, samples: TrainingData | None = No
 
 #: What a trial is judged by.
 OBJECTIVES = ("loglik", "auroc")
+#: The refusal of the auroc objective without a validation dataset (checked early and on use).
+AUROC_NEEDS_VALIDATION = (
+    "validation: the auroc objective needs a dataset of simulated runs with antagonists"
+)
 
 
 def detection_auroc(model_path: str | os.PathLike[str], validation: str | None) -> float:
@@ -310,9 +314,7 @@ def detection_auroc(model_path: str | os.PathLike[str], validation: str | None) 
         InputError: no validation dataset, or one without both normal robots and antagonists.
     """
     if validation is None:
-        raise InputError(
-            "validation: the auroc objective needs a dataset of simulated runs with antagonists"
-        )
+        raise InputError(AUROC_NEEDS_VALIDATION)
     model, _ = load_model(model_path)
     dataset = read_dataset(validation)
     scores = score_dataset(model, dataset)
@@ -376,9 +378,7 @@ def run_search(
     if objective not in OBJECTIVES:
         raise ConfigurationError(f"objective: expected loglik or auroc, got {objective!r}")
     if objective == "auroc" and validation is None:
-        raise ConfigurationError(
-            "validation: the auroc objective needs a dataset of simulated runs with antagonists"
-        )
+        raise ConfigurationError(AUROC_NEEDS_VALIDATION)
     if backend not in BACKENDS:
         raise ConfigurationError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
     for name, value in (("trials", trials), ("workers", workers), ("max_epochs", max_epochs)):
