@@ -20,6 +20,7 @@ from swarmguard.detection import (
     calibrate_detector,
     load_detector,
     save_detector,
+    score_dataset,
 )
 from swarmguard.errors import InputError
 from swarmguard.evaluation import judge
@@ -135,3 +136,17 @@ def test_evaluate_prints_the_warning_as_a_line(
     result = CliRunner().invoke(app, [*arguments, "--out", str(tmp_path / "out")])
     assert result.exit_code == 0, result.output
     assert "warning: detector" in result.output and "not promised there" in result.output
+
+
+def test_evaluation_counts_only_the_runs_it_judges(folders: dict[str, Path], detector) -> None:
+    larger = read_dataset(folders["larger"])
+    chosen = larger.runs.run_id.tolist()[:2]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        judge(  # as evaluate calls it: the scorer picks the runs
+            {"tiny": detector},
+            {"larger": larger},
+            scorer=lambda model, name, dataset: score_dataset(model, dataset, runs=chosen),
+        )
+    said = [str(w.message) for w in caught if issubclass(w.category, OutsideEnvelopeWarning)]
+    assert len(said) == 1 and "2 of 2 runs" in said[0]

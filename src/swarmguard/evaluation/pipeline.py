@@ -11,6 +11,8 @@ import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
+import pandas as pd
+
 from swarmguard.data import Dataset, RobotTruth, robot_truth
 from swarmguard.detection import (
     Decisions,
@@ -69,20 +71,35 @@ def judge(
         scorer: how to score (default: :func:`~swarmguard.detection.score_dataset`).
 
     Warns:
-        OutsideEnvelopeWarning: once per detector and dataset whose runs leave the swarm
-            sizes, run lengths or areas the detector was calibrated on.
+        OutsideEnvelopeWarning: once per detector and dataset whose judged runs leave the
+            swarm sizes, run lengths or areas the detector was calibrated on.
 
     Raises:
         InputError: no detector or no dataset.
     """
     if not detectors or not datasets:
         raise InputError("evaluate: give at least one detector and one test dataset")
+
+    def default(model: MotionModel, name: str, dataset: Dataset) -> RobotScores:
+        return score_dataset(model, dataset, runs=runs, name=name)
+
+    score = scorer or default
+    cache: dict[int, tuple[RobotScores, RobotTruth, dict[str, pd.DataFrame]]] = {}
+    judgements = {}
     for label, detector in detectors.items():
-        for name, dataset in datasets.items():
-            measured = (
-                dataset.runs if runs is None else dataset.runs[dataset.runs.run_id.isin(runs)]
+        key = id(detector.model)
+        if key not in cache:
+            parts = {n: (score(detector.model, n, d), d) for n, d in datasets.items()}
+            cache[key] = (
+                concatenate_scores([scores for scores, _ in parts.values()]),
+                RobotTruth.concatenate(
+                    [robot_truth(d, s.run_id, s.robot) for s, d in parts.values()]
+                ),
+                {n: d.runs[d.runs.run_id.isin(s.run_id)] for n, (s, d) in parts.items()},
             )
-            said = detector.runs_outside_envelope(measured)
+        scores, truth, judged_runs = cache[key]
+        for name, table in judged_runs.items():
+            said = detector.runs_outside_envelope(table)
             if said is not None:
                 warnings.warn(
                     f"detector {label!r} on {name}: {said}; its false-positive rate is not "
@@ -90,22 +107,6 @@ def judge(
                     OutsideEnvelopeWarning,
                     stacklevel=2,
                 )
-
-    def default(model: MotionModel, name: str, dataset: Dataset) -> RobotScores:
-        return score_dataset(model, dataset, runs=runs, name=name)
-
-    score = scorer or default
-    cache: dict[int, tuple[RobotScores, RobotTruth]] = {}
-    judgements = {}
-    for label, detector in detectors.items():
-        key = id(detector.model)
-        if key not in cache:
-            parts = [(score(detector.model, n, d), d) for n, d in datasets.items()]
-            cache[key] = (
-                concatenate_scores([scores for scores, _ in parts]),
-                RobotTruth.concatenate([robot_truth(d, s.run_id, s.robot) for s, d in parts]),
-            )
-        scores, truth = cache[key]
         decisions = detector.decide(scores)
         outcomes = robot_outcomes(scores, decisions, truth)
         judgements[label] = Judgement(detector, scores, decisions, truth, outcomes)
