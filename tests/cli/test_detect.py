@@ -142,3 +142,17 @@ def test_calibrating_on_the_models_training_data_is_refused_unless_allowed(
     allowed = runner.invoke(app, [*args, "--fpr", "0.1", "--allow-training-data"])
     assert allowed.exit_code == 0, allowed.output
     assert load_detector(out).tuning["fingerprint"] == trained_on["training"]["data"]
+
+
+def test_calibrate_with_strata_says_each(inputs: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "banded.detector"
+    args = ["calibrate", "--model", str(inputs["model"]), "--data", str(inputs["tuning"])]
+    result = runner.invoke(
+        app, [*args, "--fpr", "0.2", "--size-bands", "3,4", "--by-swarm-size", "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    assert "(the lowest of 3 strata)" in result.output and "1-3 robots:" in result.output
+    assert "each robot is decided at the lowest threshold" in result.output
+    assert load_detector(out).calibration.by_swarm_size
+    refused = runner.invoke(app, [*args, "--size-bands", "4,3", "--out", str(out)])
+    assert refused.exit_code != 0 and "--size-bands: expected ascending" in refused.output

@@ -345,3 +345,97 @@ def test_the_joint_criterion_needs_enough_tuning_robots() -> None:
 def test_only_the_joint_criterion_takes_a_window() -> None:
     with pytest.raises(ConfigurationError, match="window"):
         calibrate("mean", np.zeros((30, 4)), np.ones((30, 4), bool), window=3)
+
+
+def shifted_strata(
+    rng: np.random.Generator, robots: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Two kinds of normal robot: 'easy' ones as null_runs, 'hard' ones 0.5 lower per action."""
+    log_p, valid = null_runs(rng, 2 * robots)
+    log_p[robots:] -= 0.5
+    return log_p, valid, np.array(["easy"] * robots + ["hard"] * robots)
+
+
+def test_strata_hold_the_rate_in_each_stratum_where_a_pooled_threshold_does_not() -> None:
+    rng = np.random.default_rng(11)
+    pooled_hard, stratified_hard, stratified_easy = [], [], []
+    for _ in range(60):
+        log_p, valid, labels = shifted_strata(rng, 200)
+        pooled = calibrate("mean", log_p, valid)
+        stratified = calibrate("mean", log_p, valid, strata=labels)
+        new_log_p, new_valid, _ = shifted_strata(rng, 100)
+        easy, hard = (new_log_p[:100], new_valid[:100]), (new_log_p[100:], new_valid[100:])
+        pooled_hard.append(pooled.ever_flagged(*hard).mean())
+        stratified_hard.append(stratified.ever_flagged(*hard).mean())
+        stratified_easy.append(stratified.ever_flagged(*easy).mean())
+    assert np.mean(pooled_hard) > 0.05 + TOLERANCE  # the mixture's rate breaks in the hard half
+    assert np.mean(stratified_hard) <= 0.05 + TOLERANCE
+    assert np.mean(stratified_easy) <= 0.05
+
+
+def test_a_stratified_calibration_keeps_the_binding_stratum_and_round_trips() -> None:
+    log_p, valid, labels = shifted_strata(np.random.default_rng(12), 60)
+    calibration = calibrate("mean", log_p, valid, strata=labels, confidence=0.8)
+    hard = calibrate("mean", log_p[60:], valid[60:], confidence=0.8)
+    assert [s.name for s in calibration.strata] == ["easy", "hard"]
+    assert calibration.threshold == hard.threshold == min(s.threshold for s in calibration.strata)
+    np.testing.assert_array_equal(calibration.tuning_scores, hard.tuning_scores)
+    assert calibration.n_tuning_robots == 120
+    loaded = Calibration.from_dict(json.loads(json.dumps(calibration.to_dict())))
+    assert loaded == calibration
+    assert [s.to_dict() for s in loaded.strata] == [s.to_dict() for s in calibration.strata]
+
+
+def test_the_joint_criterion_takes_references_from_each_stratum() -> None:
+    log_p, valid, labels = shifted_strata(np.random.default_rng(13), 60)
+    calibration = calibrate("joint", log_p, valid, strata=labels)
+    # half of each stratum sets the references, the other half its threshold
+    assert [(s.name, s.robots) for s in calibration.strata] == [("easy", 30), ("hard", 30)]
+    assert len(calibration.criterion.mean_reference) == 60
+
+
+def one_stratum(**change: object) -> dict:
+    values = stored()
+    return {"name": "a", "threshold": values["threshold"], "swarm_sizes": None,
+            "tuning_scores": values["tuning_scores"], **change}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (
+            {"strata": [one_stratum(threshold=9.0)]},
+            "stratum 'a': threshold: expected the conformal",
+        ),
+        ({"strata": [one_stratum(tuning_scores=[1.0] * 30, threshold=1.0)]}, "the lowest stratum"),
+        ({"strata": [{"name": "a", "threshold": 0.0}]}, r"stratum: unknown key\(s\) \[\], missing"),
+        ({"strata": "a"}, "strata: expected a list"),
+        ({"strata": [one_stratum(name="")]}, "stratum.name: expected"),
+        ({"strata": [one_stratum(swarm_sizes=[5])]}, r"swarm_sizes: expected \[fewest, most\]"),
+        ({"strata": [one_stratum(swarm_sizes=[5, 3])]}, "swarm_sizes: expected an integer >= 5"),
+        ({"by_swarm_size": True}, "by_swarm_size: needs strata that say the swarm sizes"),
+    ],
+)
+def test_from_dict_refuses_bad_strata(change: dict, message: str) -> None:
+    with pytest.raises(ConfigurationError, match=message):
+        Calibration.from_dict({**stored(), **change})
+
+
+def test_from_dict_reads_files_written_before_strata_existed() -> None:
+    values = stored()
+    del values["strata"]
+    assert Calibration.from_dict(values).strata == ()
+
+
+def test_calibrate_refuses_bad_strata() -> None:
+    log_p, valid = null_runs(np.random.default_rng(14), 40)
+    with pytest.raises(
+        InputError, match=r"strata: expected one label per tuning robot, shape \(40,\)"
+    ):
+        calibrate("mean", log_p, valid, strata=["a"] * 39)
+    with pytest.raises(InputError, match="strata: a label is empty"):
+        calibrate("mean", log_p, valid, strata=[""] * 40)
+    with pytest.raises(InputError, match="10 tuning robots of stratum 'small' decided on cannot"):
+        calibrate("mean", log_p, valid, strata=["big"] * 30 + ["small"] * 10)
+    with pytest.raises(ConfigurationError, match="strata: the uncalibrated binomial test"):
+        calibrate("binomial", log_p, valid, strata=["a"] * 40, binomial_level=0.05)

@@ -212,3 +212,50 @@ def test_scoring_one_run_from_arrays_equals_scoring_it_in_its_dataset(
     assert np.array_equal(single.robot, whole.robot)
     with pytest.raises(InputError, match="broadcast"):
         score_run(model, run.polygon, run.broadcast[0])
+
+
+@pytest.fixture(scope="module")
+def sized_tuning(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Two tuning datasets of other swarm sizes: 3-5 and 8-9 robots."""
+    root = tmp_path_factory.mktemp("sized")
+    large = ScenarioPreset(name="large", robots=(8, 9), max_steps=6, dynamics="kinematic")
+    jobs = {
+        "small-swarms": DatasetJob(12, SMALL, seed=21, shard_size=12),
+        "large-swarms": DatasetJob(6, large, seed=22, shard_size=6),
+    }
+    return {name: generate_dataset(root / name, job, workers=1) for name, job in jobs.items()}
+
+
+def test_several_tuning_datasets_and_size_bands_make_strata(sized_tuning: dict[str, Path]) -> None:
+    model = tiny_model()
+    tuning = [read_dataset(path) for path in sized_tuning.values()]
+    detector = calibrate_detector(model, {}, tuning, fpr=0.1, size_bands=[5], by_swarm_size=True)
+    calibration = detector.calibration
+    names = [stratum.name for stratum in calibration.strata]
+    assert names == ["small-swarms/1-5 robots", "large-swarms/>5 robots"]
+    assert [s.swarm_sizes for s in calibration.strata] == [(1, 5), (6, None)]
+    counts = [int(dataset.runs.n_robots.sum()) for dataset in tuning]
+    assert [s.robots for s in calibration.strata] == counts
+    assert detector.tuning["runs"] == 18 and detector.tuning["robots"] == sum(counts)
+    assert [part["name"] for part in detector.tuning["datasets"]] == list(sized_tuning)
+    assert detector.envelopes["tuning"].robots == (3, 9)
+    # each robot is decided at its band's threshold, in decide() as in the calibration
+    scores = score_dataset(model, tuning[1])
+    large_threshold = calibration.strata[1].threshold
+    decisions = detector.decide(scores)
+    expected = calibration.statistic(scores.log_likelihood, scores.valid) < large_threshold
+    np.testing.assert_array_equal(decisions.flags, expected)
+    loaded = load_detector(
+        save_detector(sized_tuning["small-swarms"].parent / "s.detector", detector)
+    )
+    assert loaded.calibration == calibration
+
+
+def test_strata_refuse_bad_bands_and_a_repeated_folder(sized_tuning: dict[str, Path]) -> None:
+    model, tuning = tiny_model(), read_dataset(sized_tuning["small-swarms"])
+    with pytest.raises(InputError, match="size_bands: expected ascending sizes >= 1"):
+        calibrate_detector(model, {}, tuning, size_bands=[20, 10])
+    with pytest.raises(InputError, match="by_swarm_size: decides by the swarm-size bands"):
+        calibrate_detector(model, {}, tuning, by_swarm_size=True)
+    with pytest.raises(InputError, match="tuning: dataset folder names must differ"):
+        calibrate_detector(model, {}, [tuning, tuning])

@@ -28,6 +28,7 @@ from swarmguard.cli.detect import (
     calibrate_with_progress,
     evaluate_with_progress,
     parse_runs,
+    parse_size_bands,
     run_experiment_with_progress,
 )
 from swarmguard.cli.identify import identify_with_report
@@ -562,7 +563,11 @@ def calibrate_command(
         ),
     ],
     data: Annotated[
-        Path, typer.Option(help="Normal tuning runs: simulated, or a lab's own real runs.")
+        list[Path],
+        typer.Option(
+            help="Normal tuning runs: simulated, or a lab's own real runs; repeatable: each "
+            "dataset is a stratum that holds the rate."
+        ),
     ],
     out: Annotated[Path, typer.Option(help="The detector file to write.")],
     fpr: Annotated[
@@ -601,8 +606,23 @@ def calibrate_command(
             "would not hold on new runs)."
         ),
     ] = False,
+    size_bands: Annotated[
+        str | None,
+        typer.Option(
+            help="Swarm sizes that end a stratum, e.g. 20,100: 1-20, 21-100 and more robots "
+            "each hold the rate (default: one band)."
+        ),
+    ] = None,
+    by_swarm_size: Annotated[
+        bool,
+        typer.Option(
+            help="With --size-bands: decide each robot at its swarm's band's threshold, not at "
+            "the lowest of all bands."
+        ),
+    ] = False,
 ) -> None:
-    """Calibrate a criterion's threshold on normal tuning runs into a detector file."""
+    """Calibrate a criterion's threshold on normal tuning runs into a detector file; with
+    several --data or --size-bands, the lowest threshold of the strata, so each holds the rate."""
     with _exit_on_error("calibrate"):
         detector = calibrate_with_progress(
             model,
@@ -614,6 +634,8 @@ def calibrate_command(
             confidence,
             parse_runs(runs),
             allow_training_data,
+            parse_size_bands(size_bands),
+            by_swarm_size,
         )
     calibration = detector.calibration
     sure = "" if calibration.confidence is None else f" ({calibration.confidence:.0%} sure)"
@@ -623,7 +645,12 @@ def calibrate_command(
         f"FPR {calibration.fpr:g}{sure}: "
         f"threshold {calibration.threshold:.4g} from {calibration.tuning_scores.size} normal "
         f"robots of {detector.tuning['runs']} runs"
+        + (f" (the lowest of {len(calibration.strata)} strata)" if calibration.strata else "")
     )
+    for stratum in calibration.strata:
+        typer.echo(f"  {stratum.name}: {stratum.robots} robots, threshold {stratum.threshold:.4g}")
+    if calibration.by_swarm_size:
+        typer.echo("each robot is decided at the lowest threshold of its swarm size's strata")
 
 
 @app.command("evaluate")

@@ -3,6 +3,7 @@ measured, and the paper's whole experiment with a bar per stage."""
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from pathlib import Path
 
@@ -79,6 +80,31 @@ def parse_runs(text: str | None) -> list[int] | None:
     return sorted(runs)
 
 
+def parse_size_bands(text: str | None) -> list[int] | None:
+    """Swarm sizes that end a band, from ``"20,100"``; None for None.
+
+    Raises:
+        ConfigurationError: not ascending whole numbers >= 1.
+
+    Example:
+        >>> parse_size_bands("20, 100")
+        [20, 100]
+    """
+    if text is None:
+        return None
+    try:
+        bands = [int(part) for part in text.split(",")]
+    except ValueError:
+        raise ConfigurationError(
+            f"--size-bands: expected ascending swarm sizes such as 20,100, got {text!r}"
+        ) from None
+    if bands[0] < 1 or any(high <= low for low, high in itertools.pairwise(bands)):
+        raise ConfigurationError(
+            f"--size-bands: expected ascending swarm sizes >= 1 such as 20,100, got {text!r}"
+        )
+    return bands
+
+
 def load_model_or_detector(name_or_path: str) -> tuple[MotionModel, dict, Criterion | None]:
     """The model, its training facts and, for a detector, its criterion, from a model file, a
     detector file or a shipped detector's name (so a shipped model can be recalibrated on a
@@ -96,7 +122,7 @@ def load_model_or_detector(name_or_path: str) -> tuple[MotionModel, dict, Criter
 
 def calibrate_with_progress(
     model_path: str,
-    data: Path,
+    data: Path | list[Path],
     criterion: str,
     fpr: float,
     mode: str,
@@ -104,25 +130,32 @@ def calibrate_with_progress(
     confidence: float | None = None,
     runs: list[int] | None = None,
     allow_training_data: bool = False,
+    size_bands: list[int] | None = None,
+    by_swarm_size: bool = False,
 ) -> Detector:
     """Calibrate ``criterion`` for ``fpr`` on the normal robots of ``data`` (of its ``runs``
-    only, if given); write ``out``; refuse the model's own training data unless
-    ``allow_training_data``. Recalibrating a joint detector's model with the joint
-    criterion keeps that detector's references (typically from thousands of simulated robots),
-    so that every robot of ``data`` (typically a lab's few real ones) sets the threshold."""
+    only, if given; one dataset then); write ``out``; refuse the model's own training data
+    unless ``allow_training_data``. Several datasets, or ``size_bands``, make strata that each
+    hold the rate (:func:`~swarmguard.detection.calibrate_detector`). Recalibrating a joint
+    detector's model with the joint criterion keeps that detector's references (typically from
+    thousands of simulated robots), so that every robot of ``data`` (typically a lab's few real
+    ones) sets the threshold."""
+    folders = [data] if isinstance(data, Path) else list(data)
+    if runs is not None and len(folders) != 1:
+        raise InputError(f"runs: picks runs of one dataset, got {len(folders)} datasets")
     model, metadata, source_criterion = load_model_or_detector(model_path)
     references = (
         source_criterion
         if criterion == "joint" and isinstance(source_criterion, JointCriterion)
         else None
     )
-    dataset = read_dataset(data)
+    datasets = [read_dataset(folder) for folder in folders]
     with progress_bar() as progress:
-        scores = score_with_progress(model, dataset, progress, runs)
+        scores = [score_with_progress(model, dataset, progress, runs) for dataset in datasets]
     detector = calibrate_detector(
         model,
         metadata,
-        dataset,
+        datasets,
         scores=scores,
         criterion=criterion,
         fpr=fpr,
@@ -130,6 +163,8 @@ def calibrate_with_progress(
         confidence=confidence,
         references=references,
         allow_training_data=allow_training_data,
+        size_bands=size_bands or (),
+        by_swarm_size=by_swarm_size,
     )
     save_detector(out, detector)
     return detector

@@ -21,6 +21,14 @@ The bound above holds on average over tuning sets; the rate one calibration real
 random draw around it (standard deviation about 0.3 points at 5 % from 4,000 robots). With
 ``confidence`` the threshold is the conservative one instead: the realised rate exceeds ``fpr``
 with probability at most ``1 − confidence`` over tuning sets (:func:`conformal_threshold`).
+
+The bound is for robots like the tuning robots, and a rate that holds on average over a mixture
+of swarms (small and large ones, short and long runs) can be broken in each kind alone. With
+``strata`` every kind of tuning robot sets its own conformal threshold and the detector takes
+the lowest (:class:`Stratum`): a flag at the lowest is a flag at each, so the rate holds for a
+new robot of *every* stratum, not only on average. In anytime mode a threshold calibrated on
+runs of T steps holds for every shorter run too (a robot flagged within t <= T steps is flagged
+within T), so a stratum of long runs covers every horizon up to theirs.
 """
 
 from __future__ import annotations
@@ -49,6 +57,7 @@ __all__ = [
     "DEFAULT_FPRS",
     "MODES",
     "Calibration",
+    "Stratum",
     "at_last_action",
     "calibrate",
     "calibrated_p_values",
@@ -72,10 +81,12 @@ _FIELDS = (
     "n_tuning_robots",
     "binomial_level",
     "confidence",
+    "strata",
+    "by_swarm_size",
 )
 
 #: Keys a calibration file may lack (written before they existed), with the value they mean.
-_OPTIONAL_FIELDS = {"confidence": None}
+_OPTIONAL_FIELDS: dict[str, object] = {"confidence": None, "strata": [], "by_swarm_size": False}
 
 
 def _is_number(value: object) -> bool:
@@ -218,6 +229,97 @@ def robot_scores(
 
 
 @dataclass(frozen=True, eq=False)
+class Stratum:
+    """One kind of tuning robot (a swarm-size band of one tuning dataset, say), the scores of
+    its robots and the threshold they alone set.
+
+    Attributes:
+        name: what the robots are, e.g. ``"tune_long/1-20 robots"``.
+        threshold: the conformal threshold of ``tuning_scores``; finite.
+        tuning_scores: (n,) float64, ascending, one score per robot of the stratum decided on.
+        swarm_sizes: None, or (fewest, most) robots of the swarms the stratum stands for (most
+            None: no upper bound), e.g. its band; thresholds by swarm size read it.
+    """
+
+    name: str
+    threshold: float
+    tuning_scores: NDArray[np.float64]
+    swarm_sizes: tuple[int, int | None] | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ConfigurationError(
+                f"stratum.name: expected a non-empty string, got {self.name!r}"
+            )
+        scores = _check_scores(
+            f"stratum {self.name!r}: tuning_scores", self.tuning_scores, ConfigurationError
+        ).copy()
+        if scores.size == 0 or np.any(np.diff(scores) < 0):
+            raise ConfigurationError(
+                f"stratum {self.name!r}: tuning_scores: expected at least one score, ascending"
+            )
+        scores.flags.writeable = False
+        object.__setattr__(self, "tuning_scores", scores)
+        if not (_is_number(self.threshold) and math.isfinite(self.threshold)):
+            raise ConfigurationError(
+                f"stratum {self.name!r}: threshold: expected a finite number, got "
+                f"{self.threshold!r}"
+            )
+        object.__setattr__(self, "threshold", float(self.threshold))
+        if self.swarm_sizes is not None:
+            low, high = self.swarm_sizes
+            check_count(f"stratum {self.name!r}: swarm_sizes", low)
+            if high is not None:
+                check_count(f"stratum {self.name!r}: swarm_sizes", high, minimum=int(low))
+            object.__setattr__(self, "swarm_sizes", (int(low), None if high is None else int(high)))
+
+    @property
+    def robots(self) -> int:
+        """Robots of the stratum decided on."""
+        return int(self.tuning_scores.size)
+
+    def covers(self, swarm_sizes: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """(N,) bool: which of these swarm sizes the stratum stands for (all, without
+        ``swarm_sizes``; none of size −1, unknown)."""
+        if self.swarm_sizes is None:
+            return np.ones(swarm_sizes.shape, dtype=bool)
+        low, high = self.swarm_sizes
+        return (swarm_sizes >= low) & (True if high is None else swarm_sizes <= high)
+
+    def to_dict(self) -> dict[str, object]:
+        """The stratum as plain JSON values."""
+        return {
+            "name": self.name,
+            "threshold": self.threshold,
+            "tuning_scores": self.tuning_scores.tolist(),
+            "swarm_sizes": None if self.swarm_sizes is None else list(self.swarm_sizes),
+        }
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, object]) -> Stratum:
+        """The stratum :meth:`to_dict` gave, validated.
+
+        Raises:
+            ConfigurationError: a missing or unknown key, or a bad value.
+        """
+        if not isinstance(values, Mapping):
+            raise ConfigurationError(f"strata: expected mappings, got {type(values)}")
+        _check_keys("stratum", values, ("name", "threshold", "tuning_scores", "swarm_sizes"))
+        sizes = values["swarm_sizes"]
+        if sizes is not None and (not isinstance(sizes, list | tuple) or len(sizes) != 2):
+            raise ConfigurationError(
+                f"stratum {values['name']!r}: swarm_sizes: expected [fewest, most] or null, "
+                f"got {sizes!r}"
+            )
+        return cls(
+            name=values["name"],  # type: ignore[arg-type]
+            threshold=values["threshold"],  # type: ignore[arg-type]
+            tuning_scores=values["tuning_scores"],  # type: ignore[arg-type]
+            swarm_sizes=None if sizes is None else tuple(sizes),  # type: ignore[arg-type]
+        )
+
+
+@dataclass(frozen=True, eq=False)
 class Calibration:
     """A criterion with its threshold for a false-positive rate, and the scores it came from.
 
@@ -237,10 +339,17 @@ class Calibration:
             ``threshold`` (then ``threshold`` is the next float above it: p-value <= level).
         confidence: None, or the probability that the rate realised stays at most ``fpr``
             (:func:`conformal_threshold`); then robots are flagged below a smaller p-value.
+        strata: empty (one kind of tuning robot), or each stratum's own threshold; then
+            ``threshold`` is the lowest of them and ``tuning_scores`` are the scores of the
+            stratum that set it (see the module documentation).
+        by_swarm_size: False: every robot is decided at ``threshold``. True: a robot whose
+            swarm size is given is decided at the lowest threshold of the strata that stand for
+            its size (:meth:`thresholds`), and its p-value ranks among their scores; a robot of
+            unknown size, or of a size no stratum stands for, at ``threshold``.
 
     Raises:
         ConfigurationError: a value out of range, or a threshold that does not follow from the
-            tuning scores (the conformal threshold, or the binomial level).
+            tuning scores (the conformal threshold, or the binomial level) or from the strata.
     """
 
     criterion: Criterion
@@ -251,6 +360,8 @@ class Calibration:
     n_tuning_robots: int
     binomial_level: float | None = None
     confidence: float | None = None
+    strata: tuple[Stratum, ...] = ()
+    by_swarm_size: bool = False
 
     def __post_init__(self) -> None:
         if type(self.criterion) not in CRITERIA.values():
@@ -292,12 +403,102 @@ class Calibration:
             raise ConfigurationError(
                 f"threshold: expected {source}, {expected!r}, got {self.threshold!r}"
             )
+        self._check_strata()
         criterion = self.criterion
         if isinstance(criterion, NaiveCriterion) and criterion.action_threshold != self.threshold:
             raise ConfigurationError(
                 "criterion.action_threshold: the naive criterion flags an action below the "
                 f"threshold, so expected {self.threshold!r}, got {criterion.action_threshold!r}"
             )
+
+    def _check_strata(self) -> None:
+        strata = tuple(self.strata)
+        object.__setattr__(self, "strata", strata)
+        if not isinstance(self.by_swarm_size, bool):
+            raise ConfigurationError(f"by_swarm_size: expected a bool, got {self.by_swarm_size!r}")
+        if self.by_swarm_size and not any(s.swarm_sizes is not None for s in strata):
+            raise ConfigurationError(
+                "by_swarm_size: needs strata that say the swarm sizes they stand for"
+            )
+        if not strata:
+            return
+        if not all(isinstance(stratum, Stratum) for stratum in strata):
+            raise ConfigurationError("strata: expected Stratum values")
+        if self.binomial_level is not None:
+            raise ConfigurationError("strata: the uncalibrated binomial test has one threshold")
+        names = [stratum.name for stratum in strata]
+        if len(set(names)) != len(names):
+            raise ConfigurationError(f"strata: names must differ, got {names}")
+        for stratum in strata:
+            expected = conformal_threshold(stratum.tuning_scores, self.fpr, self.confidence)
+            if stratum.threshold != expected:
+                raise ConfigurationError(
+                    f"stratum {stratum.name!r}: threshold: expected the conformal threshold of "
+                    f"its scores, {expected!r}, got {stratum.threshold!r}"
+                )
+        binding = min(strata, key=lambda stratum: stratum.threshold)
+        if binding.threshold != self.threshold or not np.array_equal(
+            binding.tuning_scores, self.tuning_scores
+        ):
+            raise ConfigurationError(
+                f"threshold: expected the lowest stratum threshold, {binding.threshold!r} (of "
+                f"{binding.name!r}), with its tuning scores; got {self.threshold!r}"
+            )
+        if sum(stratum.robots for stratum in strata) > self.n_tuning_robots:
+            raise ConfigurationError(
+                f"n_tuning_robots: expected at least the strata's "
+                f"{sum(s.robots for s in strata)} robots, got {self.n_tuning_robots}"
+            )
+
+    def _reference_strata(self, swarm_sizes: ArrayLike | None, robots: int) -> NDArray[np.int64]:
+        """(robots,) int64: the index in ``strata`` of the stratum each robot is decided by;
+        −1: by ``threshold`` and ``tuning_scores``."""
+        chosen = np.full(robots, -1, dtype=np.int64)
+        if not self.by_swarm_size or swarm_sizes is None:
+            return chosen
+        sizes = np.asarray(swarm_sizes, dtype=np.int64)
+        if sizes.shape != (robots,):
+            raise InputError(
+                f"swarm_sizes: expected one swarm size per robot, shape ({robots},), got "
+                f"{sizes.shape}"
+            )
+        lowest = np.full(robots, np.inf)
+        for index, stratum in enumerate(self.strata):
+            lower = stratum.covers(sizes) & (stratum.threshold < lowest)
+            chosen[lower], lowest[lower] = index, stratum.threshold
+        return chosen
+
+    def thresholds(self, swarm_sizes: ArrayLike | None, robots: int) -> NDArray[np.float64]:
+        """(robots,) float64: the threshold each robot is decided at, given its swarm's size
+        (``swarm_sizes``: (robots,) int, −1 unknown; None: all unknown): ``threshold``, or
+        with ``by_swarm_size`` the lowest of the strata standing for its size.
+
+        Example:
+            >>> rng = np.random.default_rng(0)
+            >>> log_p = np.concatenate([rng.normal(size=(40, 3)), rng.normal(size=(40, 3)) + 2])
+            >>> calibration = calibrate("mean", log_p, np.ones((80, 3), bool), fpr=0.1,
+            ...     strata=["small"] * 40 + ["large"] * 40,
+            ...     stratum_sizes={"small": (3, 20), "large": (21, None)}, by_swarm_size=True)
+            >>> calibration.thresholds([5, 100, -1], 3).round(2).tolist()
+            [-0.62, 1.22, -0.62]
+        """
+        chosen = self._reference_strata(swarm_sizes, robots)
+        thresholds = np.full(robots, self.threshold)
+        for index in np.unique(chosen[chosen >= 0]):
+            thresholds[chosen == index] = self.strata[index].threshold
+        return thresholds
+
+    def p_values_of(
+        self, statistic: NDArray[np.float64], swarm_sizes: ArrayLike | None
+    ) -> NDArray[np.float64]:
+        """(N, T) float64: conformal p-values of a statistic the criterion gave, each robot's
+        among the scores of the stratum that decides it (see :meth:`thresholds`)."""
+        chosen = self._reference_strata(swarm_sizes, statistic.shape[0])
+        p = calibrated_p_values(statistic, self.tuning_scores)
+        for index in np.unique(chosen[chosen >= 0]):
+            rows = chosen == index
+            p[rows] = calibrated_p_values(statistic[rows], self.strata[index].tuning_scores)
+        return p
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Calibration):
@@ -313,8 +514,11 @@ class Calibration:
         """(N, T) float64: the criterion's running statistic; NaN where not decided on."""
         return self.criterion.statistic(log_likelihood, valid)
 
-    def flags(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.bool_]:
-        """(N, T) bool: the decision after each step, statistic < threshold; False if undecided.
+    def flags(
+        self, log_likelihood: ArrayLike, valid: ArrayLike, swarm_sizes: ArrayLike | None = None
+    ) -> NDArray[np.bool_]:
+        """(N, T) bool: the decision after each step, statistic < threshold (each robot's, from
+        ``swarm_sizes``: see :meth:`thresholds`); False if undecided.
 
         Example:
             >>> calibration = calibrate("mean", [[-1.0] * 3, [0.0] * 3] * 10, [[True] * 3] * 20,
@@ -322,26 +526,36 @@ class Calibration:
             >>> calibration.flags([[-1.5, -2.0, 0.0, 0.0]], [[True] * 4]).tolist()
             [[False, False, True, False]]
         """
-        return self.statistic(log_likelihood, valid) < self.threshold
+        statistic = self.statistic(log_likelihood, valid)
+        return statistic < self.thresholds(swarm_sizes, statistic.shape[0])[:, None]
 
-    def p_values(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.float64]:
-        """(N, T) float64: conformal p-values of the statistic; <= fpr exactly where flagged
-        (unless ``binomial_level`` or ``confidence`` set the threshold: then flags need a smaller
+    def p_values(
+        self, log_likelihood: ArrayLike, valid: ArrayLike, swarm_sizes: ArrayLike | None = None
+    ) -> NDArray[np.float64]:
+        """(N, T) float64: conformal p-values of the statistic (among the scores of the stratum
+        that decides each robot, with ``by_swarm_size``); <= fpr exactly where flagged (unless
+        ``binomial_level`` or ``confidence`` set the threshold: then flags need a smaller
         p-value); NaN where not decided on."""
-        return calibrated_p_values(self.statistic(log_likelihood, valid), self.tuning_scores)
+        return self.p_values_of(self.statistic(log_likelihood, valid), swarm_sizes)
 
-    def first_flag_step(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.int64]:
+    def first_flag_step(
+        self, log_likelihood: ArrayLike, valid: ArrayLike, swarm_sizes: ArrayLike | None = None
+    ) -> NDArray[np.int64]:
         """(N,) int64: the first step after which each robot is flagged; −1 if never."""
-        return first_flag_steps(self.flags(log_likelihood, valid))
+        return first_flag_steps(self.flags(log_likelihood, valid, swarm_sizes))
 
-    def final_flags(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.bool_]:
+    def final_flags(
+        self, log_likelihood: ArrayLike, valid: ArrayLike, swarm_sizes: ArrayLike | None = None
+    ) -> NDArray[np.bool_]:
         """(N,) bool: the decision after each robot's last action (what ``"final"`` holds)."""
-        flags = self.flags(log_likelihood, valid)
+        flags = self.flags(log_likelihood, valid, swarm_sizes)
         return at_last_action(flags, np.asarray(valid), False)
 
-    def ever_flagged(self, log_likelihood: ArrayLike, valid: ArrayLike) -> NDArray[np.bool_]:
+    def ever_flagged(
+        self, log_likelihood: ArrayLike, valid: ArrayLike, swarm_sizes: ArrayLike | None = None
+    ) -> NDArray[np.bool_]:
         """(N,) bool: flagged after some step of the run (what ``"anytime"`` holds)."""
-        return self.flags(log_likelihood, valid).any(axis=1)
+        return self.flags(log_likelihood, valid, swarm_sizes).any(axis=1)
 
     def to_dict(self) -> dict:
         """Every field as plain JSON values; the criterion as its name and parameters.
@@ -363,6 +577,8 @@ class Calibration:
             "n_tuning_robots": int(self.n_tuning_robots),
             "binomial_level": self.binomial_level,
             "confidence": self.confidence,
+            "strata": [stratum.to_dict() for stratum in self.strata],
+            "by_swarm_size": self.by_swarm_size,
         }
 
     @classmethod
@@ -383,6 +599,9 @@ class Calibration:
         kind = CRITERIA[_check_choice("criterion.name", settings["name"], list(CRITERIA))]
         parameters = {key: value for key, value in settings.items() if key != "name"}
         _check_keys("criterion", parameters, tuple(f.name for f in dataclasses.fields(kind)))
+        strata = values["strata"]
+        if not isinstance(strata, list | tuple):
+            raise ConfigurationError(f"strata: expected a list, got {type(strata)}")
         return cls(
             criterion=kind(**parameters),
             mode=values["mode"],  # type: ignore[arg-type]
@@ -392,6 +611,8 @@ class Calibration:
             n_tuning_robots=values["n_tuning_robots"],  # type: ignore[arg-type]
             binomial_level=values["binomial_level"],  # type: ignore[arg-type]
             confidence=values["confidence"],  # type: ignore[arg-type]
+            strata=tuple(Stratum.from_dict(stratum) for stratum in strata),
+            by_swarm_size=values["by_swarm_size"],  # type: ignore[arg-type]
         )
 
 
@@ -418,29 +639,77 @@ def _too_small(what: str, count: int, fpr: float, confidence: float | None = Non
 
 
 def _joint_references(
-    values: NDArray[np.float64], mask: NDArray[np.bool_], mode: str, options: dict
-) -> tuple[JointCriterion, NDArray[np.float64], NDArray[np.bool_]]:
-    """The joint criterion with references from the first half of the tuning robots, and the
-    second half to set its threshold on."""
+    values: NDArray[np.float64],
+    mask: NDArray[np.bool_],
+    mode: str,
+    options: dict,
+    labels: NDArray[np.str_],
+) -> tuple[JointCriterion, NDArray[np.float64], NDArray[np.bool_], NDArray[np.str_]]:
+    """The joint criterion with references from the first half of each stratum's tuning robots
+    (in the order given), and the other halves, with their labels, to set its threshold on."""
     if values.shape[0] < 4:
         raise InputError(
             f"log_likelihood: the joint criterion needs at least 4 tuning robots (half set its "
             f"references, half its threshold), got {values.shape[0]}"
         )
-    half = values.shape[0] // 2
-    reference, rest = slice(0, half), slice(half, None)
+    in_reference = np.zeros(values.shape[0], dtype=bool)
+    for label in dict.fromkeys(labels.tolist()):
+        rows = np.flatnonzero(labels == label)
+        in_reference[rows[: rows.size // 2]] = True
     references = {}
-    for key, statistic in (
-        JointCriterion(**options).parts(values[reference], mask[reference]).items()
-    ):
-        scores = robot_scores(statistic, mask[reference], mode)
+    reference_values, reference_mask = values[in_reference], mask[in_reference]
+    for key, statistic in JointCriterion(**options).parts(reference_values, reference_mask).items():
+        scores = robot_scores(statistic, reference_mask, mode)
         references[key] = scores[~np.isnan(scores)]
         if references[key].size == 0:
             raise InputError(
                 "log_likelihood: no reference robot of the joint criterion has enough actions; "
                 "give longer runs or a smaller min_actions"
             )
-    return JointCriterion(**references, **options), values[rest], mask[rest]
+    rest = ~in_reference
+    return JointCriterion(**references, **options), values[rest], mask[rest], labels[rest]
+
+
+def _check_strata_labels(strata: ArrayLike | None, robots: int) -> NDArray[np.str_]:
+    """(robots,) str: each tuning robot's stratum; all one (empty name) without strata."""
+    if strata is None:
+        return np.full(robots, "", dtype=object).astype(str)
+    labels = np.asarray(strata)
+    if labels.shape != (robots,):
+        raise InputError(
+            f"strata: expected one label per tuning robot, shape ({robots},), got {labels.shape}"
+        )
+    labels = labels.astype(str)
+    if (labels == "").any():
+        raise InputError("strata: a label is empty; name every stratum")
+    return labels
+
+
+def _stratified_threshold(
+    scores: NDArray[np.float64],
+    labels: NDArray[np.str_],
+    fpr: float,
+    confidence: float | None,
+    stratum_sizes: Mapping[str, tuple[int, int | None]],
+) -> tuple[float, NDArray[np.float64], tuple[Stratum, ...]]:
+    """The lowest of the strata's conformal thresholds, the scores of the stratum that set it
+    and every stratum (none for a single unnamed one)."""
+    strata = []
+    for label in dict.fromkeys(labels.tolist()):
+        stratum_scores = np.sort(scores[labels == label])
+        threshold = conformal_threshold(stratum_scores, fpr, confidence)
+        if math.isinf(threshold):
+            what = (
+                f"tuning robots of stratum {label!r} decided on"
+                if label
+                else "tuning robots decided on"
+            )
+            raise _too_small(what, stratum_scores.size, fpr, confidence)
+        if not label:
+            return threshold, stratum_scores, ()
+        strata.append(Stratum(label, threshold, stratum_scores, stratum_sizes.get(label)))
+    binding = min(strata, key=lambda stratum: stratum.threshold)
+    return binding.threshold, np.asarray(binding.tuning_scores), tuple(strata)
 
 
 def calibrate(
@@ -454,6 +723,9 @@ def calibrate(
     confidence: float | None = None,
     window: int | None = None,
     references: JointCriterion | None = None,
+    strata: ArrayLike | None = None,
+    stratum_sizes: Mapping[str, tuple[int, int | None]] | None = None,
+    by_swarm_size: bool = False,
 ) -> Calibration:
     """Calibrate a criterion on normal tuning robots (held out from training) for ``fpr``.
 
@@ -492,6 +764,14 @@ def calibrate(
         references: joint criterion only: a calibrated joint criterion whose references to keep
             (e.g. from many simulated runs), so that every tuning robot sets the threshold
             (e.g. a lab's few real ones); its options are kept too.
+        strata: None, or (N,) str, each tuning robot's stratum (e.g. its swarm-size band): each
+            stratum sets its own threshold and the lowest is kept, so that the rate holds in
+            every stratum (:class:`Stratum`); the joint criterion's references come from the
+            first half of each stratum's robots.
+        stratum_sizes: the swarm sizes (fewest, most; most None: unbounded) each stratum, by
+            label, stands for (e.g. its band).
+        by_swarm_size: decide each robot at the lowest threshold of the strata standing for
+            its swarm's size, not at the lowest of all (:meth:`Calibration.thresholds`).
 
     Returns:
         The calibration; robots too short to decide on count in ``n_tuning_robots`` only.
@@ -501,7 +781,8 @@ def calibrate(
             ``fpr``, ``binomial_level`` or ``confidence`` not in (0, 1), ``binomial_level`` for
             another criterion or with ``confidence``.
         InputError: bad arrays (see :func:`~swarmguard.detection.check_log_likelihood`), no
-            tuning robot decided on, or too few for ``fpr`` (fewer than ceil(1/fpr) − 1).
+            tuning robot decided on, or too few for ``fpr`` (fewer than ceil(1/fpr) − 1; per
+            stratum with ``strata``), or labels not one per robot.
 
     Example:
         >>> robots = np.linspace(-1.0, 1.0, 19)[:, None] * np.ones((19, 3))  # 19 constant runs
@@ -513,6 +794,13 @@ def calibrate(
         [True, False]
         >>> calibration.p_values(new, [[True] * 3] * 2)[:, -1].tolist()
         [0.05, 0.75]
+        >>> # the same robots as two strata: each sets its own threshold, the lowest is kept
+        >>> halves = ["low"] * 10 + ["high"] * 9
+        >>> stratified = calibrate("mean", robots, np.ones((19, 3), bool), fpr=0.1, strata=halves)
+        >>> [(s.name, s.robots, round(s.threshold, 3)) for s in stratified.strata]
+        [('low', 10, -1.0), ('high', 9, 0.111)]
+        >>> stratified.threshold, stratified.tuning_scores.size
+        (-1.0, 10)
     """
     name = _check_choice("criterion_name", criterion_name, list(CRITERIA))
     _check_choice("mode", mode, MODES)
@@ -530,6 +818,7 @@ def calibrate(
     if confidence is not None:
         confidence = check_probability("confidence", confidence)
     values, mask = check_log_likelihood(log_likelihood, valid)
+    labels = _check_strata_labels(strata, values.shape[0])
     options: dict[str, int] = {} if min_actions is None else {"min_actions": min_actions}
     if references is not None and (name != "joint" or not isinstance(references, JointCriterion)):
         raise ConfigurationError(
@@ -555,22 +844,27 @@ def calibrate(
             )
         criterion = references
     elif name == "joint":
-        criterion, values, mask = _joint_references(values, mask, mode, options)
+        criterion, values, mask, labels = _joint_references(values, mask, mode, options, labels)
     else:
         criterion = CRITERIA[name](**options)  # type: ignore[call-arg]
     scores = robot_scores(criterion.statistic(values, mask), mask, mode)
-    scores = np.sort(scores[~np.isnan(scores)])
+    decided = ~np.isnan(scores)
+    scores, labels = scores[decided], labels[decided]
     if scores.size == 0:
         raise InputError(
             f"log_likelihood: no tuning robot has the {criterion.min_actions} action(s) needed "
             "for a decision; give longer runs or a smaller min_actions"
         )
+    stratum_thresholds: tuple[Stratum, ...] = ()
     if binomial_level is not None:
+        if strata is not None:
+            raise ConfigurationError("strata: the uncalibrated binomial test has one threshold")
         threshold = float(np.nextafter(binomial_level, np.inf))
+        scores = np.sort(scores)
     else:
-        threshold = conformal_threshold(scores, fpr, confidence)
-        if math.isinf(threshold):
-            raise _too_small("tuning robots decided on", scores.size, fpr, confidence)
+        threshold, scores, stratum_thresholds = _stratified_threshold(
+            scores, labels, fpr, confidence, stratum_sizes or {}
+        )
     if name == "naive":
         criterion = NaiveCriterion(threshold, **options)
     return Calibration(
@@ -582,4 +876,6 @@ def calibrate(
         n_tuning_robots=values.shape[0],
         binomial_level=binomial_level,
         confidence=confidence,
+        strata=stratum_thresholds,
+        by_swarm_size=by_swarm_size,
     )

@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -27,13 +28,12 @@ from swarmguard.detection.calibration import (
     Calibration,
     at_last_action,
     calibrate,
-    calibrated_p_values,
     first_flag_steps,
     robot_scores,
 )
 from swarmguard.detection.criteria import JointCriterion
 from swarmguard.detection.envelope import Envelope
-from swarmguard.detection.scores import RobotScores, score_dataset
+from swarmguard.detection.scores import RobotScores, concatenate_scores, score_dataset
 from swarmguard.errors import ConfigurationError, InputError, KeywordFix, ModelFileError
 from swarmguard.models import MotionModel, build_saved_model
 
@@ -208,7 +208,7 @@ def decide(calibration: Calibration, scores: RobotScores) -> Decisions:
     order = np.argsort(~scores.valid, axis=1, kind="stable")
     valid = np.take_along_axis(scores.valid, order, axis=1)
     statistic = calibration.statistic(np.take_along_axis(scores.log_likelihood, order, 1), valid)
-    flags = statistic < calibration.threshold
+    flags = statistic < calibration.thresholds(scores.swarm_size, len(scores))[:, None]
     final = at_last_action(flags, valid, False)
     if calibration.mode == "anytime":
         verdict = flags.any(axis=1)
@@ -226,7 +226,7 @@ def decide(calibration: Calibration, scores: RobotScores) -> Decisions:
     first[rows] = order[rows, first[rows]]
     return Decisions(
         statistic=in_columns(statistic),
-        p_values=in_columns(calibrated_p_values(statistic, calibration.tuning_scores)),
+        p_values=in_columns(calibration.p_values_of(statistic, scores.swarm_size)),
         flags=in_columns(flags),
         standing=in_columns(standing),
         first_flag_step=first,
@@ -241,9 +241,9 @@ def decide(calibration: Calibration, scores: RobotScores) -> Decisions:
 def calibrate_detector(
     model: MotionModel,
     model_metadata: dict,
-    tuning: Dataset,
+    tuning: Dataset | Sequence[Dataset],
     *,
-    scores: RobotScores | None = None,
+    scores: RobotScores | Sequence[RobotScores] | None = None,
     criterion: str = "mean",
     fpr: float = 0.05,
     mode: str = "anytime",
@@ -251,15 +251,22 @@ def calibrate_detector(
     confidence: float | None = None,
     references: JointCriterion | None = None,
     allow_training_data: bool = False,
+    size_bands: Sequence[int] = (),
+    by_swarm_size: bool = False,
 ) -> Detector:
-    """Calibrate ``criterion`` on the normal robots of a tuning dataset.
+    """Calibrate ``criterion`` on the normal robots of one or more tuning datasets.
+
+    With several datasets, or ``size_bands``, the tuning robots fall into strata — one per
+    dataset (named by its folder) and swarm-size band — and each stratum sets its own
+    threshold; the detector keeps the lowest, so that the rate holds for the robots of every
+    stratum (see :func:`~swarmguard.detection.calibrate`).
 
     Args:
         model: a trained model. model_metadata: its training facts (from :func:`load_model`).
-        tuning: held-out normal runs (any antagonists in them are left out: the dataset says
-            which robots are normal).
-        scores: the model's scores of ``tuning``'s robots, or of some of its runs, if already
-            computed (default: score every run).
+        tuning: held-out runs, or several datasets of them (any antagonists in them are left
+            out: the dataset says which robots are normal).
+        scores: the model's scores of ``tuning``'s robots (one per dataset), or of some of its
+            runs, if already computed (default: score every run).
         criterion: ``"naive"``, ``"binomial"``, ``"mean"`` or ``"joint"``.
         fpr: the false-positive rate to hold. mode: ``"anytime"`` or ``"final"``.
         min_actions: actions before a robot is decided on (None: the criterion's default).
@@ -269,25 +276,75 @@ def calibrate_detector(
         allow_training_data: calibrate even on the data the model was trained on (its
             ``model_metadata["training"]["data"]`` fingerprint); the rate will not hold on new
             runs, as the model has learned these robots.
+        size_bands: ascending swarm sizes that end a band, e.g. ``(20, 100)``: bands of 1-20,
+            21-100 and more than 100 robots; empty: one band.
+        by_swarm_size: decide a robot at the lowest threshold of the strata of its swarm's
+            band (each band holds the rate at its own threshold), not at the lowest of all;
+            needs ``size_bands``.
 
     Raises:
         InputError: the tuning data is the model's training data, scores of robots it does not
-            hold, no normal robot in it, or a bad criterion, rate or mode.
+            hold, no normal robot in it, datasets of one folder name, bad bands, or a bad
+            criterion, rate or mode.
     """
-    fingerprint = tuning.fingerprint
-    trained_on = model_metadata.get("training", {}).get("data")
-    if fingerprint == trained_on and not allow_training_data:
+    datasets = [tuning] if isinstance(tuning, Dataset) else list(tuning)
+    if not datasets:
+        raise InputError("tuning: expected at least one tuning dataset")
+    if isinstance(scores, RobotScores):
+        scores = [scores]
+    if scores is not None and len(scores) != len(datasets):
         raise InputError(
-            f"tuning: the model was trained on this data (fingerprint {fingerprint}), so a "
-            "threshold set on it is too lenient for new runs: calibrate on held-out runs "
-            "(simulated with another seed, say)",
-            fix=KeywordFix("allow_training_data", True, "to allow it all the same"),
+            f"scores: expected one per tuning dataset ({len(datasets)}), got {len(scores)}"
         )
-    if scores is None:
-        scores = score_dataset(model, tuning)
-    normal = scores.select(robot_truth(tuning, scores.run_id, scores.robot).normal)
-    if len(normal) == 0:
+    names = [dataset.path.name for dataset in datasets]
+    if len(set(names)) != len(names):
+        raise InputError(
+            f"tuning: dataset folder names must differ (they name the strata), got {names}"
+        )
+    bands = _check_size_bands(size_bands)
+    if by_swarm_size and not bands.size:
+        raise InputError("by_swarm_size: decides by the swarm-size bands; give size_bands too")
+    band_names = _band_names(bands)
+    stratum_sizes: dict[str, tuple[int, int | None]] = {}
+    trained_on = model_metadata.get("training", {}).get("data")
+    normal_parts, labels, facts_by_dataset, tuned_runs = [], [], [], []
+    for index, dataset in enumerate(datasets):
+        fingerprint = dataset.fingerprint
+        if fingerprint == trained_on and not allow_training_data:
+            raise InputError(
+                f"tuning: the model was trained on this data ({dataset.path}, fingerprint "
+                f"{fingerprint}), so a threshold set on it is too lenient for new runs: "
+                "calibrate on held-out runs (simulated with another seed, say)",
+                fix=KeywordFix("allow_training_data", True, "to allow it all the same"),
+            )
+        dataset_scores = score_dataset(model, dataset) if scores is None else scores[index]
+        normal = dataset_scores.select(
+            robot_truth(dataset, dataset_scores.run_id, dataset_scores.robot).normal
+        )
+        if len(normal) == 0:
+            continue
+        runs = np.unique(normal.run_id)
+        robots_in_swarm = dataset.runs.set_index("run_id")["n_robots"].loc[normal.run_id]
+        band = np.searchsorted(bands, robots_in_swarm.to_numpy(), side="left")
+        prefix = names[index] if len(datasets) > 1 else ""
+        for b in band.tolist():
+            label = "/".join(part for part in (prefix, band_names[b] if bands.size else "") if part)
+            labels.append(label)
+            if bands.size:
+                stratum_sizes[label] = _band_sizes(bands, b)
+        normal_parts.append(normal)
+        facts_by_dataset.append(
+            {
+                "name": names[index],
+                "fingerprint": fingerprint,
+                "runs": len(runs),
+                "robots": len(normal),
+            }
+        )
+        tuned_runs.append(dataset.runs[dataset.runs.run_id.isin(runs)])
+    if not normal_parts:
         raise InputError("tuning: the tuning data has no normal robot to calibrate on")
+    normal = concatenate_scores(normal_parts)
     calibration = calibrate(
         criterion,
         normal.log_likelihood,
@@ -297,15 +354,42 @@ def calibrate_detector(
         min_actions=min_actions,
         confidence=confidence,
         references=references,
+        strata=labels if any(labels) else None,
+        stratum_sizes=stratum_sizes,
+        by_swarm_size=by_swarm_size,
     )
-    runs = np.unique(normal.run_id)
-    facts = {
-        "fingerprint": fingerprint,
-        "runs": len(runs),
+    facts: dict = {
+        "fingerprint": facts_by_dataset[0]["fingerprint"] if len(datasets) == 1 else None,
+        "runs": sum(part["runs"] for part in facts_by_dataset),
         "robots": len(normal),
-        "envelope": Envelope.of_runs(tuning.runs[tuning.runs.run_id.isin(runs)]).to_dict(),
+        "envelope": Envelope.of_runs(pd.concat(tuned_runs, ignore_index=True)).to_dict(),
     }
+    if len(datasets) > 1:
+        facts["fingerprint"] = ",".join(part["fingerprint"] for part in facts_by_dataset)
+        facts["datasets"] = facts_by_dataset
     return Detector(model.eval(), calibration, dict(model_metadata), facts)
+
+
+def _check_size_bands(size_bands: Sequence[int]) -> NDArray[np.int64]:
+    bands = np.asarray(list(size_bands), dtype=np.float64)
+    if bands.ndim != 1 or not np.all(np.isfinite(bands)) or np.any(bands != np.round(bands)):
+        raise InputError(f"size_bands: expected whole swarm sizes, got {list(size_bands)}")
+    if np.any(bands < 1) or np.any(np.diff(bands) <= 0):
+        raise InputError(f"size_bands: expected ascending sizes >= 1, got {list(size_bands)}")
+    return bands.astype(np.int64)
+
+
+def _band_sizes(bands: NDArray[np.int64], band: int) -> tuple[int, int | None]:
+    """(fewest, most) robots of band ``band`` (most None for the last, unbounded)."""
+    low = 1 if band == 0 else int(bands[band - 1]) + 1
+    return (low, int(bands[band]) if band < bands.size else None)
+
+
+def _band_names(bands: NDArray[np.int64]) -> list[str]:
+    """'1-20 robots', '21-100 robots', '>100 robots' for bands (20, 100)."""
+    lows = [1, *(bands + 1).tolist()]
+    names = [f"{low}-{high} robots" for low, high in zip(lows, bands.tolist(), strict=False)]
+    return [*names, f">{bands[-1]} robots"] if bands.size else []
 
 
 def save_detector(path: str | os.PathLike[str], detector: Detector) -> Path:

@@ -26,7 +26,6 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 
 from swarmguard.atomic import write_atomic
-from swarmguard.detection.calibration import calibrated_p_values
 from swarmguard.detection.detector import Detector, load_detector
 from swarmguard.detection.envelope import OutsideEnvelopeWarning
 from swarmguard.errors import InputError
@@ -300,7 +299,8 @@ class OnlineDetector:
         decided = lengths > 0
         statistic = np.full(len(ids), np.nan)
         statistic[decided] = running[np.flatnonzero(decided), lengths[decided] - 1]
-        current = statistic < calibration.threshold
+        swarm_sizes = np.full(len(ids), len(ids))  # the robots heard from at this step
+        current = statistic < calibration.thresholds(swarm_sizes, len(ids))
         for robot, length in zip(ids[current].tolist(), lengths[current].tolist(), strict=True):
             state.first_flag_step.setdefault(robot, length - 1)
         first = np.array([state.first_flag_step.get(r, -1) for r in ids.tolist()], np.int64)
@@ -311,7 +311,7 @@ class OnlineDetector:
             robot_ids=ids,
             log_likelihood=scored,
             statistic=statistic,
-            p_values=calibrated_p_values(statistic, calibration.tuning_scores),
+            p_values=calibration.p_values_of(statistic[:, None], swarm_sizes)[:, 0],
             flagged=flagged,
             first_flag_step=first,
         )

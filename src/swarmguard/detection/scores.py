@@ -43,6 +43,8 @@ class RobotScores:
             MotionModel.log_score`; NaN where ``valid`` is False.
         out_of_support: (robots, steps) bool, the action lay outside the model's support.
         valid: (robots, steps) bool, the robot made an action at that step (a prefix of steps).
+        swarm_size: (robots,) int64, robots in the robot's swarm (its run's ``n_robots``); −1
+            where not known (None: all unknown). Thresholds by swarm size read it.
     """
 
     dataset: NDArray[np.str_]
@@ -51,9 +53,12 @@ class RobotScores:
     log_likelihood: NDArray[np.float64]
     out_of_support: NDArray[np.bool_]
     valid: NDArray[np.bool_]
+    swarm_size: NDArray[np.int64] | None = None
 
     def __post_init__(self) -> None:
         robots = len(self.run_id)
+        sizes = np.full(robots, -1) if self.swarm_size is None else self.swarm_size
+        object.__setattr__(self, "swarm_size", np.asarray(sizes, dtype=np.int64))
         for field in fields(self):
             value = getattr(self, field.name)
             if len(value) != robots:
@@ -143,6 +148,7 @@ def score_dataset(
     out_of_support = np.zeros((len(run_id), steps), dtype=bool)
     valid = np.zeros((len(run_id), steps), dtype=bool)  # an action is valid once it is scored
 
+    swarm_size = run_table.loc[run_id, "n_robots"].to_numpy().astype(np.int64)
     model.eval()
     for start in range(0, len(wanted), _RUNS_PER_CHUNK):
         chunk = wanted[start : start + _RUNS_PER_CHUNK]
@@ -167,6 +173,7 @@ def score_dataset(
         log_likelihood=log_likelihood,
         out_of_support=out_of_support,
         valid=valid,
+        swarm_size=swarm_size,
     )
 
 
@@ -218,6 +225,7 @@ def score_run(
         log_likelihood=density.double().numpy().reshape(steps, n_robots).T.copy(),
         out_of_support=outside.numpy().reshape(steps, n_robots).T.copy(),
         valid=np.ones((n_robots, steps), dtype=bool),
+        swarm_size=np.full(n_robots, n_robots, dtype=np.int64),
     )
 
 

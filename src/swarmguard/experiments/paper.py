@@ -297,6 +297,7 @@ def _cached_scores(
         with np.load(path, allow_pickle=False) as stored:
             if (
                 str(stored["model_digest"]) == digest
+                and all(name in stored for name in fields)  # older caches lack swarm_size
                 and "dataset_fingerprint" in stored
                 and str(stored["dataset_fingerprint"]) == dataset.fingerprint
             ):
