@@ -12,6 +12,7 @@ TPR per antagonist type. Swarms keep the area per robot the ``sim`` preset draws
     fpr_200_steps              3-20 robots, runs of 200 steps (no early stop)
     fpr_1000_steps             3-20 robots, runs of 1,000 steps
     three_per_100_robots       100 robots with three antagonists each: fpr and tpr_<type>
+    fpr_3000_steps             3-20 robots, runs of 3,000 steps (longer than any tuning run)
 
 ``--runs N`` sets the first case's runs; the others take fewer, as their swarms or runs are
 larger (``--cases`` picks some). Expect minutes: the 1,000-robot and 1,000-step runs dominate.
@@ -56,6 +57,7 @@ CASES = (
     Case("200_steps", ("max_steps=200", *LONG), 1 / 3),
     Case("1000_steps", ("max_steps=1000", *LONG), 1 / 30),
     Case("three_per_100_robots", ("robots=[100, 100]",), 1 / 5, per_run=3),
+    Case("3000_steps", ("max_steps=3000", *LONG), 1 / 100),
 )
 
 

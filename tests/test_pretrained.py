@@ -37,6 +37,31 @@ def test_the_shipped_detector_is_small_and_as_documented() -> None:
     assert detector.model_metadata["validation_loglik_2d"] > 11.8  # docs/pretrained.md: 11.823
 
 
+def test_the_wide_detector_holds_its_rate_in_strata_as_documented() -> None:
+    """docs/pretrained.md, "wide": joint criterion, 5 % anytime, 90 % sure in each of four
+    strata, every robot decided at its swarm size's band."""
+    detector = load_named_detector("wide")
+    calibration = detector.calibration
+    assert detector.model.name == "lloyd" and detector.model.encoder.neighbours == 19
+    assert (calibration.criterion.name, calibration.mode, calibration.fpr) == (
+        "joint",
+        "anytime",
+        0.05,
+    )
+    assert calibration.confidence == 0.9 and calibration.by_swarm_size
+    assert [(s.name, s.swarm_sizes) for s in calibration.strata] == [
+        ("with-antagonists/1-20 robots", (1, 20)),
+        ("long/1-20 robots", (1, 20)),
+        ("mid/21-100 robots", (21, 100)),
+        ("large/>100 robots", (101, None)),
+    ]
+    small, mid, large = calibration.thresholds(np.array([10, 50, 1000]), 3)
+    assert small == min(s.threshold for s in calibration.strata[:2]) == calibration.threshold
+    assert (mid, large) == (calibration.strata[2].threshold, calibration.strata[3].threshold)
+    assert detector.tuning["robots"] == 11972
+    assert detector.model_metadata["validation_loglik_2d"] > 13.0  # docs/pretrained.md: 13.034
+
+
 def test_shipped_detectors_load_by_name_and_files_by_path(tmp_path: Path) -> None:
     for name, shipped in SHIPPED_DETECTORS.items():
         assert detector_path(name).name == shipped.file
@@ -101,6 +126,7 @@ def test_the_shipped_detectors_carry_their_envelopes_as_documented() -> None:
     expected = {
         "default": {"training": ((3, 20), (3, 10)), "tuning": ((3, 20), (3, 50))},
         "hera-lab": {"training": ((3, 5), (2, 15)), "tuning": ((3, 5), (2, 15))},
+        "wide": {"training": ((3, 60), (40, 40)), "tuning": ((3, 966), (3, 1000))},
     }
     for name, envelopes in expected.items():
         found = load_named_detector(name).envelopes

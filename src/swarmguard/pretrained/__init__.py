@@ -5,6 +5,9 @@ package, known by a name that every ``--detector`` option accepts as well as a f
 
 - ``default``: the ``lloyd`` model with the mean criterion, the best detector of the paper's
   simulated experiment, trained and calibrated on our own simulated normal runs;
+- ``wide``: simulated swarms of any size and long runs: the ``lloyd`` model trained on swarms
+  of 3-60 robots that settle, the joint criterion calibrated in strata (swarm sizes 1-20,
+  21-100, more; runs up to 1,000 steps), each robot decided at its swarm size's threshold;
 - ``hera-lab``: for the HERA lab's real robots, learned from simulation only: trained on the
   ``hera-lab`` preset (the lab's scenes and the perturbations identified on its development
   runs) and calibrated on ``hera-lab-cautious`` (the same, identified erring towards a noisier
@@ -58,6 +61,14 @@ SHIPPED_DETECTORS: dict[str, ShippedDetector] = {
         "simulated swarms (the paper's scenes): lloyd model, mean criterion, 5 %, anytime",
         "swarmguard train on the paper's 1,400 training runs (100 epochs), calibrated 90 % "
         "sure on 500 runs with an antagonist each (docs/pretrained.md)",
+    ),
+    "wide": ShippedDetector(
+        "wide",
+        "wide.detector",
+        "simulated swarms of 3-1,000 robots and runs up to 1,000 steps: lloyd model, joint "
+        "criterion, 5 % in each swarm-size band, anytime",
+        "swarmguard train on 400 runs of 3-60 robots that settle (62 epochs), calibrated 90 % "
+        "sure in 4 strata of 11,972 normal robots (docs/pretrained.md)",
     ),
     "hera-lab": ShippedDetector(
         "hera-lab",
