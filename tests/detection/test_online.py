@@ -26,8 +26,10 @@ def runs() -> list:
     return list(simulate(scenarios, SIM.simulation_config()).runs())
 
 
-@pytest.fixture(scope="module", params=["mean", "naive", "binomial", "joint"])
+@pytest.fixture(scope="module", params=["mean", "naive", "binomial", "joint", "banded"])
 def detector(request: pytest.FixtureRequest) -> Detector:
+    """The default model with a criterion calibrated on 12 normal runs; "banded": the mean
+    criterion in two swarm-size bands, each robot decided at its own band's threshold."""
     shipped = default_detector()
     tuning = simulate([SIM.sample(100 + s, []) for s in range(12)], SIM.simulation_config())
     scores = [
@@ -39,7 +41,16 @@ def detector(request: pytest.FixtureRequest) -> Detector:
         [np.pad(s.log_likelihood, ((0, 0), (0, steps - s.log_likelihood.shape[1])),
                 constant_values=np.nan) for s in scores]
     )  # fmt: skip
-    calibration = calibrate(request.param, values, np.isfinite(values), fpr=0.1)
+    if request.param != "banded":
+        calibration = calibrate(request.param, values, np.isfinite(values), fpr=0.1)
+        return dataclasses.replace(shipped, calibration=calibration)
+    sizes = np.concatenate([np.full(len(s), len(s)) for s in scores])
+    bands = np.where(sizes <= 10, "small", "large")
+    calibration = calibrate(
+        "mean", values, np.isfinite(values), fpr=0.1, strata=bands, by_swarm_size=True,
+        stratum_sizes={"small": (1, 10), "large": (11, None)},
+    )  # fmt: skip
+    assert calibration.strata[0].threshold != calibration.strata[1].threshold
     return dataclasses.replace(shipped, calibration=calibration)
 
 
