@@ -3,7 +3,6 @@ measured, and the paper's whole experiment with a bar per stage."""
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Callable
 from pathlib import Path
 
@@ -17,6 +16,7 @@ from swarmguard.detection import (
     JointCriterion,
     RobotScores,
     calibrate_detector,
+    check_size_bands,
     save_detector,
     score_dataset,
 )
@@ -81,10 +81,12 @@ def parse_runs(text: str | None) -> list[int] | None:
 
 
 def parse_size_bands(text: str | None) -> list[int] | None:
-    """Swarm sizes that end a band, from ``"20,100"``; None for None.
+    """Swarm sizes that end a band, from ``"20,100"``, checked before anything is scored;
+    None for None.
 
     Raises:
-        ConfigurationError: not ascending whole numbers >= 1.
+        ConfigurationError: not a list of whole numbers.
+        InputError: not ascending or below 1 (:func:`~swarmguard.detection.check_size_bands`).
 
     Example:
         >>> parse_size_bands("20, 100")
@@ -98,11 +100,7 @@ def parse_size_bands(text: str | None) -> list[int] | None:
         raise ConfigurationError(
             f"--size-bands: expected ascending swarm sizes such as 20,100, got {text!r}"
         ) from None
-    if bands[0] < 1 or any(high <= low for low, high in itertools.pairwise(bands)):
-        raise ConfigurationError(
-            f"--size-bands: expected ascending swarm sizes >= 1 such as 20,100, got {text!r}"
-        )
-    return bands
+    return check_size_bands(bands).tolist()
 
 
 def load_model_or_detector(name_or_path: str) -> tuple[MotionModel, dict, Criterion | None]:

@@ -43,6 +43,7 @@ __all__ = [
     "Decisions",
     "Detector",
     "calibrate_detector",
+    "check_size_bands",
     "decide",
     "load_detector",
     "save_detector",
@@ -301,10 +302,9 @@ def calibrate_detector(
         raise InputError(
             f"tuning: dataset folder names must differ (they name the strata), got {names}"
         )
-    bands = _check_size_bands(size_bands)
+    bands = check_size_bands(size_bands)
     if by_swarm_size and not bands.size:
         raise InputError("by_swarm_size: decides by the swarm-size bands; give size_bands too")
-    band_names = _band_names(bands)
     stratum_sizes: dict[str, tuple[int, int | None]] = {}
     trained_on = model_metadata.get("training", {}).get("data")
     normal_parts, labels, facts_by_dataset, tuned_runs = [], [], [], []
@@ -327,11 +327,13 @@ def calibrate_detector(
         robots_in_swarm = dataset.runs.set_index("run_id")["n_robots"].loc[normal.run_id]
         band = np.searchsorted(bands, robots_in_swarm.to_numpy(), side="left")
         prefix = names[index] if len(datasets) > 1 else ""
-        for b in band.tolist():
-            label = "/".join(part for part in (prefix, band_names[b] if bands.size else "") if part)
-            labels.append(label)
-            if bands.size:
-                stratum_sizes[label] = _band_sizes(bands, b)
+        band_labels = {
+            "/".join(part for part in (prefix, name) if part): sizes
+            for name, sizes in _bands(bands)
+        } or {prefix: None}
+        label_of_band = list(band_labels)
+        labels += [label_of_band[b] for b in band.tolist()]
+        stratum_sizes |= {label: sizes for label, sizes in band_labels.items() if sizes}
         normal_parts.append(normal)
         facts_by_dataset.append(
             {
@@ -359,18 +361,27 @@ def calibrate_detector(
         by_swarm_size=by_swarm_size,
     )
     facts: dict = {
-        "fingerprint": facts_by_dataset[0]["fingerprint"] if len(datasets) == 1 else None,
+        "fingerprint": ",".join(part["fingerprint"] for part in facts_by_dataset),
         "runs": sum(part["runs"] for part in facts_by_dataset),
         "robots": len(normal),
         "envelope": Envelope.of_runs(pd.concat(tuned_runs, ignore_index=True)).to_dict(),
     }
     if len(datasets) > 1:
-        facts["fingerprint"] = ",".join(part["fingerprint"] for part in facts_by_dataset)
         facts["datasets"] = facts_by_dataset
     return Detector(model.eval(), calibration, dict(model_metadata), facts)
 
 
-def _check_size_bands(size_bands: Sequence[int]) -> NDArray[np.int64]:
+def check_size_bands(size_bands: Sequence[int]) -> NDArray[np.int64]:
+    """The swarm sizes that end each band (``size_bands`` of :func:`calibrate_detector`), as
+    int64.
+
+    Raises:
+        InputError: not whole numbers, not ascending or below 1.
+
+    Example:
+        >>> check_size_bands([20, 100]).tolist()
+        [20, 100]
+    """
     bands = np.asarray(list(size_bands), dtype=np.float64)
     if bands.ndim != 1 or not np.all(np.isfinite(bands)) or np.any(bands != np.round(bands)):
         raise InputError(f"size_bands: expected whole swarm sizes, got {list(size_bands)}")
@@ -379,17 +390,18 @@ def _check_size_bands(size_bands: Sequence[int]) -> NDArray[np.int64]:
     return bands.astype(np.int64)
 
 
-def _band_sizes(bands: NDArray[np.int64], band: int) -> tuple[int, int | None]:
-    """(fewest, most) robots of band ``band`` (most None for the last, unbounded)."""
-    low = 1 if band == 0 else int(bands[band - 1]) + 1
-    return (low, int(bands[band]) if band < bands.size else None)
-
-
-def _band_names(bands: NDArray[np.int64]) -> list[str]:
-    """'1-20 robots', '21-100 robots', '>100 robots' for bands (20, 100)."""
+def _bands(bands: NDArray[np.int64]) -> list[tuple[str, tuple[int, int | None]]]:
+    """Each band's name and (fewest, most) robots, most None for the last (unbounded):
+    ``1-20 robots`` (1, 20), ``21-100 robots`` (21, 100), ``>100 robots`` (101, None) for
+    bands (20, 100); none for no bands."""
+    if not bands.size:
+        return []
     lows = [1, *(bands + 1).tolist()]
-    names = [f"{low}-{high} robots" for low, high in zip(lows, bands.tolist(), strict=False)]
-    return [*names, f">{bands[-1]} robots"] if bands.size else []
+    closed = [
+        (f"{low}-{high} robots", (low, high))
+        for low, high in zip(lows[:-1], bands.tolist(), strict=True)
+    ]
+    return [*closed, (f">{bands[-1]} robots", (lows[-1], None))]
 
 
 def save_detector(path: str | os.PathLike[str], detector: Detector) -> Path:
