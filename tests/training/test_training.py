@@ -14,9 +14,13 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from swarmguard.cli import app
-from swarmguard.errors import ConfigurationError, InputError
+from swarmguard.data import read_dataset
+from swarmguard.detection import calibrate_detector
+from swarmguard.errors import ConfigurationError, DatasetError, InputError
 from swarmguard.features import KIND_ROBOT, PAPER_ENCODER
-from swarmguard.models import load_model
+from swarmguard.models import load_model, training_datasets
+from swarmguard.simulation import ScenarioPreset
+from swarmguard.simulation.generate import DatasetJob, generate_dataset
 from swarmguard.training import (
     TrainingConfig,
     load_training_data,
@@ -38,6 +42,66 @@ def dataset(small_training_data: Path) -> Path:
 @pytest.fixture(scope="module")
 def samples(dataset: Path) -> TrainingData:
     return training_data_for("set", dataset, seed=CONFIG.seed)
+
+
+@pytest.fixture(scope="module")
+def other_dataset(small_preset: ScenarioPreset, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Four normal runs of another seed, bigger swarms: a second dataset to learn from."""
+    preset = dataclasses.replace(small_preset, robots=(6, 7))
+    job = DatasetJob(4, preset, seed=11, splits=(("train", 3), ("validation", 1)))
+    return generate_dataset(tmp_path_factory.mktemp("other") / "normal", job, workers=1)
+
+
+def test_several_datasets_are_split_each_and_joined(dataset: Path, other_dataset: Path) -> None:
+    one = load_training_data(dataset, PAPER_ENCODER)
+    two = load_training_data(other_dataset, PAPER_ENCODER)
+    both = load_training_data([dataset, other_dataset], PAPER_ENCODER)
+    assert len(both.train_actions) == len(one.train_actions) + len(two.train_actions)
+    assert torch.equal(
+        both.validation_actions, torch.cat([one.validation_actions, two.validation_actions])
+    )
+    assert both.train_runs == (*range(6), 10**9, 10**9 + 1, 10**9 + 2)
+    assert both.sources == (one.fingerprint, two.fingerprint)
+    assert both.fingerprint not in both.sources
+    assert both.envelope.robots == (3, 7)
+    widest = max(one.train_inputs.rows.shape[1], two.train_inputs.rows.shape[1])
+    assert both.train_inputs.rows.shape[1] == widest
+    assert torch.equal(both.train_inputs[: len(one.train_actions)].rows, one.train_inputs.rows)
+    with pytest.raises(DatasetError, match="the same dataset twice"):
+        load_training_data([dataset, dataset], PAPER_ENCODER)
+    with pytest.raises(DatasetError, match="at least one"):
+        load_training_data([], PAPER_ENCODER)
+
+
+def test_training_goes_on_from_a_model_and_remembers_what_it_learned_from(
+    dataset: Path, other_dataset: Path, samples: TrainingData, tmp_path: Path
+) -> None:
+    first = train(samples, "set", tmp_path / "first.pt", dataclasses.replace(CONFIG, epochs=1))
+    more = training_data_for("set", other_dataset, seed=CONFIG.seed)
+    frozen = dataclasses.replace(CONFIG, epochs=1, learning_rate=1e-12)
+    second = train(more, "set", tmp_path / "second.pt", frozen, init_from=first.model_path)
+    start, start_metadata = load_model(first.model_path)
+    went_on, metadata = load_model(second.model_path)
+    for (name, a), (_, b) in zip(
+        start.state_dict().items(), went_on.state_dict().items(), strict=True
+    ):
+        assert torch.allclose(a, b, rtol=0, atol=1e-9), name  # a tiny step: where it began
+    assert (
+        training_datasets(metadata)
+        == {more.fingerprint, *training_datasets(start_metadata)}
+        == {more.fingerprint, samples.fingerprint}
+    )
+    assert metadata["training"]["init_from"]["file"] == "first.pt"
+    with pytest.raises(InputError, match="trained on this data"):
+        calibrate_detector(went_on, metadata, read_dataset(dataset), fpr=0.2)
+    with pytest.raises(InputError, match="holds a 'set' model"):
+        train(
+            more, "set", tmp_path / "third.pt", CONFIG, {"embedding": 8}, init_from=first.model_path
+        )
+    with pytest.raises(InputError, match="neither a model nor a detector"):
+        train(
+            more, "set", tmp_path / "third.pt", CONFIG, init_from=tmp_path / "first.pt.history.csv"
+        )
 
 
 def test_runs_are_split_as_the_dataset_says(dataset: Path) -> None:
@@ -170,6 +234,26 @@ def test_cli_train_end_to_end(dataset: Path, tmp_path: Path) -> None:
         app, ["train", "--data", str(tmp_path / "missing"), "--model", "paper", "--out", str(out)]
     )
     assert bad.exit_code == 2
+
+
+def test_cli_trains_on_several_datasets_from_a_model(
+    dataset: Path, other_dataset: Path, tmp_path: Path
+) -> None:
+    runner = CliRunner()
+    base = ["train", "--model", "set", "--epochs", "1", "--batch-size", "64"]
+    first = runner.invoke(app, [*base, "--data", str(dataset), "--out", str(tmp_path / "a.pt")])
+    assert first.exit_code == 0, first.output
+    args = [*base, "--data", str(dataset), "--data", str(other_dataset)]
+    result = runner.invoke(
+        app, [*args, "--init-from", str(tmp_path / "a.pt"), "--out", str(tmp_path / "b.pt")]
+    )
+    assert result.exit_code == 0, result.output
+    _, metadata = load_model(tmp_path / "b.pt")
+    fingerprints = {read_dataset(d).fingerprint for d in (dataset, other_dataset)}
+    assert fingerprints <= training_datasets(metadata)
+    assert metadata["envelope"]["robots"] == [3, 7]
+    wrong = runner.invoke(app, [*args, "--init-from", "hera-lab", "--out", str(tmp_path / "c.pt")])
+    assert wrong.exit_code == 2 and "holds a 'lloyd' model" in wrong.output
 
 
 @given(

@@ -52,6 +52,7 @@ from swarmguard.experiments import (
     run_lab_experiment,
     run_paper_experiment,
 )
+from swarmguard.pretrained import detector_path
 from swarmguard.scaleout import executor_for
 from swarmguard.simulation.generate import PAPER_TRAIN_RUNS, PAPER_TUNING_RUNS
 from swarmguard.simulation.presets import load_preset, override_preset
@@ -381,7 +382,13 @@ def identify_command(
 
 @app.command("train")
 def train_command(
-    data: Annotated[Path, typer.Option(help="A dataset of normal runs (swarmguard simulate).")],
+    data: Annotated[
+        list[Path],
+        typer.Option(
+            help="A dataset of normal runs (swarmguard simulate); repeatable, to learn from "
+            "several."
+        ),
+    ],
     out: Annotated[Path, typer.Option(help="The model file to write.")],
     model: Annotated[
         str | None, typer.Option(help="paper, baseline, set or lloyd (or the --config's).")
@@ -413,6 +420,13 @@ def train_command(
             help="Learning rate: cosine (over --epochs, or --max-minutes if sooner) or constant."
         ),
     ] = None,
+    init_from: Annotated[
+        str | None,
+        typer.Option(
+            help="Start from this model file's or detector's model (a shipped detector's "
+            "name, say) instead of fresh weights: same model and hyper-parameters."
+        ),
+    ] = None,
 ) -> None:
     """Train a model of normal motion; rerun the same command to resume after an interrupt.
     Without --config the settings default to 200 epochs, batch 512, learning rate 0.009,
@@ -439,7 +453,14 @@ def train_command(
         settings = dataclasses.replace(
             plan.training, **{k: v for k, v in overrides.items() if v is not None}
         )
-        result = train_with_progress(data, plan.model, out, settings, plan.hyperparameters)
+        result = train_with_progress(
+            data,
+            plan.model,
+            out,
+            settings,
+            plan.hyperparameters,
+            init_from=None if init_from is None else detector_path(init_from),
+        )
     typer.echo(f"model: {result.model_path}")
     typer.echo(
         f"best epoch {result.best_epoch}: validation log-likelihood "

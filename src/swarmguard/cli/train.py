@@ -1,7 +1,8 @@
-"""``swarmguard train``: a model of normal motion from a dataset, with a live progress bar."""
+"""``swarmguard train``: a model of normal motion from datasets, with a live progress bar."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -13,11 +14,12 @@ __all__ = ["train_with_progress"]
 
 
 def train_with_progress(
-    data: Path,
+    data: Path | Sequence[Path],
     model: str,
     out: Path,
     config: TrainingConfig,
     hyperparameters: dict | None = None,
+    init_from: Path | None = None,
 ) -> TrainingResult:
     """Train, showing epoch, training and validation log-likelihood and the best so far."""
     columns = (
@@ -43,4 +45,6 @@ def train_with_progress(
             )
 
         samples = training_data_for(model, data, seed=config.seed, hyperparameters=hyperparameters)
-        return train(samples, model, out, config, hyperparameters, on_epoch=report)
+        return train(
+            samples, model, out, config, hyperparameters, on_epoch=report, init_from=init_from
+        )

@@ -35,7 +35,7 @@ from swarmguard.detection.criteria import JointCriterion
 from swarmguard.detection.envelope import Envelope
 from swarmguard.detection.scores import RobotScores, concatenate_scores, score_dataset
 from swarmguard.errors import ConfigurationError, InputError, KeywordFix, ModelFileError
-from swarmguard.models import MotionModel, build_saved_model
+from swarmguard.models import MotionModel, build_saved_model, training_datasets
 
 __all__ = [
     "DETECTOR_FORMAT",
@@ -306,11 +306,11 @@ def calibrate_detector(
     if by_swarm_size and not bands.size:
         raise InputError("by_swarm_size: decides by the swarm-size bands; give size_bands too")
     stratum_sizes: dict[str, tuple[int, int | None]] = {}
-    trained_on = model_metadata.get("training", {}).get("data")
+    trained_on = training_datasets(model_metadata)
     normal_parts, labels, facts_by_dataset, tuned_runs = [], [], [], []
     for index, dataset in enumerate(datasets):
         fingerprint = dataset.fingerprint
-        if fingerprint == trained_on and not allow_training_data:
+        if fingerprint in trained_on and not allow_training_data:
             raise InputError(
                 f"tuning: the model was trained on this data ({dataset.path}, fingerprint "
                 f"{fingerprint}), so a threshold set on it is too lenient for new runs: "

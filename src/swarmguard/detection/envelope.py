@@ -70,6 +70,24 @@ class Envelope:
             presets=tuple(p for p in presets if p),
         )
 
+    def union(self, other: Envelope) -> Envelope:
+        """The smallest envelope holding this one and ``other``.
+
+        Example:
+            >>> Envelope((3, 20), (1, 10), (3.0, 25.0), ("sim",)).union(
+            ...     Envelope((3, 60), (40, 40), (1.0, 5.0), ("sim",))).describe()
+            '3-60 robots, runs of 1-40 steps, 1-25 m² per robot (sim)'
+        """
+        return Envelope(
+            (min(self.robots[0], other.robots[0]), max(self.robots[1], other.robots[1])),
+            (min(self.steps[0], other.steps[0]), max(self.steps[1], other.steps[1])),
+            (
+                min(self.area_per_robot_m2[0], other.area_per_robot_m2[0]),
+                max(self.area_per_robot_m2[1], other.area_per_robot_m2[1]),
+            ),
+            tuple(sorted(set(self.presets) | set(other.presets))),
+        )
+
     def departures(
         self, *, n_robots: int, n_steps: int | None = None, area_m2: float | None = None
     ) -> dict[str, str]:

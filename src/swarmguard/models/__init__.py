@@ -41,6 +41,7 @@ from swarmguard.models.base import (
     load_model,
     model_class,
     save_model,
+    training_datasets,
 )
 from swarmguard.models.baseline import BaselineModel
 from swarmguard.models.paper import PaperModel
@@ -61,4 +62,5 @@ __all__ = [
     "load_model",
     "model_class",
     "save_model",
+    "training_datasets",
 ]

@@ -148,6 +148,44 @@ class ModelInput:
             self.rows[index][:, :width], mask[:, :width], self.kinds[index][:, :width], extra
         )
 
+    @classmethod
+    def concatenate(cls, batches: Sequence[ModelInput]) -> ModelInput:
+        """One batch of the samples of ``batches``, in order, each set padded to the widest.
+
+        Raises:
+            InputError: no batch, or batches of different sets or row features.
+
+        Example:
+            >>> one = ModelInput(torch.zeros(2, 1, 3), torch.ones(2, 1, dtype=torch.bool),
+            ...                  torch.ones(2, 1, dtype=torch.int64))
+            >>> two = ModelInput(torch.zeros(1, 4, 3), torch.ones(1, 4, dtype=torch.bool),
+            ...                  torch.ones(1, 4, dtype=torch.int64))
+            >>> both = ModelInput.concatenate([one, two])
+            >>> tuple(both.rows.shape), both.mask.sum().item()
+            ((3, 4, 3), 6)
+        """
+        if not batches:
+            raise InputError("batches: expected at least one ModelInput")
+        layouts = {(b.rows.shape[2], tuple(t.shape[2:] for t in b.extra[::2])) for b in batches}
+        if len(layouts) > 1:
+            raise InputError(
+                f"batches: expected the same row features and sets, got {sorted(layouts)}"
+            )
+        width = max(b.rows.shape[1] for b in batches)
+        extra: tuple[torch.Tensor, ...] = ()
+        if batches[0].extra:
+            extra_width = max(b.extra[0].shape[1] for b in batches)
+            extra = (
+                torch.cat([_pad_rows(b.extra[0], extra_width) for b in batches]),
+                torch.cat([_pad_rows(b.extra[1], extra_width) for b in batches]),
+            )
+        return cls(
+            torch.cat([_pad_rows(b.rows, width) for b in batches]),
+            torch.cat([_pad_rows(b.mask, width) for b in batches]),
+            torch.cat([_pad_rows(b.kinds, width) for b in batches]),
+            extra,
+        )
+
     def lengths(self) -> torch.Tensor:
         """(B,) int64: each sample's number of real rows (of both sets, combined into one key
         for a model with two), the key that :func:`swarmguard.training.train` buckets by."""
@@ -164,6 +202,14 @@ class ModelInput:
             self.kinds.to(device),
             tuple(t.to(device) for t in self.extra),
         )
+
+
+def _pad_rows(tensor: torch.Tensor, width: int) -> torch.Tensor:
+    """``tensor`` (B, K, ...) padded with zeros (False for a mask) to (B, width, ...)."""
+    padding = torch.zeros(
+        (tensor.shape[0], width - tensor.shape[1], *tensor.shape[2:]), dtype=tensor.dtype
+    )
+    return torch.cat([tensor, padding], dim=1)
 
 
 def _tensor(array: object, dtype: torch.dtype) -> torch.Tensor:
@@ -489,6 +535,20 @@ def save_model(
     write_atomic(path, lambda handle: torch.save({"header": text, "weights": weights}, handle))
     _sidecar(path).unlink(missing_ok=True)
     return path
+
+
+def training_datasets(metadata: Mapping) -> set[str]:
+    """The fingerprints of every dataset a model file's model learned from, read from its
+    metadata's ``training`` (as :func:`swarmguard.training.train` writes it): its own training
+    data's, and, for a model trained on from another (``init_from``), that one's too.
+
+    Example:
+        >>> sorted(training_datasets({"training": {"data": "ab", "datasets": ["cd", "ef"]}}))
+        ['ab', 'cd', 'ef']
+    """
+    job = metadata.get("training", {}) if isinstance(metadata, Mapping) else {}
+    data = job.get("data")
+    return {*([data] if isinstance(data, str) else []), *job.get("datasets", [])}
 
 
 def load_model(path: str | os.PathLike[str]) -> tuple[MotionModel, dict[str, JSON]]:

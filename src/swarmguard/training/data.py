@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import hashlib
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,10 +30,12 @@ class TrainingData:
     Attributes:
         train_inputs, validation_inputs: the contexts.
         train_actions, validation_actions: (B, 2) float32 metres.
-        train_runs, validation_runs: the run ids of each part.
-        fingerprint: identifies the dataset the samples came from.
+        train_runs, validation_runs: the run ids of each part (of several datasets: the
+            dataset's position in the list times 10⁹ plus its run id).
+        fingerprint: identifies the dataset the samples came from (of several: all of them).
         encoder: the context encoding they are in (a model's ``encoder``).
         envelope: the swarm sizes, run lengths and areas of the training runs (None: unknown).
+        sources: the fingerprint of every dataset the samples came from.
     """
 
     train_inputs: ModelInput
@@ -44,6 +47,7 @@ class TrainingData:
     fingerprint: str
     encoder: ContextEncoder
     envelope: Envelope | None = None
+    sources: tuple[str, ...] = ()
 
 
 def split_runs(dataset: Dataset) -> tuple[list[int], list[int]]:
@@ -67,16 +71,61 @@ def split_runs(dataset: Dataset) -> tuple[list[int], list[int]]:
     return ids[:cut], ids[cut:]
 
 
+#: Run ids of the n-th of several training datasets are offset by n times this.
+_RUN_OFFSET = 10**9
+
+TrainingSource = Dataset | str | Path
+
+
 def load_training_data(
-    data: Dataset | str | Path, encoder: ContextEncoder, seed: int = 0
+    data: TrainingSource | Sequence[TrainingSource], encoder: ContextEncoder, seed: int = 0
 ) -> TrainingData:
-    """Normal robots' samples of a dataset (or the dataset folder ``data``) in the context
-    ``encoder`` makes (a model's ``encoder``); the training rows are shuffled with ``seed``, as
-    the paper does.
+    """Normal robots' samples of a dataset (or the dataset folder ``data``, or several) in the
+    context ``encoder`` makes (a model's ``encoder``); the training rows are shuffled with
+    ``seed``, as the paper does.
+
+    Several datasets (e.g. the paper's short runs and long runs of larger swarms) are each split
+    by run as one would be, and their training and validation parts joined, so the validation
+    figure weighs each dataset by its samples.
 
     Raises:
-        DatasetError: the dataset cannot be read or has no normal robot in a part.
+        DatasetError: a dataset cannot be read or has no normal robot in a part; the same
+            dataset twice.
     """
+    if isinstance(data, Dataset | str | Path):
+        return _load_one(data, encoder, seed)
+    if not data:
+        raise DatasetError("data: expected at least one dataset")
+    parts = [_load_one(one, encoder, seed) for one in data]
+    sources = [part.fingerprint for part in parts]
+    if len(set(sources)) != len(sources):
+        raise DatasetError(f"data: the same dataset twice (fingerprints {sources})")
+    if len(parts) == 1:
+        return parts[0]
+    envelope = parts[0].envelope
+    for part in parts[1:]:
+        envelope = (
+            None if envelope is None or part.envelope is None else envelope.union(part.envelope)
+        )
+    return TrainingData(
+        train_inputs=ModelInput.concatenate([part.train_inputs for part in parts]),
+        train_actions=torch.cat([part.train_actions for part in parts]),
+        validation_inputs=ModelInput.concatenate([part.validation_inputs for part in parts]),
+        validation_actions=torch.cat([part.validation_actions for part in parts]),
+        train_runs=_offset_runs(part.train_runs for part in parts),
+        validation_runs=_offset_runs(part.validation_runs for part in parts),
+        fingerprint=hashlib.sha256("+".join(sources).encode()).hexdigest()[:16],
+        encoder=encoder,
+        envelope=envelope,
+        sources=tuple(sources),
+    )
+
+
+def _offset_runs(run_lists: object) -> tuple[int, ...]:
+    return tuple(index * _RUN_OFFSET + run for index, runs in enumerate(run_lists) for run in runs)
+
+
+def _load_one(data: TrainingSource, encoder: ContextEncoder, seed: int) -> TrainingData:
     dataset = data if isinstance(data, Dataset) else read_dataset(data)
     path = dataset.path
     train_runs, validation_runs = split_runs(dataset)
@@ -104,12 +153,13 @@ def load_training_data(
         fingerprint=dataset.fingerprint,
         encoder=encoder,
         envelope=Envelope.of_runs(dataset.runs[dataset.runs.run_id.isin(train_runs)]),
+        sources=(dataset.fingerprint,),
     )
 
 
 def training_data_for(
     model_name: str,
-    data: Dataset | str | Path,
+    data: TrainingSource | Sequence[TrainingSource],
     seed: int = 0,
     hyperparameters: Mapping[str, JSON] | None = None,
 ) -> TrainingData:

@@ -24,7 +24,8 @@ import torch
 
 from swarmguard.atomic import write_atomic
 from swarmguard.checks import check_count, check_positive
-from swarmguard.errors import ConfigurationError, InputError
+from swarmguard.detection.detector import load_detector
+from swarmguard.errors import ConfigurationError, InputError, ModelFileError
 from swarmguard.models import (
     ModelInput,
     MotionModel,
@@ -32,6 +33,7 @@ from swarmguard.models import (
     count_weights,
     load_model,
     save_model,
+    training_datasets,
 )
 from swarmguard.training.data import TrainingData
 
@@ -148,6 +150,7 @@ def train(
     config: TrainingConfig | None = None,
     hyperparameters: dict | None = None,
     on_epoch: Callable[[EpochRecord, float], None] | None = None,
+    init_from: str | Path | None = None,
 ) -> TrainingResult:
     """Train a model of normal motion on training samples.
 
@@ -162,20 +165,30 @@ def train(
         config: how to train.
         hyperparameters: the model's, defaults if None.
         on_epoch: called after every epoch with its record and the best validation figure.
+        init_from: a model or detector file whose model (the same model and hyper-parameters)
+            training starts from instead of fresh weights, e.g. to teach a shipped model new
+            scenes; the file's training datasets are recorded with the new model's.
 
     Returns:
         The best model and the curves.
 
     Raises:
-        InputError: samples encoded for another model's context, or a checkpoint beside
-            ``out`` that belongs to another training job.
+        InputError: samples encoded for another model's context, a checkpoint beside
+            ``out`` that belongs to another training job, or an ``init_from`` of another
+            model or hyper-parameters.
 
     Usage: ``train(training_data_for("lloyd", "data/paper/training"), "lloyd", "lloyd.pt")``
     (``swarmguard train`` does the same from the command line).
     """
     with torch.random.fork_rng(devices=[]):
         return _train(
-            samples, model_name, out, config or TrainingConfig(), hyperparameters, on_epoch
+            samples,
+            model_name,
+            out,
+            config or TrainingConfig(),
+            hyperparameters,
+            on_epoch,
+            None if init_from is None else Path(init_from),
         )
 
 
@@ -186,10 +199,12 @@ def _train(
     config: TrainingConfig,
     hyperparameters: dict | None,
     on_epoch: Callable[[EpochRecord, float], None] | None,
+    init_from: Path | None,
 ) -> TrainingResult:
     hyperparameters = dict(hyperparameters or {})
     torch.manual_seed(config.seed)
     model = build_model(model_name, **hyperparameters)
+    initial = None if init_from is None else _initial_weights(init_from, model_name, model)
     if samples.encoder != model.encoder:
         raise InputError(
             f"samples: encoded in the {samples.encoder.label!r} context, but model "
@@ -205,6 +220,11 @@ def _train(
         "config": dataclasses.asdict(config),
         "data": samples.fingerprint,
     }
+    if len(samples.sources) > 1 or initial is not None:
+        inherited = [] if initial is None else initial["datasets"]
+        job["datasets"] = sorted({*samples.sources, *inherited})
+    if initial is not None:
+        job["init_from"] = initial["identity"]
     optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
     generator = torch.Generator().manual_seed(config.seed)
     state = {"epoch": 0, "best_epoch": 0, "best": float("-inf"), "waited": 0, "history": []}
@@ -256,6 +276,37 @@ def _train(
         weights=count_weights(model),
         best_validation_score=score,
     )
+
+
+def _initial_weights(path: Path, model_name: str, model: MotionModel) -> dict:
+    """Load the weights of the model in ``path`` into ``model``; what to record of it."""
+    try:
+        initial, metadata = load_model(path)
+    except ModelFileError as model_error:
+        try:
+            detector = load_detector(path)
+        except ModelFileError:
+            raise InputError(
+                f"init_from: {path} is neither a model nor a detector file ({model_error})"
+            ) from None
+        initial, metadata = detector.model, detector.model_metadata
+    if initial.name != model_name or initial.hyperparameters != model.hyperparameters:
+        raise InputError(
+            f"init_from: {path} holds a {initial.name!r} model with {initial.hyperparameters}, "
+            f"not {model_name!r} with {model.hyperparameters}: train on from a model of the "
+            "same kind and hyper-parameters"
+        )
+    model.load_state_dict(initial.state_dict())
+    job = metadata.get("training", {})
+    return {
+        "datasets": sorted(training_datasets(metadata)),
+        "identity": {
+            "file": path.name,
+            "model_data": job.get("data"),
+            "epoch": metadata.get("epoch"),
+            "validation_loglik_2d": metadata.get("validation_loglik_2d"),
+        },
+    }
 
 
 def scheduled_learning_rate(config: TrainingConfig, epochs_done: int, seconds: float) -> float:
