@@ -16,6 +16,9 @@ TPR per antagonist type. Swarms keep the area per robot the ``sim`` preset draws
 
 ``--runs N`` sets the first case's runs; the others take fewer, as their swarms or runs are
 larger (``--cases`` picks some). Expect minutes: the 1,000-robot and 1,000-step runs dominate.
+``--swarm-fdr Q`` judges with the robots of a swarm decided together (Benjamini–Hochberg at Q);
+the case with antagonists then also prints ``three_per_100_robots_swarm_fdr``, the realised
+false discovery rate per swarm.
 """
 
 from __future__ import annotations
@@ -74,11 +77,16 @@ def measure(detector: Detector, case: Case, runs: int, seed: int, work: Path) ->
     rates = {"fpr": metrics.fpr}
     if case.per_run:
         rates |= {f"tpr_{kind}": metrics.tpr[kind] for kind in antagonists if kind in metrics.tpr}
+        rates["swarm_fdr"] = metrics.swarm_fdr
     for name, rate in rates.items():
         label = f"{name}_{case.name}" if not case.per_run else f"{case.name}_{name}"
+        counts = (
+            f"{rate.count} false flags, {rate.total} runs"
+            if name == "swarm_fdr"
+            else f"{rate.count}/{rate.total} robots, {runs} runs"
+        )
         print(
-            f"{label}: {rate.value:.3f} fraction [{rate.low:.3f}, {rate.high:.3f}] "
-            f"({rate.count}/{rate.total} robots, {runs} runs)",
+            f"{label}: {rate.value:.3f} fraction [{rate.low:.3f}, {rate.high:.3f}] ({counts})",
             flush=True,
         )
     print(f"seconds_{case.name}: {time.perf_counter() - start:.0f} s", flush=True)
@@ -91,12 +99,15 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1001, help="seed of the runs (not tuned on)")
     parser.add_argument("--cases", default=",".join(c.name for c in CASES))
     parser.add_argument("--work", type=Path, default=None, help="keep the simulated runs here")
+    parser.add_argument("--swarm-fdr", type=float, default=None, help="decide each swarm by BH")
     args = parser.parse_args()
     chosen = {name.strip() for name in args.cases.split(",") if name.strip()}
     unknown = chosen - {case.name for case in CASES}
     if unknown:
         parser.error(f"--cases: unknown {sorted(unknown)}; known: {[c.name for c in CASES]}")
     detector = load_named_detector(args.detector)
+    if args.swarm_fdr is not None:
+        detector = detector.controlling_swarm_fdr(args.swarm_fdr)
     with tempfile.TemporaryDirectory() as folder:
         work = args.work or Path(folder)
         for index, case in enumerate(CASES):

@@ -156,3 +156,30 @@ def test_calibrate_with_strata_says_each(inputs: dict[str, Path], tmp_path: Path
     assert load_detector(out).calibration.by_swarm_size
     refused = runner.invoke(app, [*args, "--size-bands", "4,3", "--out", str(out)])
     assert refused.exit_code != 0 and "--size-bands: expected ascending" in refused.output
+
+
+def test_calibrate_and_evaluate_deciding_each_swarm_together(
+    inputs: dict[str, Path], tmp_path: Path
+) -> None:
+    out = tmp_path / "together.detector"
+    args = ["calibrate", "--model", str(inputs["model"]), "--data", str(inputs["tuning"])]
+    result = runner.invoke(app, [*args, "--out", str(out), "--fpr", "0.1", "--swarm-fdr", "0.2"])
+    assert result.exit_code == 0, result.output
+    assert "Benjamini-Hochberg at 0.2" in result.output
+    assert load_detector(out).calibration.swarm_fdr == 0.2
+    bad = runner.invoke(app, [*args, "--out", str(tmp_path / "x"), "--swarm-fdr", "1.5"])
+    assert bad.exit_code == 2 and "swarm_fdr" in bad.output and not (tmp_path / "x").exists()
+    per_robot = tmp_path / "per-robot.detector"
+    runner.invoke(app, [*args, "--out", str(per_robot), "--fpr", "0.1"])
+    data = ["--data", str(inputs["test-spoofing"])]
+    reports = {}
+    for name, extra in (("alone", []), ("together", ["--swarm-fdr", "0.2"])):
+        report = tmp_path / name
+        command = ["evaluate", "--detector", str(per_robot), *data, "--out", str(report), *extra]
+        result = runner.invoke(app, command)
+        assert result.exit_code == 0, result.output
+        reports[name] = json.loads((report / "metrics.json").read_text())["detectors"]
+        assert "FDR per swarm" in (report / "report.md").read_text()
+    alone, together = reports["alone"]["per-robot"], reports["together"]["per-robot"]
+    assert together["swarm_fdr"]["total"] == 4  # runs
+    assert together["fpr"]["count"] <= alone["fpr"]["count"]

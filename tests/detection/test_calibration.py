@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy import stats
 from scipy.special import ndtr
@@ -22,6 +23,7 @@ from swarmguard.detection import (
     calibrate,
     calibrated_p_values,
     conformal_threshold,
+    swarm_flags,
 )
 from swarmguard.errors import ConfigurationError, InputError
 
@@ -215,13 +217,17 @@ def test_robots_too_short_to_decide_on_give_no_score() -> None:
         ("binomial", {}),
         ("binomial", {"binomial_level": 0.01}),
         ("mean", {"confidence": 0.8}),
+        ("mean", {"swarm_fdr": 0.2}),
     ],
 )
 @pytest.mark.parametrize("mode", ["anytime", "final"])
 def test_round_trip_through_json(criterion: str, options: dict, mode: str) -> None:
     rng = np.random.default_rng(8)
+    swarm_fdr = options.pop("swarm_fdr", None)
     calibration = calibrate(criterion, *null_runs(rng, 60), mode=mode, **options)
+    calibration = dataclasses.replace(calibration, swarm_fdr=swarm_fdr)
     loaded = Calibration.from_dict(json.loads(json.dumps(calibration.to_dict())))
+    assert loaded.swarm_fdr == swarm_fdr
     assert loaded == calibration
     assert loaded.criterion == calibration.criterion and loaded.mode == mode
     new = null_runs(rng, 20)
@@ -249,6 +255,7 @@ def stored() -> dict:
         ({"binomial_level": 0.05}, "binomial_level: only the binomial criterion"),
         ({"confidence": 0.9}, "threshold: expected the conformal threshold"),
         ({"confidence": 2.0}, "confidence: expected a probability"),
+        ({"swarm_fdr": 1.0}, "swarm_fdr: expected a probability"),
     ],
 )
 def test_from_dict_refuses_bad_files(change: dict, message: str) -> None:
@@ -258,8 +265,40 @@ def test_from_dict_refuses_bad_files(change: dict, message: str) -> None:
 
 def test_from_dict_reads_files_written_before_confidence_existed() -> None:
     values = stored()
-    del values["confidence"]
-    assert Calibration.from_dict(values).confidence is None
+    del values["confidence"], values["swarm_fdr"]
+    loaded = Calibration.from_dict(values)
+    assert loaded.confidence is None and loaded.swarm_fdr is None
+
+
+def _benjamini_hochberg(p: list[float], fdr: float) -> set[int]:
+    """The textbook step-up procedure, one list of p-values at a time."""
+    order = sorted(range(len(p)), key=lambda i: p[i])
+    passing = [k for k in range(1, len(p) + 1) if p[order[k - 1]] <= k * fdr / len(p)]
+    return set(order[: max(passing, default=0)])
+
+
+@given(
+    p=st.lists(
+        st.lists(st.floats(0, 1) | st.just(float("nan")), min_size=3, max_size=3),
+        min_size=1, max_size=12,
+    ),
+    swarms=st.lists(st.integers(0, 2), min_size=12, max_size=12),
+    tested=st.lists(st.lists(st.booleans(), min_size=3, max_size=3), min_size=12, max_size=12),
+    fdr=st.floats(0.01, 0.99),
+)  # fmt: skip
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_swarm_flags_are_benjamini_hochberg_per_swarm_and_step(
+    p: list, swarms: list, tested: list, fdr: float
+) -> None:
+    robots = len(p)
+    flags = swarm_flags(p, tested[:robots], swarms[:robots], fdr)
+    for step in range(3):
+        for swarm in set(swarms[:robots]):
+            members = [i for i in range(robots) if swarms[i] == swarm and tested[i][step]]
+            values = [1.0 if math.isnan(p[i][step]) else p[i][step] for i in members]
+            expected = {members[k] for k in _benjamini_hochberg(values, fdr)}
+            got = {i for i in range(robots) if flags[i, step] and swarms[i] == swarm}
+            assert got == expected
 
 
 def test_from_dict_refuses_missing_keys_and_inconsistent_criteria() -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import pickle
@@ -14,6 +15,7 @@ import torch
 from swarmguard.data import read_dataset, robot_truth
 from swarmguard.detection import (
     RobotScores,
+    SwarmFdrWarning,
     calibrate,
     calibrate_detector,
     concatenate_scores,
@@ -22,8 +24,9 @@ from swarmguard.detection import (
     save_detector,
     score_dataset,
     score_run,
+    swarm_flags,
 )
-from swarmguard.errors import InputError, ModelFileError
+from swarmguard.errors import ConfigurationError, InputError, ModelFileError
 from swarmguard.features import samples_from_dataset
 from swarmguard.models import ModelInput, build_model
 from swarmguard.simulation import ScenarioPreset
@@ -134,6 +137,57 @@ def test_decisions_agree_with_the_calibration() -> None:
     at_end = decide(final, new)
     assert np.array_equal(at_end.verdict, at_end.final)
     np.testing.assert_array_equal(at_end.run_statistic, at_end.final_statistic)
+
+
+def _swarms(
+    rng: np.random.Generator, runs: int, robots: int, shift: float, antagonists: int = 2
+) -> RobotScores:
+    """``runs`` swarms of ``robots`` robots with N(0, 1) log-likelihoods over 5 steps, the
+    first ``antagonists`` robots of each swarm ``shift`` lower."""
+    log_likelihood = rng.normal(size=(runs * robots, 5))
+    log_likelihood[np.arange(runs * robots) % robots < antagonists] -= shift
+    return RobotScores(
+        np.full(runs * robots, "d"), np.repeat(np.arange(runs), robots),
+        np.tile(np.arange(robots, dtype=np.int32), runs), log_likelihood,
+        np.zeros(log_likelihood.shape, bool), np.ones(log_likelihood.shape, bool),
+        np.full(runs * robots, robots),
+    )  # fmt: skip
+
+
+def test_deciding_a_swarm_together_bounds_the_share_of_false_flags() -> None:
+    shares = []
+    for seed in range(5):  # the bound is on average over tuning sets too
+        rng = np.random.default_rng(seed)
+        tuning = rng.normal(size=(3000, 5))
+        per_robot = calibrate("mean", tuning, np.ones((3000, 5), bool), fpr=0.05)
+        together = dataclasses.replace(per_robot, swarm_fdr=0.1)
+        scores = _swarms(rng, runs=300, robots=20, shift=2.5)
+        alone, joint = decide(per_robot, scores), decide(together, scores)
+        antagonist = scores.robot < 2
+        flags = np.bincount(scores.run_id, weights=joint.verdict)
+        false = np.bincount(scores.run_id, weights=joint.verdict & ~antagonist)
+        shares.append(np.mean(false / np.maximum(flags, 1)))
+        assert (joint.verdict & ~antagonist).mean() < (alone.verdict & ~antagonist).mean()
+        assert joint.verdict[antagonist].mean() > 0.9
+    assert np.mean(shares) <= 0.1 * 18 / 20 + 0.03  # BH: at most fdr · m0 / m
+    held = np.fmin.accumulate(joint.p_values, axis=1)
+    np.testing.assert_array_equal(joint.flags, swarm_flags(held, scores.valid, scores.run_id, 0.1))
+    assert not (joint.standing[:, :-1] & ~joint.standing[:, 1:]).any()  # flags only grow
+    np.testing.assert_array_equal(joint.p_values, alone.p_values)
+    with pytest.raises(ConfigurationError, match="decides the robots of a swarm together"):
+        together.flags(scores.log_likelihood, scores.valid)
+
+
+def test_swarms_too_large_for_a_lone_antagonist_to_be_flagged_warn() -> None:
+    rng = np.random.default_rng(4)
+    calibration = calibrate("mean", rng.normal(size=(99, 5)), np.ones((99, 5), bool))
+    together = dataclasses.replace(calibration, swarm_fdr=0.1)  # 1 / 100 > 0.1 / 20
+    with pytest.warns(SwarmFdrWarning, match="in 2 swarms .*20 robots.* a lone improbable"):
+        lone = decide(together, _swarms(rng, runs=2, robots=20, shift=9.0, antagonists=1))
+    assert not lone.verdict.any()
+    with pytest.warns(SwarmFdrWarning):
+        pair = decide(together, _swarms(rng, runs=2, robots=20, shift=9.0, antagonists=2))
+    assert pair.verdict.reshape(2, 20)[:, :2].all()  # 2 / 100 <= 2 · 0.1 / 20: both
 
 
 def test_a_detector_round_trips_through_its_file(datasets: dict[str, Path], tmp_path: Path) -> None:

@@ -26,10 +26,15 @@ def runs() -> list:
     return list(simulate(scenarios, SIM.simulation_config()).runs())
 
 
-@pytest.fixture(scope="module", params=["mean", "naive", "binomial", "joint", "banded"])
+@pytest.fixture(
+    scope="module",
+    params=["mean", "naive", "binomial", "joint", "banded", "swarm-fdr", "swarm-fdr-final"],
+)
 def detector(request: pytest.FixtureRequest) -> Detector:
     """The default model with a criterion calibrated on 12 normal runs; "banded": the mean
-    criterion in two swarm-size bands, each robot decided at its own band's threshold."""
+    criterion in two swarm-size bands, each robot decided at its own band's threshold;
+    "swarm-fdr": joint, the robots of a swarm decided together by Benjamini-Hochberg (anytime),
+    "swarm-fdr-final" the same for mean, final."""
     shipped = default_detector()
     tuning = simulate([SIM.sample(100 + s, []) for s in range(12)], SIM.simulation_config())
     scores = [
@@ -41,6 +46,14 @@ def detector(request: pytest.FixtureRequest) -> Detector:
         [np.pad(s.log_likelihood, ((0, 0), (0, steps - s.log_likelihood.shape[1])),
                 constant_values=np.nan) for s in scores]
     )  # fmt: skip
+    if request.param.startswith("swarm-fdr"):
+        final = request.param.endswith("final")
+        calibration = calibrate(
+            "mean" if final else "joint", values, np.isfinite(values), fpr=0.1,
+            mode="final" if final else "anytime",
+        )  # fmt: skip
+        calibration = dataclasses.replace(calibration, swarm_fdr=0.3)
+        return dataclasses.replace(shipped, calibration=calibration)
     if request.param != "banded":
         calibration = calibrate(request.param, values, np.isfinite(values), fpr=0.1)
         return dataclasses.replace(shipped, calibration=calibration)
@@ -55,6 +68,7 @@ def detector(request: pytest.FixtureRequest) -> Detector:
 
 
 def test_step_by_step_decisions_equal_offline_bit_for_bit(runs: list, detector: Detector) -> None:
+    flags = 0
     for run_id, run in enumerate(runs):
         polygon = run.scenario.polygon.vertices
         offline = detector.decide(score_run(detector.model, polygon, run.broadcast_positions))
@@ -70,6 +84,8 @@ def test_step_by_step_decisions_equal_offline_bit_for_bit(runs: list, detector: 
             np.testing.assert_array_equal(update.p_values, offline.p_values[:, action])
             np.testing.assert_array_equal(update.flagged, offline.standing[:, action])
         np.testing.assert_array_equal(update.first_flag_step, offline.first_flag_step)
+        flags += int(offline.verdict.sum())
+    assert flags > 0  # the decisions compared flag someone
 
 
 def test_missing_late_and_repeated_robots_and_steps_are_handled(runs: list) -> None:

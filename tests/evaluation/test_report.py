@@ -70,7 +70,10 @@ def test_markdown_tables_hold_the_numbers(tmp_path: Path) -> None:
     save_report(report, tmp_path, title="Simulation", published=PUBLISHED)
     text = (tmp_path / "report.md").read_text()
     assert text.startswith("# Simulation\n")
-    header = "| detector | decision | TPR brute force | TPR sneaky | FPR | PPV | target FPR |"
+    header = (
+        "| detector | decision | TPR brute force | TPR sneaky | FPR | PPV | FDR per swarm | "
+        "target FPR |"
+    )
     assert header in text and "| mean | anytime | " in text and "| mean final | final | " in text
     at_end = text.split("## End of run (anytime detectors)")[1].split("##")[0]
     assert "| mean |" in at_end and "| mean final |" not in at_end  # its verdict is the end

@@ -13,6 +13,7 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy import stats
 
 from swarmguard.errors import ConfigurationError, InputError, ModelFileError
 from swarmguard.features import (
@@ -239,6 +240,20 @@ def test_samples_are_in_metres_within_the_support_and_reproducible(name: str) ->
     flat = samples.transpose(0, 1).reshape(-1, 2)
     _, outside = model.log_prob(inputs[torch.arange(3).repeat_interleave(50)], flat)
     assert not outside.any()
+
+
+@pytest.mark.parametrize("name", ["set", "lloyd", "baseline"])
+def test_latent_p_values_of_the_models_own_samples_are_uniform(name: str) -> None:
+    model = tiny(name)
+    inputs = inputs_for(model)
+    samples = model.sample(inputs, 1000, torch.Generator().manual_seed(2))
+    flat = samples.transpose(0, 1).reshape(-1, 2)
+    p = model.latent_p_value(inputs[torch.arange(3).repeat_interleave(1000)], flat).numpy()
+    assert p.dtype == np.float64 and ((p >= 0) & (p <= 1)).all()
+    assert stats.kstest(p, "uniform").pvalue > 0.01
+    beyond = torch.tensor([[5.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    assert model.latent_p_value(inputs, beyond)[0] == 0.0
+    assert model.latent_p_value(inputs[:0], beyond[:0]).shape == (0,)
 
 
 def header_of(path: Path) -> dict:

@@ -564,14 +564,18 @@ def search_command(
     typer.echo(f"report: {found.report}")
 
 
-def _confidence_or_none(value: float | None) -> float | None:
-    """Refuse a confidence outside (0, 1) before any work is done."""
-    if value is not None:
-        try:
-            check_probability("confidence", value)
-        except ConfigurationError as error:
-            raise typer.BadParameter(str(error)) from error
-    return value
+def _probability_or_none(name: str) -> Callable[[float | None], float | None]:
+    """An option callback refusing a value of ``name`` outside (0, 1) before any work."""
+
+    def check(value: float | None) -> float | None:
+        if value is not None:
+            try:
+                check_probability(name, value)
+            except ConfigurationError as error:
+                raise typer.BadParameter(str(error)) from error
+        return value
+
+    return check
 
 
 @app.command("calibrate")
@@ -611,7 +615,7 @@ def calibrate_command(
     confidence: Annotated[
         float | None,
         typer.Option(
-            callback=_confidence_or_none,
+            callback=_probability_or_none("confidence"),
             help="How sure to be that the realised rate is at most --fpr (e.g. 0.9); default: "
             "the rate holds on average over tuning sets.",
         ),
@@ -641,6 +645,15 @@ def calibrate_command(
             "the lowest of all bands."
         ),
     ] = False,
+    swarm_fdr: Annotated[
+        float | None,
+        typer.Option(
+            callback=_probability_or_none("swarm_fdr"),
+            help="Decide the robots of a swarm together, by Benjamini-Hochberg at this level "
+            "(e.g. 0.1): false flags then make up at most this share of a swarm's flags on "
+            "average, instead of each normal robot being flagged at most at --fpr.",
+        ),
+    ] = None,
 ) -> None:
     """Calibrate a criterion's threshold on normal tuning runs into a detector file; with
     several --data or --size-bands, the lowest threshold of the strata, so each holds the rate."""
@@ -657,6 +670,7 @@ def calibrate_command(
             allow_training_data,
             parse_size_bands(size_bands),
             by_swarm_size,
+            swarm_fdr,
         )
     calibration = detector.calibration
     sure = "" if calibration.confidence is None else f" ({calibration.confidence:.0%} sure)"
@@ -672,6 +686,11 @@ def calibrate_command(
         typer.echo(f"  {stratum.name}: {stratum.robots} robots, threshold {stratum.threshold:.4g}")
     if calibration.by_swarm_size:
         typer.echo("each robot is decided at the lowest threshold of its swarm size's strata")
+    if calibration.swarm_fdr is not None:
+        typer.echo(
+            f"the robots of a swarm are decided together: Benjamini-Hochberg at "
+            f"{calibration.swarm_fdr:g} on their p-values"
+        )
 
 
 @app.command("evaluate")
@@ -690,10 +709,18 @@ def evaluate_command(
         str | None,
         typer.Option(help="Measure on these runs of --data only, e.g. 41-71 (default: all)."),
     ] = None,
+    swarm_fdr: Annotated[
+        float | None,
+        typer.Option(
+            callback=_probability_or_none("swarm_fdr"),
+            help="Decide as detectors that judge the robots of a swarm together, by "
+            "Benjamini-Hochberg at this level (see calibrate --swarm-fdr).",
+        ),
+    ] = None,
 ) -> None:
     """Measure detectors on test runs: TPR, FPR, PPV with 95 % intervals, per-step rates, ROC."""
     with _exit_on_error("evaluate"):
-        paths = evaluate_with_progress(detector, data, out, seed, parse_runs(runs))
+        paths = evaluate_with_progress(detector, data, out, seed, parse_runs(runs), swarm_fdr)
     typer.echo(f"report: {out / 'report.md'} ({len(paths)} files)")
 
 

@@ -130,6 +130,7 @@ def calibrate_with_progress(
     allow_training_data: bool = False,
     size_bands: list[int] | None = None,
     by_swarm_size: bool = False,
+    swarm_fdr: float | None = None,
 ) -> Detector:
     """Calibrate ``criterion`` for ``fpr`` on the normal robots of ``data`` (of its ``runs``
     only, if given; one dataset then); write ``out``; refuse the model's own training data
@@ -137,7 +138,8 @@ def calibrate_with_progress(
     hold the rate (:func:`~swarmguard.detection.calibrate_detector`). Recalibrating a joint
     detector's model with the joint criterion keeps that detector's references (typically from
     thousands of simulated robots), so that every robot of ``data`` (typically a lab's few real
-    ones) sets the threshold."""
+    ones) sets the threshold. With ``swarm_fdr`` the detector decides the robots of a swarm
+    together (:meth:`~swarmguard.detection.Detector.controlling_swarm_fdr`)."""
     folders = [data] if isinstance(data, Path) else list(data)
     if runs is not None and len(folders) != 1:
         raise InputError(f"runs: picks runs of one dataset, got {len(folders)} datasets")
@@ -164,6 +166,8 @@ def calibrate_with_progress(
         size_bands=size_bands or (),
         by_swarm_size=by_swarm_size,
     )
+    if swarm_fdr is not None:
+        detector = detector.controlling_swarm_fdr(swarm_fdr)
     save_detector(out, detector)
     return detector
 
@@ -174,9 +178,12 @@ def evaluate_with_progress(
     out: Path,
     seed: int = 0,
     runs: list[int] | None = None,
+    swarm_fdr: float | None = None,
 ) -> list[Path]:
     """Measure each detector on the test datasets; write the report, its figures and, for the
     first detector, scenario plots of caught and missed antagonists under ``out/scenarios``.
+    With ``swarm_fdr`` every detector decides the robots of a swarm together
+    (:meth:`~swarmguard.detection.Detector.controlling_swarm_fdr`).
 
     Returns:
         The paths written.
@@ -192,6 +199,11 @@ def evaluate_with_progress(
     detector_by_name = {
         name: load_named_detector(path) for name, path in zip(names, detectors, strict=True)
     }
+    if swarm_fdr is not None:
+        detector_by_name = {
+            name: detector.controlling_swarm_fdr(swarm_fdr)
+            for name, detector in detector_by_name.items()
+        }
     with progress_bar() as progress:
         judged = judge(
             detector_by_name,

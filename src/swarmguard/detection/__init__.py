@@ -30,9 +30,11 @@ from swarmguard.detection.calibration import (
     MODES,
     Calibration,
     Stratum,
+    SwarmFdrWarning,
     calibrate,
     calibrated_p_values,
     conformal_threshold,
+    swarm_flags,
 )
 from swarmguard.detection.criteria import (
     CRITERIA,
@@ -84,6 +86,7 @@ __all__ = [
     "OutsideEnvelopeWarning",
     "RobotScores",
     "Stratum",
+    "SwarmFdrWarning",
     "calibrate",
     "calibrate_detector",
     "calibrated_p_values",
@@ -97,4 +100,5 @@ __all__ = [
     "save_detector",
     "score_dataset",
     "score_run",
+    "swarm_flags",
 ]

@@ -58,12 +58,14 @@ __all__ = [
     "MODES",
     "Calibration",
     "Stratum",
+    "SwarmFdrWarning",
     "at_last_action",
     "calibrate",
     "calibrated_p_values",
     "conformal_threshold",
     "first_flag_steps",
     "robot_scores",
+    "swarm_flags",
 ]
 
 #: The false-positive rates the paper calibrates for (SPEC §8).
@@ -83,10 +85,16 @@ _FIELDS = (
     "confidence",
     "strata",
     "by_swarm_size",
+    "swarm_fdr",
 )
 
 #: Keys a calibration file may lack (written before they existed), with the value they mean.
-_OPTIONAL_FIELDS: dict[str, object] = {"confidence": None, "strata": [], "by_swarm_size": False}
+_OPTIONAL_FIELDS: dict[str, object] = {
+    "confidence": None,
+    "strata": [],
+    "by_swarm_size": False,
+    "swarm_fdr": None,
+}
 
 
 def _is_number(value: object) -> bool:
@@ -218,6 +226,64 @@ def first_flag_steps(flags: NDArray[np.bool_]) -> NDArray[np.int64]:
     return np.where(flags.any(axis=1), flags.argmax(axis=1), -1).astype(np.int64)
 
 
+class SwarmFdrWarning(UserWarning):
+    """Decisions by Benjamini–Hochberg (``swarm_fdr``) on swarms too large for them to flag a
+    lone robot at the calibration's finest p-value, 1 / (tuning robots + 1)."""
+
+
+def swarm_flags(
+    p_values: ArrayLike, hypotheses: ArrayLike, swarms: ArrayLike, fdr: float
+) -> NDArray[np.bool_]:
+    """Benjamini–Hochberg across the robots of each swarm, at every step at once.
+
+    At step t the robots of a swarm that are tested then (``hypotheses``) are m hypotheses;
+    with their p-values sorted, p₍₁₎ <= ... <= p₍ₘ₎, the k smallest are rejected for the
+    largest k with p₍ₖ₎ <= k·fdr/m. For independent or positively dependent p-values (conformal
+    ones of one calibration are), the expected share of true hypotheses among the rejected is
+    at most fdr·m₀/m.
+
+    Args:
+        p_values: (robots, steps) float64; NaN counts as 1 (a robot not yet decided on).
+        hypotheses: (robots, steps) bool, the robot is tested at that step.
+        swarms: (robots,) a key per robot naming its swarm.
+        fdr: the level, in (0, 1).
+
+    Returns:
+        (robots, steps) bool, rejected (flagged).
+
+    Example:
+        >>> p = [[0.001], [0.02], [0.06], [0.5]]
+        >>> swarm_flags(p, np.ones((4, 1), bool), [0, 0, 0, 0], 0.1)[:, 0].tolist()
+        [True, True, True, False]
+        >>> swarm_flags(p, np.ones((4, 1), bool), [0, 0, 1, 1], 0.1)[:, 0].tolist()
+        [True, True, False, False]
+    """
+    fdr = check_probability("fdr", fdr)
+    p = np.asarray(p_values, dtype=np.float64)
+    tested = np.asarray(hypotheses, dtype=bool)
+    keys = np.asarray(swarms)
+    if p.ndim != 2 or tested.shape != p.shape or keys.shape != p.shape[:1]:
+        raise InputError(
+            f"p_values {p.shape}, hypotheses {tested.shape} and swarms {keys.shape}: expected "
+            "(robots, steps), the same, and (robots,)"
+        )
+    p = np.where(tested, np.nan_to_num(p, nan=1.0), np.inf)
+    flags = np.zeros(p.shape, dtype=bool)
+    _, swarm_of = np.unique(keys, return_inverse=True)
+    for swarm in range(int(swarm_of.max(initial=-1)) + 1):
+        rows = np.flatnonzero(swarm_of == swarm)
+        ranked = np.sort(p[rows], axis=0)
+        tests = tested[rows].sum(axis=0)
+        rank = np.arange(1, len(rows) + 1)[:, None]
+        passing = ranked <= rank * fdr / np.maximum(tests, 1)
+        deepest = np.where(passing.any(axis=0), len(rows) - np.argmax(passing[::-1], axis=0), 0)
+        cutoff = np.where(
+            deepest > 0, ranked[np.maximum(deepest - 1, 0), np.arange(p.shape[1])], -np.inf
+        )
+        flags[rows] = p[rows] <= cutoff
+    return flags
+
+
 def robot_scores(
     statistic: NDArray[np.float64], valid: NDArray[np.bool_], mode: str
 ) -> NDArray[np.float64]:
@@ -346,6 +412,12 @@ class Calibration:
             swarm size is given is decided at the lowest threshold of the strata that stand for
             its size (:meth:`thresholds`), and its p-value ranks among their scores; a robot of
             unknown size, or of a size no stratum stands for, at ``threshold``.
+        swarm_fdr: None: each robot is decided alone, as above, so each normal robot is flagged
+            with probability at most ``fpr``. A level q in (0, 1): the robots of one swarm are
+            decided together, by Benjamini–Hochberg at level q on their p-values (in anytime
+            mode each robot's lowest so far), so that flagged normal robots make up at most a
+            share q of a swarm's flags on average (:func:`swarm_flags`); ``threshold`` then
+            decides nothing.
 
     Raises:
         ConfigurationError: a value out of range, or a threshold that does not follow from the
@@ -362,6 +434,7 @@ class Calibration:
     confidence: float | None = None
     strata: tuple[Stratum, ...] = ()
     by_swarm_size: bool = False
+    swarm_fdr: float | None = None
 
     def __post_init__(self) -> None:
         if type(self.criterion) not in CRITERIA.values():
@@ -382,6 +455,8 @@ class Calibration:
         object.__setattr__(self, "threshold", float(self.threshold))
         if self.confidence is not None:
             object.__setattr__(self, "confidence", check_probability("confidence", self.confidence))
+        if self.swarm_fdr is not None:
+            object.__setattr__(self, "swarm_fdr", check_probability("swarm_fdr", self.swarm_fdr))
         if self.binomial_level is None:
             expected = conformal_threshold(scores, self.fpr, self.confidence)
             source = (
@@ -520,12 +595,21 @@ class Calibration:
         """(N, T) bool: the decision after each step, statistic < threshold (each robot's, from
         ``swarm_sizes``: see :meth:`thresholds`); False if undecided.
 
+        Raises:
+            ConfigurationError: a calibration with ``swarm_fdr`` (it decides whole swarms).
+
         Example:
             >>> calibration = calibrate("mean", [[-1.0] * 3, [0.0] * 3] * 10, [[True] * 3] * 20,
             ...                         mode="final")
             >>> calibration.flags([[-1.5, -2.0, 0.0, 0.0]], [[True] * 4]).tolist()
             [[False, False, True, False]]
         """
+        if self.swarm_fdr is not None:
+            raise ConfigurationError(
+                f"swarm_fdr={self.swarm_fdr}: this calibration decides the robots of a swarm "
+                "together, so robot by robot it cannot: use swarmguard.detection.decide with "
+                "RobotScores, which say each robot's swarm"
+            )
         statistic = self.statistic(log_likelihood, valid)
         return statistic < self.thresholds(swarm_sizes, statistic.shape[0])[:, None]
 
@@ -579,6 +663,7 @@ class Calibration:
             "confidence": self.confidence,
             "strata": [stratum.to_dict() for stratum in self.strata],
             "by_swarm_size": self.by_swarm_size,
+            "swarm_fdr": self.swarm_fdr,
         }
 
     @classmethod
@@ -613,6 +698,7 @@ class Calibration:
             confidence=values["confidence"],  # type: ignore[arg-type]
             strata=tuple(Stratum.from_dict(stratum) for stratum in strata),
             by_swarm_size=values["by_swarm_size"],  # type: ignore[arg-type]
+            swarm_fdr=values["swarm_fdr"],  # type: ignore[arg-type]
         )
 
 

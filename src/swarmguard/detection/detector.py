@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -26,10 +27,12 @@ from swarmguard.atomic import write_atomic
 from swarmguard.data import Dataset, robot_truth
 from swarmguard.detection.calibration import (
     Calibration,
+    SwarmFdrWarning,
     at_last_action,
     calibrate,
     first_flag_steps,
     robot_scores,
+    swarm_flags,
 )
 from swarmguard.detection.criteria import JointCriterion
 from swarmguard.detection.envelope import Envelope
@@ -166,6 +169,22 @@ class Detector:
         """Every decision of the calibrated criterion on ``scores``."""
         return decide(self.calibration, scores)
 
+    def controlling_swarm_fdr(self, fdr: float | None) -> Detector:
+        """The same detector deciding the robots of each swarm together, by Benjamini–Hochberg
+        at level ``fdr`` on their p-values, so that false flags make up at most a share ``fdr``
+        of a swarm's flags on average; None: each robot alone at the calibrated rate (see
+        :class:`Calibration`'s ``swarm_fdr``).
+
+        Raises:
+            ConfigurationError: ``fdr`` outside (0, 1).
+
+        Example:
+            >>> from swarmguard.pretrained import default_detector
+            >>> default_detector().controlling_swarm_fdr(0.1).calibration.swarm_fdr
+            0.1
+        """
+        return replace(self, calibration=replace(self.calibration, swarm_fdr=fdr))
+
     def reading(self, neighbours: int | None) -> Detector:
         """The same detector (weights, calibration) reading contexts of only the
         ``neighbours`` nearest other robots, so its cost per robot stays bounded in a large
@@ -209,7 +228,11 @@ def decide(calibration: Calibration, scores: RobotScores) -> Decisions:
     order = np.argsort(~scores.valid, axis=1, kind="stable")
     valid = np.take_along_axis(scores.valid, order, axis=1)
     statistic = calibration.statistic(np.take_along_axis(scores.log_likelihood, order, 1), valid)
-    flags = statistic < calibration.thresholds(scores.swarm_size, len(scores))[:, None]
+    p_values = calibration.p_values_of(statistic, scores.swarm_size)
+    if calibration.swarm_fdr is None:
+        flags = statistic < calibration.thresholds(scores.swarm_size, len(scores))[:, None]
+    else:
+        flags = _swarm_decisions(calibration, scores, p_values, order, valid)
     final = at_last_action(flags, valid, False)
     if calibration.mode == "anytime":
         verdict = flags.any(axis=1)
@@ -227,7 +250,7 @@ def decide(calibration: Calibration, scores: RobotScores) -> Decisions:
     first[rows] = order[rows, first[rows]]
     return Decisions(
         statistic=in_columns(statistic),
-        p_values=in_columns(calibration.p_values_of(statistic, scores.swarm_size)),
+        p_values=in_columns(p_values),
         flags=in_columns(flags),
         standing=in_columns(standing),
         first_flag_step=first,
@@ -237,6 +260,41 @@ def decide(calibration: Calibration, scores: RobotScores) -> Decisions:
         verdict=verdict,
         mode=calibration.mode,
     )
+
+
+def _swarm_decisions(
+    calibration: Calibration,
+    scores: RobotScores,
+    p_values: NDArray[np.float64],
+    order: NDArray[np.int64],
+    valid: NDArray[np.bool_],
+) -> NDArray[np.bool_]:
+    """Benjamini–Hochberg across each run's robots at each step (``swarm_fdr``), on the
+    robots' p-values in action order (``order`` sorts each row's actions first): in anytime
+    mode each robot's lowest so far. Warns where a swarm is too large for any robot in it to be
+    flagged at the calibration's finest p-value."""
+    tested = p_values
+    if calibration.mode == "anytime":
+        tested = np.fmin.accumulate(np.nan_to_num(p_values, nan=1.0), axis=1)
+    swarms = np.char.add(np.char.add(scores.dataset.astype(str), "/"), scores.run_id.astype(str))
+    placed = np.empty_like(tested)
+    np.put_along_axis(placed, order, tested, axis=1)
+    rejected = swarm_flags(placed, scores.valid, swarms, calibration.swarm_fdr)
+    finest = calibration.p_values_of(np.full((len(scores), 1), -np.inf), scores.swarm_size)[:, 0]
+    _, swarm_of, robots = np.unique(swarms, return_inverse=True, return_counts=True)
+    powerless = finest > calibration.swarm_fdr / robots[swarm_of]
+    if powerless.any():
+        count = len(np.unique(swarm_of[powerless]))
+        warnings.warn(
+            f"swarm_fdr={calibration.swarm_fdr}: in {count} swarms (of up to "
+            f"{robots[swarm_of][powerless].max()} robots) a lone improbable robot cannot be "
+            "flagged: Benjamini-Hochberg flags one robot of m at p <= swarm_fdr / m, and the "
+            f"calibration's smallest p-value there is {finest[powerless].max():.3g}; calibrate "
+            "on more tuning robots (at least robots / swarm_fdr)",
+            SwarmFdrWarning,
+            stacklevel=3,
+        )
+    return np.take_along_axis(rejected, order, axis=1) & valid
 
 
 def calibrate_detector(

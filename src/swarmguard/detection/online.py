@@ -26,6 +26,7 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 
 from swarmguard.atomic import write_atomic
+from swarmguard.detection.calibration import swarm_flags
 from swarmguard.detection.detector import Detector, load_detector
 from swarmguard.detection.envelope import OutsideEnvelopeWarning
 from swarmguard.errors import InputError
@@ -300,7 +301,20 @@ class OnlineDetector:
         statistic = np.full(len(ids), np.nan)
         statistic[decided] = running[np.flatnonzero(decided), lengths[decided] - 1]
         swarm_sizes = np.full(len(ids), len(ids))  # the robots heard from at this step
-        current = statistic < calibration.thresholds(swarm_sizes, len(ids))
+        p_values = calibration.p_values_of(statistic[:, None], swarm_sizes)[:, 0]
+        if calibration.swarm_fdr is None:
+            current = statistic < calibration.thresholds(swarm_sizes, len(ids))
+        else:
+            tested = p_values
+            if calibration.mode == "anytime":  # each robot's lowest p-value so far
+                worst = np.fmin.reduce(np.where(valid, running, np.nan), axis=1, initial=np.inf)
+                tested = calibration.p_values_of(worst[:, None], swarm_sizes)[:, 0]
+            current = swarm_flags(
+                tested[:, None],
+                np.ones((len(ids), 1), bool),
+                np.zeros(len(ids)),
+                calibration.swarm_fdr,
+            )[:, 0]
         for robot, length in zip(ids[current].tolist(), lengths[current].tolist(), strict=True):
             state.first_flag_step.setdefault(robot, length - 1)
         first = np.array([state.first_flag_step.get(r, -1) for r in ids.tolist()], np.int64)
@@ -311,7 +325,7 @@ class OnlineDetector:
             robot_ids=ids,
             log_likelihood=scored,
             statistic=statistic,
-            p_values=calibration.p_values_of(statistic[:, None], swarm_sizes)[:, 0],
+            p_values=p_values,
             flagged=flagged,
             first_flag_step=first,
         )

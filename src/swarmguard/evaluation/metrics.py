@@ -256,6 +256,9 @@ class Metrics:
         tpr_successful: per antagonist behaviour: the same among the antagonists that succeeded.
         fpr: normal robots whose verdict is flagged.
         ppv: flagged positives among all flagged robots.
+        swarm_fdr: the false discovery rate per swarm: over runs, the mean share of normal
+            robots among a run's flagged robots (0 in a run with none flagged), what
+            Benjamini–Hochberg across a swarm bounds; ``count`` false flags of ``total`` runs.
         tpr_at_end, fpr_at_end: anytime detectors only (empty and None for ``"final"``, whose
             verdict it is): the same for the decision after each robot's last action.
         fpr_by_dataset, ppv_by_dataset, fpr_at_end_by_dataset: per test dataset.
@@ -272,6 +275,7 @@ class Metrics:
     tpr_successful: Mapping[str, Rate]
     fpr: Rate
     ppv: Rate
+    swarm_fdr: Rate
     tpr_at_end: Mapping[str, Rate]
     fpr_at_end: Rate | None
     fpr_by_dataset: Mapping[str, Rate]
@@ -305,6 +309,7 @@ class Metrics:
             "tpr_successful": rates(self.tpr_successful),
             "fpr": self.fpr.to_dict(),
             "ppv": self.ppv.to_dict(),
+            "swarm_fdr": self.swarm_fdr.to_dict(),
             "tpr_at_end": rates(self.tpr_at_end),
             "fpr_at_end": None if self.fpr_at_end is None else self.fpr_at_end.to_dict(),
             "fpr_by_dataset": rates(self.fpr_by_dataset),
@@ -427,6 +432,30 @@ def _rate(
         level,
     )
     return Rate(float(value[0]), float(low[0]), float(high[0]), int(count[0]), int(total[0]))
+
+
+def _swarm_fdr(
+    false_flags: NDArray[np.bool_],
+    flagged: NDArray[np.bool_],
+    cluster: NDArray[np.int64],
+    rng: np.random.Generator,
+    resamples: int,
+    level: float,
+) -> Rate:
+    """The mean over runs (``cluster``) of false flags / flags (0 without flags), as a ratio
+    whose run sums are that share and 1, so the run bootstrap applies."""
+    runs, robots_in_run = np.unique(cluster, return_counts=True)
+    flags_in_run = np.bincount(cluster, weights=flagged, minlength=len(runs))[cluster]
+    share = np.where(flagged, false_flags / np.maximum(flags_in_run, 1), 0.0)
+    value, low, high, _, _ = ratio_bootstrap(
+        share[:, None],
+        (1.0 / robots_in_run[np.searchsorted(runs, cluster)])[:, None],
+        cluster,
+        rng,
+        resamples,
+        level,
+    )
+    return Rate(float(value[0]), float(low[0]), float(high[0]), int(false_flags.sum()), len(runs))
 
 
 def _series(
@@ -559,6 +588,7 @@ def summarise(
         },
         fpr=rate(flagged & normal, normal),
         ppv=rate(flagged & ~normal, flagged),
+        swarm_fdr=_swarm_fdr(flagged & normal, flagged, cluster, rng, resamples, level),
         tpr_at_end={name: rate(at_end & of, of) for name, of in present.items()} if anytime else {},
         fpr_at_end=rate(at_end & normal, normal) if anytime else None,
         fpr_by_dataset={

@@ -185,7 +185,8 @@ def _markdown(
         "",
         f"Rates of the detectors' verdicts, with {level} bootstrap intervals over runs. TPR: "
         "robots of a behaviour whose verdict is flagged; FPR: normal robots whose verdict is "
-        "flagged; PPV: flagged robots that are not normal. The verdict depends on the "
+        "flagged; PPV: flagged robots that are not normal; FDR per swarm: over runs, the mean "
+        "share of normal robots among a run's flagged ones. The verdict depends on the "
         "detector's decision mode: "
         + "; ".join(f"{mode}, {meaning}" for mode, meaning in _VERDICTS.items())
         + ".",
@@ -204,14 +205,15 @@ def _markdown(
 def _verdict_section(detectors: list[tuple[str, Metrics]]) -> list[str]:
     behaviours = _ordered({name for _, metrics in detectors for name in metrics.tpr})
     header = ["detector", "decision", *(f"TPR {_label(name)}" for name in behaviours)]
-    header += ["FPR", "PPV", "target FPR"]
+    header += ["FPR", "PPV", "FDR per swarm", "target FPR"]
     rows = []
     for name, metrics in detectors:
         target = "—" if metrics.target_fpr is None else f"{metrics.target_fpr:.3f}"
         if metrics.target_in_interval is False:
             target += " (outside)"
         tprs = [_cell(metrics.tpr.get(behaviour)) for behaviour in behaviours]
-        rows.append([name, metrics.mode, *tprs, _cell(metrics.fpr), _cell(metrics.ppv), target])
+        rates = [_cell(metrics.fpr), _cell(metrics.ppv), _cell(metrics.swarm_fdr)]
+        rows.append([name, metrics.mode, *tprs, *rates, target])
     lines = ["## Verdicts", "", *_table(header, rows)]
     successful = _ordered({name for _, metrics in detectors for name in metrics.tpr_successful})
     if successful:

@@ -383,6 +383,30 @@ class MotionModel(nn.Module, ABC):
         """
         return self.log_prob(inputs, actions)
 
+    @torch.no_grad()
+    def latent_p_value(self, inputs: ModelInput, actions: torch.Tensor) -> torch.Tensor:
+        """An exact p-value of each action under the model, read in its flow's base space.
+
+        The flow maps an action to a base point z, uniform on the box ``[−1, 1]^D`` for actions
+        the model expects; so r = max |zᵢ| has P(R >= r) = 1 − r^D, and that is the p-value,
+        with no sampling: uniform on (0, 1) for normal actions if the model is right, small for
+        actions in its tails, 0 outside its support. A histogram of them on normal robots says
+        where the model is off (``python -m benchmarks.step_calibration``).
+
+        Args, errors: as :meth:`log_prob`.
+
+        Returns:
+            (B,) float64 in [0, 1].
+        """
+        self.check_inputs(inputs, actions)
+        if len(inputs) == 0:
+            return actions.new_zeros(0, dtype=torch.float64)
+        points, _ = self.to_box(actions.to(inputs.rows.dtype))
+        z = self.flow(self.embed(inputs)).transform(points)
+        outside = (z.abs() > 1.0).any(dim=-1) | (points.abs() > 1.0).any(dim=-1)
+        radius = z.abs().amax(dim=-1).double().clamp(max=1.0)
+        return torch.where(outside, 0.0, 1.0 - radius ** points.shape[-1])
+
     def forward(
         self, inputs: ModelInput, actions: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
