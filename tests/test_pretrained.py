@@ -38,7 +38,7 @@ def test_the_shipped_detector_is_small_and_as_documented() -> None:
 
 
 def test_the_wide_detector_holds_its_rate_in_strata_as_documented() -> None:
-    """docs/pretrained.md, "wide": joint criterion, 5 % anytime, 90 % sure in each of four
+    """docs/pretrained.md, "wide": joint criterion, 5 % anytime, 90 % sure in each of nine
     strata, every robot decided at its swarm size's band."""
     detector = load_named_detector("wide")
     calibration = detector.calibration
@@ -49,23 +49,27 @@ def test_the_wide_detector_holds_its_rate_in_strata_as_documented() -> None:
         0.05,
     )
     assert calibration.confidence == 0.9 and calibration.by_swarm_size
+    small_strata = ["brute_force", "sneaky", "weibull", "aggressive_weibull", "spoofing", "long"]
     assert [(s.name, s.swarm_sizes) for s in calibration.strata] == [
-        ("with-antagonists/1-20 robots", (1, 20)),
-        ("long/1-20 robots", (1, 20)),
+        *((f"{name}/1-20 robots", (1, 20)) for name in small_strata),
         ("mid/21-100 robots", (21, 100)),
+        ("mid-antagonists/21-100 robots", (21, 100)),
         ("large/>100 robots", (101, None)),
     ]
     small, mid, large = calibration.thresholds(np.array([10, 50, 1000]), 3)
-    assert small == min(s.threshold for s in calibration.strata[:2]) == calibration.threshold
-    assert (mid, large) == (calibration.strata[2].threshold, calibration.strata[3].threshold)
-    assert detector.tuning["robots"] == 11972
-    assert detector.model_metadata["validation_loglik_2d"] > 13.0  # docs/pretrained.md: 13.034
+    assert small == min(s.threshold for s in calibration.strata[:6]) == calibration.threshold
+    assert mid == min(s.threshold for s in calibration.strata[6:8])
+    assert large == calibration.strata[8].threshold
+    assert detector.tuning["robots"] == 58814
+    assert detector.model_metadata["validation_loglik_2d"] > 13.3  # docs/pretrained.md: 13.305
+    learned_from = set(detector.model_metadata["training"]["datasets"])
+    assert load_named_detector("default").model_metadata["training"]["data"] in learned_from
 
 
 def test_shipped_detectors_load_by_name_and_files_by_path(tmp_path: Path) -> None:
     for name, shipped in SHIPPED_DETECTORS.items():
         assert detector_path(name).name == shipped.file
-        assert detector_path(name).stat().st_size < 1_000_000
+        assert detector_path(name).stat().st_size < 3_000_000  # a small part of a wheel
     copy = tmp_path / "mine.detector"
     copy.write_bytes(detector_path("hera-lab").read_bytes())
     assert load_named_detector(copy).calibration == load_named_detector("hera-lab").calibration
@@ -126,7 +130,7 @@ def test_the_shipped_detectors_carry_their_envelopes_as_documented() -> None:
     expected = {
         "default": {"training": ((3, 20), (3, 10)), "tuning": ((3, 20), (3, 50))},
         "hera-lab": {"training": ((3, 5), (2, 15)), "tuning": ((3, 5), (2, 15))},
-        "wide": {"training": ((3, 60), (40, 40)), "tuning": ((3, 966), (3, 1000))},
+        "wide": {"training": ((3, 60), (3, 40)), "tuning": ((3, 968), (3, 1000))},
     }
     for name, envelopes in expected.items():
         found = load_named_detector(name).envelopes

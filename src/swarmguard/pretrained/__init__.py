@@ -5,9 +5,10 @@ package, known by a name that every ``--detector`` option accepts as well as a f
 
 - ``default``: the ``lloyd`` model with the mean criterion, the best detector of the paper's
   simulated experiment, trained and calibrated on our own simulated normal runs;
-- ``wide``: simulated swarms of any size and long runs: the ``lloyd`` model trained on swarms
-  of 3-60 robots that settle, the joint criterion calibrated in strata (swarm sizes 1-20,
-  21-100, more; runs up to 1,000 steps), each robot decided at its swarm size's threshold;
+- ``wide``: simulated swarms of any size and long runs: ``default``'s model trained on further
+  on the paper's runs and swarms of 3-60 robots that settle, the joint criterion calibrated in
+  strata (each antagonist type, swarm sizes 1-20, 21-100, more; runs up to 1,000 steps), each
+  robot decided at its swarm size's threshold;
 - ``hera-lab``: for the HERA lab's real robots, learned from simulation only: trained on the
   ``hera-lab`` preset (the lab's scenes and the perturbations identified on its development
   runs) and calibrated on ``hera-lab-cautious`` (the same, identified erring towards a noisier
@@ -67,8 +68,8 @@ SHIPPED_DETECTORS: dict[str, ShippedDetector] = {
         "wide.detector",
         "simulated swarms of 3-1,000 robots and runs up to 1,000 steps: lloyd model, joint "
         "criterion, 5 % in each swarm-size band, anytime",
-        "swarmguard train on 400 runs of 3-60 robots that settle (62 epochs), calibrated 90 % "
-        "sure in 4 strata of 11,972 normal robots (docs/pretrained.md)",
+        "default's model trained on for 68 epochs on the paper's 1,400 training runs and 400 "
+        "runs of 3-60 robots that settle, calibrated 90 % sure in 9 strata (docs/pretrained.md)",
     ),
     "hera-lab": ShippedDetector(
         "hera-lab",
