@@ -269,9 +269,9 @@ def swarm_flags(
         )
     p = np.where(tested, np.nan_to_num(p, nan=1.0), np.inf)
     flags = np.zeros(p.shape, dtype=bool)
-    _, swarm_of = np.unique(keys, return_inverse=True)
-    for swarm in range(int(swarm_of.max(initial=-1)) + 1):
-        rows = np.flatnonzero(swarm_of == swarm)
+    _, swarm_of, robots = np.unique(keys, return_inverse=True, return_counts=True)
+    by_swarm = np.argsort(swarm_of.reshape(-1), kind="stable")
+    for rows in np.split(by_swarm, np.cumsum(robots)[:-1]):
         ranked = np.sort(p[rows], axis=0)
         tests = tested[rows].sum(axis=0)
         rank = np.arange(1, len(rows) + 1)[:, None]

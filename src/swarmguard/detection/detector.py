@@ -271,17 +271,17 @@ def _swarm_decisions(
 ) -> NDArray[np.bool_]:
     """Benjamini–Hochberg across each run's robots at each step (``swarm_fdr``), on the
     robots' p-values in action order (``order`` sorts each row's actions first): in anytime
-    mode each robot's lowest so far. Warns where a swarm is too large for any robot in it to be
-    flagged at the calibration's finest p-value."""
+    mode each robot's lowest so far. Warns where a swarm is too large for a lone robot in it to
+    be flagged at the calibration's finest p-value."""
     tested = p_values
     if calibration.mode == "anytime":
         tested = np.fmin.accumulate(np.nan_to_num(p_values, nan=1.0), axis=1)
     swarms = np.char.add(np.char.add(scores.dataset.astype(str), "/"), scores.run_id.astype(str))
+    _, swarm_of, robots = np.unique(swarms, return_inverse=True, return_counts=True)
     placed = np.empty_like(tested)
     np.put_along_axis(placed, order, tested, axis=1)
-    rejected = swarm_flags(placed, scores.valid, swarms, calibration.swarm_fdr)
+    rejected = swarm_flags(placed, scores.valid, swarm_of, calibration.swarm_fdr)
     finest = calibration.p_values_of(np.full((len(scores), 1), -np.inf), scores.swarm_size)[:, 0]
-    _, swarm_of, robots = np.unique(swarms, return_inverse=True, return_counts=True)
     powerless = finest > calibration.swarm_fdr / robots[swarm_of]
     if powerless.any():
         count = len(np.unique(swarm_of[powerless]))

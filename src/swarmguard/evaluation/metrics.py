@@ -442,20 +442,18 @@ def _swarm_fdr(
     resamples: int,
     level: float,
 ) -> Rate:
-    """The mean over runs (``cluster``) of false flags / flags (0 without flags), as a ratio
-    whose run sums are that share and 1, so the run bootstrap applies."""
-    runs, robots_in_run = np.unique(cluster, return_counts=True)
-    flags_in_run = np.bincount(cluster, weights=flagged, minlength=len(runs))[cluster]
+    """The mean over runs (``cluster``: ids 0..K-1, :func:`_run_clusters`) of false flags /
+    flags (0 without flags), as a ratio whose run sums are that share and 1, so the run
+    bootstrap applies."""
+    robots_in_run = np.bincount(cluster)
+    flags_in_run = np.bincount(cluster, weights=flagged)[cluster]
     share = np.where(flagged, false_flags / np.maximum(flags_in_run, 1), 0.0)
     value, low, high, _, _ = ratio_bootstrap(
-        share[:, None],
-        (1.0 / robots_in_run[np.searchsorted(runs, cluster)])[:, None],
-        cluster,
-        rng,
-        resamples,
-        level,
+        share[:, None], (1.0 / robots_in_run[cluster])[:, None], cluster, rng, resamples, level
     )
-    return Rate(float(value[0]), float(low[0]), float(high[0]), int(false_flags.sum()), len(runs))
+    return Rate(
+        float(value[0]), float(low[0]), float(high[0]), int(false_flags.sum()), len(robots_in_run)
+    )
 
 
 def _series(

@@ -368,10 +368,19 @@ class MotionModel(nn.Module, ABC):
         if len(inputs) == 0:
             empty = actions.new_zeros(0)
             return empty, empty, torch.zeros(0, dtype=torch.bool, device=actions.device)
+        points, log_jacobian, _, ladj, outside = self._to_base(inputs, actions)
+        return ladj - points.shape[-1] * math.log(2.0), log_jacobian, outside
+
+    def _to_base(
+        self, inputs: ModelInput, actions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Each action's box point u (B, D) with ``log |det ∂u/∂a|`` (B,), its base point z
+        (B, D) with the flow's ``log |det ∂z/∂u|`` (B,), and whether u or z lies outside the
+        box (B,) bool."""
         points, log_jacobian = self.to_box(actions.to(inputs.rows.dtype))
         z, ladj = self.flow(self.embed(inputs)).transform.call_and_ladj(points)
         outside = (z.abs() > 1.0).any(dim=-1) | (points.abs() > 1.0).any(dim=-1)
-        return ladj - points.shape[-1] * math.log(2.0), log_jacobian, outside
+        return points, log_jacobian, z, ladj, outside
 
     def log_score(
         self, inputs: ModelInput, actions: torch.Tensor
@@ -401,9 +410,7 @@ class MotionModel(nn.Module, ABC):
         self.check_inputs(inputs, actions)
         if len(inputs) == 0:
             return actions.new_zeros(0, dtype=torch.float64)
-        points, _ = self.to_box(actions.to(inputs.rows.dtype))
-        z = self.flow(self.embed(inputs)).transform(points)
-        outside = (z.abs() > 1.0).any(dim=-1) | (points.abs() > 1.0).any(dim=-1)
+        points, _, z, _, outside = self._to_base(inputs, actions)
         radius = z.abs().amax(dim=-1).double().clamp(max=1.0)
         return torch.where(outside, 0.0, 1.0 - radius ** points.shape[-1])
 

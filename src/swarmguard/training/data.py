@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -121,7 +121,7 @@ def load_training_data(
     )
 
 
-def _offset_runs(run_lists: object) -> tuple[int, ...]:
+def _offset_runs(run_lists: Iterable[Sequence[int]]) -> tuple[int, ...]:
     return tuple(index * _RUN_OFFSET + run for index, runs in enumerate(run_lists) for run in runs)
 
 
