@@ -236,8 +236,9 @@ class OnlineDetector:
         (the robots keep the last message they received); and which of them arrived there."""
         ids = list(state.robot_ids)
         positions = list(state.positions)
+        present = set(state.robot_ids)
         for robot, (x, y, seen_at) in state.last_seen.items():
-            if robot not in state.robot_ids and 0 < state.step - seen_at <= HELD_BROADCAST_STEPS:
+            if robot not in present and 0 < state.step - seen_at <= HELD_BROADCAST_STEPS:
                 ids.append(robot)
                 positions.append([x, y])
         order = np.argsort(np.asarray(ids, dtype=np.int64), kind="stable")
