@@ -22,9 +22,9 @@ from swarmguard.pretrained import (
 from swarmguard.simulation.presets import HERA_LAB_HELD_OUT_RUNS
 
 
-def test_the_shipped_detector_is_small_and_as_documented() -> None:
-    assert default_detector_path().stat().st_size < 1_000_000
-    detector = default_detector()
+def test_the_paper_scenes_detector_is_as_documented() -> None:
+    """docs/pretrained.md, "paper-scenes": the mean criterion on the paper's scenes."""
+    detector = load_named_detector("paper-scenes")
     calibration = detector.calibration
     assert detector.model.name == "lloyd" and not detector.model.training
     assert (calibration.criterion.name, calibration.mode, calibration.fpr) == (
@@ -37,10 +37,11 @@ def test_the_shipped_detector_is_small_and_as_documented() -> None:
     assert detector.model_metadata["validation_loglik_2d"] > 11.8  # docs/pretrained.md: 11.823
 
 
-def test_the_wide_detector_holds_its_rate_in_strata_as_documented() -> None:
-    """docs/pretrained.md, "wide": joint criterion, 5 % anytime, 90 % sure in each of nine
+def test_the_default_detector_holds_its_rate_in_strata_as_documented() -> None:
+    """docs/pretrained.md, "default": joint criterion, 5 % anytime, 90 % sure in each of nine
     strata, every robot decided at its swarm size's band."""
-    detector = load_named_detector("wide")
+    assert default_detector_path() == detector_path("default")
+    detector = default_detector()
     calibration = detector.calibration
     assert detector.model.name == "lloyd" and detector.model.encoder.neighbours == 19
     assert (calibration.criterion.name, calibration.mode, calibration.fpr) == (
@@ -63,7 +64,7 @@ def test_the_wide_detector_holds_its_rate_in_strata_as_documented() -> None:
     assert detector.tuning["robots"] == 58814
     assert detector.model_metadata["validation_loglik_2d"] > 13.3  # docs/pretrained.md: 13.305
     learned_from = set(detector.model_metadata["training"]["datasets"])
-    assert load_named_detector("default").model_metadata["training"]["data"] in learned_from
+    assert load_named_detector("paper-scenes").model_metadata["training"]["data"] in learned_from
 
 
 def test_shipped_detectors_load_by_name_and_files_by_path(tmp_path: Path) -> None:
@@ -75,6 +76,8 @@ def test_shipped_detectors_load_by_name_and_files_by_path(tmp_path: Path) -> Non
     assert load_named_detector(copy).calibration == load_named_detector("hera-lab").calibration
     with pytest.raises(ModelFileError, match="not a shipped detector"):
         load_named_detector("hera")
+    with pytest.raises(ModelFileError, match="'wide' is now called 'default'"):
+        load_named_detector("wide")
 
 
 def test_the_hera_lab_detector_is_as_documented() -> None:
@@ -128,11 +131,11 @@ def test_shipped_detectors_read_19_neighbours_and_score_small_swarms_as_reading_
 def test_the_shipped_detectors_carry_their_envelopes_as_documented() -> None:
     """docs/detection.md, "The envelope": what each was trained and calibrated on."""
     expected = {
-        "default": {"training": ((3, 20), (3, 10)), "tuning": ((3, 20), (3, 50))},
+        "paper-scenes": {"training": ((3, 20), (3, 10)), "tuning": ((3, 20), (3, 50))},
         "hera-lab": {"training": ((3, 5), (2, 15)), "tuning": ((3, 5), (2, 15))},
-        "wide": {"training": ((3, 60), (3, 40)), "tuning": ((3, 968), (3, 1000))},
+        "default": {"training": ((3, 60), (3, 40)), "tuning": ((3, 968), (3, 1000))},
     }
     for name, envelopes in expected.items():
         found = load_named_detector(name).envelopes
         assert {k: (e.robots, e.steps) for k, e in found.items()} == envelopes, name
-    assert load_named_detector("default").envelopes["tuning"].presets == ("sim",)
+    assert load_named_detector("paper-scenes").envelopes["tuning"].presets == ("sim",)

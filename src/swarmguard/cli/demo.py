@@ -160,8 +160,7 @@ def _report(
         + f"; normal robots flagged: {false_alarms} of {normal} (at this rate, at most "
         + f"{calibration.fpr * normal:.1f} on average)."
     )
-    scores = calibration.tuning_scores
-    flag_level = (1 + np.sum(scores < calibration.threshold)) / (scores.size + 1)
+    flag_level = calibration.flag_level(scenario.n_robots)
     sure = (
         ""
         if calibration.confidence is None

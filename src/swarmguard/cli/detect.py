@@ -23,7 +23,7 @@ from swarmguard.detection import (
 from swarmguard.errors import ConfigurationError, InputError, ModelFileError
 from swarmguard.evaluation import judge
 from swarmguard.models import MotionModel, load_model
-from swarmguard.pretrained import SHIPPED_DETECTORS, load_named_detector
+from swarmguard.pretrained import RENAMED_DETECTORS, SHIPPED_DETECTORS, load_named_detector
 from swarmguard.viz import save_report, save_scenario_figures
 
 __all__ = [
@@ -107,7 +107,11 @@ def load_model_or_detector(name_or_path: str) -> tuple[MotionModel, dict, Criter
     """The model, its training facts and, for a detector, its criterion, from a model file, a
     detector file or a shipped detector's name (so a shipped model can be recalibrated on a
     lab's own runs)."""
-    if name_or_path in SHIPPED_DETECTORS or name_or_path.endswith(".detector"):
+    if (
+        name_or_path in SHIPPED_DETECTORS
+        or name_or_path in RENAMED_DETECTORS
+        or name_or_path.endswith(".detector")
+    ):
         detector = load_named_detector(name_or_path)
         return detector.model, detector.model_metadata, detector.calibration.criterion
     if not Path(name_or_path).is_file():

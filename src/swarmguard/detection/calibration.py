@@ -575,6 +575,22 @@ class Calibration:
             p[rows] = calibrated_p_values(statistic[rows], self.strata[index].tuning_scores)
         return p
 
+    def flag_level(self, swarm_size: int | None = None) -> float:
+        """The conformal p-value at or below which a robot of a swarm of ``swarm_size`` robots
+        (None: unknown) is flagged: the largest p-value a statistic below its threshold gets.
+
+        Example:
+            >>> rng = np.random.default_rng(0)
+            >>> calibration = calibrate("mean", rng.normal(size=(99, 3)), np.ones((99, 3), bool),
+            ...     fpr=0.1)
+            >>> calibration.flag_level()
+            0.1
+        """
+        sizes = None if swarm_size is None else [swarm_size]
+        threshold = self.thresholds(sizes, 1)
+        below = np.nextafter(threshold, -np.inf)[:, None]
+        return float(self.p_values_of(below, sizes)[0, 0])
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Calibration):
             return NotImplemented

@@ -128,7 +128,7 @@ class Detector:
         Example:
             >>> from swarmguard.pretrained import default_detector
             >>> default_detector().envelopes["tuning"].robots
-            (3, 20)
+            (3, 968)
         """
         recorded = {
             "training": self.model_metadata.get("envelope"),

@@ -3,12 +3,13 @@
 Each is a calibrated detector file (:func:`swarmguard.detection.load_detector`) inside this
 package, known by a name that every ``--detector`` option accepts as well as a file:
 
-- ``default``: the ``lloyd`` model with the mean criterion, the best detector of the paper's
-  simulated experiment, trained and calibrated on our own simulated normal runs;
-- ``wide``: simulated swarms of any size and long runs: ``default``'s model trained on further
-  on the paper's runs and swarms of 3-60 robots that settle, the joint criterion calibrated in
+- ``default``: simulated swarms of any size and long runs: the ``lloyd`` model trained on the
+  paper's runs and on swarms of 3-60 robots that settle, the joint criterion calibrated in
   strata (each antagonist type, swarm sizes 1-20, 21-100, more; runs up to 1,000 steps), each
-  robot decided at its swarm size's threshold;
+  robot decided at its swarm size's threshold (called ``wide`` before it became the default);
+- ``paper-scenes``: the paper's scenes only (3-20 robots, runs that stop when the swarm
+  settles): the ``lloyd`` model with the mean criterion, the best detector of the paper's
+  simulated experiment (the default before ``wide`` replaced it), to reproduce the paper;
 - ``hera-lab``: for the HERA lab's real robots, learned from simulation only: trained on the
   ``hera-lab`` preset (the lab's scenes and the perturbations identified on its development
   runs) and calibrated on ``hera-lab-cautious`` (the same, identified erring towards a noisier
@@ -29,6 +30,7 @@ from swarmguard.errors import ModelFileError
 
 __all__ = [
     "DEFAULT_DETECTOR_NAME",
+    "RENAMED_DETECTORS",
     "SHIPPED_DETECTORS",
     "ShippedDetector",
     "default_detector",
@@ -59,17 +61,18 @@ SHIPPED_DETECTORS: dict[str, ShippedDetector] = {
     "default": ShippedDetector(
         "default",
         "default.detector",
-        "simulated swarms (the paper's scenes): lloyd model, mean criterion, 5 %, anytime",
-        "swarmguard train on the paper's 1,400 training runs (100 epochs), calibrated 90 % "
-        "sure on 500 runs with an antagonist each (docs/pretrained.md)",
-    ),
-    "wide": ShippedDetector(
-        "wide",
-        "wide.detector",
         "simulated swarms of 3-1,000 robots and runs up to 1,000 steps: lloyd model, joint "
         "criterion, 5 % in each swarm-size band, anytime",
-        "default's model trained on for 68 epochs on the paper's 1,400 training runs and 400 "
+        "paper-scenes' model trained on for 69 epochs on the paper's 1,400 training runs and 400 "
         "runs of 3-60 robots that settle, calibrated 90 % sure in 9 strata (docs/pretrained.md)",
+    ),
+    "paper-scenes": ShippedDetector(
+        "paper-scenes",
+        "paper-scenes.detector",
+        "the paper's simulated scenes (3-20 robots, runs that settle): lloyd model, mean "
+        "criterion, 5 %, anytime",
+        "swarmguard train on the paper's 1,400 training runs (100 epochs), calibrated 90 % "
+        "sure on 500 runs with an antagonist each (docs/pretrained.md)",
     ),
     "hera-lab": ShippedDetector(
         "hera-lab",
@@ -80,6 +83,9 @@ SHIPPED_DETECTORS: dict[str, ShippedDetector] = {
         "hera-lab-cautious",
     ),
 }
+
+#: Names shipped detectors had before, and the name each goes by now.
+RENAMED_DETECTORS: dict[str, str] = {"wide": "default"}
 
 #: The file name of the default detector inside this package.
 DEFAULT_DETECTOR_NAME = SHIPPED_DETECTORS["default"].file
@@ -100,7 +106,7 @@ def detector_path(name_or_path: str | os.PathLike[str]) -> Path:
 
     Raises:
         ModelFileError: neither a shipped name nor an existing file (the message lists the
-            names).
+            names, and the new name of a renamed one).
 
     Example:
         >>> detector_path("hera-lab").name
@@ -110,6 +116,11 @@ def detector_path(name_or_path: str | os.PathLike[str]) -> Path:
     if text in SHIPPED_DETECTORS:
         return _packaged(SHIPPED_DETECTORS[text].file)
     path = Path(text)
+    if not path.is_file() and text in RENAMED_DETECTORS:
+        raise ModelFileError(
+            f"detector: the shipped detector {text!r} is now called "
+            f"{RENAMED_DETECTORS[text]!r}; pass --detector {RENAMED_DETECTORS[text]}"
+        )
     if not path.is_file():
         raise ModelFileError(
             f"detector: {text!r} is no file and not a shipped detector "
@@ -119,8 +130,8 @@ def detector_path(name_or_path: str | os.PathLike[str]) -> Path:
 
 
 def load_named_detector(name_or_path: str | os.PathLike[str]) -> Detector:
-    """A shipped detector by name (``"default"``, ``"hera-lab"``) or a detector file, loaded
-    weights-only (nothing in the file can run code).
+    """A shipped detector by name (``"default"``, ``"paper-scenes"``, ``"hera-lab"``) or a
+    detector file, loaded weights-only (nothing in the file can run code).
 
     Raises:
         ModelFileError: an unknown name, a missing or unreadable file.
