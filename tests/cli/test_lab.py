@@ -81,6 +81,12 @@ def test_experiment_lab_end_to_end_at_a_tiny_scale(lab_runs: Path, tmp_path: Pat
     assert {"sim joint 5%", "lab mean 5%"} <= set(metrics["detectors"])
     normal = metrics["detectors"]["sim joint 5%"]["fpr"]["total"]
     assert normal == 179  # every normal robot decided on once, by a fold that did not fit it
+    assert metrics["detectors"]["nested choice 5%"]["fpr"]["total"] == 179
+    five_percent = ("sim joint 5%", "sim joint 5% 90% sure", "sim mean 5%", "sim naive 5%",
+                    "lab joint 5%", "lab mean 5%", "lab naive 5%")  # fmt: skip
+    for fold in (0, 1):  # each fold's choice, made on its own runs, is named with its figures
+        chosen = report.split(f"- fold {fold}: ")[1].split(" (on its own runs: FPR ")[0]
+        assert chosen in five_percent
     assert (out / "report" / "residuals.png").stat().st_size > 10_000
     assert "Residuals, fold 1, cautious lab" in report
     cautious = (out / "fold-1" / "cautious-lab.toml").read_text()

@@ -24,11 +24,19 @@ import time
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from swarmguard.atomic import write_atomic
 from swarmguard.data import Dataset, read_dataset
 from swarmguard.data.importers.reference import import_reference
-from swarmguard.detection import calibrate_detector, save_detector, score_dataset
+from swarmguard.detection import (
+    Detector,
+    JointCriterion,
+    RobotScores,
+    calibrate_detector,
+    save_detector,
+    score_dataset,
+)
 from swarmguard.errors import DatasetError, InputError
 from swarmguard.evaluation import (
     Metrics,
@@ -52,8 +60,10 @@ __all__ = [
     "LAB_LIGHTER_PENALTY",
     "LAB_TRAIN_RUNS",
     "LAB_TUNING_RUNS",
+    "NESTED_DETECTOR",
     "PUBLISHED_HARDWARE",
     "assign_folds",
+    "choose_on_own_runs",
     "run_lab_experiment",
 ]
 
@@ -88,6 +98,11 @@ LAB_DETECTORS: tuple[tuple[str, str, str, float, float | None], ...] = (
     ("lab naive 5%", "lab", "naive", 0.05, None),
     ("lab mean 1%", "lab", "mean", 0.01, None),
 )
+
+#: The detector each fold chooses among the 5 % ones of :data:`LAB_DETECTORS` on its own runs
+#: alone (nested): see :func:`choose_on_own_runs`.
+NESTED_DETECTOR = "nested choice 5%"
+NESTED_FPR = 0.05
 
 
 def assign_folds(dataset: Dataset, folds: int, seed: int) -> dict[int, int]:
@@ -170,7 +185,10 @@ def run_lab_experiment(
     training = dataclasses.replace(RECOMMENDED_TRAINING["lloyd"], seed=seed)
     if epochs is not None:
         training = dataclasses.replace(training, epochs=epochs, patience=epochs)
-    outcomes: dict[str, list[RobotOutcomes]] = {label: [] for label, *_ in LAB_DETECTORS}
+    outcomes: dict[str, list[RobotOutcomes]] = {
+        label: [] for label in [*(row[0] for row in LAB_DETECTORS), NESTED_DETECTOR]
+    }
+    choices: list[str] = []
     comparisons: dict[str, list[dict[str, object]]] = {}
     skipped: list[str] = []
     n_workers = workers or os.cpu_count() or 1
@@ -250,10 +268,20 @@ def run_lab_experiment(
         judged = judge(detectors, {"lab": lab}, runs=test_runs.tolist())
         for label, judgement in judged.items():
             outcomes[label].append(judgement.outcomes)
+        chosen, reason = choose_on_own_runs(
+            detectors, lab, scores["lab"], own_runs, seed + fold, references=simulated_joint
+        )
+        choices.append(f"fold {fold}: {chosen} ({reason})")
+        outcomes[NESTED_DETECTOR].append(judged[chosen].outcomes)
+    target_fprs = {label: fpr for label, _, _, fpr, _ in LAB_DETECTORS} | {
+        NESTED_DETECTOR: NESTED_FPR
+    }
     metrics: dict[str, Metrics] = {}
-    for (label, _, _, fpr, _), parts in zip(LAB_DETECTORS, outcomes.values(), strict=True):
+    for label, parts in outcomes.items():
         if len(parts) == folds:
-            metrics[label] = summarise(concatenate_outcomes(parts), target_fpr=fpr, seed=seed)
+            metrics[label] = summarise(
+                concatenate_outcomes(parts), target_fpr=target_fprs[label], seed=seed
+            )
     report_folder = root / "report"
     save_report(
         metrics,
@@ -268,12 +296,90 @@ def run_lab_experiment(
     )
     report = report_folder / "report.md"
     text = report.read_text() + _method_section(
-        lab, folds, fold_of, comparisons, skipped, lighter_penalty, cautious_lighter_penalty
+        lab,
+        folds,
+        fold_of,
+        comparisons,
+        skipped,
+        lighter_penalty,
+        cautious_lighter_penalty,
+        choices,
     )
     write_atomic(report, lambda handle: handle.write(text.encode()))
     timing = json.dumps({"minutes_of_this_invocation": (time.monotonic() - started) / 60}, indent=2)
     write_atomic(report_folder / "timings.json", lambda handle: handle.write(timing.encode()))
     return report
+
+
+def choose_on_own_runs(
+    detectors: dict[str, Detector],
+    lab: Dataset,
+    own_scores: RobotScores,
+    own_runs: NDArray[np.int64],
+    seed: int,
+    *,
+    references: JointCriterion | None,
+    fpr: float = NESTED_FPR,
+) -> tuple[str, str]:
+    """The ``fpr`` detector of a fold that does best on the fold's own runs, and why.
+
+    Only the own runs (those the fold identified its lab on) decide. A detector calibrated on
+    simulation is judged on them as it is. One calibrated on the real normal robots ("lab") is
+    recalibrated on half of the own runs and judged on the other half, both ways (the halves
+    dealt by variant with ``seed``). Best is the highest rate found of the rarest-found
+    antagonist type among those whose false-positive rate stays within ``fpr``; ties go to the
+    lower false-positive rate, then to the earlier of :data:`LAB_DETECTORS`.
+
+    Args:
+        detectors: the fold's calibrated detectors by label (those of :data:`LAB_DETECTORS`).
+        lab: the real runs. own_scores: the fold's model's scores of ``own_runs``.
+        own_runs: (R,) int64, the fold's own run ids. seed: of the halves.
+        references: the references a "lab" joint detector keeps (those of ``sim joint 5%``).
+        fpr: the rate of the detectors to choose among.
+
+    Returns:
+        The chosen label and a line of its inner figures.
+
+    Raises:
+        InputError: none of ``detectors`` is one of :data:`LAB_DETECTORS` at ``fpr``.
+    """
+    behaviours = lab.robots.set_index(["run_id", "robot"]).behaviour
+    robots = zip(own_scores.run_id.tolist(), own_scores.robot.tolist(), strict=True)
+    kinds = np.array([behaviours[key] for key in robots])
+    halves = [group[np.isin(group, own_runs)] for group in shuffled_runs_by_variant(lab, seed)]
+    first_half = np.concatenate([group[::2] for group in halves])
+    in_first = np.isin(own_scores.run_id, first_half)
+    candidates = [row for row in LAB_DETECTORS if row[3] == fpr and row[0] in detectors]
+    if not candidates:
+        raise InputError(f"detectors: none of the {fpr:g} detectors of LAB_DETECTORS among them")
+    ranked = []
+    for order, (label, source, criterion, _, confidence) in enumerate(candidates):
+        if source == "simulation":
+            flagged = detectors[label].decide(own_scores).verdict
+        else:
+            flagged = np.zeros(len(own_scores), dtype=bool)
+            for calibrate_on in (in_first, ~in_first):
+                inner = calibrate_detector(
+                    detectors[label].model,
+                    detectors[label].model_metadata,
+                    lab,
+                    scores=own_scores.select(calibrate_on),
+                    criterion=criterion,
+                    fpr=fpr,
+                    confidence=confidence,
+                    references=references if criterion == "joint" else None,
+                )
+                flagged[~calibrate_on] = inner.decide(own_scores.select(~calibrate_on)).verdict
+        false_positive = float(flagged[kinds == "normal"].mean())
+        found = {
+            kind: float(flagged[kinds == kind].mean()) for kind in sorted(set(kinds) - {"normal"})
+        }
+        rarest = min(found.values(), default=0.0)
+        ranked.append(((false_positive <= fpr, rarest, -false_positive, -order), label, found))
+    _, chosen, found = max(ranked)
+    false_positive = -max(ranked)[0][2]
+    figures = ", ".join(f"{kind} {rate:.2f}" for kind, rate in found.items())
+    return chosen, f"on its own runs: FPR {false_positive:.3f}; {figures}"
 
 
 def _identified(
@@ -333,6 +439,7 @@ def _method_section(
     skipped: list[str],
     lighter_penalty: float,
     cautious_lighter_penalty: float,
+    choices: list[str],
 ) -> str:
     """How the numbers above were made, the residual tables, and what could not be measured."""
     normal = lab.robots[lab.robots.behaviour == "normal"]
@@ -356,6 +463,14 @@ def _method_section(
         "calibration saw. Published: the published "
         "detector on all 206 hardware runs, decided at the end of each run (SPEC §9); ours "
         "decide anytime.",
+        "",
+        f"`{NESTED_DETECTOR}`: each fold's choice among its 5 % detectors, made on its own runs "
+        "alone (`sim` detectors judged on them as they are; `lab` ones calibrated on one half "
+        "of them and judged on the other, both ways): the most of the rarest-found antagonist "
+        "type at a false-positive rate within 5 %. The fold's runs are then judged by the "
+        "chosen detector, calibrated as the others are.",
+        "",
+        *(f"- {choice}" for choice in choices),
         "",
         "![residuals](residuals.png)",
         "",

@@ -1,0 +1,146 @@
+"""Physics beside the flow on real robots: ``python -m benchmarks.lab_physics --experiment DIR``.
+
+Does the exact one-step residual (``benchmarks.separability``: the recorded next position
+against our HERA simulator's prediction from the broadcasts) find antagonists that the learned
+detector misses, and does deciding on both beat either alone? It reads the folds of a finished
+``swarmguard experiment lab --out DIR`` run (the same folds by run, seed ``--seed``), and for
+each fold judges the fold's real runs with what the other folds allow:
+
+- ``flow_sim``: the fold's ``sim joint 5%`` detector as it is (simulation only);
+- ``flow_lab``: its anytime statistic, thresholded at ``--fpr`` on the other folds' real normal
+  robots (split-conformal, as a lab calibrating on its own normal runs would);
+- ``residual_lab``: the residual's worst running mean relative error, thresholded the same way;
+- ``both_lab``: each robot's smaller of the two conformal p-values (each ranked among the other
+  folds' real normal robots), thresholded at ``--fpr`` on those robots' own smaller p-values
+  (each ranked among the others), so the pair spends the same false-positive budget as one.
+
+Every threshold comes from the other folds; the fold judged sets nothing. It prints, pooled
+over the folds, ``<detector>_fpr`` and ``<detector>_tpr_<type>`` with 95 % bootstrap intervals
+over runs, and ``<detector>_fpr_fold<k>`` (the spread over folds).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from benchmarks.separability import ANTAGONISTS, SHARED_LAB_RUNS, anytime_errors
+from swarmguard.data import read_dataset
+from swarmguard.data.importers.reference import import_reference
+from swarmguard.detection import OutsideEnvelopeWarning, load_detector
+from swarmguard.evaluation import rate_with_interval
+from swarmguard.experiments.lab import assign_folds
+from swarmguard.identification import one_step_residuals
+
+DETECTORS = ("flow_sim", "flow_lab", "residual_lab", "both_lab")
+
+
+def conformal_p(scores: NDArray[np.float64], reference: NDArray[np.float64]) -> NDArray:
+    """(M,) split-conformal p-values of ``scores`` among ``reference`` (higher = more
+    anomalous): (1 + #{reference ≥ score}) / (len(reference) + 1)."""
+    ordered = np.sort(reference)
+    at_least = ordered.size - np.searchsorted(ordered, scores, side="left")
+    return (1.0 + at_least) / (ordered.size + 1.0)
+
+
+def leave_one_out_p(scores: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(M,) each score's conformal p-value among the others (higher = more anomalous)."""
+    ordered = np.sort(scores)
+    at_least = ordered.size - np.searchsorted(ordered, scores, side="left") - 1
+    return (1.0 + at_least) / ordered.size
+
+
+def threshold_flags(
+    test: NDArray[np.float64], calibration: NDArray[np.float64], fpr: float
+) -> NDArray[np.bool_]:
+    """Flags of ``test`` scores (higher = more anomalous) at the split-conformal threshold of
+    ``calibration`` for a rate of ``fpr``: at least the k-th largest, k = ⌊fpr (n + 1)⌋."""
+    ordered = np.sort(calibration)[::-1]
+    rank = math.floor(fpr * (ordered.size + 1))
+    if rank < 1:
+        raise ValueError(f"--fpr {fpr}: {ordered.size} calibration robots are too few")
+    return test >= ordered[rank - 1]
+
+
+def fold_flags(
+    flow: NDArray[np.float64],
+    residual: NDArray[np.float64],
+    flow_verdict: NDArray[np.bool_],
+    calibrate: NDArray[np.bool_],
+    judged: NDArray[np.bool_],
+    fpr: float,
+) -> dict[str, NDArray[np.bool_]]:
+    """Each detector's flags on the ``judged`` robots, its thresholds set on the ``calibrate``
+    ones (real normal robots of the other folds). Scores: higher = more anomalous."""
+    p_flow = conformal_p(flow[judged], flow[calibrate])
+    p_residual = conformal_p(residual[judged], residual[calibrate])
+    own_smaller = np.minimum(leave_one_out_p(flow[calibrate]), leave_one_out_p(residual[calibrate]))
+    return {
+        "flow_sim": flow_verdict[judged],
+        "flow_lab": threshold_flags(flow[judged], flow[calibrate], fpr),
+        "residual_lab": threshold_flags(residual[judged], residual[calibrate], fpr),
+        "both_lab": threshold_flags(-np.minimum(p_flow, p_residual), -own_smaller, fpr),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--experiment", type=Path, required=True, help="experiment lab --out")
+    parser.add_argument("--reference", type=Path, default=SHARED_LAB_RUNS)
+    parser.add_argument("--detector", default="sim-joint-5%", help="each fold's detector file")
+    parser.add_argument("--fpr", type=float, default=0.05)
+    parser.add_argument("--seed", type=int, default=0, help="of the experiment's folds")
+    args = parser.parse_args()
+    fold_dirs = sorted(args.experiment.glob("fold-*"))
+    if not fold_dirs:
+        raise SystemExit(f"--experiment: no fold-* folders in {args.experiment}")
+    with tempfile.TemporaryDirectory() as folder:
+        lab = read_dataset(import_reference(args.reference, Path(folder)).datasets["hardware"])
+        fold_of_run = assign_folds(lab, len(fold_dirs), args.seed)
+        run_id, robot, _, residual = anytime_errors(one_step_residuals(lab, behaviours=None))
+        residual_of = {(int(r), int(b)): s for r, b, s in zip(run_id, robot, residual, strict=True)}
+        pooled: dict[str, list[NDArray[np.bool_]]] = {name: [] for name in DETECTORS}
+        truth, runs = [], []
+        for fold, fold_dir in enumerate(fold_dirs):
+            detector = load_detector(fold_dir / "detectors" / f"{args.detector}.detector")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", OutsideEnvelopeWarning)
+                scores = detector.score(lab)
+                decisions = detector.decide(scores)
+            robots = list(zip(scores.run_id.tolist(), scores.robot.tolist(), strict=True))
+            behaviours = lab.robots.set_index(["run_id", "robot"]).behaviour
+            kinds = np.array([behaviours[key] for key in robots])
+            flow = np.nan_to_num(-decisions.run_statistic, nan=-np.inf)
+            physics = np.array([residual_of.get(key, -np.inf) for key in robots])
+            in_fold = np.array([fold_of_run[int(r)] == fold for r in scores.run_id])
+            flags = fold_flags(
+                flow, physics, decisions.verdict, ~in_fold & (kinds == "normal"), in_fold, args.fpr
+            )
+            for name, fold_flagged in flags.items():
+                pooled[name].append(fold_flagged)
+                normal = kinds[in_fold] == "normal"
+                print(f"{name}_fpr_fold{fold}: {fold_flagged[normal].mean():.3f} fraction")
+            truth.append(kinds[in_fold])
+            runs.append(scores.run_id[in_fold])
+    kinds, run_ids = np.concatenate(truth), np.concatenate(runs)
+    rng = np.random.default_rng(args.seed)
+    for name in DETECTORS:
+        flagged = np.concatenate(pooled[name])
+        for label, members in [("fpr", kinds == "normal")] + [
+            (f"tpr_{kind}", kinds == kind) for kind in ANTAGONISTS
+        ]:
+            rate = rate_with_interval(flagged & members, members, run_ids, rng)
+            print(
+                f"{name}_{label}: {rate.value:.3f} fraction [{rate.low:.3f}, {rate.high:.3f}] "
+                f"({rate.count}/{rate.total})"
+            )
+
+
+if __name__ == "__main__":
+    main()
