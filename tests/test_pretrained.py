@@ -9,7 +9,7 @@ import pytest
 
 from swarmguard.data import read_dataset
 from swarmguard.data.importers.reference import import_reference
-from swarmguard.detection import score_run
+from swarmguard.detection import calibrate_detector, score_dataset, score_run
 from swarmguard.errors import ModelFileError
 from swarmguard.evaluation import judge
 from swarmguard.pretrained import (
@@ -81,6 +81,9 @@ def test_shipped_detectors_load_by_name_and_files_by_path(tmp_path: Path) -> Non
 
 
 def test_the_hera_lab_detector_is_as_documented() -> None:
+    """docs/pretrained.md, "hera-lab": the joint criterion's references from simulated runs of
+    the cautious lab, its threshold from the 87 real normal robots of the 36 development runs
+    that the identifications fitted, never from the 36 they held out."""
     detector = load_named_detector("hera-lab")
     calibration = detector.calibration
     assert detector.model.name == "lloyd"
@@ -89,23 +92,37 @@ def test_the_hera_lab_detector_is_as_documented() -> None:
         "anytime",
         0.05,
     )
-    assert detector.tuning["runs"] == 1000
+    assert detector.tuning["runs"] == 36 and detector.tuning["robots"] == 87
+    assert detector.envelopes["tuning"].presets == (
+        "published-hardware-full",
+        "published-hardware-legacy",
+    )
 
 
 def test_the_hera_lab_detector_holds_on_the_runs_its_identification_left_out(
     lab_runs: Path, tmp_path: Path
 ) -> None:
     """docs/pretrained.md: FPR 3.3 % on the 36 held-out development runs; TPR 1.0 of brute
-    force, Weibull and spoofing, 0.947 of sneaky, 0.714 of aggressive Weibull (5 of 7)."""
+    force, Weibull and spoofing, 0.947 of sneaky, 0.857 of aggressive Weibull (6 of 7)."""
     report = import_reference(lab_runs, tmp_path)
     lab = read_dataset(report.datasets["hardware"])
     detector = load_named_detector("hera-lab")
+    fitted = sorted(set(lab.runs.run_id) - set(HERA_LAB_HELD_OUT_RUNS))
+    again = calibrate_detector(
+        detector.model,
+        detector.model_metadata,
+        lab,
+        scores=score_dataset(detector.model, lab, runs=fitted),
+        criterion="joint",
+        references=detector.calibration.criterion,
+    )
+    assert again.calibration.threshold == detector.calibration.threshold  # set on those runs
     judged = judge({"hera-lab": detector}, {"lab": lab}, runs=list(HERA_LAB_HELD_OUT_RUNS))
     outcomes = judged["hera-lab"].outcomes
     verdict, normal = outcomes.verdict, outcomes.behaviour == "normal"
     assert normal.sum() == 92
     assert verdict[normal].mean() <= 0.05
-    found = {"sneaky": 0.94, "weibull": 1.0, "aggressive_weibull": 0.71, "spoofing": 1.0}
+    found = {"sneaky": 0.94, "weibull": 1.0, "aggressive_weibull": 0.85, "spoofing": 1.0}
     for behaviour, least in {**found, "brute_force": 1.0}.items():
         assert verdict[outcomes.behaviour == behaviour].mean() >= least, behaviour
 
@@ -132,7 +149,7 @@ def test_the_shipped_detectors_carry_their_envelopes_as_documented() -> None:
     """docs/detection.md, "The envelope": what each was trained and calibrated on."""
     expected = {
         "paper-scenes": {"training": ((3, 20), (3, 10)), "tuning": ((3, 20), (3, 50))},
-        "hera-lab": {"training": ((3, 5), (2, 15)), "tuning": ((3, 5), (2, 15))},
+        "hera-lab": {"training": ((3, 5), (2, 15)), "tuning": ((3, 5), (5, 15))},
         "default": {"training": ((3, 60), (3, 40)), "tuning": ((3, 968), (3, 1000))},
     }
     for name, envelopes in expected.items():

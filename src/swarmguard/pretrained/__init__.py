@@ -10,10 +10,10 @@ package, known by a name that every ``--detector`` option accepts as well as a f
 - ``paper-scenes``: the paper's scenes only (3-20 robots, runs that stop when the swarm
   settles): the ``lloyd`` model with the mean criterion, the best detector of the paper's
   simulated experiment (the default before ``wide`` replaced it), to reproduce the paper;
-- ``hera-lab``: for the HERA lab's real robots, learned from simulation only: trained on the
-  ``hera-lab`` preset (the lab's scenes and the perturbations identified on its development
-  runs) and calibrated on ``hera-lab-cautious`` (the same, identified erring towards a noisier
-  lab).
+- ``hera-lab``: for the HERA lab's real robots: trained on the ``hera-lab`` preset (the lab's
+  scenes and the perturbations identified on 36 of its development runs), the joint
+  criterion's references from ``hera-lab-cautious`` (the same, identified erring towards a
+  noisier lab), its threshold from the real normal robots of those 36 runs.
 
 ``docs/pretrained.md`` says how each was made, command by command, with the seeds.
 """
@@ -77,10 +77,10 @@ SHIPPED_DETECTORS: dict[str, ShippedDetector] = {
     "hera-lab": ShippedDetector(
         "hera-lab",
         "hera-lab.detector",
-        "the HERA lab's real robots: lloyd trained on the hera-lab preset, joint criterion "
-        "calibrated on hera-lab-cautious",
-        "swarmguard identify (twice) on 36 development runs, train on hera-lab, calibrate on "
-        "hera-lab-cautious",
+        "the HERA lab's real robots: lloyd trained on the hera-lab preset, joint criterion with "
+        "references from hera-lab-cautious and its threshold from real normal robots",
+        "swarmguard identify (twice) on 36 development runs, train on hera-lab, references from "
+        "hera-lab-cautious, threshold from the 87 real normal robots of the same 36 runs",
     ),
 }
 
