@@ -14,7 +14,9 @@ each fold judges the fold's real runs with what the other folds allow:
   folds' real normal robots), thresholded at ``--fpr`` on those robots' own smaller p-values
   (each ranked among the others), so the pair spends the same false-positive budget as one.
 
-Every threshold comes from the other folds; the fold judged sets nothing. It prints, pooled
+``--shipped NAME|FILE`` judges every fold with that one detector instead (its own threshold for
+``flow_sim``; the folds still set the others). Every threshold comes from the other folds; the
+fold judged sets nothing. It prints, pooled
 over the folds, ``<detector>_fpr`` and ``<detector>_tpr_<type>`` with 95 % bootstrap intervals
 over runs, and ``<detector>_fpr_fold<k>`` (the spread over folds).
 """
@@ -37,6 +39,7 @@ from swarmguard.detection import OutsideEnvelopeWarning, load_detector
 from swarmguard.evaluation import rate_with_interval
 from swarmguard.experiments.lab import assign_folds
 from swarmguard.identification import one_step_residuals
+from swarmguard.pretrained import load_named_detector
 
 DETECTORS = ("flow_sim", "flow_lab", "residual_lab", "both_lab")
 
@@ -94,6 +97,9 @@ def main() -> None:
     parser.add_argument("--experiment", type=Path, required=True, help="experiment lab --out")
     parser.add_argument("--reference", type=Path, default=SHARED_LAB_RUNS)
     parser.add_argument("--detector", default="sim-joint-5%", help="each fold's detector file")
+    parser.add_argument(
+        "--shipped", default=None, help="judge every fold with this detector (a name or file)"
+    )
     parser.add_argument("--fpr", type=float, default=0.05)
     parser.add_argument("--seed", type=int, default=0, help="of the experiment's folds")
     args = parser.parse_args()
@@ -108,7 +114,11 @@ def main() -> None:
         pooled: dict[str, list[NDArray[np.bool_]]] = {name: [] for name in DETECTORS}
         truth, runs = [], []
         for fold, fold_dir in enumerate(fold_dirs):
-            detector = load_detector(fold_dir / "detectors" / f"{args.detector}.detector")
+            detector = (
+                load_detector(fold_dir / "detectors" / f"{args.detector}.detector")
+                if args.shipped is None
+                else load_named_detector(args.shipped)
+            )
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", OutsideEnvelopeWarning)
                 scores = detector.score(lab)
