@@ -119,7 +119,7 @@ def detector_path(name_or_path: str | os.PathLike[str]) -> Path:
     if not path.is_file() and text in RENAMED_DETECTORS:
         raise ModelFileError(
             f"detector: the shipped detector {text!r} is now called "
-            f"{RENAMED_DETECTORS[text]!r}; pass --detector {RENAMED_DETECTORS[text]}"
+            f"{RENAMED_DETECTORS[text]!r}; give {RENAMED_DETECTORS[text]!r} instead"
         )
     if not path.is_file():
         raise ModelFileError(
