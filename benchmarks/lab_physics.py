@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from benchmarks.separability import ANTAGONISTS, SHARED_LAB_RUNS, anytime_errors
-from swarmguard.data import read_dataset
+from swarmguard.data import read_dataset, robot_truth
 from swarmguard.data.importers.reference import import_reference
 from swarmguard.detection import OutsideEnvelopeWarning, load_detector
 from swarmguard.evaluation import rate_with_interval
@@ -123,9 +123,8 @@ def main() -> None:
                 warnings.simplefilter("ignore", OutsideEnvelopeWarning)
                 scores = detector.score(lab)
                 decisions = detector.decide(scores)
-            robots = list(zip(scores.run_id.tolist(), scores.robot.tolist(), strict=True))
-            behaviours = lab.robots.set_index(["run_id", "robot"]).behaviour
-            kinds = np.array([behaviours[key] for key in robots])
+            robots = zip(scores.run_id.tolist(), scores.robot.tolist(), strict=True)
+            kinds = robot_truth(lab, scores.run_id, scores.robot).behaviour
             flow = np.nan_to_num(-decisions.run_statistic, nan=-np.inf)
             physics = np.array([residual_of.get(key, -np.inf) for key in robots])
             in_fold = np.array([fold_of_run[int(r)] == fold for r in scores.run_id])

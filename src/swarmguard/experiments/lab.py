@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarmguard.atomic import write_atomic
-from swarmguard.data import Dataset, read_dataset
+from swarmguard.data import Dataset, read_dataset, robot_truth
 from swarmguard.data.importers.reference import import_reference
 from swarmguard.detection import (
     Detector,
@@ -343,9 +343,7 @@ def choose_on_own_runs(
     Raises:
         InputError: none of ``detectors`` is one of :data:`LAB_DETECTORS` at ``fpr``.
     """
-    behaviours = lab.robots.set_index(["run_id", "robot"]).behaviour
-    robots = zip(own_scores.run_id.tolist(), own_scores.robot.tolist(), strict=True)
-    kinds = np.array([behaviours[key] for key in robots])
+    kinds = robot_truth(lab, own_scores.run_id, own_scores.robot).behaviour
     halves = [group[np.isin(group, own_runs)] for group in shuffled_runs_by_variant(lab, seed)]
     first_half = np.concatenate([group[::2] for group in halves])
     in_first = np.isin(own_scores.run_id, first_half)
@@ -376,10 +374,9 @@ def choose_on_own_runs(
         }
         rarest = min(found.values(), default=0.0)
         ranked.append(((false_positive <= fpr, rarest, -false_positive, -order), label, found))
-    _, chosen, found = max(ranked)
-    false_positive = -max(ranked)[0][2]
+    (_, _, negative_false_positive, _), chosen, found = max(ranked)
     figures = ", ".join(f"{kind} {rate:.2f}" for kind, rate in found.items())
-    return chosen, f"on its own runs: FPR {false_positive:.3f}; {figures}"
+    return chosen, f"on its own runs: FPR {-negative_false_positive:.3f}; {figures}"
 
 
 def _identified(

@@ -116,12 +116,12 @@ def detector_path(name_or_path: str | os.PathLike[str]) -> Path:
     if text in SHIPPED_DETECTORS:
         return _packaged(SHIPPED_DETECTORS[text].file)
     path = Path(text)
-    if not path.is_file() and text in RENAMED_DETECTORS:
-        raise ModelFileError(
-            f"detector: the shipped detector {text!r} is now called "
-            f"{RENAMED_DETECTORS[text]!r}; give {RENAMED_DETECTORS[text]!r} instead"
-        )
     if not path.is_file():
+        if text in RENAMED_DETECTORS:
+            raise ModelFileError(
+                f"detector: the shipped detector {text!r} is now called "
+                f"{RENAMED_DETECTORS[text]!r}; give {RENAMED_DETECTORS[text]!r} instead"
+            )
         raise ModelFileError(
             f"detector: {text!r} is no file and not a shipped detector "
             f"({', '.join(SHIPPED_DETECTORS)}; `swarmguard detectors` lists them)"
