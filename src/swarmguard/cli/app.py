@@ -27,6 +27,7 @@ from swarmguard.cli.demo import run_demo
 from swarmguard.cli.detect import (
     calibrate_with_progress,
     evaluate_with_progress,
+    parse_positive_numbers,
     parse_runs,
     parse_size_bands,
     run_experiment_with_progress,
@@ -47,6 +48,8 @@ from swarmguard.experiments import (
     LAB_LIGHTER_PENALTY,
     LAB_TRAIN_RUNS,
     LAB_TUNING_RUNS,
+    NESTED_CAUTIOUS_PENALTIES,
+    NESTED_PENALTIES,
     countermeasure_lines,
     run_countermeasure_experiment,
     run_lab_experiment,
@@ -933,6 +936,20 @@ def experiment_command(
             help="lab: the same, identifying the cautious lab whose runs calibrate the criteria.",
         ),
     ] = LAB_CAUTIOUS_LIGHTER_PENALTY,
+    nested_penalties: Annotated[
+        str,
+        typer.Option(
+            help="lab: comma-separated lighter penalties of the labs to train on that the "
+            "nested choice also weighs, inside each fold.",
+        ),
+    ] = ",".join(f"{value:g}" for value in NESTED_PENALTIES),
+    nested_cautious_penalties: Annotated[
+        str,
+        typer.Option(
+            help="lab: the same, of the cautious labs to calibrate on (each at least the "
+            "penalty trained on).",
+        ),
+    ] = ",".join(f"{value:g}" for value in NESTED_CAUTIOUS_PENALTIES),
     workers: Annotated[
         int | None, typer.Option(min=1, help="Simulation processes (default: all cores).")
     ] = None,
@@ -982,6 +999,10 @@ def experiment_command(
                 epochs=epochs,
                 lighter_penalty=lighter_penalty,
                 cautious_lighter_penalty=cautious_lighter_penalty,
+                nested_penalties=parse_positive_numbers("--nested-penalties", nested_penalties),
+                nested_cautious_penalties=parse_positive_numbers(
+                    "--nested-cautious-penalties", nested_cautious_penalties
+                ),
                 workers=workers,
             )
         elif name == "countermeasure":

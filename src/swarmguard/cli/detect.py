@@ -30,6 +30,7 @@ __all__ = [
     "calibrate_with_progress",
     "evaluate_with_progress",
     "load_model_or_detector",
+    "parse_positive_numbers",
     "parse_runs",
     "run_experiment_with_progress",
     "score_with_progress",
@@ -78,6 +79,28 @@ def parse_runs(text: str | None) -> list[int] | None:
             raise ConfigurationError(f"--runs: the range {part.strip()!r} is empty")
         runs.update(range(low, high + 1))
     return sorted(runs)
+
+
+def parse_positive_numbers(option: str, text: str) -> tuple[float, ...]:
+    """Positive numbers from ``"1,4,16"`` (lighter penalties, margins), checked before any
+    work.
+
+    Raises:
+        ConfigurationError: not a list of positive numbers.
+
+    Example:
+        >>> parse_positive_numbers("--nested-penalties", "1, 4")
+        (1.0, 4.0)
+    """
+    try:
+        values = tuple(float(part) for part in text.split(","))
+    except ValueError:
+        values = ()
+    if not values or not all(value > 0 for value in values):
+        raise ConfigurationError(
+            f"{option}: expected positive numbers such as 1,4,16, got {text!r}"
+        )
+    return values
 
 
 def parse_size_bands(text: str | None) -> list[int] | None:

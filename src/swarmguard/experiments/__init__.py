@@ -20,6 +20,8 @@ from swarmguard.experiments.lab import (
     LAB_LIGHTER_PENALTY,
     LAB_TRAIN_RUNS,
     LAB_TUNING_RUNS,
+    NESTED_CAUTIOUS_PENALTIES,
+    NESTED_PENALTIES,
     PUBLISHED_HARDWARE,
     run_lab_experiment,
 )
@@ -46,6 +48,8 @@ __all__ = [
     "LAB_LIGHTER_PENALTY",
     "LAB_TRAIN_RUNS",
     "LAB_TUNING_RUNS",
+    "NESTED_CAUTIOUS_PENALTIES",
+    "NESTED_PENALTIES",
     "PUBLISHED",
     "PUBLISHED_HARDWARE",
     "countermeasure_lines",

@@ -21,6 +21,7 @@ import dataclasses
 import json
 import os
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -47,11 +48,11 @@ from swarmguard.evaluation import (
 )
 from swarmguard.experiments.progress import Progress, no_progress
 from swarmguard.identification import identify, shuffled_runs_by_variant
-from swarmguard.models import load_model
+from swarmguard.models import MotionModel, load_model
 from swarmguard.simulation import PRESETS, ScenarioPreset, load_preset
 from swarmguard.simulation.generate import DatasetJob, generate_dataset, worker_pool
 from swarmguard.simulation.presets import preset_toml
-from swarmguard.training import RECOMMENDED_TRAINING, train, training_data_for
+from swarmguard.training import RECOMMENDED_TRAINING, TrainingConfig, train, training_data_for
 from swarmguard.viz import save_report, save_residual_figure
 
 __all__ = [
@@ -60,8 +61,11 @@ __all__ = [
     "LAB_LIGHTER_PENALTY",
     "LAB_TRAIN_RUNS",
     "LAB_TUNING_RUNS",
+    "NESTED_CAUTIOUS_PENALTIES",
     "NESTED_DETECTOR",
+    "NESTED_PENALTIES",
     "PUBLISHED_HARDWARE",
+    "NestedCandidate",
     "assign_folds",
     "choose_on_own_runs",
     "run_lab_experiment",
@@ -103,6 +107,11 @@ LAB_DETECTORS: tuple[tuple[str, str, str, float, float | None], ...] = (
 #: alone (nested): see :func:`choose_on_own_runs`.
 NESTED_DETECTOR = "nested choice 5%"
 NESTED_FPR = 0.05
+
+#: The lighter penalties the nested choice weighs, beside the recipe's: of the lab to train on,
+#: and of the cautious lab to calibrate on (each pair with the cautious one at least as large).
+NESTED_PENALTIES = (1.0, 4.0)
+NESTED_CAUTIOUS_PENALTIES = (4.0, 16.0, 64.0)
 
 
 def assign_folds(dataset: Dataset, folds: int, seed: int) -> dict[int, int]:
@@ -151,6 +160,8 @@ def run_lab_experiment(
     epochs: int | None = None,
     lighter_penalty: float = LAB_LIGHTER_PENALTY,
     cautious_lighter_penalty: float = LAB_CAUTIOUS_LIGHTER_PENALTY,
+    nested_penalties: Sequence[float] = NESTED_PENALTIES,
+    nested_cautious_penalties: Sequence[float] = NESTED_CAUTIOUS_PENALTIES,
     workers: int | None = None,
     on_progress: Progress = no_progress,
 ) -> Path:
@@ -167,11 +178,16 @@ def run_lab_experiment(
         seed: of the folds, the identification, the simulations and the training.
         train_runs, tuning_runs: simulated normal runs per fold, of the identified lab to train
             on and of the cautious lab to calibrate on.
-        trials: candidates per identification (two per fold).
+        trials: candidates per identification (one per lighter penalty and fold).
         epochs: training epochs (default: the ``lloyd`` model's recommended ones).
         lighter_penalty, cautious_lighter_penalty: of the identification of the lab to train on
             and of the cautious lab to calibrate on
-            (:func:`~swarmguard.identification.identify`).
+            (:func:`~swarmguard.identification.identify`): the recipe whose detectors are the
+            report's rows.
+        nested_penalties, nested_cautious_penalties: the penalties whose labs the nested
+            choice also weighs: a model trained on the lab of each of the first, calibrated on
+            the cautious lab of each of the second at least as large
+            (:func:`choose_on_own_runs`).
         workers: simulation processes (default: all cores).
         on_progress: called as stages advance.
 
@@ -192,87 +208,90 @@ def run_lab_experiment(
     comparisons: dict[str, list[dict[str, object]]] = {}
     skipped: list[str] = []
     n_workers = workers or os.cpu_count() or 1
+    pairs = _nested_pairs(
+        lighter_penalty, cautious_lighter_penalty, nested_penalties, nested_cautious_penalties
+    )
     for fold in range(folds):
         folder = root / f"fold-{fold}"
         test_runs = np.array(sorted(r for r, k in fold_of.items() if k == fold), dtype=np.int64)
         own_runs = np.array(sorted(r for r, k in fold_of.items() if k != fold), dtype=np.int64)
-        presets = {}
-        for name, lab_name, penalty in (
-            ("train", "lab", lighter_penalty),
-            ("tuning", "cautious lab", cautious_lighter_penalty),
-        ):
-            presets[name], comparison = _identified(
-                lab,
-                own_runs,
-                folder / lab_name.replace(" ", "-"),
-                trials,
-                seed + fold,
-                penalty,
-                on_progress,
-                f"identify fold {fold} {lab_name}",
-            )
-            comparisons[f"fold {fold}, {lab_name}: {len(test_runs)} runs not fitted"] = comparison
-        data = {}
-        with worker_pool(n_workers) as pool:
-            for name, runs, offset in (("train", train_runs, 1), ("tuning", tuning_runs, 2)):
-                job = DatasetJob(
-                    runs=runs, preset=presets[name], seed=seed * 1000 + 10 * fold + offset
-                )
-                stage = f"simulate fold {fold} {name}"
-                data[name] = read_dataset(
-                    generate_dataset(
-                        folder / "data" / name,
-                        job,
-                        workers=n_workers,
-                        pool=pool,
-                        progress=lambda n, stage=stage, total=runs: on_progress(stage, n, total),
-                    )
-                )
-        stage = f"train fold {fold}"
-        result = train(
-            training_data_for("lloyd", data["train"], seed=training.seed),
-            "lloyd",
-            folder / "lloyd.pt",
-            training,
-            on_epoch=lambda record, best, stage=stage: on_progress(stage, 1, training.epochs),
+        labs = _FoldLabs(
+            lab, own_runs, folder, fold, trials, seed, lighter_penalty, cautious_lighter_penalty
         )
-        model, metadata = load_model(result.model_path)
-        tuning = {"simulation": data["tuning"], "lab": lab}
-        scores = {
-            "simulation": score_dataset(model, data["tuning"]),
-            "lab": score_dataset(model, lab, runs=own_runs.tolist(), name="lab"),
-        }
-        on_progress(f"score fold {fold}", 1, 1)
-        simulated_joint = None
-        detectors = {}
-        for label, source, criterion, fpr, confidence in LAB_DETECTORS:
-            references = simulated_joint if (source, criterion) == ("lab", "joint") else None
-            try:
-                detector = calibrate_detector(
-                    model,
-                    metadata,
-                    tuning[source],
-                    scores=scores[source],
-                    criterion=criterion,
-                    fpr=fpr,
-                    confidence=confidence,
-                    references=references,
+        for role, penalty in (("lab", lighter_penalty), ("cautious lab", cautious_lighter_penalty)):
+            comparison = labs.preset(penalty, on_progress)[1]
+            comparisons[f"fold {fold}, {role}: {len(test_runs)} runs not fitted"] = comparison
+        with worker_pool(n_workers) as pool:
+            train_data = {
+                penalty: labs.simulated(penalty, "train", train_runs, pool, n_workers, on_progress)
+                for penalty in dict.fromkeys(train for train, _ in pairs)
+            }
+            tuning = {
+                penalty: labs.simulated(
+                    penalty, "tuning", tuning_runs, pool, n_workers, on_progress
                 )
-            except InputError as error:
-                skipped.append(f"{label}, fold {fold}: {error}")
-                continue
-            if label == "sim joint 5%":
-                simulated_joint = detector.calibration.criterion
-            save_detector(folder / "detectors" / f"{label.replace(' ', '-')}.detector", detector)
-            detectors[label] = detector
-        judged = judge(detectors, {"lab": lab}, runs=test_runs.tolist())
+                for penalty in dict.fromkeys(cautious for _, cautious in pairs)
+            }
+        models = {
+            penalty: labs.trained(penalty, data, training, on_progress)
+            for penalty, data in train_data.items()
+        }
+        own_scores = {
+            penalty: score_dataset(model, lab, runs=own_runs.tolist(), name="lab")
+            for penalty, (model, _) in models.items()
+        }
+        candidates: dict[str, NestedCandidate] = {}
+        fixed: dict[str, Detector] = {}
+        for train_penalty, cautious in pairs:
+            model, metadata = models[train_penalty]
+            scores = {
+                "simulation": score_dataset(model, tuning[cautious]),
+                "lab": own_scores[train_penalty],
+            }
+            tuning_sets = {"simulation": tuning[cautious], "lab": lab}
+            recipe = (train_penalty, cautious) == (lighter_penalty, cautious_lighter_penalty)
+            simulated_joint = None
+            for row in LAB_DETECTORS:
+                label, source, criterion, fpr, confidence = row
+                lab_joint = (source, criterion) == ("lab", "joint")
+                name = _nested_label(label, source, criterion, train_penalty, cautious)
+                if not recipe and (fpr != NESTED_FPR or name in candidates):
+                    continue
+                try:
+                    detector = calibrate_detector(
+                        model,
+                        metadata,
+                        tuning_sets[source],
+                        scores=scores[source],
+                        criterion=criterion,
+                        fpr=fpr,
+                        confidence=confidence,
+                        references=simulated_joint if lab_joint else None,
+                    )
+                except InputError as error:
+                    if recipe:
+                        skipped.append(f"{label}, fold {fold}: {error}")
+                    continue
+                if label == "sim joint 5%":
+                    simulated_joint = detector.calibration.criterion
+                if recipe:
+                    save_detector(
+                        folder / "detectors" / f"{label.replace(' ', '-')}.detector", detector
+                    )
+                    fixed[label] = detector
+                if fpr == NESTED_FPR and name not in candidates:
+                    references = simulated_joint if criterion == "joint" else None
+                    candidates[name] = NestedCandidate(
+                        name, row, detector, own_scores[train_penalty], references
+                    )
+        on_progress(f"score fold {fold}", 1, 1)
+        chosen, reason = choose_on_own_runs(list(candidates.values()), lab, own_runs, seed + fold)
+        choices.append(f"fold {fold}: {chosen.label} ({reason})")
+        judged = judge(
+            {**fixed, NESTED_DETECTOR: chosen.detector}, {"lab": lab}, runs=test_runs.tolist()
+        )
         for label, judgement in judged.items():
             outcomes[label].append(judgement.outcomes)
-        chosen, reason = choose_on_own_runs(
-            detectors, lab, scores["lab"], own_runs, seed + fold, references=simulated_joint
-        )
-        choices.append(f"fold {fold}: {chosen} ({reason})")
-        outcomes[NESTED_DETECTOR].append(judged[chosen].outcomes)
     target_fprs = {label: fpr for label, _, _, fpr, _ in LAB_DETECTORS} | {
         NESTED_DETECTOR: NESTED_FPR
     }
@@ -303,6 +322,7 @@ def run_lab_experiment(
         skipped,
         lighter_penalty,
         cautious_lighter_penalty,
+        pairs,
         choices,
     )
     write_atomic(report, lambda handle: handle.write(text.encode()))
@@ -311,61 +331,78 @@ def run_lab_experiment(
     return report
 
 
+@dataclasses.dataclass(frozen=True)
+class NestedCandidate:
+    """A 5 % detector the nested choice may pick.
+
+    Attributes:
+        label: its name in the report, with the lighter penalties of its labs.
+        row: how it was calibrated, a row of :data:`LAB_DETECTORS`.
+        detector: the calibrated detector.
+        own_scores: its model's scores of the fold's own runs.
+        references: the references a "lab" joint detector keeps when it is recalibrated (those
+            of the same model's ``sim joint 5%``); None for other criteria.
+    """
+
+    label: str
+    row: tuple[str, str, str, float, float | None]
+    detector: Detector
+    own_scores: RobotScores
+    references: JointCriterion | None
+
+
 def choose_on_own_runs(
-    detectors: dict[str, Detector],
+    candidates: Sequence[NestedCandidate],
     lab: Dataset,
-    own_scores: RobotScores,
     own_runs: NDArray[np.int64],
     seed: int,
     *,
-    references: JointCriterion | None,
     fpr: float = NESTED_FPR,
-) -> tuple[str, str]:
-    """The ``fpr`` detector of a fold that does best on the fold's own runs, and why.
+) -> tuple[NestedCandidate, str]:
+    """The candidate of a fold that does best on the fold's own runs, and why.
 
-    Only the own runs (those the fold identified its lab on) decide. A detector calibrated on
+    Only the own runs (those the fold identified its labs on) decide. A detector calibrated on
     simulation is judged on them as it is. One calibrated on the real normal robots ("lab") is
     recalibrated on half of the own runs and judged on the other half, both ways (the halves
     dealt by variant with ``seed``). Best is the highest rate found of the rarest-found
     antagonist type among those whose false-positive rate stays within ``fpr``; ties go to the
-    lower false-positive rate, then to the earlier of :data:`LAB_DETECTORS`.
+    lower false-positive rate, then to the earlier candidate.
 
     Args:
-        detectors: the fold's calibrated detectors by label (those of :data:`LAB_DETECTORS`).
-        lab: the real runs. own_scores: the fold's model's scores of ``own_runs``.
-        own_runs: (R,) int64, the fold's own run ids. seed: of the halves.
-        references: the references a "lab" joint detector keeps (those of ``sim joint 5%``).
-        fpr: the rate of the detectors to choose among.
+        candidates: the fold's ``fpr`` detectors, in order of preference.
+        lab: the real runs. own_runs: (R,) int64, the fold's own run ids. seed: of the halves.
+        fpr: the rate the candidates were calibrated to.
 
     Returns:
-        The chosen label and a line of its inner figures.
+        The chosen candidate and a line of its inner figures.
 
     Raises:
-        InputError: none of ``detectors`` is one of :data:`LAB_DETECTORS` at ``fpr``.
+        InputError: no candidate.
     """
-    kinds = robot_truth(lab, own_scores.run_id, own_scores.robot).behaviour
+    if not candidates:
+        raise InputError("candidates: the nested choice needs at least one calibrated detector")
     halves = [group[np.isin(group, own_runs)] for group in shuffled_runs_by_variant(lab, seed)]
     first_half = np.concatenate([group[::2] for group in halves])
-    in_first = np.isin(own_scores.run_id, first_half)
-    candidates = [row for row in LAB_DETECTORS if row[3] == fpr and row[0] in detectors]
-    if not candidates:
-        raise InputError(f"detectors: none of the {fpr:g} detectors of LAB_DETECTORS among them")
     ranked = []
-    for order, (label, source, criterion, _, confidence) in enumerate(candidates):
+    for order, candidate in enumerate(candidates):
+        _, source, criterion, _, confidence = candidate.row
+        own_scores = candidate.own_scores
+        kinds = robot_truth(lab, own_scores.run_id, own_scores.robot).behaviour
         if source == "simulation":
-            flagged = detectors[label].decide(own_scores).verdict
+            flagged = candidate.detector.decide(own_scores).verdict
         else:
+            in_first = np.isin(own_scores.run_id, first_half)
             flagged = np.zeros(len(own_scores), dtype=bool)
             for calibrate_on in (in_first, ~in_first):
                 inner = calibrate_detector(
-                    detectors[label].model,
-                    detectors[label].model_metadata,
+                    candidate.detector.model,
+                    candidate.detector.model_metadata,
                     lab,
                     scores=own_scores.select(calibrate_on),
                     criterion=criterion,
                     fpr=fpr,
                     confidence=confidence,
-                    references=references if criterion == "joint" else None,
+                    references=candidate.references,
                 )
                 flagged[~calibrate_on] = inner.decide(own_scores.select(~calibrate_on)).verdict
         false_positive = float(flagged[kinds == "normal"].mean())
@@ -373,10 +410,132 @@ def choose_on_own_runs(
             kind: float(flagged[kinds == kind].mean()) for kind in sorted(set(kinds) - {"normal"})
         }
         rarest = min(found.values(), default=0.0)
-        ranked.append(((false_positive <= fpr, rarest, -false_positive, -order), label, found))
-    (_, _, negative_false_positive, _), chosen, found = max(ranked)
+        ranked.append(((false_positive <= fpr, rarest, -false_positive, -order), found))
+    (_, _, negative_false_positive, negative_order), found = max(ranked)
     figures = ", ".join(f"{kind} {rate:.2f}" for kind, rate in found.items())
-    return chosen, f"on its own runs: FPR {-negative_false_positive:.3f}; {figures}"
+    reason = f"on its own runs: FPR {-negative_false_positive:.3f}; {figures}"
+    return candidates[-negative_order], reason
+
+
+def _nested_pairs(
+    lighter_penalty: float,
+    cautious_lighter_penalty: float,
+    train_penalties: Sequence[float],
+    cautious_penalties: Sequence[float],
+) -> list[tuple[float, float]]:
+    """The (train, cautious) lighter penalties of every model and tuning lab the nested choice
+    weighs: the recipe's pair first, then every pair whose cautious lab errs at least as far
+    towards noise as the one trained on.
+
+    Raises:
+        InputError: a penalty that is not positive.
+    """
+    for name, values in (
+        ("nested_penalties", train_penalties),
+        ("nested_cautious_penalties", cautious_penalties),
+    ):
+        for value in values:
+            if not value > 0:
+                raise InputError(f"{name}: expected positive lighter penalties, got {value!r}")
+    grid = [(t, c) for t in train_penalties for c in cautious_penalties if c >= t]
+    return list(dict.fromkeys([(lighter_penalty, cautious_lighter_penalty), *grid]))
+
+
+def _nested_label(
+    label: str, source: str, criterion: str, train_penalty: float, cautious: float
+) -> str:
+    """A candidate's name: its row and the penalties it depends on (a "lab" row other than
+    joint takes nothing from the cautious lab)."""
+    if source == "lab" and criterion != "joint":
+        return f"{label}, trained on penalty {train_penalty:g}"
+    return f"{label}, trained on penalty {train_penalty:g}, cautious {cautious:g}"
+
+
+class _FoldLabs:
+    """One fold's labs, their simulated runs and models, each identified, simulated or trained
+    once and kept under the fold's folder, so that a rerun reads them back."""
+
+    def __init__(
+        self,
+        lab: Dataset,
+        own_runs: NDArray[np.int64],
+        folder: Path,
+        fold: int,
+        trials: int,
+        seed: int,
+        lighter_penalty: float,
+        cautious_lighter_penalty: float,
+    ) -> None:
+        self.lab, self.own_runs, self.folder, self.fold = lab, own_runs, folder, fold
+        self.trials, self.seed = trials, seed
+        self.recipe = {lighter_penalty: "lab", cautious_lighter_penalty: "cautious-lab"}
+        self.presets: dict[float, tuple[ScenarioPreset, list[dict[str, object]]]] = {}
+
+    def _stem(self, penalty: float) -> str:
+        return self.recipe.get(penalty, f"lab-penalty-{penalty:g}")
+
+    def preset(
+        self, penalty: float, on_progress: Progress
+    ) -> tuple[ScenarioPreset, list[dict[str, object]]]:
+        """The lab identified on the own runs with ``penalty``, and its residual comparison on
+        the fold's runs."""
+        if penalty not in self.presets:
+            stem = self._stem(penalty)
+            self.presets[penalty] = _identified(
+                self.lab,
+                self.own_runs,
+                self.folder / stem,
+                self.trials,
+                self.seed + self.fold,
+                penalty,
+                on_progress,
+                f"identify fold {self.fold} {stem.replace('-', ' ')}",
+            )
+        return self.presets[penalty]
+
+    def simulated(
+        self,
+        penalty: float,
+        use: str,
+        runs: int,
+        pool: object,
+        workers: int,
+        on_progress: Progress,
+    ) -> Dataset:
+        """``runs`` simulated normal runs of the lab identified with ``penalty``, to train on
+        (``use`` "train") or to calibrate on ("tuning")."""
+        preset = self.preset(penalty, on_progress)[0]
+        offset = {"train": 1, "tuning": 2}[use]
+        recipe = self.recipe.get(penalty) == {"train": "lab", "tuning": "cautious-lab"}[use]
+        name = use if recipe else f"{use}-penalty-{penalty:g}"
+        job = DatasetJob(runs=runs, preset=preset, seed=self.seed * 1000 + 10 * self.fold + offset)
+        stage = f"simulate fold {self.fold} {name.replace('-', ' ')}"
+        return read_dataset(
+            generate_dataset(
+                self.folder / "data" / name,
+                job,
+                workers=workers,
+                pool=pool,
+                progress=lambda n: on_progress(stage, n, runs),
+            )
+        )
+
+    def trained(
+        self, penalty: float, data: Dataset, training: TrainingConfig, on_progress: Progress
+    ) -> tuple[MotionModel, dict[str, object]]:
+        """The ``lloyd`` model trained on ``data``, the runs of the lab identified with
+        ``penalty``."""
+        recipe = self.recipe.get(penalty) == "lab"
+        path = self.folder / ("lloyd.pt" if recipe else f"lloyd-penalty-{penalty:g}.pt")
+        stage = f"train fold {self.fold}" + ("" if recipe else f" penalty {penalty:g}")
+        result = train(
+            training_data_for("lloyd", data, seed=training.seed),
+            "lloyd",
+            path,
+            training,
+            on_epoch=lambda record, best: on_progress(stage, 1, training.epochs),
+        )
+        return load_model(result.model_path)
 
 
 def _identified(
@@ -436,6 +595,7 @@ def _method_section(
     skipped: list[str],
     lighter_penalty: float,
     cautious_lighter_penalty: float,
+    pairs: list[tuple[float, float]],
     choices: list[str],
 ) -> str:
     """How the numbers above were made, the residual tables, and what could not be measured."""
@@ -464,8 +624,11 @@ def _method_section(
         f"`{NESTED_DETECTOR}`: each fold's choice among its 5 % detectors, made on its own runs "
         "alone (`sim` detectors judged on them as they are; `lab` ones calibrated on one half "
         "of them and judged on the other, both ways): the most of the rarest-found antagonist "
-        "type at a false-positive rate within 5 %. The fold's runs are then judged by the "
-        "chosen detector, calibrated as the others are.",
+        "type at a false-positive rate within 5 %. It weighs the 5 % rows of models trained on "
+        "the labs identified with each lighter penalty and calibrated on the cautious labs of "
+        f"each (train, cautious) pair: {', '.join(f'({t:g}, {c:g})' for t, c in pairs)}, so "
+        "that the penalties too are chosen inside the training folds. The fold's runs are then "
+        "judged by the chosen detector.",
         "",
         *(f"- {choice}" for choice in choices),
         "",
