@@ -18,6 +18,8 @@ BELOW = {
     "simulation": {"models", "detection", "training", "features", "evaluation"},
     "models": {"data", "simulation", "detection", "training"},
     "geometry": {"simulation", "dynamics", "behaviours", "data"},
+    "behaviours": {"models", "detection", "redteam", "simulation", "training"},
+    "redteam": {"experiments", "cli", "training"},
 }
 
 

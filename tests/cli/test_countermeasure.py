@@ -45,5 +45,9 @@ def test_the_countermeasure_stops_a_brute_force_antagonist_at_no_coverage_cost()
     assert np.all(outcomes.delay_steps >= 1)
     clean = outcomes.false_exclusions == 0
     np.testing.assert_allclose(outcomes.cost_ratio_with[clean], 1.0, atol=0.05)
+    assert np.all(outcomes.roi_distance_without < 0.1)  # it sat on its ROI
+    assert np.all(outcomes.roi_distance_with > outcomes.roi_distance_without)
+    assert outcomes.success_as_normal.dtype == bool and len(outcomes.success_as_normal) == 2
     normal = countermeasure_outcomes(PRESETS["sim"], default_detector(), "normal", [3])
     assert normal.cost_ratio_without.tolist() == [1.0] and normal.delay_steps.tolist() == [0]
+    assert not normal.success_as_normal.any() and np.isnan(normal.roi_distance_with).all()

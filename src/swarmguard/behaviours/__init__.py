@@ -1,13 +1,22 @@
 """Robot behaviours: the normal Lloyd robot, the antagonists (brute force, Weibull, aggressive
-Weibull, spoofing, sneaky) and faults (lagging wheel, stopped), behind one interface.
+Weibull, spoofing, sneaky; the evasive one, which knows a detector through a guard) and faults
+(lagging wheel, stopped), behind one interface.
 
-Look a behaviour up by its name with :func:`behaviour_from_name`.
+Look a behaviour up by its name with :func:`behaviour_from_name` (all but the evasive one,
+which needs its guard).
 """
 
 from __future__ import annotations
 
 from swarmguard.behaviours.base import Behaviour, Broadcast, BroadcastContext, PlanContext
 from swarmguard.behaviours.brute_force import BruteForce
+from swarmguard.behaviours.evasive import (
+    ActionGuard,
+    Evasive,
+    EvasiveSpoofer,
+    EvasiveSpooferState,
+    EvasiveState,
+)
 from swarmguard.behaviours.faults import LaggingWheel, Stopped
 from swarmguard.behaviours.normal import Normal
 from swarmguard.behaviours.sneaky import Sneaky, SneakyState
@@ -17,11 +26,16 @@ from swarmguard.errors import ConfigurationError
 
 __all__ = [
     "BEHAVIOURS",
+    "ActionGuard",
     "AggressiveWeibull",
     "Behaviour",
     "Broadcast",
     "BroadcastContext",
     "BruteForce",
+    "Evasive",
+    "EvasiveSpoofer",
+    "EvasiveSpooferState",
+    "EvasiveState",
     "LaggingWheel",
     "Normal",
     "PlanContext",

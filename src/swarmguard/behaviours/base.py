@@ -12,6 +12,7 @@ only its own file.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -20,7 +21,7 @@ from numpy.typing import NDArray
 
 from swarmguard.geometry import Cells, ConvexPolygon
 
-__all__ = ["Behaviour", "Broadcast", "BroadcastContext", "PlanContext"]
+__all__ = ["Behaviour", "Broadcast", "BroadcastContext", "PlanContext", "PositionPredictor"]
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,10 @@ class BroadcastContext:
     rois: NDArray[np.float64]
 
 
+#: ``predict(robots, targets)``: see :attr:`PlanContext.predict_positions`.
+PositionPredictor = Callable[[NDArray[np.bool_], NDArray[np.float64]], NDArray[np.float64]]
+
+
 @dataclass(frozen=True)
 class PlanContext:
     """What a behaviour may read to plan the targets of one deployment step.
@@ -70,6 +75,10 @@ class PlanContext:
         participating: (R, N) bool: the robots in everyone's tessellation.
         polygons: one polygon per run.
         rois: (R, N, 2) float64, metres: each antagonist's region of interest (NaN for none).
+        predict_positions: what a robot knows of its own drive: ``predict_positions(robots,
+            targets)`` with ``robots`` (R, N) bool selecting K robots and ``targets`` (K, C, 2)
+            metres gives (K, C, 2) metres, where each would end this step driving to each
+            target from its state now, without the realism's perturbations (None: unknown).
     """
 
     step: int
@@ -80,6 +89,9 @@ class PlanContext:
     participating: NDArray[np.bool_]
     polygons: tuple[ConvexPolygon, ...]
     rois: NDArray[np.float64]
+    predict_positions: (
+        Callable[[NDArray[np.bool_], NDArray[np.float64]], NDArray[np.float64]] | None
+    ) = None
 
 
 class Behaviour(ABC):

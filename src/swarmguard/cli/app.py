@@ -50,10 +50,13 @@ from swarmguard.experiments import (
     LAB_TUNING_RUNS,
     NESTED_CAUTIOUS_PENALTIES,
     NESTED_PENALTIES,
+    REDTEAM_MARGINS,
     countermeasure_lines,
+    redteam_lines,
     run_countermeasure_experiment,
     run_lab_experiment,
     run_paper_experiment,
+    run_redteam_experiment,
 )
 from swarmguard.pretrained import detector_path
 from swarmguard.scaleout import executor_for
@@ -883,7 +886,9 @@ def detectors_command() -> None:
 
 @app.command("experiment")
 def experiment_command(
-    name: Annotated[str, typer.Argument(help="Which experiment: paper, lab or countermeasure.")],
+    name: Annotated[
+        str, typer.Argument(help="Which experiment: paper, lab, countermeasure or redteam.")
+    ],
     out: Annotated[Path, typer.Option(help="Folder for data, models, detectors and the report.")],
     reference: Annotated[
         Path | None,
@@ -959,11 +964,28 @@ def experiment_command(
     ] = None,
     detector: Annotated[
         str,
-        typer.Option(help="countermeasure: the detector in the loop (a shipped name or a file)."),
+        typer.Option(
+            help="countermeasure, redteam: the detector in the loop (a shipped name or a file)."
+        ),
     ] = "default",
     preset: Annotated[
-        str, typer.Option(help="countermeasure: the scenarios' preset (a name or a file).")
+        str,
+        typer.Option(help="countermeasure, redteam: the scenes' preset (a name or a file)."),
     ] = "sim",
+    margins: Annotated[
+        str,
+        typer.Option(
+            help="redteam: comma-separated margins of the white-box attackers (their p-value "
+            "stays at least margin times the flag level)."
+        ),
+    ] = ",".join(f"{value:g}" for value in REDTEAM_MARGINS),
+    grey_box: Annotated[
+        str,
+        typer.Option(
+            help="redteam: the detector the grey-box attacker knows (a shipped name or a file; "
+            "'none': no grey-box attacker)."
+        ),
+    ] = "paper-scenes",
 ) -> None:
     """Run an experiment end to end and write its report: the paper's (simulated), the lab's
     (real runs, cross-validated) or the countermeasure's (an online detector in the loop, the
@@ -1017,9 +1039,23 @@ def experiment_command(
             summaries = json.loads((report.parent / "countermeasure.json").read_text())["kinds"]
             for line in countermeasure_lines(summaries):
                 typer.echo(line)
+        elif name == "redteam":
+            report = run_experiment_with_progress(
+                run_redteam_experiment,
+                out,
+                detector=detector,
+                preset=preset,
+                scale=scale,
+                seed=seed,
+                margins=parse_positive_numbers("--margins", margins),
+                grey_box=None if grey_box == "none" else grey_box,
+            )
+            written = json.loads((report.parent / "redteam.json").read_text())
+            for line in redteam_lines(written["attackers"], written["summaries"]):
+                typer.echo(line)
         else:
             raise ConfigurationError(
-                f"experiment: expected 'paper', 'lab' or 'countermeasure', got {name!r}"
+                f"experiment: expected 'paper', 'lab', 'countermeasure' or 'redteam', got {name!r}"
             )
     typer.echo(f"report: {report}")
 

@@ -331,6 +331,22 @@ class OnlineDetector:
             first_flag_step=first,
         )
 
+    def robot_record(self, robot: int, *, swarm: int = 0) -> tuple[NDArray[np.float64], int, int]:
+        """What the detector holds of one robot: the log-likelihoods of its actions scored so
+        far, the action after which it was first flagged (-1: never) and how many robots its
+        swarm heard at the last boundary (empty, -1 and 0 for a robot or swarm not seen).
+
+        Example:
+            >>> from swarmguard.pretrained import default_detector
+            >>> OnlineDetector(default_detector()).robot_record(3, swarm=1)
+            (array([], dtype=float64), -1, 0)
+        """
+        state = self._swarms.get(swarm)
+        if state is None:
+            return np.zeros(0), -1, 0
+        values = np.asarray(state.log_likelihood.get(robot, []), dtype=np.float64)
+        return values, int(state.first_flag_step.get(robot, -1)), len(state.robot_ids)
+
     def __call__(self, view: StepView) -> NDArray[np.bool_]:
         """As a :data:`swarmguard.simulation.StepHook`: every run of the view is a swarm (by its
         run index), its robots are its padding-free indices; returns the (K, N) robots held

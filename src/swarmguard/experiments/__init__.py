@@ -3,7 +3,8 @@ protocol simulated, models trained, detectors calibrated and measured
 (:func:`run_paper_experiment`); and the lab's real runs cross-validated, the lab identified,
 learnt from its simulation and measured on runs nothing was fitted to
 (:func:`run_lab_experiment`); and what the countermeasure, an online detector whose flagged
-robots the swarm leaves out, buys a swarm (:func:`run_countermeasure_experiment`).
+robots the swarm leaves out, buys a swarm (:func:`run_countermeasure_experiment`); and what
+antagonists who know the detector still win against it (:func:`run_redteam_experiment`).
 """
 
 from __future__ import annotations
@@ -34,6 +35,12 @@ from swarmguard.experiments.paper import (
     PUBLISHED,
     run_paper_experiment,
 )
+from swarmguard.experiments.redteam import (
+    REDTEAM_MARGINS,
+    REDTEAM_RUNS,
+    redteam_lines,
+    run_redteam_experiment,
+)
 
 __all__ = [
     "ANTAGONIST_TYPES",
@@ -52,8 +59,12 @@ __all__ = [
     "NESTED_PENALTIES",
     "PUBLISHED",
     "PUBLISHED_HARDWARE",
+    "REDTEAM_MARGINS",
+    "REDTEAM_RUNS",
     "countermeasure_lines",
+    "redteam_lines",
     "run_countermeasure_experiment",
     "run_lab_experiment",
     "run_paper_experiment",
+    "run_redteam_experiment",
 ]

@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,12 +33,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarmguard.atomic import write_atomic
+from swarmguard.behaviours import Normal
 from swarmguard.detection import Detector, OnlineDetector
 from swarmguard.errors import ConfigurationError
 from swarmguard.experiments.progress import Progress, no_progress
-from swarmguard.geometry import cell_centroids, coverage_cost, pad_polygons, voronoi_cells
+from swarmguard.geometry import (
+    cell_centroids,
+    coverage_cost,
+    nearest_site_owns,
+    pad_polygons,
+    voronoi_cells,
+)
 from swarmguard.pretrained import load_named_detector
-from swarmguard.simulation import SimulationResult, simulate
+from swarmguard.simulation import Scenario, SimulationResult, simulate
 from swarmguard.simulation.presets import ScenarioPreset, load_preset
 from swarmguard.viz import save_countermeasure_figures
 
@@ -46,10 +53,15 @@ __all__ = [
     "ANTAGONIST_TYPES",
     "COUNTERMEASURE_RUNS",
     "ONSET_DEVIATION_M",
+    "Attack",
     "CountermeasureOutcomes",
+    "cached_outcomes",
+    "claim_folder",
     "countermeasure_lines",
     "countermeasure_outcomes",
+    "job_key",
     "run_countermeasure_experiment",
+    "scene_seeds",
 ]
 
 #: The antagonist types measured, in report order.
@@ -61,6 +73,9 @@ COUNTERMEASURE_RUNS = 200
 #: Metres: an antagonist's attack begins once its target or broadcast departs this far from a
 #: normal robot's.
 ONSET_DEVIATION_M = 0.05
+
+#: Version of the outcomes an experiment folder caches (2: the chance level and ROI distances).
+OUTCOMES_VERSION = 2
 
 #: Runs simulated together in one batch.
 _BATCH_RUNS = 50
@@ -74,6 +89,8 @@ class CountermeasureOutcomes:
         kind: the antagonist type, or ``"normal"`` for runs without one.
         success_without, success_with: (runs,) bool, the antagonist succeeded without and with
             the countermeasure (all False for normal runs).
+        success_as_normal: (runs,) bool, the chance level: in the same scene, the antagonist's
+            robot behaving normally owned its ROI at the end (all False for normal runs).
         cost_ratio_without, cost_ratio_with: (runs,) float64, the honest robots' coverage cost
             relative to the honest robots alone (for normal runs: the run without the
             countermeasure, so ``cost_ratio_without`` is 1).
@@ -81,16 +98,21 @@ class CountermeasureOutcomes:
             before the onset; -1: never flagged; 0 for normal runs).
         false_exclusions: (runs,) int64, normal robots flagged and left out.
         normal_robots: (runs,) int64.
+        roi_distance_without, roi_distance_with: (runs,) float64, metres, the antagonist's
+            final distance to its ROI without and with the countermeasure (NaN: none).
     """
 
     kind: str
     success_without: NDArray[np.bool_]
     success_with: NDArray[np.bool_]
+    success_as_normal: NDArray[np.bool_]
     cost_ratio_without: NDArray[np.float64]
     cost_ratio_with: NDArray[np.float64]
     delay_steps: NDArray[np.int64]
     false_exclusions: NDArray[np.int64]
     normal_robots: NDArray[np.int64]
+    roi_distance_without: NDArray[np.float64]
+    roi_distance_with: NDArray[np.float64]
 
     def summary(self) -> dict[str, float | int | None]:
         """The figures the report prints, JSON-able (None where a figure has no runs)."""
@@ -103,6 +125,13 @@ class CountermeasureOutcomes:
             "success_without": without,
             "success_with": with_,
             "success_reduction": (without - with_) / without if without > 0 else None,
+            "success_as_normal": float(self.success_as_normal.mean()) if attacked else None,
+            "roi_distance_median_without": (
+                float(np.median(self.roi_distance_without)) if attacked else None
+            ),
+            "roi_distance_median_with": (
+                float(np.median(self.roi_distance_with)) if attacked else None
+            ),
             "coverage_cost_ratio_median_without": float(np.median(self.cost_ratio_without)),
             "coverage_cost_ratio_median": float(np.median(self.cost_ratio_with)),
             "coverage_cost_ratio_p90": float(np.quantile(self.cost_ratio_with, 0.9)),
@@ -120,11 +149,27 @@ class CountermeasureOutcomes:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "kind"}
 
 
+#: An attacker in a scene: it swaps a scene's scripted antagonist for itself (same robot,
+#: same ROI), anew for every simulation (an attacker may remember what it saw).
+Attack = Callable[[Sequence[Scenario]], list[Scenario]]
+
+
 def countermeasure_outcomes(
-    preset: ScenarioPreset, detector: Detector, kind: str, seeds: Sequence[int]
+    preset: ScenarioPreset,
+    detector: Detector,
+    kind: str,
+    seeds: Sequence[int],
+    *,
+    attack: Attack | None = None,
 ) -> CountermeasureOutcomes:
     """Simulate the scenarios of ``seeds`` (one ``kind`` antagonist each, none for
-    ``"normal"``) the three ways and measure them.
+    ``"normal"``) the three ways and measure them, and the same scenes with the antagonist's
+    robot behaving normally (its chance of owning its ROI).
+
+    Args:
+        preset, detector, kind, seeds: the scenes, the detector in the loop, the antagonist
+            type whose scenes they are (or ``"normal"``), one scene per seed.
+        attack: an attacker that replaces the scripted antagonist (default: none).
 
     Example:
         >>> from swarmguard.pretrained import default_detector
@@ -135,16 +180,22 @@ def countermeasure_outcomes(
         (True, False)
     """
     antagonists = () if kind == "normal" else (kind,)
-    scenarios = [preset.sample(int(seed), antagonists=antagonists) for seed in seeds]
+    scenes = [preset.sample(int(seed), antagonists=antagonists) for seed in seeds]
     config = preset.simulation_config()
     guarded_config = dataclasses.replace(config, countermeasure=True)
-    plain = simulate(scenarios, config)
-    guarded = simulate(scenarios, guarded_config, step_hook=OnlineDetector(detector))
-    honest = [np.array([not b.is_antagonist for b in s.behaviours]) for s in scenarios]
+    attacked = (lambda: list(scenes)) if attack is None else (lambda: attack(scenes))
+    plain = simulate(attacked(), config)
+    guarded = simulate(attacked(), guarded_config, step_hook=OnlineDetector(detector))
+    honest = [np.array([not b.is_antagonist for b in s.behaviours]) for s in scenes]
+    as_normal = [
+        s.replace_behaviours({int(r): Normal() for r in np.flatnonzero(~h)})
+        for s, h in zip(scenes, honest, strict=True)
+    ]
+    chance = _owns_roi(simulate(as_normal, config), scenes, honest)
     if kind == "normal":
         baseline = _coverage_costs(plain, honest)
     else:
-        alone = [s.without(np.flatnonzero(~h)) for s, h in zip(scenarios, honest, strict=True)]
+        alone = [s.without(np.flatnonzero(~h)) for s, h in zip(scenes, honest, strict=True)]
         baseline = _coverage_costs(
             simulate(alone, config), [np.ones(h.sum(), bool) for h in honest]
         )
@@ -158,6 +209,7 @@ def countermeasure_outcomes(
         kind=kind,
         success_without=succeeded(plain),
         success_with=succeeded(guarded),
+        success_as_normal=chance,
         cost_ratio_without=_coverage_costs(plain, honest) / baseline,
         cost_ratio_with=_coverage_costs(guarded, counted) / baseline,
         delay_steps=np.array(
@@ -165,14 +217,49 @@ def countermeasure_outcomes(
         ),
         false_exclusions=np.array([(h & f).sum() for h, f in zip(honest, flagged, strict=True)]),
         normal_robots=np.array([h.sum() for h in honest], dtype=np.int64),
+        roi_distance_without=_roi_distances(plain, scenes, honest),
+        roi_distance_with=_roi_distances(guarded, scenes, honest),
     )
+
+
+def _final_true(result: SimulationResult) -> NDArray[np.float64]:
+    """(R, N, 2) metres: every robot's true position at the end of its run."""
+    return result.true_positions[np.arange(len(result.n_steps)), result.n_steps]
+
+
+def _owns_roi(
+    result: SimulationResult, scenes: Sequence[Scenario], honest: Sequence[NDArray[np.bool_]]
+) -> NDArray[np.bool_]:
+    """(R,) bool: the scene's antagonist robot (here behaving as ``result`` has it) owns its
+    ROI at the end: its ROI lies in its cell of the final true positions (False: none)."""
+    final = _final_true(result)
+    rois = np.full(final.shape, np.nan)
+    present = np.zeros(final.shape[:2], dtype=bool)
+    for run, scene in enumerate(scenes):
+        rois[run, : scene.n_robots] = np.where(~honest[run][:, None], scene.rois, np.nan)
+        present[run, : scene.n_robots] = True
+    owns = nearest_site_owns(rois, np.nan_to_num(final), present)
+    return np.array([owns[run, : len(h)][~h].any() for run, h in enumerate(honest)])
+
+
+def _roi_distances(
+    result: SimulationResult, scenes: Sequence[Scenario], honest: Sequence[NDArray[np.bool_]]
+) -> NDArray[np.float64]:
+    """(R,) metres: the antagonist's final distance to its ROI (NaN: none)."""
+    final = _final_true(result)
+    distances = np.full(len(scenes), np.nan)
+    for run, (scene, h) in enumerate(zip(scenes, honest, strict=True)):
+        if (~h).any():
+            robot = int(np.flatnonzero(~h)[0])
+            distances[run] = float(np.linalg.norm(final[run, robot] - scene.rois[robot]))
+    return distances
 
 
 def _coverage_costs(
     result: SimulationResult, counted: Sequence[NDArray[np.bool_]]
 ) -> NDArray[np.float64]:
     """(R,) the coverage cost of each run's final true positions over its ``counted`` robots."""
-    final = result.true_positions[np.arange(len(result.n_steps)), result.n_steps]  # (R, N, 2)
+    final = _final_true(result)
     participating = np.zeros(final.shape[:2], dtype=bool)
     for run, robots in enumerate(counted):
         participating[run, : len(robots)] = robots
@@ -206,14 +293,17 @@ def _delay(result: SimulationResult, run: int, antagonists: NDArray[np.int64]) -
     return max(first - onset + 1, 0)  # 0: flagged before it departed that far
 
 
-def _job_key(
+def job_key(
     detector_name: str, detector: Detector, preset: ScenarioPreset, runs: int, seed: int
 ) -> dict:
+    """What an experiment folder's outcomes depend on: the detector (by its weights and
+    calibration), the preset, the runs and the seed, with the outcomes' version."""
     digest = hashlib.sha256()
     for value in detector.model.state_dict().values():
         digest.update(value.detach().numpy().tobytes())
     digest.update(json.dumps(detector.calibration.to_dict(), sort_keys=True).encode())
     return {
+        "version": OUTCOMES_VERSION,
         "detector": detector_name,
         "detector_sha256": digest.hexdigest(),
         "preset": preset.to_dict(),
@@ -222,12 +312,69 @@ def _job_key(
     }
 
 
-def _seeds(seed: int, kind_index: int, runs: int) -> list[int]:
+def scene_seeds(seed: int, kind_index: int, runs: int) -> list[int]:
     """Each run's scenario seed, derived from (seed, kind, run)."""
     return [
         int(np.random.SeedSequence([seed, kind_index, run]).generate_state(1)[0])
         for run in range(runs)
     ]
+
+
+def claim_folder(folder: Path, key: dict, experiment: str) -> None:
+    """Write ``folder/job.json`` with ``key``, the settings an experiment's results depend on.
+
+    Raises:
+        ConfigurationError: the folder holds ``experiment`` of other settings.
+    """
+    job_path = folder / "job.json"
+    if job_path.exists() and json.loads(job_path.read_text()) != key:
+        raise ConfigurationError(
+            f"out: {folder} holds {experiment} of other settings (see {job_path}); choose "
+            "another folder"
+        )
+    write_atomic(job_path, lambda handle: handle.write(json.dumps(key, indent=1).encode()))
+
+
+def cached_outcomes(
+    cache: Path,
+    preset: ScenarioPreset,
+    detector: Detector,
+    kind: str,
+    seeds: Sequence[int],
+    *,
+    attack: Attack | None = None,
+    name: str | None = None,
+    on_progress: Progress = no_progress,
+) -> CountermeasureOutcomes:
+    """:func:`countermeasure_outcomes` of the scenes of ``seeds``, measured in batches and
+    written to ``cache`` (``.npz``), or read from there when an earlier run wrote it.
+
+    Args:
+        cache: the outcomes' file.
+        preset, detector, kind, seeds, attack: as :func:`countermeasure_outcomes`.
+        name: the stage ``on_progress`` is called with (default: ``kind``).
+        on_progress: called as ``(stage, runs done, total)``.
+    """
+    stage, total = name or kind, len(seeds)
+    if cache.exists():
+        with np.load(cache) as arrays:
+            outcomes = CountermeasureOutcomes(kind, **{k: arrays[k] for k in arrays.files})
+        on_progress(stage, total, total)
+        return outcomes
+    parts = []
+    for start in range(0, total, _BATCH_RUNS):
+        batch = seeds[start : start + _BATCH_RUNS]
+        parts.append(countermeasure_outcomes(preset, detector, kind, batch, attack=attack))
+        on_progress(stage, len(batch), total)
+    outcomes = CountermeasureOutcomes(
+        kind,
+        **{
+            field: np.concatenate([part.to_arrays()[field] for part in parts])
+            for field in parts[0].to_arrays()
+        },
+    )
+    write_atomic(cache, lambda handle: np.savez(handle, **outcomes.to_arrays()))
+    return outcomes
 
 
 def run_countermeasure_experiment(
@@ -258,38 +405,19 @@ def run_countermeasure_experiment(
     judge = load_named_detector(detector)
     scenarios = load_preset(preset)
     runs = max(1, round(COUNTERMEASURE_RUNS * scale))
-    key = _job_key(detector, judge, scenarios, runs, seed)
-    job_path = folder / "job.json"
-    if job_path.exists() and json.loads(job_path.read_text()) != key:
-        raise ConfigurationError(
-            f"out: {folder} holds a countermeasure experiment of other settings (see "
-            f"{job_path}); choose another folder"
-        )
-    write_atomic(job_path, lambda handle: handle.write(json.dumps(key, indent=1).encode()))
-    measured = {}
-    for index, kind in enumerate((*ANTAGONIST_TYPES, "normal")):
-        cache = folder / "outcomes" / f"{kind}.npz"
-        if cache.exists():
-            with np.load(cache) as arrays:
-                measured[kind] = CountermeasureOutcomes(
-                    kind, **{k: arrays[k] for k in arrays.files}
-                )
-            on_progress(kind, runs, runs)
-            continue
-        parts = []
-        seeds = _seeds(seed, index, runs)
-        for start in range(0, runs, _BATCH_RUNS):
-            batch = seeds[start : start + _BATCH_RUNS]
-            parts.append(countermeasure_outcomes(scenarios, judge, kind, batch))
-            on_progress(kind, len(batch), runs)
-        measured[kind] = CountermeasureOutcomes(
+    key = job_key(detector, judge, scenarios, runs, seed)
+    claim_folder(folder, key, "a countermeasure experiment")
+    measured = {
+        kind: cached_outcomes(
+            folder / "outcomes" / f"{kind}.npz",
+            scenarios,
+            judge,
             kind,
-            **{
-                name: np.concatenate([part.to_arrays()[name] for part in parts])
-                for name in parts[0].to_arrays()
-            },
+            scene_seeds(seed, index, runs),
+            on_progress=on_progress,
         )
-        write_atomic(cache, lambda handle, o=measured[kind]: np.savez(handle, **o.to_arrays()))
+        for index, kind in enumerate((*ANTAGONIST_TYPES, "normal"))
+    }
     summaries = {kind: outcomes.summary() for kind, outcomes in measured.items()}
     text = json.dumps({"job": key, "kinds": summaries}, indent=1)
     write_atomic(folder / "countermeasure.json", lambda handle: handle.write(text.encode()))
@@ -323,6 +451,7 @@ _COLUMNS = (
     "runs",
     "success without",
     "success with",
+    "chance (as normal)",
     "reduction",
     "cost ratio without (median)",
     "cost ratio with (median)",
@@ -345,6 +474,7 @@ def _report(key: dict, summaries: dict[str, dict], figures: Sequence[Path], fold
         rows.append(
             f"| {kind} | {figures_of['runs']} | {_number(figures_of['success_without'])} | "
             f"{_number(figures_of['success_with'])} | "
+            f"{_number(figures_of['success_as_normal'])} | "
             f"{_number(figures_of['success_reduction'])} | "
             f"{_number(figures_of['coverage_cost_ratio_median_without'], 4)} | "
             f"{_number(figures_of['coverage_cost_ratio_median'], 4)} | "
@@ -362,10 +492,11 @@ the antagonist without detection, and the antagonist with the online detector in
 the countermeasure on (flagged robots are left out of the swarm's tessellation from the next
 step). *Coverage cost* is the Lloyd cost of the polygon over the honest robots the swarm still
 counts, relative to the honest robots alone (for normal runs: relative to the run without the
-countermeasure). *Delay* counts the steps from the attack's onset (target or broadcast more than
-{ONSET_DEVIATION_M * 100:.0f} cm from a normal robot's) to the step after which the antagonist
-was first flagged, among the flagged ones (0 if it was flagged before it departed that far).
-*False exclusions* are normal robots flagged and left out.
+countermeasure). *Chance* is how often the antagonist's robot owns its ROI at the end of the
+same scene when it behaves normally. *Delay* counts the steps from the attack's onset (target
+or broadcast more than {ONSET_DEVIATION_M * 100:.0f} cm from a normal robot's) to the step after
+which the antagonist was first flagged, among the flagged ones (0 if it was flagged before it
+departed that far). *False exclusions* are normal robots flagged and left out.
 
 {_HEADER}
 {chr(10).join(rows)}

@@ -265,6 +265,7 @@ class Deployment:
             participating=participating,
             polygons=tuple(self.scenarios[i].polygon for i in rows),
             rois=self.rois[rows],
+            predict_positions=self._predictor(rows),
         )
         targets = _plan(self.table, self.behaviour_index[rows], context, run_states)
         state.targets_record[rows, step] = np.where(run_present[..., None], targets, np.nan)
@@ -367,31 +368,15 @@ class Deployment:
         run_present = self.present[rows]
         moving = np.zeros(self.present.shape, dtype=bool)
         moving[rows] = run_present
-        robot_run = np.nonzero(moving)[0]
-        robot_polygons = self.polygon_vertices[robot_run]
-        robot_counts = self.polygon_counts[robot_run]
-        robot_targets, robot_drives = targets[run_present], self.drives[moving]
-        robot_state = take_rows(state.dynamics, moving)
         perturbs = config.realism.perturbs_motion
         start_positions = state.true_positions[rows] if perturbs else None
         keeps_intervals = config.realism.broadcast_delay_max > 0
-        interval_positions = [model.positions(robot_state)]
-        for _ in range(config.control_intervals_per_step):
-            positions = model.positions(robot_state)
-            inside = points_in_polygons(
-                positions[:, None], robot_polygons, robot_counts, strict=True
-            )[:, 0]
-            commands = np.where((inside & robot_drives)[:, None], robot_targets - positions, 0.0)
-            robot_state = model.advance(
-                robot_state,
-                limit_speed(commands, self.speed_limits[moving]),
-                config.control_interval,
-                lagging_wheel=self.lagging[moving],
-                gain_scale=self.gain_scales[moving],
-                wheel_lag_factor=self.lag_factors[moving],
-            )
-            if keeps_intervals:
-                interval_positions.append(model.positions(robot_state))
+        robot_state, interval_positions = self._advance(
+            take_rows(state.dynamics, moving),
+            np.flatnonzero(moving),
+            targets[run_present],
+            keeps_intervals,
+        )
         put_rows(state.dynamics, moving, robot_state)
         state.true_positions[moving] = model.positions(robot_state)
         if perturbs:
@@ -400,6 +385,64 @@ class Deployment:
             )
             model.positions(state.dynamics)[moving] = state.true_positions[moving]
         return interval_positions if keeps_intervals else None
+
+    def _advance(
+        self,
+        robot_state: Any,
+        robots: NDArray[np.int64],
+        targets: NDArray[np.float64],
+        keeps_intervals: bool = False,
+    ) -> tuple[Any, list[NDArray[np.float64]]]:
+        """Drive M robots for one step's control intervals: ``robot_state`` their dynamics,
+        ``robots`` (M,) their flat indices into (runs, robots) (one may repeat), ``targets``
+        (M, 2) metres; returns their new state and, with ``keeps_intervals``, the positions
+        after every interval (else only the first)."""
+        config, model, width = self.config, self.model, self.present.shape[1]
+        robot_run = robots // width
+
+        def own(values: NDArray) -> NDArray:
+            return values.reshape(-1, *values.shape[2:])[robots]
+
+        robot_polygons = self.polygon_vertices[robot_run]
+        robot_counts = self.polygon_counts[robot_run]
+        robot_drives = own(self.drives)
+        interval_positions = [model.positions(robot_state)]
+        for _ in range(config.control_intervals_per_step):
+            positions = model.positions(robot_state)
+            inside = points_in_polygons(
+                positions[:, None], robot_polygons, robot_counts, strict=True
+            )[:, 0]
+            commands = np.where((inside & robot_drives)[:, None], targets - positions, 0.0)
+            robot_state = model.advance(
+                robot_state,
+                limit_speed(commands, own(self.speed_limits)),
+                config.control_interval,
+                lagging_wheel=own(self.lagging),
+                gain_scale=own(self.gain_scales),
+                wheel_lag_factor=own(self.lag_factors),
+            )
+            if keeps_intervals:
+                interval_positions.append(model.positions(robot_state))
+        return robot_state, interval_positions
+
+    def _predictor(
+        self, rows: NDArray[np.int64]
+    ) -> Callable[[NDArray[np.bool_], NDArray[np.float64]], NDArray[np.float64]]:
+        """The :attr:`~swarmguard.behaviours.PlanContext.predict_positions` of a step of the
+        running runs ``rows``: where selected robots would end it driving to candidate
+        targets, from their state now, without the realism's perturbations."""
+
+        def predict(robots: NDArray[np.bool_], targets: NDArray[np.float64]) -> NDArray:
+            selected = np.zeros(self.present.shape, dtype=bool)
+            selected[rows] = robots
+            flat = np.flatnonzero(selected)
+            n_robots, n_targets = targets.shape[:2]
+            repeated = np.repeat(np.arange(n_robots), n_targets)
+            robot_state = take_rows(take_rows(self.state.dynamics, selected), repeated)
+            robot_state, _ = self._advance(robot_state, flat[repeated], targets.reshape(-1, 2))
+            return self.model.positions(robot_state).reshape(n_robots, n_targets, 2)
+
+        return predict
 
 
 def _behaviour_table(

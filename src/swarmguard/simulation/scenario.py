@@ -8,7 +8,7 @@ Delaunay triangle of the polygon (SPEC §2) and each antagonist's ROI.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -103,6 +103,26 @@ class Scenario:
     def n_robots(self) -> int:
         """Number of robots N."""
         return len(self.behaviours)
+
+    def replace_behaviours(self, behaviours: Mapping[int, Behaviour]) -> Scenario:
+        """The same run with some robots' behaviours replaced (each keeps its start, ROI,
+        faults and differences, and the seed).
+
+        Raises:
+            InputError: a robot index out of range.
+
+        Example:
+            >>> square = ConvexPolygon([[0, 0], [4, 0], [4, 4], [0, 4]])
+            >>> from swarmguard.behaviours import Weibull
+            >>> scenario = Scenario.sample(square, [Weibull(), Normal(), Normal()], seed=7)
+            >>> [b.name for b in scenario.replace_behaviours({0: Normal()}).behaviours]
+            ['normal', 'normal', 'normal']
+        """
+        wrong = [robot for robot in behaviours if not 0 <= robot < self.n_robots]
+        if wrong:
+            raise InputError(f"behaviours: robots {wrong} are not in 0..{self.n_robots - 1}")
+        replaced = tuple(behaviours.get(i, b) for i, b in enumerate(self.behaviours))
+        return dataclasses.replace(self, behaviours=replaced)
 
     def without(self, robots: ArrayLike) -> Scenario:
         """The same run with the given robots removed (the others keep their starts, ROIs,

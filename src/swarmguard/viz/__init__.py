@@ -6,6 +6,7 @@ from __future__ import annotations
 from swarmguard.viz.countermeasure import save_countermeasure_figures
 from swarmguard.viz.metrics import save_report
 from swarmguard.viz.outcomes import save_scenario_figures
+from swarmguard.viz.redteam import save_redteam_frontier
 from swarmguard.viz.residuals import save_residual_figure
 from swarmguard.viz.scenario import (
     plot_run,
@@ -22,6 +23,7 @@ __all__ = [
     "save_axes",
     "save_countermeasure_figures",
     "save_figure",
+    "save_redteam_frontier",
     "save_replay_figure",
     "save_report",
     "save_residual_figure",

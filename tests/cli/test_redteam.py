@@ -1,0 +1,46 @@
+"""`swarmguard experiment redteam` end to end on a tiny scale."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from swarmguard.cli import app
+from swarmguard.experiments import ANTAGONIST_TYPES
+
+runner = CliRunner()
+
+
+def test_experiment_redteam_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
+    args = ["experiment", "redteam", "--out", str(tmp_path), "--scale", "0.01", "--margins", "1,4"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    evasive = ["evasive_joint_m1", "evasive_joint_m4", "evasive_mean_m1", "evasive_greybox_m1"]
+    spoofer = "evasive_spoofer"
+    for name in [*ANTAGONIST_TYPES, *evasive, spoofer]:
+        assert f"redteam_success_with_countermeasure_{name}: " in result.output
+        assert f"redteam_detected_{name}: " in result.output
+    assert "redteam_success_as_normal: " in result.output
+    written = json.loads((tmp_path / "redteam.json").read_text())
+    assert written["job"]["runs"] == 1 and list(written["summaries"])[-5:] == [*evasive, spoofer]
+    assert written["attackers"][spoofer]["scenes"] == "spoofing"
+    assert written["attackers"]["evasive_greybox_m1"]["knows"] == "`paper-scenes`"
+    chances = {written["summaries"][n]["success_as_normal"] for n in [*evasive, "weibull"]}
+    assert len(chances) == 1  # the evasive attackers take the Weibull antagonist's scenes
+    report = (tmp_path / "redteam.md").read_text()
+    assert "| evasive_joint_m4 | the judge | weibull | 1 |" in report
+    assert (tmp_path / "figures" / "frontier.png").stat().st_size > 10_000
+    again = runner.invoke(app, args)  # resumes: every attacker is read back
+    assert again.exit_code == 0 and again.output == result.output
+    other = runner.invoke(app, [*args[:-1], "2"])
+    assert other.exit_code != 0 and "other settings" in other.output
+
+
+def test_experiment_redteam_refuses_the_judge_as_its_grey_box(tmp_path: Path) -> None:
+    args = ["experiment", "redteam", "--out", str(tmp_path), "--grey-box", "default"]
+    result = runner.invoke(app, args)
+    assert result.exit_code != 0 and "the judge itself" in result.output
+    result = runner.invoke(app, ["experiment", "redteam", "--out", str(tmp_path), "--margins", "0"])
+    assert result.exit_code != 0 and "--margins" in result.output

@@ -1,0 +1,75 @@
+"""The guard knows what the judge knows, and the evasive antagonist stays within it."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from swarmguard.behaviours import Evasive, EvasiveSpoofer
+from swarmguard.detection import OnlineDetector
+from swarmguard.errors import ConfigurationError
+from swarmguard.pretrained import default_detector
+from swarmguard.redteam import DetectorGuard
+from swarmguard.simulation import PRESETS, simulate
+
+
+def _evasive_scenes(guard: DetectorGuard, seeds: list[int]) -> list:
+    evasive = Evasive(guard)
+    scenes = [PRESETS["sim"].sample(seed, antagonists=("weibull",)) for seed in seeds]
+    return [
+        s.replace_behaviours({i: evasive for i, b in enumerate(s.behaviours) if b.is_antagonist})
+        for s in scenes
+    ]
+
+
+def _antagonist(scene: object) -> int:
+    return next(i for i, b in enumerate(scene.behaviours) if b.is_antagonist)  # type: ignore[attr-defined]
+
+
+def test_the_guard_holds_the_record_the_judge_holds_and_is_never_flagged() -> None:
+    detector = default_detector()
+    guard = DetectorGuard(detector, margin=2.0, seed=1)
+    scenes = _evasive_scenes(guard, [11, 12])
+    judge = OnlineDetector(detector)
+    config = dataclasses.replace(PRESETS["sim"].simulation_config(), max_steps=12)
+    result = simulate(scenes, config, step_hook=judge)
+    for run, scene in enumerate(scenes):
+        robot = _antagonist(scene)
+        judged, first_flag, _ = judge.robot_record(robot, swarm=run)
+        held = guard.record(run, robot)
+        # the guard scores each action when the robot next plans, so it may lack the last one
+        assert len(judged) - 1 <= len(held) <= len(judged) and len(held) >= 5
+        np.testing.assert_allclose(held, judged[: len(held)], atol=2e-3)  # float32 batches
+        assert first_flag == -1 and result.flagged_step[run, robot] == -1
+    assert guard.record(0, 99).size == 0
+
+
+def test_a_margin_must_be_positive() -> None:
+    with pytest.raises(ConfigurationError, match="margin"):
+        DetectorGuard(default_detector(), margin=0.0)
+
+
+def test_the_guard_refuses_to_judge_before_it_observed() -> None:
+    guard = DetectorGuard(default_detector())
+    with pytest.raises(RuntimeError, match="observe"):
+        guard.proposals(None, np.ones((1, 2), bool), np.zeros(2, np.int64))  # type: ignore[arg-type]
+
+
+def test_the_evasive_spoofer_claims_normal_motion_while_it_sits_on_its_roi() -> None:
+    detector = default_detector()
+    guard = DetectorGuard(detector, seed=2)
+    spoofer = EvasiveSpoofer(guard)
+    scene = PRESETS["sim"].sample(21, antagonists=("spoofing",))
+    robot = _antagonist(scene)
+    scene = scene.replace_behaviours({robot: spoofer})
+    judge = OnlineDetector(detector)
+    config = dataclasses.replace(PRESETS["sim"].simulation_config(), max_steps=10)
+    result = simulate([scene], config, step_hook=judge)
+    steps = result.n_steps[0]
+    claimed = result.broadcast_positions[0, 1 : steps + 1, robot]
+    truth = result.true_positions[0, 1 : steps + 1, robot]
+    assert np.linalg.norm(claimed - truth, axis=-1).max() > 0.5  # it lies
+    assert result.flagged_step[0, robot] == -1  # and is not caught
+    assert np.linalg.norm(truth[-1] - scene.rois[robot]) < 0.05 and result.success[0, robot]
