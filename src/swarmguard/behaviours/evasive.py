@@ -121,9 +121,9 @@ def candidate_actions(
         :data:`BLENDS`, the samples' blends in turn.
 
     Example:
-        >>> actions = candidate_actions(np.zeros((1, 1, 2)), np.array([[0.8, 0.0]]))
+        >>> actions = candidate_actions(np.zeros((1, 1, 2)), np.array([[1.28, 0.0]]))
         >>> actions[0, :, 0].round(4).tolist()
-        [0.0, 0.0063, 0.0125, 0.025, 0.05, 0.1, 0.2, 0.4, 0.8]
+        [0.0, 0.01, 0.02, 0.04, 0.08, 0.16, 0.32, 0.64, 1.28]
     """
     fractions = np.asarray(BLENDS)[None, None, :, None]
     blended = samples[:, :, None] + fractions * (towards_roi[:, None, None] - samples[:, :, None])
