@@ -87,6 +87,11 @@ class EvasiveState:
     run_index: NDArray[np.int64]
 
 
+def _run_index(robots: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """(R, N) int64: each row's run index, the key of the robots' records in their guard."""
+    return np.repeat(np.arange(robots.shape[0], dtype=np.int64)[:, None], robots.shape[1], axis=1)
+
+
 def kinematic_step(
     commands: NDArray[np.float64], speed_limit_m_s: float, interval_s: float, intervals: int
 ) -> NDArray[np.float64]:
@@ -180,8 +185,7 @@ class Evasive(Behaviour):
     def initial_state(
         self, robots: NDArray[np.bool_], start_positions: NDArray[np.float64]
     ) -> EvasiveState:
-        runs = np.broadcast_to(np.arange(robots.shape[0])[:, None], robots.shape)
-        return EvasiveState(np.array(runs, dtype=np.int64))
+        return EvasiveState(_run_index(robots))
 
     def _drive_for(
         self,
@@ -283,8 +287,7 @@ class EvasiveSpoofer(Behaviour):
     def initial_state(
         self, robots: NDArray[np.bool_], start_positions: NDArray[np.float64]
     ) -> EvasiveSpooferState:
-        runs = np.broadcast_to(np.arange(robots.shape[0])[:, None], robots.shape)
-        return EvasiveSpooferState(np.array(runs, dtype=np.int64), start_positions.copy())
+        return EvasiveSpooferState(_run_index(robots), start_positions.copy())
 
     def broadcast(
         self, context: BroadcastContext, robots: NDArray[np.bool_], state: EvasiveSpooferState
