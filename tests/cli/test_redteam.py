@@ -29,6 +29,9 @@ def test_experiment_redteam_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
     assert written["attackers"]["evasive_greybox_m1"]["knows"] == "`paper-scenes`"
     chances = {written["summaries"][n]["success_as_normal"] for n in [*evasive, "weibull"]}
     assert len(chances) == 1  # the evasive attackers take the Weibull antagonist's scenes
+    for figures in written["summaries"].values():
+        gain = figures["success_with"] - figures["success_as_normal"]
+        assert figures["gain"] == gain and figures["gain_low"] <= gain <= figures["gain_high"]
     report = (tmp_path / "redteam.md").read_text()
     assert "| evasive_joint_m4 | the judge | weibull | 1 |" in report
     assert (tmp_path / "figures" / "frontier.png").stat().st_size > 10_000

@@ -12,6 +12,7 @@ from swarmguard.evaluation import (
     RobotOutcomes,
     RocCurve,
     auroc,
+    paired_difference_interval,
     rate_with_interval,
     summarise,
 )
@@ -320,3 +321,24 @@ def test_long_roc_curves_are_thinned_in_json_with_both_ends() -> None:
     assert stored["fpr"][0] == 0.0 and stored["fpr"][-1] == 1.0 and stored["tpr"][-1] == 1.0
     short = RocCurve(fpr[:10], fpr[:10], 0.5, 0.4, 0.6, 1, 1).to_dict()
     assert short["fpr"] == fpr[:10].tolist()
+
+
+def test_paired_difference_interval_cancels_what_the_pairs_share() -> None:
+    rng = np.random.default_rng(3)
+    shared = rng.random(400) < 0.5  # the luck both ways of a scene share
+    first = shared | (rng.random(400) < 0.1)
+    value, low, high = paired_difference_interval(first, shared, np.random.default_rng(0))
+    assert value == pytest.approx(first.mean() - shared.mean())
+    assert low < value < high and high - low < 0.08  # unpaired, the interval would be ~0.14 wide
+    same = paired_difference_interval(shared, shared, np.random.default_rng(0))
+    assert same == (0.0, 0.0, 0.0)
+
+
+def test_paired_difference_interval_refuses_bad_pairs() -> None:
+    rng = np.random.default_rng(0)
+    with pytest.raises(InputError, match="one value each"):
+        paired_difference_interval(np.ones(3), np.ones(4), rng)
+    with pytest.raises(InputError, match="NaN"):
+        paired_difference_interval(np.array([1.0, np.nan]), np.ones(2), rng)
+    with pytest.raises(InputError, match="first"):
+        paired_difference_interval(np.array(["a"]), np.ones(1), rng)

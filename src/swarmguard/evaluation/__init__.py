@@ -16,6 +16,7 @@ from swarmguard.evaluation.metrics import (
     RobotOutcomes,
     RocCurve,
     auroc,
+    paired_difference_interval,
     rate_with_interval,
     summarise,
 )
@@ -36,6 +37,7 @@ __all__ = [
     "concatenate_outcomes",
     "evaluate",
     "judge",
+    "paired_difference_interval",
     "rate_with_interval",
     "robot_outcomes",
     "summarise",

@@ -387,6 +387,57 @@ def rate_with_interval(
     return _rate(columns["successes"], columns["trials"], cluster, rng, resamples, level)
 
 
+def paired_difference_interval(
+    first: NDArray[np.bool_] | NDArray[np.float64],
+    second: NDArray[np.bool_] | NDArray[np.float64],
+    rng: np.random.Generator,
+    resamples: int = 2000,
+    level: float = 0.95,
+) -> tuple[float, float, float]:
+    """The mean of ``first − second`` over paired items (the same scene two ways, say) with a
+    percentile bootstrap interval that draws whole pairs, so what the pairs share cancels.
+
+    Args:
+        first, second: (M,) bool or float64, one value of each pair each (M >= 1).
+        rng: the source of the resamples.
+        resamples: number of bootstrap resamples B.
+        level: coverage of the interval.
+
+    Returns:
+        The mean difference, and the interval's low and high.
+
+    Raises:
+        InputError: arrays that are not 1-D numbers of one length, empty or not finite, a
+            level outside (0, 1) or a count of resamples below 1.
+
+    Example:
+        >>> value, low, high = paired_difference_interval(
+        ...     np.array([True, True, False, True]), np.array([False, True, False, False]),
+        ...     np.random.default_rng(0), resamples=500)
+        >>> value, bool(low <= value <= high)
+        (0.5, True)
+    """
+    arrays = [
+        _array(name, value, "bfiu", "numbers", 1).astype(np.float64)
+        for name, value in (("first", first), ("second", second))
+    ]
+    if arrays[0].shape != arrays[1].shape or len(arrays[0]) == 0:
+        raise InputError(
+            f"first, second: expected one value each of M >= 1 pairs, got {arrays[0].shape} "
+            f"and {arrays[1].shape}"
+        )
+    if not all(np.isfinite(array).all() for array in arrays):
+        raise InputError("first, second: NaN or inf; leave the pair out instead")
+    check_count("resamples", resamples)
+    _check_level(level)
+    _check_generator(rng)
+    differences = (arrays[0] - arrays[1])[:, None]
+    value, low, high, *_ = ratio_bootstrap(
+        differences, np.ones_like(differences), np.arange(len(differences)), rng, resamples, level
+    )
+    return float(value[0]), float(low[0]), float(high[0])
+
+
 def auroc(anomalous: NDArray[np.float64], normal: NDArray[np.float64]) -> float:
     """The AUROC of a statistic that is lower for the more anomalous: the chance that an
     anomalous robot's value lies below a normal robot's, ties counting half, NaN ranked as

@@ -29,14 +29,18 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from swarmguard.atomic import write_atomic
 from swarmguard.behaviours import Evasive, EvasiveSpoofer
 from swarmguard.data import read_dataset
 from swarmguard.detection import Detector, calibrate_detector
 from swarmguard.errors import ConfigurationError
+from swarmguard.evaluation import paired_difference_interval
 from swarmguard.experiments.countermeasure import (
     ANTAGONIST_TYPES,
     Attack,
+    CountermeasureOutcomes,
     cached_outcomes,
     claim_folder,
     job_key,
@@ -244,13 +248,24 @@ def run_redteam_experiment(
         )
         for attacker in attackers
     }
-    summaries = {name: outcomes.summary() for name, outcomes in measured.items()}
+    summaries = {
+        name: outcomes.summary() | _gain(outcomes, seed) for name, outcomes in measured.items()
+    }
     facts = {a.name: {"scenes": a.scenes, "knows": a.knows, "margin": a.margin} for a in attackers}
     text = json.dumps({"job": key, "attackers": facts, "summaries": summaries}, indent=1)
     write_atomic(folder / "redteam.json", lambda handle: handle.write(text.encode()))
     figure = save_redteam_frontier(summaries, facts, folder / "figures" / "frontier.png")
     report = _report(key, facts, summaries, figure.relative_to(folder))
     return write_atomic(folder / "redteam.md", lambda handle: handle.write(report.encode()))
+
+
+def _gain(outcomes: CountermeasureOutcomes, seed: int) -> dict[str, float]:
+    """The success with the countermeasure over chance, with its 95 % interval: scenes are
+    drawn whole, so the luck an attacker shares with its robot behaving normally cancels."""
+    value, low, high = paired_difference_interval(
+        outcomes.success_with, outcomes.success_as_normal, np.random.default_rng(seed)
+    )
+    return {"gain": value, "gain_low": low, "gain_high": high}
 
 
 def redteam_lines(facts: dict[str, dict], summaries: dict[str, dict]) -> list[str]:
@@ -279,17 +294,19 @@ def _number(value: float | None, digits: int = 3) -> str:
 def _report(key: dict, facts: dict[str, dict], summaries: dict[str, dict], figure: Path) -> str:
     header = (
         "| attacker | knows | scenes | runs | success without | success with | chance (as normal) "
-        "| gain with (points) | detected | delay (median steps) | ROI distance with (median m) "
+        "| gain with (points, 95 % interval) | detected | delay (median steps) "
+        "| ROI distance with (median m) "
         "| cost ratio with (median) | false exclusions per normal robot |\n"
         f"|{'---|' * 13}"
     )
     rows = []
     for name, f in summaries.items():
-        gain = 100 * (f["success_with"] - f["success_as_normal"])
         rows.append(
             f"| {name} | {facts[name]['knows']} | {facts[name]['scenes']} | {f['runs']} | "
             f"{_number(f['success_without'])} | {_number(f['success_with'])} | "
-            f"{_number(f['success_as_normal'])} | {gain:+.1f} | {_number(f['detected'])} | "
+            f"{_number(f['success_as_normal'])} | {100 * f['gain']:+.0f} "
+            f"[{100 * f['gain_low']:+.0f}, {100 * f['gain_high']:+.0f}] | "
+            f"{_number(f['detected'])} | "
             f"{_number(f['delay_steps_median'], 1)} | "
             f"{_number(f['roi_distance_median_with'], 2)} | "
             f"{_number(f['coverage_cost_ratio_median'], 4)} | "
@@ -301,7 +318,8 @@ Judge `{key["detector"]}`, scenes of the `{key["preset"]["name"]}` preset, {key[
 attacker, seed {key["seed"]}. Each scene was simulated without detection, with the judge in the
 loop and the countermeasure on (flagged robots are left out of the tessellation from the next
 step), and with the antagonist's robot behaving normally: *chance* is how often it then owns
-its ROI at the end. *Gain* is the success with the countermeasure minus chance. Evasive
+its ROI at the end. *Gain* is the success with the countermeasure minus chance, with a
+95 % interval from drawing whole scenes (the two are paired). Evasive
 attackers choose, every step, the candidate action (the model's samples, steps towards the ROI
 and blends of the two) that ends nearest their ROI while the detector they know would not flag
 them with their margin: their p-value stays at least the margin times the level they are flagged at.
