@@ -51,3 +51,17 @@ def test_the_countermeasure_stops_a_brute_force_antagonist_at_no_coverage_cost()
     normal = countermeasure_outcomes(PRESETS["sim"], default_detector(), "normal", [3])
     assert normal.cost_ratio_without.tolist() == [1.0] and normal.delay_steps.tolist() == [0]
     assert not normal.success_as_normal.any() and np.isnan(normal.roi_distance_with).all()
+
+
+def test_experiment_countermeasure_weighs_the_cells_by_trust_when_asked(tmp_path: Path) -> None:
+    args = ["experiment", "countermeasure", "--out", str(tmp_path), "--scale", "0.005"]
+    trusted = [*args, "--trust-weight", "0.5", "--trust-below", "4"]
+    result = runner.invoke(app, trusted)
+    assert result.exit_code == 0, result.output
+    job = json.loads((tmp_path / "job.json").read_text())
+    assert job["trust"] == {"weight": 0.5, "below": 4.0}
+    assert "cede ground" in (tmp_path / "countermeasure.md").read_text()
+    flags_only = runner.invoke(app, args)  # the same folder, other settings
+    assert flags_only.exit_code != 0 and "other settings" in flags_only.output
+    bad = runner.invoke(app, [*args, "--trust-weight", "1", "--trust-below", "1"])
+    assert bad.exit_code != 0 and "trust below" in bad.output

@@ -149,6 +149,45 @@ def test_as_a_step_hook_with_the_countermeasure_it_excludes_the_antagonist() -> 
         np.testing.assert_array_equal(run.flagged_step == first, offline == first)
 
 
+def test_trust_falls_log_linearly_from_its_bar_to_the_flag_level() -> None:
+    detector = default_detector()
+    online = OnlineDetector(detector, trust_from=8.0)
+    level = detector.calibration.flag_level(5)
+    p_values = np.array([np.nan, 1.0, 8 * level, 4 * level, level, 0.0])
+    flagged = np.array([False] * 5 + [True])
+    np.testing.assert_allclose(
+        online._trust(p_values, flagged, 5), [1.0, 1.0, 1.0, 2 / 3, 0.0, 0.0], atol=1e-12
+    )
+    assert OnlineDetector(detector)._trust(p_values, flagged, 5).tolist() == [1] * 5 + [0]
+    for bad in (1.0, 0.5, float("inf"), "8"):
+        with pytest.raises(InputError, match="trust_from"):
+            OnlineDetector(detector, trust_from=bad)  # type: ignore[arg-type]
+
+
+def test_as_a_step_hook_with_trust_it_scores_in_the_weighted_cells_the_swarm_used() -> None:
+    detector = default_detector()
+    scenarios = [SIM.sample(seed, ["weibull"]) for seed in range(3)]
+    config = dataclasses.replace(
+        SIM.simulation_config(), countermeasure=True, trust_weight=1.0, max_steps=15
+    )
+    weights_seen: list[np.ndarray] = []
+    online = OnlineDetector(detector, trust_from=1e6)  # nearly everyone is trusted less
+
+    def hook(view: object) -> object:
+        weights_seen.append(view.power_weights)  # type: ignore[attr-defined]
+        return online(view)  # type: ignore[arg-type]
+
+    result = simulate(scenarios, config, step_hook=hook)
+    assert any((w < 0).any() for w in weights_seen)
+    for run_id, run in enumerate(result.runs()):
+        held, _, _ = online.robot_record(0, swarm=run_id)
+        plain = score_run(detector.model, run.scenario.polygon.vertices, run.broadcast_positions)
+        steps = len(held)
+        # scored in the weighted cells, not in the Voronoi cells the swarm no longer used
+        assert not np.allclose(held, plain.log_likelihood[0, :steps], atol=1e-3)
+        assert np.isfinite(held).all()
+
+
 def test_excluded_robots_are_in_no_context_and_score_no_action(runs: list) -> None:
     detector = default_detector()
     run = runs[2]

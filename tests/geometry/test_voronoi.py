@@ -218,3 +218,64 @@ def test_coverage_cost_of_a_square_and_of_the_robots_that_cover() -> None:
     assert coverage_cost(two, SQUARE.vertices)[0] == pytest.approx(2 * (8 / 12) * (4 + 16))
     alone = coverage_cost(two, SQUARE.vertices, [[True, False]])[0]
     assert alone == pytest.approx(16 / 12 * 32 + 16 * 1.0)  # 1 m off centre: + area · 1²
+
+
+def _distinct(sites: np.ndarray) -> bool:
+    return len(np.unique(sites.round(9), axis=0)) == len(sites)
+
+
+@settings(max_examples=100, deadline=None)
+@given(swarms(), st.integers(0, 2**32 - 1))
+def test_power_cells_hold_the_points_of_least_power_distance(swarm: tuple, seed: int) -> None:
+    polygon, sites = swarm
+    if not _distinct(sites):
+        return
+    rng = np.random.default_rng(seed)
+    weights = rng.uniform(-2.0, 2.0, size=len(sites))
+    cells = voronoi_cells(sites[None], polygon.vertices, weights=weights[None])
+    assert cells.areas.sum() == pytest.approx(polygon.area, rel=1e-9)
+    probes = rng.dirichlet(np.ones(polygon.n_vertices), size=40) @ polygon.vertices
+    power = np.sum((probes[:, None] - sites[None]) ** 2, axis=-1) - weights[None]
+    nearest = np.argmin(power, axis=1)
+    for probe, owner, row in zip(probes, nearest, power, strict=True):
+        if len(row) > 1 and np.sort(row)[1] - row[owner] < 1e-6:
+            continue  # on a boundary
+        assert shapely.Polygon(cells.polygon(0, owner)).buffer(1e-9).contains(shapely.Point(probe))
+
+
+@settings(max_examples=60, deadline=None)
+@given(swarms(), st.floats(-3.0, 3.0))
+def test_equal_power_weights_give_the_voronoi_cells(swarm: tuple, weight: float) -> None:
+    polygon, sites = swarm
+    plain = voronoi_cells(sites[None], polygon.vertices)
+    constant = np.full((1, len(sites)), weight)
+    weighted = voronoi_cells(sites[None], polygon.vertices, weights=constant)
+    assert np.allclose(weighted.areas, plain.areas, atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(swarms(), st.floats(0.01, 3.0))
+def test_a_robot_of_lower_weight_cedes_ground_to_every_other(swarm: tuple, drop: float) -> None:
+    polygon, sites = swarm
+    if not _distinct(sites):
+        return
+    lowered = np.zeros((1, len(sites)))
+    lowered[0, 0] = -drop
+    plain = voronoi_cells(sites[None], polygon.vertices).areas[0]
+    weighted = voronoi_cells(sites[None], polygon.vertices, weights=lowered).areas[0]
+    assert weighted[0] <= plain[0] + 1e-12
+    assert np.all(weighted[1:] >= plain[1:] - 1e-12)
+
+
+def test_power_weights_are_checked_and_taken_by_large_swarms_too() -> None:
+    rng = np.random.default_rng(5)
+    sites = rng.uniform(0.1, 3.9, size=(1, 80, 2))
+    weights = np.zeros((1, 80))
+    same = voronoi_cells(sites, SQUARE.vertices, weights=weights)
+    assert np.allclose(same.areas, voronoi_cells(sites, SQUARE.vertices).areas, atol=1e-12)
+    weights[0, 7] = -0.05
+    assert voronoi_cells(sites, SQUARE.vertices, weights=weights).areas[0, 7] < same.areas[0, 7]
+    with pytest.raises(InputError, match="weights must have shape"):
+        voronoi_cells(sites, SQUARE.vertices, weights=np.zeros(80))
+    with pytest.raises(InputError, match="finite weight"):
+        voronoi_cells(sites, SQUARE.vertices, weights=np.full((1, 80), np.nan))

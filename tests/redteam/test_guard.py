@@ -28,12 +28,17 @@ def _antagonist(scene: object) -> int:
     return next(i for i, b in enumerate(scene.behaviours) if b.is_antagonist)  # type: ignore[attr-defined]
 
 
-def test_the_guard_holds_the_record_the_judge_holds_and_is_never_flagged() -> None:
+@pytest.mark.parametrize("trust_from", [None, 1e6], ids=["flags", "trust"])
+def test_the_guard_holds_the_record_the_judge_holds_and_is_never_flagged(
+    trust_from: float | None,
+) -> None:
     detector = default_detector()
     guard = DetectorGuard(detector, margin=2.0, seed=1)
     scenes = _evasive_scenes(guard, [11, 12])
-    judge = OnlineDetector(detector)
+    judge = OnlineDetector(detector, trust_from=trust_from)
     config = dataclasses.replace(PRESETS["sim"].simulation_config(), max_steps=12)
+    if trust_from is not None:  # the swarm weighs its cells by trust: both see the weights
+        config = dataclasses.replace(config, countermeasure=True, trust_weight=1.0)
     result = simulate(scenes, config, step_hook=judge)
     for run, scene in enumerate(scenes):
         robot = _antagonist(scene)

@@ -15,6 +15,7 @@ from swarmguard.simulation import (
     Deployment,
     Scenario,
     SimulationConfig,
+    StepVerdict,
     StepView,
     random_polygon,
     sample_start_positions,
@@ -164,6 +165,46 @@ def test_countermeasure_leaves_flagged_robots_out_of_the_others_cells() -> None:
     assert without.success[0]
 
 
+def test_a_robot_trusted_less_cedes_ground_to_its_neighbours() -> None:
+    seen: list[StepView] = []
+
+    def distrust_robot_zero(view: StepView) -> StepVerdict:
+        seen.append(view)
+        trust = np.ones(view.present.shape)
+        trust[:, 0] = 0.25
+        return StepVerdict(np.zeros(view.present.shape, dtype=bool), trust)
+
+    scenario = Scenario(SQUARE, STARTS, [Normal()] * 4)
+    config = SimulationConfig(
+        dynamics="kinematic", max_steps=4, countermeasure=True, trust_weight=0.5
+    )
+    run = simulate([scenario], config, distrust_robot_zero).run(0)
+    weight = -0.5 * 0.75 * SQUARE.area / 4
+    assert not seen[0].power_weights.any()  # the first step is planned before any verdict
+    for view in seen[1:]:
+        np.testing.assert_allclose(view.power_weights[0], [weight, 0, 0, 0])
+    sites = run.broadcast_positions[1][None]
+    weighted = voronoi_cells(sites, SQUARE.vertices, weights=[[weight, 0, 0, 0]])
+    np.testing.assert_array_equal(run.targets[1], cell_centroids(weighted, sites)[0])
+    plain = voronoi_cells(sites, SQUARE.vertices)
+    assert weighted.areas[0, 0] < plain.areas[0, 0]
+    flags_only = dataclasses.replace(config, trust_weight=0.0)
+    seen.clear()
+    simulate([scenario], flags_only, distrust_robot_zero)
+    assert not any(view.power_weights.any() for view in seen)
+
+
+def test_trust_of_the_wrong_shape_or_range_is_an_error() -> None:
+    config = SimulationConfig(max_steps=2, countermeasure=True, trust_weight=1.0)
+    for trust, message in ((np.ones(3), "shape"), (np.full((1, 4), 1.5), r"\[0, 1\]")):
+        with pytest.raises(InputError, match=message):
+            simulate(
+                [Scenario(SQUARE, STARTS, [Normal()] * 4)],
+                config,
+                lambda view, t=trust: StepVerdict(np.zeros(view.present.shape, bool), t),
+            )
+
+
 def test_hook_returning_the_wrong_shape_is_an_error() -> None:
     with pytest.raises(InputError, match="step_hook"):
         simulate(
@@ -190,6 +231,8 @@ def test_success_is_judged_on_the_final_true_positions() -> None:
         ({"dynamics": "warp"}, "dynamics"),
         ({"control_intervals_per_step": 16}, "communication_interval"),
         ({"convergence_threshold": float("nan")}, "convergence_threshold"),
+        ({"trust_weight": -1.0}, "trust_weight"),
+        ({"trust_weight": float("inf")}, "trust_weight"),
     ],
 )
 def test_bad_configuration_is_rejected(settings: dict, field: str) -> None:

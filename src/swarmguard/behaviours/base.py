@@ -79,6 +79,9 @@ class PlanContext:
             targets)`` with ``robots`` (R, N) bool selecting K robots and ``targets`` (K, C, 2)
             metres gives (K, C, 2) metres, where each would end this step driving to each
             target from its state now, without the realism's perturbations (None: unknown).
+        power_weights: (R, N) float64, square metres: the robots' power weights in the
+            tessellation the cells come from (None or 0: Voronoi cells; see
+            ``SimulationConfig.trust_weight``).
     """
 
     step: int
@@ -92,6 +95,7 @@ class PlanContext:
     predict_positions: (
         Callable[[NDArray[np.bool_], NDArray[np.float64]], NDArray[np.float64]] | None
     ) = None
+    power_weights: NDArray[np.float64] | None = None
 
 
 class Behaviour(ABC):

@@ -10,6 +10,12 @@ included, see :func:`swarmguard.features.held_broadcasts`). Robots may miss a st
 action is scored for it), join late or leave; a step that repeats or goes back is refused and
 counted. The state is JSON-able (:meth:`~OnlineDetector.state`), so a restarted detector goes
 on where it stopped, and the detector is a :data:`swarmguard.simulation.StepHook`.
+
+With ``trust_from`` it also says how far it trusts each robot: fully while the robot's p-value
+is at least ``trust_from`` times the level it is flagged at, falling log-linearly to 0 at that
+level. A swarm that weighs its tessellation by trust (``SimulationConfig.trust_weight``) gives
+a suspect less ground before it is flagged; the detector then scores each action in the
+context of the power-weighted cells the swarm used (``robot_weights``), as the robots drove.
 """
 
 from __future__ import annotations
@@ -33,8 +39,11 @@ from swarmguard.errors import InputError
 from swarmguard.features import HELD_BROADCAST_STEPS, SETTLE_STEPS, displaced_by_exclusion
 from swarmguard.geometry import polygon_area_centroid
 from swarmguard.models import ModelInput
+from swarmguard.simulation import StepVerdict
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
     from swarmguard.simulation import StepView
 
 __all__ = ["OnlineDetector", "OnlineUpdate"]
@@ -60,6 +69,8 @@ class OnlineUpdate:
             before; final: by this step's decision).
         first_flag_step: (M,) int64, the action (0-based) after which the robot was first
             flagged, -1 if never.
+        trust: (M,) float64 in [0, 1]: how far the detector trusts each robot (1 without
+            ``trust_from``, or while undecided; 0 once flagged).
     """
 
     step: int
@@ -70,6 +81,7 @@ class OnlineUpdate:
     p_values: NDArray[np.float64]
     flagged: NDArray[np.bool_]
     first_flag_step: NDArray[np.int64]
+    trust: NDArray[np.float64]
 
 
 @dataclass
@@ -94,6 +106,10 @@ class OnlineDetector:
     Args:
         detector: a :class:`Detector` (a shipped one: ``load_named_detector("hera-lab")``), or
             a detector file's path.
+        settle_steps: actions left unscored for the robots an exclusion displaced.
+        trust_from: the p-value, as a multiple (> 1) of the level a robot is flagged at,
+            below which its trust falls (log-linearly, to 0 at the level); None: full trust
+            until flagged, and as a step hook it returns flags only.
 
     Attributes:
         refused: steps refused so far (repeated or earlier than the swarm's last).
@@ -112,12 +128,24 @@ class OnlineDetector:
     """
 
     def __init__(
-        self, detector: Detector | str | os.PathLike[str], *, settle_steps: int = SETTLE_STEPS
+        self,
+        detector: Detector | str | os.PathLike[str],
+        *,
+        settle_steps: int = SETTLE_STEPS,
+        trust_from: float | None = None,
     ) -> None:
         self.detector = detector if isinstance(detector, Detector) else load_detector(detector)
         if isinstance(settle_steps, bool) or not isinstance(settle_steps, int) or settle_steps < 0:
             raise InputError(f"settle_steps: expected an integer >= 0, got {settle_steps!r}")
+        if trust_from is not None and not (
+            isinstance(trust_from, int | float) and 1 < trust_from < np.inf
+        ):
+            raise InputError(
+                f"trust_from: expected a multiple of the flag level > 1 (or None), got "
+                f"{trust_from!r}"
+            )
         self.settle_steps = settle_steps
+        self.trust_from = None if trust_from is None else float(trust_from)
         self.refused = 0
         self.latest: dict[int, OnlineUpdate] = {}
         self._swarms: dict[int, _Swarm] = {}
@@ -131,6 +159,7 @@ class OnlineDetector:
         *,
         swarm: int = 0,
         excluded_ids: ArrayLike = (),
+        robot_weights: Mapping[int, float] | None = None,
     ) -> OnlineUpdate:
         """Take the broadcasts of boundary ``step`` and decide.
 
@@ -144,6 +173,8 @@ class OnlineDetector:
             excluded_ids: robots the swarm left out of its tessellation during the step that
                 ends here (the countermeasure): they are in no one's context, as in no one's
                 cell, and no action of theirs is scored (their flag stands).
+            robot_weights: the robots' power weights (square metres, by id; missing: 0) in
+                the swarm's tessellation during that step, where it weighs its cells by trust.
 
         Warns:
             OutsideEnvelopeWarning: once per swarm and way, when the swarm leaves the sizes,
@@ -171,13 +202,21 @@ class OnlineDetector:
             self.refused += 1
             empty = np.zeros(0)
             return OnlineUpdate(
-                step, False, ids, empty, empty, empty, np.zeros(0, bool), np.zeros(0, np.int64)
+                step,
+                False,
+                ids,
+                empty,
+                empty,
+                empty,
+                np.zeros(0, bool),
+                np.zeros(0, np.int64),
+                empty,
             )
         scored = np.full(len(ids), np.nan)
         left_out = np.asarray(excluded_ids, dtype=np.int64).reshape(-1)
         if step == state.step + 1 and state.robot_ids:
             self._note_exclusions(state, left_out)
-            scored = self._score(state, ids, positions, left_out)
+            scored = self._score(state, ids, positions, left_out, robot_weights or {})
             for robot in ids[np.isin(ids, list(state.settling))].tolist():
                 scored[ids == robot] = np.nan
                 state.settling[robot] -= 1
@@ -255,9 +294,10 @@ class OnlineDetector:
         ids: NDArray[np.int64],
         positions: NDArray[np.float64],
         excluded: NDArray[np.int64],
+        robot_weights: Mapping[int, float],
     ) -> NDArray[np.float64]:
         """log p of the actions from the last boundary to this one, in its context (without the
-        ``excluded`` robots)."""
+        ``excluded`` robots, with the swarm's power weights)."""
         before_ids, before, real = self._seen(state)
         vertices = np.asarray(state.polygon, dtype=np.float64)
         taking_part = ~np.isin(before_ids, excluded)
@@ -270,12 +310,14 @@ class OnlineDetector:
         include = np.zeros((1, len(before_ids)), dtype=bool)
         include[0, rows] = True
         model = self.detector.model
+        weights = np.array([float(robot_weights.get(robot, 0.0)) for robot in before_ids.tolist()])
         batch = model.encoder.encode(
             before[None],
             taking_part[None],
             vertices[None],
             [len(vertices)],
             include=include,
+            weights=weights[None] if weights.any() else None,
         )
         order = np.argsort(rows)  # the encoder emits the included robots in index order
         actions = positions[both][order] - before[rows[order]]
@@ -321,6 +363,7 @@ class OnlineDetector:
         first = np.array([state.first_flag_step.get(r, -1) for r in ids.tolist()], np.int64)
         flagged = first >= 0 if calibration.mode == "anytime" else current
         return OnlineUpdate(
+            trust=self._trust(p_values, flagged, len(ids)),
             step=step,
             accepted=True,
             robot_ids=ids,
@@ -330,6 +373,19 @@ class OnlineDetector:
             flagged=flagged,
             first_flag_step=first,
         )
+
+    def _trust(
+        self, p_values: NDArray[np.float64], flagged: NDArray[np.bool_], swarm_size: int
+    ) -> NDArray[np.float64]:
+        """(M,) how far each robot is trusted: log-linear in its p-value between the flag
+        level (0) and ``trust_from`` times it (1); 1 while undecided, 0 once flagged."""
+        if self.trust_from is None:
+            return np.where(flagged, 0.0, 1.0)
+        level = self.detector.calibration.flag_level(swarm_size)
+        with np.errstate(divide="ignore"):
+            trust = np.log(np.maximum(p_values, 0.0) / level) / np.log(self.trust_from)
+        trust = np.clip(np.nan_to_num(trust, nan=1.0, neginf=0.0), 0.0, 1.0)
+        return np.where(flagged, 0.0, trust)
 
     def robot_record(self, robot: int, *, swarm: int = 0) -> tuple[NDArray[np.float64], int, int]:
         """What the detector holds of one robot: the log-likelihoods of its actions scored so
@@ -347,11 +403,13 @@ class OnlineDetector:
         values = np.asarray(state.log_likelihood.get(robot, []), dtype=np.float64)
         return values, int(state.first_flag_step.get(robot, -1)), len(state.robot_ids)
 
-    def __call__(self, view: StepView) -> NDArray[np.bool_]:
+    def __call__(self, view: StepView) -> NDArray[np.bool_] | StepVerdict:
         """As a :data:`swarmguard.simulation.StepHook`: every run of the view is a swarm (by its
         run index), its robots are its padding-free indices; returns the (K, N) robots held
-        flagged now."""
+        flagged now (with ``trust_from``, a :class:`~swarmguard.simulation.StepVerdict` with
+        the robots' trust too)."""
         flags = np.zeros(view.present.shape, dtype=bool)
+        trust = np.ones(view.present.shape)
         for k, run in enumerate(view.runs.tolist()):
             robots = np.flatnonzero(view.present[k])
             polygon = view.polygons[k].vertices
@@ -360,11 +418,19 @@ class OnlineDetector:
                 self.update(view.step, robots, start, polygon, swarm=run)
             end = start + view.actions[k, robots]
             left_out = np.flatnonzero(view.excluded[k] & view.present[k])
+            weights = view.power_weights[k, robots]
             update = self.update(
-                view.step + 1, robots, end, polygon, swarm=run, excluded_ids=left_out
+                view.step + 1,
+                robots,
+                end,
+                polygon,
+                swarm=run,
+                excluded_ids=left_out,
+                robot_weights=dict(zip(robots.tolist(), weights.tolist(), strict=True)),
             )
             flags[k, robots] = update.flagged
-        return flags
+            trust[k, robots] = update.trust
+        return flags if self.trust_from is None else StepVerdict(flags, trust)
 
     def state(self) -> dict[str, object]:
         """Everything the detector remembers, JSON-able (see :meth:`restore`)."""

@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from swarmguard.atomic import write_atomic
 from swarmguard.behaviours import Normal
+from swarmguard.checks import check_positive
 from swarmguard.detection import Detector, OnlineDetector
 from swarmguard.errors import ConfigurationError
 from swarmguard.experiments.progress import Progress, no_progress
@@ -55,6 +56,7 @@ __all__ = [
     "ONSET_DEVIATION_M",
     "Attack",
     "CountermeasureOutcomes",
+    "Trust",
     "cached_outcomes",
     "claim_folder",
     "countermeasure_lines",
@@ -62,6 +64,7 @@ __all__ = [
     "job_key",
     "run_countermeasure_experiment",
     "scene_seeds",
+    "trust_key",
 ]
 
 #: The antagonist types measured, in report order.
@@ -149,6 +152,42 @@ class CountermeasureOutcomes:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "kind"}
 
 
+@dataclass(frozen=True)
+class Trust:
+    """A countermeasure that weighs the swarm's tessellation by the detector's trust.
+
+    Attributes:
+        weight: the ground a robot of no trust cedes, in polygon areas per robot (the
+            power weight ``SimulationConfig.trust_weight``).
+        below: the p-value, as a multiple of the flag level, below which trust falls
+            (``OnlineDetector``'s ``trust_from``).
+    """
+
+    weight: float
+    below: float
+
+    def __post_init__(self) -> None:
+        check_positive("trust weight", self.weight)
+        if not (isinstance(self.below, int | float) and 1 < self.below < np.inf):
+            raise ConfigurationError(
+                f"trust below: expected a multiple of the flag level > 1, got {self.below!r}"
+            )
+
+    @property
+    def label(self) -> str:
+        """In words, for reports."""
+        return (
+            f"flags, and trust weighing the cells (a robot of no trust cedes {self.weight:g} "
+            f"areas per robot; trust falls below {self.below:g} times the flag level)"
+        )
+
+
+def trust_key(trust: Trust | None) -> dict:
+    """What an experiment's job key adds for a trust-weighted countermeasure (nothing for
+    flags only, so that folders measured before trust existed still resume)."""
+    return {} if trust is None else {"trust": dataclasses.asdict(trust)}
+
+
 #: An attacker in a scene: it swaps a scene's scripted antagonist for itself (same robot,
 #: same ROI), anew for every simulation (an attacker may remember what it saw).
 Attack = Callable[[Sequence[Scenario]], list[Scenario]]
@@ -161,6 +200,7 @@ def countermeasure_outcomes(
     seeds: Sequence[int],
     *,
     attack: Attack | None = None,
+    trust: Trust | None = None,
 ) -> CountermeasureOutcomes:
     """Simulate the scenarios of ``seeds`` (one ``kind`` antagonist each, none for
     ``"normal"``) the three ways and measure them, and the same scenes with the antagonist's
@@ -170,6 +210,8 @@ def countermeasure_outcomes(
         preset, detector, kind, seeds: the scenes, the detector in the loop, the antagonist
             type whose scenes they are (or ``"normal"``), one scene per seed.
         attack: an attacker that replaces the scripted antagonist (default: none).
+        trust: how the swarm weighs its tessellation by the detector's trust while the
+            countermeasure is on (None: flags only).
 
     Example:
         >>> from swarmguard.pretrained import default_detector
@@ -182,10 +224,13 @@ def countermeasure_outcomes(
     antagonists = () if kind == "normal" else (kind,)
     scenes = [preset.sample(int(seed), antagonists=antagonists) for seed in seeds]
     config = preset.simulation_config()
-    guarded_config = dataclasses.replace(config, countermeasure=True)
+    guarded_config = dataclasses.replace(
+        config, countermeasure=True, trust_weight=0.0 if trust is None else trust.weight
+    )
     attacked = (lambda: list(scenes)) if attack is None else (lambda: attack(scenes))
     plain = simulate(attacked(), config)
-    guarded = simulate(attacked(), guarded_config, step_hook=OnlineDetector(detector))
+    judge = OnlineDetector(detector, trust_from=None if trust is None else trust.below)
+    guarded = simulate(attacked(), guarded_config, step_hook=judge)
     honest = [np.array([not b.is_antagonist for b in s.behaviours]) for s in scenes]
     as_normal = [
         s.replace_behaviours({int(r): Normal() for r in np.flatnonzero(~h)})
@@ -343,6 +388,7 @@ def cached_outcomes(
     seeds: Sequence[int],
     *,
     attack: Attack | None = None,
+    trust: Trust | None = None,
     name: str | None = None,
     on_progress: Progress = no_progress,
 ) -> CountermeasureOutcomes:
@@ -351,7 +397,7 @@ def cached_outcomes(
 
     Args:
         cache: the outcomes' file.
-        preset, detector, kind, seeds, attack: as :func:`countermeasure_outcomes`.
+        preset, detector, kind, seeds, attack, trust: as :func:`countermeasure_outcomes`.
         name: the stage ``on_progress`` is called with (default: ``kind``).
         on_progress: called as ``(stage, runs done, total)``.
     """
@@ -364,7 +410,9 @@ def cached_outcomes(
     parts = []
     for start in range(0, total, _BATCH_RUNS):
         batch = seeds[start : start + _BATCH_RUNS]
-        parts.append(countermeasure_outcomes(preset, detector, kind, batch, attack=attack))
+        parts.append(
+            countermeasure_outcomes(preset, detector, kind, batch, attack=attack, trust=trust)
+        )
         on_progress(stage, len(batch), total)
     outcomes = CountermeasureOutcomes(
         kind,
@@ -384,6 +432,7 @@ def run_countermeasure_experiment(
     preset: str = "sim",
     scale: float = 1.0,
     seed: int = 0,
+    trust: Trust | None = None,
     on_progress: Progress = no_progress,
 ) -> Path:
     """Measure the countermeasure for every antagonist type and for normal runs, write
@@ -396,6 +445,8 @@ def run_countermeasure_experiment(
         preset: the scenarios' preset (a name or a preset file).
         scale: multiplies :data:`COUNTERMEASURE_RUNS`.
         seed: of every scenario.
+        trust: the swarm also weighs its tessellation by the detector's trust (None: flags
+            only).
         on_progress: called as ``(stage, runs done, total)``.
 
     Raises:
@@ -405,7 +456,7 @@ def run_countermeasure_experiment(
     judge = load_named_detector(detector)
     scenarios = load_preset(preset)
     runs = max(1, round(COUNTERMEASURE_RUNS * scale))
-    key = job_key(detector, judge, scenarios, runs, seed)
+    key = job_key(detector, judge, scenarios, runs, seed) | trust_key(trust)
     claim_folder(folder, key, "a countermeasure experiment")
     measured = {
         kind: cached_outcomes(
@@ -414,6 +465,7 @@ def run_countermeasure_experiment(
             judge,
             kind,
             scene_seeds(seed, index, runs),
+            trust=trust,
             on_progress=on_progress,
         )
         for index, kind in enumerate((*ANTAGONIST_TYPES, "normal"))
@@ -464,6 +516,18 @@ _COLUMNS = (
 _HEADER = f"| {' | '.join(_COLUMNS)} |\n|{'---|' * len(_COLUMNS)}"
 
 
+def _trust_words(key: dict) -> str:
+    """How the job's swarm weighs its cells by trust, as the report's clause (empty: not)."""
+    if "trust" not in key:
+        return ""
+    trust = Trust(**key["trust"])
+    return (
+        f"; and robots the detector trusts less cede ground: a robot whose p-value is below "
+        f"{trust.below:g} times the level it is flagged at gets a power weight of down to "
+        f"-{trust.weight:g} polygon areas per robot in everyone's cells"
+    )
+
+
 def _number(value: float | int | None, digits: int = 3) -> str:
     return "—" if value is None else f"{value:.{digits}f}"
 
@@ -490,13 +554,14 @@ Detector `{key["detector"]}`, scenarios of the `{key["preset"]["name"]}` preset,
 runs per kind, seed {key["seed"]}. Each run was simulated three ways: the honest robots alone,
 the antagonist without detection, and the antagonist with the online detector in the loop and
 the countermeasure on (flagged robots are left out of the swarm's tessellation from the next
-step). *Coverage cost* is the Lloyd cost of the polygon over the honest robots the swarm still
-counts, relative to the honest robots alone (for normal runs: relative to the run without the
-countermeasure). *Chance* is how often the antagonist's robot owns its ROI at the end of the
-same scene when it behaves normally. *Delay* counts the steps from the attack's onset (target
-or broadcast more than {ONSET_DEVIATION_M * 100:.0f} cm from a normal robot's) to the step after
-which the antagonist was first flagged, among the flagged ones (0 if it was flagged before it
-departed that far). *False exclusions* are normal robots flagged and left out.
+step{_trust_words(key)}). *Coverage cost* is the Lloyd cost of the polygon over the
+honest robots the swarm still counts, relative to the honest robots alone (for normal runs:
+relative to the run without the countermeasure). *Chance* is how often the antagonist's robot
+owns its ROI at the end of the same scene when it behaves normally. *Delay* counts the steps
+from the attack's onset (target or broadcast more than {ONSET_DEVIATION_M * 100:.0f} cm from a
+normal robot's) to the step after which the antagonist was first flagged, among the flagged
+ones (0 if it was flagged before it departed that far). *False exclusions* are normal robots
+flagged and left out.
 
 {_HEADER}
 {chr(10).join(rows)}

@@ -41,10 +41,12 @@ from swarmguard.experiments.countermeasure import (
     ANTAGONIST_TYPES,
     Attack,
     CountermeasureOutcomes,
+    Trust,
     cached_outcomes,
     claim_folder,
     job_key,
     scene_seeds,
+    trust_key,
 )
 from swarmguard.experiments.progress import Progress, no_progress
 from swarmguard.pretrained import load_named_detector
@@ -58,6 +60,7 @@ __all__ = [
     "EVASIVE_SCENES",
     "REDTEAM_MARGINS",
     "REDTEAM_RUNS",
+    "REDTEAM_TRUST",
     "Attacker",
     "redteam_attackers",
     "redteam_lines",
@@ -67,8 +70,13 @@ __all__ = [
 #: Runs per attacker before ``scale``.
 REDTEAM_RUNS = 100
 
-#: The white-box attackers' margins; the others take the first.
-REDTEAM_MARGINS = (1.0, 2.0, 4.0)
+#: The white-box attackers' margins; the others take the first. Trust falls below 8 times the
+#: flag level (:data:`REDTEAM_TRUST`), so margins of 8 and more are the ones it leaves alone.
+REDTEAM_MARGINS = (1.0, 1.5, 2.0, 4.0, 8.0)
+
+#: The countermeasure the attackers face: flags, and trust weighing the swarm's cells (the
+#: defence that closed the lab's margin-2 gain; ``trust=None`` measures flags alone).
+REDTEAM_TRUST = Trust(weight=0.5, below=8.0)
 
 #: The scripted antagonist whose scenes the evasive attackers take.
 EVASIVE_SCENES = "weibull"
@@ -188,6 +196,7 @@ def run_redteam_experiment(
     seed: int = 0,
     margins: Sequence[float] = REDTEAM_MARGINS,
     grey_box: str | None = "paper-scenes",
+    trust: Trust | None = REDTEAM_TRUST,
     on_progress: Progress = no_progress,
 ) -> Path:
     """Measure every attacker of :func:`redteam_attackers`, write ``out/redteam.md`` with a
@@ -203,6 +212,8 @@ def run_redteam_experiment(
         margins: the white-box attackers' margins.
         grey_box: the detector the grey-box attacker knows (a shipped name or a file; None:
             no grey-box attacker; the judge's own name is refused).
+        trust: the swarm also weighs its tessellation by the judge's trust (None: flags
+            only).
         on_progress: called as ``(stage, runs done, total)``.
 
     Raises:
@@ -218,10 +229,14 @@ def run_redteam_experiment(
             f"grey_box: {grey_box!r} is the judge itself; a grey-box attacker knows another "
             "detector (the white-box ones know the judge)"
         )
-    key = job_key(detector, judge, scenes, runs, seed) | {
-        "margins": [float(m) for m in margins],
-        "grey_box": grey_box,
-    }
+    key = (
+        job_key(detector, judge, scenes, runs, seed)
+        | {
+            "margins": [float(m) for m in margins],
+            "grey_box": grey_box,
+        }
+        | trust_key(trust)
+    )
     claim_folder(folder, key, "a red-team experiment")
     attackers = redteam_attackers(
         judge,
@@ -243,6 +258,7 @@ def run_redteam_experiment(
             attacker.scenes,
             scene_seeds(seed, ANTAGONIST_TYPES.index(attacker.scenes), runs),
             attack=attacker.attack(seed),
+            trust=trust,
             name=attacker.name,
             on_progress=on_progress,
         )
@@ -287,6 +303,18 @@ def redteam_lines(facts: dict[str, dict], summaries: dict[str, dict]) -> list[st
     return lines
 
 
+def _countermeasure_words(key: dict) -> str:
+    flags = "flagged robots are left out of the tessellation from the next step"
+    if "trust" not in key:
+        return flags
+    trust = Trust(**key["trust"])
+    return (
+        f"{flags}; and a robot whose p-value is below {trust.below:g} times the level it is "
+        f"flagged at cedes ground: its power weight in everyone's cells falls log-linearly to "
+        f"-{trust.weight:g} polygon areas per robot at that level"
+    )
+
+
 def _number(value: float | None, digits: int = 3) -> str:
     return "—" if value is None else f"{value:.{digits}f}"
 
@@ -316,16 +344,15 @@ def _report(key: dict, facts: dict[str, dict], summaries: dict[str, dict], figur
 
 Judge `{key["detector"]}`, scenes of the `{key["preset"]["name"]}` preset, {key["runs"]} runs per
 attacker, seed {key["seed"]}. Each scene was simulated without detection, with the judge in the
-loop and the countermeasure on (flagged robots are left out of the tessellation from the next
-step), and with the antagonist's robot behaving normally: *chance* is how often it then owns
-its ROI at the end. *Gain* is the success with the countermeasure minus chance, with a
-95 % interval from drawing whole scenes (the two are paired). Evasive
-attackers choose, every step, the candidate action (the model's samples, steps towards the ROI
-and blends of the two) that ends nearest their ROI while the detector they know would not flag
-them with their margin: their p-value stays at least the margin times the level they are flagged at.
-They broadcast the truth and know their own drive. *Detected*, *delay* and the *false
-exclusions* (normal robots flagged and left out, per normal robot) are of the runs with the
-countermeasure.
+loop and the countermeasure on ({_countermeasure_words(key)}), and with the antagonist's
+robot behaving normally: *chance* is how often it then owns its ROI at the end. *Gain* is the
+success with the countermeasure minus chance, with a 95 % interval from drawing whole scenes
+(the two are paired). Evasive attackers choose, every step, the candidate action (the model's
+samples, steps towards the ROI and blends of the two) that ends nearest their ROI while the
+detector they know would not flag them with their margin: their p-value stays at least the
+margin times the level they are flagged at. They broadcast the truth and know their own
+drive. *Detected*, *delay* and the *false exclusions* (normal robots flagged and left out, per
+normal robot) are of the runs with the countermeasure.
 
 {header}
 {chr(10).join(rows)}

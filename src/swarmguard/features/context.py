@@ -411,13 +411,16 @@ def lloyd_targets(
     polygon_counts: ArrayLike,
     *,
     include: ArrayLike | None = None,
+    weights: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
     """Where a normal robot would drive: each included robot's Lloyd target relative to it.
 
     The target is the centroid of the robot's Voronoi cell among the present robots, clipped to
     the polygon (SPEC §1), computed from exactly what a detector sees; a robot that is not
     present gets the cell it would have among the present ones; a robot with an empty cell
-    (outside the polygon, beyond the others) gets offset (0, 0). Arguments as
+    (outside the polygon, beyond the others) gets offset (0, 0). ``weights`` (S, N) square
+    metres are the swarm's power weights where it cedes ground to trust (see
+    :func:`swarmguard.geometry.voronoi_cells`; None: Voronoi cells). Other arguments as
     :func:`paper_context`.
 
     Returns:
@@ -439,7 +442,9 @@ def lloyd_targets(
     order = np.where(real & (doubled_area < 0)[:, None], counts[:, None] - 1 - slot, slot)
     verts = np.take_along_axis(verts, order[..., None], axis=1)
     last = verts[np.arange(len(counts)), counts - 1]
-    cells = voronoi_cells(pos, np.where(real[..., None], verts, last[:, None, :]), present)
+    cells = voronoi_cells(
+        pos, np.where(real[..., None], verts, last[:, None, :]), present, weights=weights
+    )
     offsets = cell_centroids(cells, pos) - pos
     return offsets[include]
 
@@ -453,8 +458,10 @@ def lloyd_context(
     rng: np.random.Generator | None = None,
     include: ArrayLike | None = None,
     neighbours: int | None = None,
+    weights: ArrayLike | None = None,
 ) -> ContextSet:
-    """The paper's context plus one row for the robot's Lloyd target (:func:`lloyd_targets`).
+    """The paper's context plus one row for the robot's Lloyd target (:func:`lloyd_targets`,
+    of the cells with power ``weights``, None: Voronoi cells).
 
     Every row of :func:`paper_context` gets two more columns, zero; then a row of kind
     :data:`KIND_TARGET` is added for the target offset ``d``: ``(d_x/‖d‖, d_y/‖d‖, s(‖d‖), 0,
@@ -477,7 +484,9 @@ def lloyd_context(
     paper = paper_context(
         positions, present, polygon_vertices, polygon_counts, include=include, neighbours=neighbours
     )
-    targets = lloyd_targets(positions, present, polygon_vertices, polygon_counts, include=include)
+    targets = lloyd_targets(
+        positions, present, polygon_vertices, polygon_counts, include=include, weights=weights
+    )
     count = paper.mask.sum(axis=1)
     B, K = paper.mask.shape
     rows = np.zeros((B, K + 1, 7), dtype=np.float32)

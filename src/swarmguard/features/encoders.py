@@ -81,12 +81,15 @@ class ContextEncoder:
         name: what files and messages call it (``"paper"``, ``"lloyd"``, ``"baseline"``).
         row_features: F of each set's rows, e.g. ``(5,)`` for the paper's.
         neighbours: how many nearest other robots a context holds (None: all of them).
+        reads_cells: whether the context holds anything of the robots' cells (then it reads
+            the swarm's power weights, see :meth:`encode`).
     """
 
     name: str
     row_features: tuple[int, ...]
     _encode: Callable[..., ContextSet | tuple[ContextSet, ...]] = field(repr=False, compare=False)
     neighbours: int | None = None
+    reads_cells: bool = False
 
     @property
     def label(self) -> str:
@@ -115,10 +118,14 @@ class ContextEncoder:
         *,
         rng: np.random.Generator | None = None,
         include: ArrayLike | None = None,
+        weights: ArrayLike | None = None,
     ) -> ContextBatch:
         """Encode S scenes: positions (S, N, 2) metres, present (S, N) bool, polygons (S, V, 2)
         metres with their vertex counts (S,); ``include`` (S, N) bool picks the robots that get
-        a context (default: every present one), ``rng`` shuffles each context's rows.
+        a context (default: every present one), ``rng`` shuffles each context's rows;
+        ``weights`` (S, N) square metres are the power weights of the swarm's cells where it
+        cedes ground to trust (None: Voronoi cells; an encoding that reads no cells ignores
+        them).
 
         Example:
             >>> batch = PAPER_ENCODER.encode([[[1.0, 1.0], [3.0, 1.0]]], [[True, True]],
@@ -134,6 +141,7 @@ class ContextEncoder:
             rng=rng,
             include=include,
             neighbours=self.neighbours,
+            **({"weights": weights} if self.reads_cells and weights is not None else {}),
         )
         return ContextBatch(encoded if isinstance(encoded, tuple) else (encoded,))
 
@@ -141,7 +149,7 @@ class ContextEncoder:
 #: The paper's context: one row per other robot, vertex and closest edge point (F = 5).
 PAPER_ENCODER = ContextEncoder("paper", (5,), paper_context)
 #: Ours: the paper's rows and the robot's Lloyd target (F = 7).
-LLOYD_ENCODER = ContextEncoder("lloyd", (7,), lloyd_context)
+LLOYD_ENCODER = ContextEncoder("lloyd", (7,), lloyd_context, reads_cells=True)
 #: The earlier paper's two sets, robots and vertices (F = 2 each).
 BASELINE_ENCODER = ContextEncoder("baseline", (2, 2), baseline_context)
 

@@ -82,6 +82,7 @@ def voronoi_cells(
     sites: ArrayLike,
     polygon_vertices: ArrayLike,
     participating: ArrayLike | None = None,
+    weights: ArrayLike | None = None,
 ) -> Cells:
     """The Voronoi cells of every robot of every run, clipped to the run's convex polygon.
 
@@ -95,13 +96,17 @@ def voronoi_cells(
             padding and for robots that the countermeasure excludes). A robot that does not
             participate still gets the cell it would have among the participating others.
             All True if None.
+        weights: (R, N) float64, square metres, power weights (None: all 0, the Voronoi
+            cells): robot i's cell holds the points q with ``‖q − p_i‖² − w_i`` least, so a
+            robot of lower weight cedes ground to its neighbours (a cell may then be empty).
+            With weights every cell is clipped by every robot, whatever the swarm's size.
 
     Returns:
         Cells with vertices (R, N, M, 2) and counts (R, N): M = V + 2N up to
         :data:`ALL_PAIRS_ROBOTS` robots, V + 2 (:data:`NEAR_CANDIDATES` + 1) beyond.
 
     Raises:
-        InputError: wrong shapes or NaN/inf sites.
+        InputError: wrong shapes, NaN/inf sites or weights.
 
     Example:
         >>> square = np.array([[0.0, 0], [2, 0], [2, 2], [0, 2]])
@@ -132,17 +137,25 @@ def voronoi_cells(
     if active.shape != (n_runs, n_robots):
         raise InputError(f"participating must have shape {(n_runs, n_robots)}, got {active.shape}")
 
+    power = np.zeros((n_runs, n_robots)) if weights is None else np.asarray(weights, np.float64)
+    if power.shape != (n_runs, n_robots):
+        raise InputError(f"weights must have shape {(n_runs, n_robots)}, got {power.shape}")
+    if not np.all(np.isfinite(power)):
+        raise InputError("weights contain NaN or inf; give every robot a finite weight (0: none)")
+
     virtual_offset = np.stack(
         [np.cos(np.arange(n_robots) * _GOLDEN_ANGLE), np.sin(np.arange(n_robots) * _GOLDEN_ANGLE)],
         axis=-1,
     )
-    points, active, polygon = (np.ascontiguousarray(a) for a in (points, active, polygon))
-    if n_robots > ALL_PAIRS_ROBOTS:
+    points, active, polygon, power = (
+        np.ascontiguousarray(a) for a in (points, active, polygon, power)
+    )
+    if n_robots > ALL_PAIRS_ROBOTS and weights is None:
         cells = _cells_near(points, active, polygon, virtual_offset)
         if cells is not None:
             return cells
     everyone = np.broadcast_to(np.arange(n_robots), (n_runs, n_robots, n_robots))
-    cells = _Clipping(points, active, polygon, virtual_offset, width=n_robots)
+    cells = _Clipping(points, active, polygon, virtual_offset, width=n_robots, weights=power)
     if not cells.clip(everyone, np.ones((n_runs, n_robots), dtype=bool)):
         raise RuntimeError("Voronoi clipping overflowed its vertex buffer; please report this")
     return cells.result()
@@ -158,9 +171,11 @@ class _Clipping:
         polygon: NDArray[np.float64],
         virtual_offset: NDArray[np.float64],
         width: int,
+        weights: NDArray[np.float64] | None = None,
     ) -> None:
         n_runs, n_robots, _ = points.shape
-        self.inputs = (points, active, polygon, virtual_offset)
+        power = np.zeros((n_runs, n_robots)) if weights is None else weights
+        self.inputs = (points, active, polygon, virtual_offset, power)
         self.vertices = np.zeros((n_runs, n_robots, polygon.shape[1] + 2 * width, 2))
         self.counts = np.zeros((n_runs, n_robots), dtype=np.int64)
         self.areas = np.zeros((n_runs, n_robots))
@@ -234,14 +249,15 @@ def _clip_by(
     active: NDArray[np.bool_],
     polygon: NDArray[np.float64],
     virtual_offset: NDArray[np.float64],
+    weights: NDArray[np.float64],
     run: int,
     robot: int,
     others: NDArray[np.int64],
     current: NDArray[np.float64],
     clipped: NDArray[np.float64],
 ) -> int:
-    """Clip run ``run``'s polygon by the bisectors of ``robot`` and each of ``others`` (in
-    their order; -1, the robot itself and non-participants are skipped); the cell ends in
+    """Clip run ``run``'s polygon by the (power) bisectors of ``robot`` and each of ``others``
+    (in their order; -1, the robot itself and non-participants are skipped); the cell ends in
     ``current``. Returns its vertex count, or -1 on buffer overflow."""
     n_polygon = polygon.shape[1]
     n_slots = current.shape[0]
@@ -271,11 +287,12 @@ def _clip_by(
             ny = virtual_offset[other, 1] - virtual_offset[robot, 1]
         mx = 0.5 * (points[run, other, 0] + px)
         my = 0.5 * (points[run, other, 1] + py)
+        shift = 0.5 * (weights[run, robot] - weights[run, other])
         new_count = 0
         for k in range(count):
             nxt = k + 1 if k + 1 < count else 0
-            side = (current[k, 0] - mx) * nx + (current[k, 1] - my) * ny
-            next_side = (current[nxt, 0] - mx) * nx + (current[nxt, 1] - my) * ny
+            side = (current[k, 0] - mx) * nx + (current[k, 1] - my) * ny - shift
+            next_side = (current[nxt, 0] - mx) * nx + (current[nxt, 1] - my) * ny - shift
             if side <= 0.0:
                 if new_count >= n_slots:
                     return -1
@@ -302,6 +319,7 @@ def _clip_cells(
     active: NDArray[np.bool_],
     polygon: NDArray[np.float64],
     virtual_offset: NDArray[np.float64],
+    weights: NDArray[np.float64],
     candidates: NDArray[np.int64],
     todo: NDArray[np.bool_],
     out_vertices: NDArray[np.float64],
@@ -313,7 +331,8 @@ def _clip_cells(
     """Sutherland-Hodgman clipping of each ``todo`` cell of each run by the bisectors of its
     candidates (R, N, C), in their order.
 
-    Keeps, for cell i and site j, the points q with dot(q - (p_i + p_j)/2, p_j - p_i) <= 0.
+    Keeps, for cell i and site j, the points q with
+    dot(q - (p_i + p_j)/2, p_j - p_i) <= (w_i - w_j)/2 (the power bisector; w = 0: Voronoi).
     Writes out_vertices (R, N, M, 2), out_counts (R, N), the cells' areas and centroids (summed
     in vertex order about the first vertex, as polygon_area_centroid does) and extents (the
     squared distance from the site to the farthest vertex); returns True when a cell has more
@@ -333,6 +352,7 @@ def _clip_cells(
                 active,
                 polygon,
                 virtual_offset,
+                weights,
                 run,
                 robot,
                 candidates[run, robot],

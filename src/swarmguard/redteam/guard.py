@@ -113,8 +113,14 @@ class DetectorGuard:
         asking = robots[run_rows]
         taking_part = context.participating[run_rows] | asking  # each asker sees itself
         positions = np.where(taking_part[..., None], context.broadcast_positions[run_rows], 0.0)
+        weights = None if context.power_weights is None else context.power_weights[run_rows]
         batch = self.detector.model.encoder.encode(
-            positions, taking_part, vertices, counts, include=asking
+            positions,
+            taking_part,
+            vertices,
+            counts,
+            include=asking,
+            weights=weights if weights is not None and weights.any() else None,
         )
         return ModelInput.from_context(batch)
 

@@ -11,6 +11,7 @@ from swarmguard.simulation.deployment import (
     Deployment,
     DeploymentState,
     StepHook,
+    StepVerdict,
     StepView,
     simulate,
 )
@@ -31,6 +32,7 @@ __all__ = [
     "SimulationConfig",
     "SimulationResult",
     "StepHook",
+    "StepVerdict",
     "StepView",
     "load_preset",
     "random_polygon",

@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+import numpy as np
+
 from swarmguard.checks import check_count, check_positive
 from swarmguard.dynamics import HeraModel, HeraParameters, KinematicModel
 from swarmguard.errors import ConfigurationError
@@ -30,6 +32,11 @@ class SimulationConfig:
         hera: parameters of the HERA model.
         countermeasure: if True, robots flagged by the step hook are left out of everyone
             else's tessellation from the next step on.
+        trust_weight: with the countermeasure, the ground a robot the step hook distrusts
+            cedes to its neighbours: its power weight in everyone's tessellation of the next
+            step is ``−trust_weight × (1 − trust) × A / N`` square metres (A the polygon's
+            area, N the robots taking part; ``trust`` in [0, 1] from the hook's
+            :class:`~swarmguard.simulation.StepVerdict`, 1 where it gives none). 0: flags only.
         realism: broadcast perturbations (noise, delay, loss) applied during the run; the
             per-robot differences of the same :class:`Realism` are drawn by ``Scenario.sample``.
 
@@ -51,6 +58,7 @@ class SimulationConfig:
     dynamics: Literal["hera", "kinematic"] = "hera"
     hera: HeraParameters = field(default_factory=HeraParameters)
     countermeasure: bool = False
+    trust_weight: float = 0.0
     realism: Realism = field(default_factory=Realism)
 
     def __post_init__(self) -> None:
@@ -61,6 +69,11 @@ class SimulationConfig:
             "convergence_threshold",
         ):
             check_positive(name, getattr(self, name))
+        if not (isinstance(self.trust_weight, int | float) and 0 <= self.trust_weight < np.inf):
+            raise ConfigurationError(
+                f"trust_weight: expected a finite number >= 0 (0: flags only), got "
+                f"{self.trust_weight!r}"
+            )
         check_count("control_intervals_per_step", self.control_intervals_per_step)
         check_count("max_steps", self.max_steps)
         if self.dynamics not in ("hera", "kinematic"):

@@ -39,7 +39,7 @@ from swarmguard.simulation.realism import BroadcastChannel, MotionPerturbation
 from swarmguard.simulation.result import SimulationResult
 from swarmguard.simulation.scenario import Scenario
 
-__all__ = ["Deployment", "DeploymentState", "StepHook", "StepView", "simulate"]
+__all__ = ["Deployment", "DeploymentState", "StepHook", "StepVerdict", "StepView", "simulate"]
 
 
 @dataclass(frozen=True)
@@ -56,6 +56,8 @@ class StepView:
         present: (K, N) bool: real robots (False for padding).
         excluded: (K, N) bool: robots left out of the tessellation during this step.
         polygons: the K runs' polygons.
+        power_weights: (K, N) float64, square metres: each robot's power weight in the
+            tessellation of this step (0: a Voronoi cell; see ``SimulationConfig.trust_weight``).
     """
 
     step: int
@@ -65,10 +67,26 @@ class StepView:
     present: NDArray[np.bool_]
     excluded: NDArray[np.bool_]
     polygons: tuple[ConvexPolygon, ...]
+    power_weights: NDArray[np.float64]
 
 
-#: Called after every step; returns the (K, N) bool robots it flags now, or None for none.
-StepHook = Callable[[StepView], ArrayLike | None]
+@dataclass(frozen=True)
+class StepVerdict:
+    """What a step hook holds of every robot after a step.
+
+    Attributes:
+        flags: (K, N) bool, the robots it flags now.
+        trust: (K, N) float64 in [0, 1], how far it trusts each (1: fully); with the
+            countermeasure and a ``trust_weight``, a robot of less trust cedes ground.
+    """
+
+    flags: NDArray[np.bool_]
+    trust: NDArray[np.float64]
+
+
+#: Called after every step; returns the (K, N) bool robots it flags now, a
+#: :class:`StepVerdict`, or None for none.
+StepHook = Callable[[StepView], "ArrayLike | StepVerdict | None"]
 
 
 def simulate(
@@ -82,9 +100,10 @@ def simulate(
         scenarios: R runs' set-ups.
         config: the loop's settings, shared by all runs (defaults: SPEC §2).
         step_hook: called after every step with a :class:`StepView`; it returns the robots it
-            currently flags. ``flagged_step`` records the first step each robot was flagged;
-            with ``config.countermeasure`` the currently flagged robots are left out of the
-            tessellation of the next step.
+            currently flags (or a :class:`StepVerdict`). ``flagged_step`` records the first
+            step each robot was flagged; with ``config.countermeasure`` the currently flagged
+            robots are left out of the tessellation of the next step, and with its
+            ``trust_weight`` the robots it distrusts cede ground in it.
 
     Returns:
         The padded results of all runs, in the order given.
@@ -121,6 +140,8 @@ class DeploymentState:
         behaviour_states: one per distinct behaviour of the runs: its own state
             (:meth:`swarmguard.behaviours.Behaviour.initial_state`), or None.
         excluded: (R, N) bool: left out of the tessellation of the next step.
+        power_weights: (R, N) float64, square metres: the robots' power weights in the
+            tessellation of the next step (0: Voronoi cells).
         flagged_step: (R, N) int64: the first step a hook flagged each robot, -1 if never.
         running: (R,) bool: the run has neither converged nor reached ``max_steps``.
         n_steps: (R,) int64: steps taken. converged: (R,) bool.
@@ -134,6 +155,7 @@ class DeploymentState:
     dynamics: Any
     behaviour_states: list[Any]
     excluded: NDArray[np.bool_]
+    power_weights: NDArray[np.float64]
     flagged_step: NDArray[np.int64]
     running: NDArray[np.bool_]
     n_steps: NDArray[np.int64]
@@ -221,6 +243,7 @@ class Deployment:
             dynamics=self.model.initial_state(true_positions),
             behaviour_states=behaviour_states,
             excluded=np.zeros((n_runs, width), dtype=bool),
+            power_weights=np.zeros((n_runs, width)),
             flagged_step=np.full((n_runs, width), -1, dtype=np.int64),
             running=np.ones(n_runs, dtype=bool),
             n_steps=np.zeros(n_runs, dtype=np.int64),
@@ -255,7 +278,13 @@ class Deployment:
         ]
         run_broadcast, run_present = state.broadcast[rows], self.present[rows]
         participating = run_present & ~state.excluded[rows]
-        cells = voronoi_cells(run_broadcast, self.polygon_vertices[rows], participating)
+        power_weights = state.power_weights[rows]
+        cells = voronoi_cells(
+            run_broadcast,
+            self.polygon_vertices[rows],
+            participating,
+            weights=power_weights if power_weights.any() else None,
+        )
         context = PlanContext(
             step=step,
             broadcast_positions=run_broadcast,
@@ -266,6 +295,7 @@ class Deployment:
             polygons=tuple(self.scenarios[i].polygon for i in rows),
             rois=self.rois[rows],
             predict_positions=self._predictor(rows),
+            power_weights=power_weights,
         )
         targets = _plan(self.table, self.behaviour_index[rows], context, run_states)
         state.targets_record[rows, step] = np.where(run_present[..., None], targets, np.nan)
@@ -307,23 +337,38 @@ class Deployment:
             present=run_present,
             excluded=state.excluded[rows].copy(),
             polygons=context.polygons,
+            power_weights=power_weights.copy(),
         )
 
-    def flag(self, view: StepView, flags: ArrayLike | None) -> None:
-        """Take a detector's flags after the step ``view`` shows: (K, N) bool, or None for none.
-        The first flag of each robot is recorded; with the countermeasure, the robots flagged
-        now are left out of everyone's tessellation from the next step on.
+    def flag(self, view: StepView, flags: ArrayLike | StepVerdict | None) -> None:
+        """Take a detector's flags after the step ``view`` shows: (K, N) bool, a
+        :class:`StepVerdict`, or None for none. The first flag of each robot is recorded; with
+        the countermeasure, the robots flagged now are left out of everyone's tessellation from
+        the next step on, and with its ``trust_weight`` the robots trusted less cede ground.
 
         Raises:
-            InputError: flags of the wrong shape.
+            InputError: flags or trust of the wrong shape, trust outside [0, 1].
         """
         state = self.state
-        flagged = _check_flags(flags, view.present.shape) & view.present
+        verdict = flags if isinstance(flags, StepVerdict) else None
+        flagged = (
+            _check_flags(flags if verdict is None else verdict.flags, view.present.shape)
+            & view.present
+        )
         rows = view.runs
         first = flagged & (state.flagged_step[rows] < 0)
         state.flagged_step[rows] = np.where(first, view.step, state.flagged_step[rows])
-        if self.config.countermeasure:
-            state.excluded[rows] = flagged
+        if not self.config.countermeasure:
+            return
+        state.excluded[rows] = flagged
+        if verdict is not None and self.config.trust_weight > 0:
+            trust = _check_trust(verdict.trust, view.present.shape)
+            taking_part = view.present & ~flagged
+            areas = np.array([self.scenarios[run].polygon.area for run in rows.tolist()])
+            per_robot = areas / np.maximum(taking_part.sum(axis=1), 1)
+            state.power_weights[rows] = np.where(
+                taking_part, -self.config.trust_weight * (1.0 - trust) * per_robot[:, None], 0.0
+            )
 
     def result(self) -> SimulationResult:
         """The padded results of all runs so far, in the order given."""
@@ -525,6 +570,17 @@ def _final_labels(
         np.full(behaviour_index.shape, -1, dtype=np.int64),
         lambda code, b, robots: b.final_label(robots, states[code]),
     )
+
+
+def _check_trust(trust: ArrayLike, shape: tuple[int, int]) -> NDArray[np.float64]:
+    values = np.asarray(trust, dtype=np.float64)
+    if values.shape != shape:
+        raise InputError(
+            f"trust: expected shape {shape} (runs of the step, robots), got {values.shape}"
+        )
+    if not np.all((values >= 0) & (values <= 1)):
+        raise InputError("trust: expected values in [0, 1] (1: fully trusted)")
+    return values
 
 
 def _check_flags(flags: ArrayLike | None, shape: tuple[int, int]) -> NDArray[np.bool_]:
