@@ -34,7 +34,7 @@ def test_experiment_redteam_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
         assert figures["gain"] == gain and figures["gain_low"] <= gain <= figures["gain_high"]
     report = (tmp_path / "redteam.md").read_text()
     assert "| evasive_joint_m4 | the judge | weibull | 1 |" in report
-    assert written["job"]["trust"] == {"weight": 0.5, "below": 8.0} and "cedes ground" in report
+    assert "trust" not in written["job"] and "cedes ground" not in report  # flags only
     assert (tmp_path / "figures" / "frontier.png").stat().st_size > 10_000
     again = runner.invoke(app, args)  # resumes: every attacker is read back
     assert again.exit_code == 0 and again.output == result.output
@@ -50,10 +50,10 @@ def test_experiment_redteam_refuses_the_judge_as_its_grey_box(tmp_path: Path) ->
     assert result.exit_code != 0 and "--margins" in result.output
 
 
-def test_experiment_redteam_measures_flags_alone_with_no_trust_weight(tmp_path: Path) -> None:
+def test_experiment_redteam_faces_the_trust_defence_when_asked(tmp_path: Path) -> None:
     args = ["experiment", "redteam", "--out", str(tmp_path), "--scale", "0.01", "--margins", "2"]
-    result = runner.invoke(app, [*args, "--grey-box", "none", "--trust-weight", "0"])
+    result = runner.invoke(app, [*args, "--grey-box", "none", "--trust-weight", "0.5"])
     assert result.exit_code == 0, result.output
     written = json.loads((tmp_path / "redteam.json").read_text())
-    report = (tmp_path / "redteam.md").read_text()
-    assert "trust" not in written["job"] and "cedes ground" not in report
+    assert written["job"]["trust"] == {"weight": 0.5, "below": 8.0}
+    assert "cedes ground" in (tmp_path / "redteam.md").read_text()

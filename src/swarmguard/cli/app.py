@@ -51,7 +51,7 @@ from swarmguard.experiments import (
     NESTED_CAUTIOUS_PENALTIES,
     NESTED_PENALTIES,
     REDTEAM_MARGINS,
-    REDTEAM_TRUST,
+    TRUST_DEFENCE,
     Trust,
     countermeasure_lines,
     redteam_lines,
@@ -989,21 +989,21 @@ def experiment_command(
         ),
     ] = "paper-scenes",
     trust_weight: Annotated[
-        float | None,
+        float,
         typer.Option(
             min=0.0,
             help="countermeasure, redteam: with the countermeasure, the ground a robot of no "
-            "trust cedes, in polygon areas per robot (0: flags only; default: redteam "
-            f"{REDTEAM_TRUST.weight:g}, countermeasure 0).",
+            "trust cedes, in polygon areas per robot (0: flags only; "
+            f"{TRUST_DEFENCE.weight:g}: the defence docs/redteam.md measures).",
         ),
-    ] = None,
+    ] = 0.0,
     trust_below: Annotated[
         float,
         typer.Option(
             help="countermeasure, redteam: trust falls below this many times the p-value a "
             "robot is flagged at (> 1).",
         ),
-    ] = REDTEAM_TRUST.below,
+    ] = TRUST_DEFENCE.below,
 ) -> None:
     """Run an experiment end to end and write its report: the paper's (simulated), the lab's
     (real runs, cross-validated) or the countermeasure's (an online detector in the loop, the
@@ -1053,7 +1053,7 @@ def experiment_command(
                 preset=preset,
                 scale=scale,
                 seed=seed,
-                trust=_trust(trust_weight or 0.0, trust_below),
+                trust=_trust(trust_weight, trust_below),
             )
             summaries = json.loads((report.parent / "countermeasure.json").read_text())["kinds"]
             for line in countermeasure_lines(summaries):
@@ -1068,9 +1068,7 @@ def experiment_command(
                 seed=seed,
                 margins=parse_positive_numbers("--margins", margins),
                 grey_box=None if grey_box == "none" else grey_box,
-                trust=_trust(
-                    REDTEAM_TRUST.weight if trust_weight is None else trust_weight, trust_below
-                ),
+                trust=_trust(trust_weight, trust_below),
             )
             written = json.loads((report.parent / "redteam.json").read_text())
             for line in redteam_lines(written["attackers"], written["summaries"]):

@@ -12,6 +12,7 @@ from __future__ import annotations
 from swarmguard.experiments.countermeasure import (
     ANTAGONIST_TYPES,
     COUNTERMEASURE_RUNS,
+    TRUST_DEFENCE,
     Trust,
     countermeasure_lines,
     run_countermeasure_experiment,
@@ -39,7 +40,6 @@ from swarmguard.experiments.paper import (
 from swarmguard.experiments.redteam import (
     REDTEAM_MARGINS,
     REDTEAM_RUNS,
-    REDTEAM_TRUST,
     redteam_lines,
     run_redteam_experiment,
 )
@@ -63,7 +63,7 @@ __all__ = [
     "PUBLISHED_HARDWARE",
     "REDTEAM_MARGINS",
     "REDTEAM_RUNS",
-    "REDTEAM_TRUST",
+    "TRUST_DEFENCE",
     "Trust",
     "countermeasure_lines",
     "redteam_lines",

@@ -54,6 +54,7 @@ __all__ = [
     "ANTAGONIST_TYPES",
     "COUNTERMEASURE_RUNS",
     "ONSET_DEVIATION_M",
+    "TRUST_DEFENCE",
     "Attack",
     "CountermeasureOutcomes",
     "Trust",
@@ -186,6 +187,11 @@ def trust_key(trust: Trust | None) -> dict:
     """What an experiment's job key adds for a trust-weighted countermeasure (nothing for
     flags only, so that folders measured before trust existed still resume)."""
     return {} if trust is None else {"trust": dataclasses.asdict(trust)}
+
+
+#: The trust weighting the red team measured (docs/redteam.md): against attackers that stay
+#: just unflagged it closes the lab's gap, at some false exclusions.
+TRUST_DEFENCE = Trust(weight=0.5, below=8.0)
 
 
 #: An attacker in a scene: it swaps a scene's scripted antagonist for itself (same robot,

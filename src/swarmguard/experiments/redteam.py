@@ -60,7 +60,6 @@ __all__ = [
     "EVASIVE_SCENES",
     "REDTEAM_MARGINS",
     "REDTEAM_RUNS",
-    "REDTEAM_TRUST",
     "Attacker",
     "redteam_attackers",
     "redteam_lines",
@@ -70,13 +69,10 @@ __all__ = [
 #: Runs per attacker before ``scale``.
 REDTEAM_RUNS = 100
 
-#: The white-box attackers' margins; the others take the first. Trust falls below 8 times the
-#: flag level (:data:`REDTEAM_TRUST`), so margins of 8 and more are the ones it leaves alone.
+#: The white-box attackers' margins; the others take the first. The trust defence
+#: (:data:`~swarmguard.experiments.countermeasure.TRUST_DEFENCE`) lets robots alone from 8
+#: times the flag level up, so the last margin is the attacker it does not touch.
 REDTEAM_MARGINS = (1.0, 1.5, 2.0, 4.0, 8.0)
-
-#: The countermeasure the attackers face: flags, and trust weighing the swarm's cells (the
-#: defence that closed the lab's margin-2 gain; ``trust=None`` measures flags alone).
-REDTEAM_TRUST = Trust(weight=0.5, below=8.0)
 
 #: The scripted antagonist whose scenes the evasive attackers take.
 EVASIVE_SCENES = "weibull"
@@ -196,7 +192,7 @@ def run_redteam_experiment(
     seed: int = 0,
     margins: Sequence[float] = REDTEAM_MARGINS,
     grey_box: str | None = "paper-scenes",
-    trust: Trust | None = REDTEAM_TRUST,
+    trust: Trust | None = None,
     on_progress: Progress = no_progress,
 ) -> Path:
     """Measure every attacker of :func:`redteam_attackers`, write ``out/redteam.md`` with a
@@ -212,7 +208,8 @@ def run_redteam_experiment(
         margins: the white-box attackers' margins.
         grey_box: the detector the grey-box attacker knows (a shipped name or a file; None:
             no grey-box attacker; the judge's own name is refused).
-        trust: the swarm also weighs its tessellation by the judge's trust (None: flags
+        trust: the swarm also weighs its tessellation by the judge's trust
+            (:data:`~swarmguard.experiments.countermeasure.TRUST_DEFENCE`, say; None: flags
             only).
         on_progress: called as ``(stage, runs done, total)``.
 
