@@ -55,13 +55,17 @@ def test_the_countermeasure_stops_a_brute_force_antagonist_at_no_coverage_cost()
 
 def test_experiment_countermeasure_weighs_the_cells_by_trust_when_asked(tmp_path: Path) -> None:
     args = ["experiment", "countermeasure", "--out", str(tmp_path), "--scale", "0.005"]
-    trusted = [*args, "--trust-weight", "0.5", "--trust-below", "4"]
+    trusted = [*args, "--trust-weight", "0.5", "--trust-below", "4", "--trust-fall", "0.2"]
     result = runner.invoke(app, trusted)
     assert result.exit_code == 0, result.output
     job = json.loads((tmp_path / "job.json").read_text())
-    assert job["trust"] == {"weight": 0.5, "below": 4.0}
-    assert "cede ground" in (tmp_path / "countermeasure.md").read_text()
+    assert job["trust"] == {"weight": 0.5, "below": 4.0, "fall": 0.2}
+    report = (tmp_path / "countermeasure.md").read_text()
+    assert "cedes ground" in report and "by at most 0.2 a step" in report
     flags_only = runner.invoke(app, args)  # the same folder, other settings
     assert flags_only.exit_code != 0 and "other settings" in flags_only.output
     bad = runner.invoke(app, [*args, "--trust-weight", "1", "--trust-below", "1"])
     assert bad.exit_code != 0 and "trust below" in bad.output
+    for fall in ("0", "1.5"):
+        bad = runner.invoke(app, [*args, "--trust-weight", "1", "--trust-fall", fall])
+        assert bad.exit_code != 0 and "trust fall" in bad.output

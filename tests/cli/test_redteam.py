@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
 from typer.testing import CliRunner
 
 from swarmguard.cli import app
-from swarmguard.experiments import ANTAGONIST_TYPES
+from swarmguard.experiments import ANTAGONIST_TYPES, TRUST_DEFENCE
 
 runner = CliRunner()
 
@@ -55,5 +56,5 @@ def test_experiment_redteam_faces_the_trust_defence_when_asked(tmp_path: Path) -
     result = runner.invoke(app, [*args, "--grey-box", "none", "--trust-weight", "0.5"])
     assert result.exit_code == 0, result.output
     written = json.loads((tmp_path / "redteam.json").read_text())
-    assert written["job"]["trust"] == {"weight": 0.5, "below": 8.0}
+    assert written["job"]["trust"] == dataclasses.asdict(TRUST_DEFENCE) | {"weight": 0.5}
     assert "cedes ground" in (tmp_path / "redteam.md").read_text()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import pytest
 
 from swarmguard.behaviours import Normal
 from swarmguard.detection import Detector, OnlineDetector, calibrate, score_run
+from swarmguard.detection.online import _Swarm
 from swarmguard.errors import InputError
 from swarmguard.geometry import ConvexPolygon
 from swarmguard.pretrained import default_detector
@@ -155,13 +157,60 @@ def test_trust_falls_log_linearly_from_its_bar_to_the_flag_level() -> None:
     level = detector.calibration.flag_level(5)
     p_values = np.array([np.nan, 1.0, 8 * level, 4 * level, level, 0.0])
     flagged = np.array([False] * 5 + [True])
+    ids = np.arange(5)
     np.testing.assert_allclose(
-        online._trust(p_values, flagged, 5), [1.0, 1.0, 1.0, 2 / 3, 0.0, 0.0], atol=1e-12
+        online._trust(_Swarm(), ids, p_values[1:], flagged[1:]), [1, 1, 2 / 3, 0, 0], atol=1e-12
     )
-    assert OnlineDetector(detector)._trust(p_values, flagged, 5).tolist() == [1] * 5 + [0]
+    assert online._trust(_Swarm(), np.arange(1), p_values[:1], flagged[:1]).tolist() == [1]
+    unweighted = OnlineDetector(detector)._trust(_Swarm(), ids, p_values[1:], flagged[1:])
+    assert unweighted.tolist() == [1] * 4 + [0]
     for bad in (1.0, 0.5, float("inf"), "8"):
         with pytest.raises(InputError, match="trust_from"):
             OnlineDetector(detector, trust_from=bad)  # type: ignore[arg-type]
+
+
+def test_trust_falls_at_most_trust_fall_a_step_and_recovers_at_once() -> None:
+    detector = default_detector()
+    online = OnlineDetector(detector, trust_from=8.0, trust_fall=0.25)
+    level = detector.calibration.flag_level(3)
+    swarm, ids = _Swarm(), np.arange(3)
+    unflagged = np.zeros(3, dtype=bool)
+    suspect = np.array([1.0001 * level, 1.0001 * level, 1.0])  # no trust, no trust, full
+    falls = [online._trust(swarm, ids, suspect, unflagged) for _ in range(2)]
+    np.testing.assert_allclose(falls, [[0.75, 0.75, 1.0], [0.5, 0.5, 1.0]], atol=1e-3)
+    recovered = online._trust(swarm, ids, np.array([1.0001 * level, 1.0, 1.0]), unflagged)
+    np.testing.assert_allclose(recovered, [0.25, 1.0, 1.0], atol=1e-3)
+    assert online._trust(swarm, ids, suspect, np.array([True, False, False]))[0] == 0.0
+    for bad in (0.0, 1.5, -0.1, "0.1"):
+        with pytest.raises(InputError, match="trust_fall"):
+            OnlineDetector(detector, trust_fall=bad)  # type: ignore[arg-type]
+
+
+def test_as_a_step_hook_trust_falls_by_trust_fall_and_survives_a_restart() -> None:
+    detector = default_detector()
+    scenarios = [SIM.sample(seed, ["weibull"]) for seed in range(2)]
+    config = dataclasses.replace(
+        SIM.simulation_config(), countermeasure=True, trust_weight=0.5, max_steps=8
+    )
+    online = OnlineDetector(detector, trust_from=1e6, trust_fall=0.1)  # all trusted less
+    trusts: list[dict[int, float]] = []
+
+    def hook(view: object) -> object:
+        verdict = online(view)  # type: ignore[arg-type]
+        trusts.append(dict(online._swarms[0].trust))
+        return verdict
+
+    simulate(scenarios[:1], config, step_hook=hook)
+    drops = [  # among robots still unflagged (a flag takes all trust at once)
+        before[r] - after[r]
+        for before, after in itertools.pairwise(trusts)
+        for r in after
+        if after[r]
+    ]
+    assert max(drops) == pytest.approx(0.1)
+    restored = OnlineDetector(detector, trust_from=1e6, trust_fall=0.1)
+    restored.restore(json.loads(json.dumps(online.state())))
+    assert restored._swarms[0].trust == online._swarms[0].trust
 
 
 def test_as_a_step_hook_with_trust_it_scores_in_the_weighted_cells_the_swarm_used() -> None:

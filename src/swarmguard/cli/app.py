@@ -1004,6 +1004,13 @@ def experiment_command(
             "robot is flagged at (> 1).",
         ),
     ] = TRUST_DEFENCE.below,
+    trust_fall: Annotated[
+        float,
+        typer.Option(
+            help="countermeasure, redteam: the most a robot's trust may fall in one step, "
+            "in (0, 1] (1: no limit).",
+        ),
+    ] = TRUST_DEFENCE.fall,
 ) -> None:
     """Run an experiment end to end and write its report: the paper's (simulated), the lab's
     (real runs, cross-validated) or the countermeasure's (an online detector in the loop, the
@@ -1053,7 +1060,7 @@ def experiment_command(
                 preset=preset,
                 scale=scale,
                 seed=seed,
-                trust=_trust(trust_weight, trust_below),
+                trust=_trust(trust_weight, trust_below, trust_fall),
             )
             summaries = json.loads((report.parent / "countermeasure.json").read_text())["kinds"]
             for line in countermeasure_lines(summaries):
@@ -1068,7 +1075,7 @@ def experiment_command(
                 seed=seed,
                 margins=parse_positive_numbers("--margins", margins),
                 grey_box=None if grey_box == "none" else grey_box,
-                trust=_trust(trust_weight, trust_below),
+                trust=_trust(trust_weight, trust_below, trust_fall),
             )
             written = json.loads((report.parent / "redteam.json").read_text())
             for line in redteam_lines(written["attackers"], written["summaries"]):
@@ -1080,10 +1087,10 @@ def experiment_command(
     typer.echo(f"report: {report}")
 
 
-def _trust(weight: float, below: float) -> Trust | None:
-    """The countermeasure's trust weighting of ``--trust-weight`` and ``--trust-below``
-    (None: flags only)."""
-    return Trust(weight, below) if weight > 0 else None
+def _trust(weight: float, below: float, fall: float) -> Trust | None:
+    """The countermeasure's trust weighting of ``--trust-weight``, ``--trust-below`` and
+    ``--trust-fall`` (None: flags only)."""
+    return Trust(weight, below, fall) if weight > 0 else None
 
 
 def main() -> None:

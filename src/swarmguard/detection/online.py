@@ -13,9 +13,12 @@ on where it stopped, and the detector is a :data:`swarmguard.simulation.StepHook
 
 With ``trust_from`` it also says how far it trusts each robot: fully while the robot's p-value
 is at least ``trust_from`` times the level it is flagged at, falling log-linearly to 0 at that
-level. A swarm that weighs its tessellation by trust (``SimulationConfig.trust_weight``) gives
-a suspect less ground before it is flagged; the detector then scores each action in the
-context of the power-weighted cells the swarm used (``robot_weights``), as the robots drove.
+level, and with ``trust_fall`` by at most that much a step (it recovers at once), so a normal
+robot's brief dip costs it little while a robot that stays near the threshold loses its trust
+over a few steps. A swarm that weighs its tessellation by trust
+(``SimulationConfig.trust_weight``) gives a suspect less ground before it is flagged; the
+detector then scores each action in the context of the power-weighted cells the swarm used
+(``robot_weights``), as the robots drove.
 """
 
 from __future__ import annotations
@@ -97,6 +100,7 @@ class _Swarm:
     excluded: list[int] = field(default_factory=list)
     settling: dict[int, int] = field(default_factory=dict)
     last_seen: dict[int, list[float]] = field(default_factory=dict)  # id: [x, y, step]
+    trust: dict[int, float] = field(default_factory=dict)  # at the last decision, by id
     outside: set[str] = field(default_factory=set)  # the ways out of the envelope warned of
 
 
@@ -110,6 +114,8 @@ class OnlineDetector:
         trust_from: the p-value, as a multiple (> 1) of the level a robot is flagged at,
             below which its trust falls (log-linearly, to 0 at the level); None: full trust
             until flagged, and as a step hook it returns flags only.
+        trust_fall: the most a robot's trust may fall in one step, in (0, 1] (1: no limit);
+            it rises again at once.
 
     Attributes:
         refused: steps refused so far (repeated or earlier than the swarm's last).
@@ -133,6 +139,7 @@ class OnlineDetector:
         *,
         settle_steps: int = SETTLE_STEPS,
         trust_from: float | None = None,
+        trust_fall: float = 1.0,
     ) -> None:
         self.detector = detector if isinstance(detector, Detector) else load_detector(detector)
         if isinstance(settle_steps, bool) or not isinstance(settle_steps, int) or settle_steps < 0:
@@ -144,7 +151,13 @@ class OnlineDetector:
                 f"trust_from: expected a multiple of the flag level > 1 (or None), got "
                 f"{trust_from!r}"
             )
+        if not (isinstance(trust_fall, int | float) and 0 < trust_fall <= 1):
+            raise InputError(
+                f"trust_fall: expected the most trust may fall in a step, in (0, 1], got "
+                f"{trust_fall!r}"
+            )
         self.settle_steps = settle_steps
+        self.trust_fall = float(trust_fall)
         self.trust_from = None if trust_from is None else float(trust_from)
         self.refused = 0
         self.latest: dict[int, OnlineUpdate] = {}
@@ -363,7 +376,7 @@ class OnlineDetector:
         first = np.array([state.first_flag_step.get(r, -1) for r in ids.tolist()], np.int64)
         flagged = first >= 0 if calibration.mode == "anytime" else current
         return OnlineUpdate(
-            trust=self._trust(p_values, flagged, len(ids)),
+            trust=self._trust(state, ids, p_values, flagged),
             step=step,
             accepted=True,
             robot_ids=ids,
@@ -375,17 +388,27 @@ class OnlineDetector:
         )
 
     def _trust(
-        self, p_values: NDArray[np.float64], flagged: NDArray[np.bool_], swarm_size: int
+        self,
+        state: _Swarm,
+        ids: NDArray[np.int64],
+        p_values: NDArray[np.float64],
+        flagged: NDArray[np.bool_],
     ) -> NDArray[np.float64]:
         """(M,) how far each robot is trusted: log-linear in its p-value between the flag
-        level (0) and ``trust_from`` times it (1); 1 while undecided, 0 once flagged."""
+        level (0) and ``trust_from`` times it (1), falling by at most ``trust_fall`` since the
+        last decision; 1 while undecided, 0 once flagged."""
         if self.trust_from is None:
             return np.where(flagged, 0.0, 1.0)
-        level = self.detector.calibration.flag_level(swarm_size)
+        level = self.detector.calibration.flag_level(len(ids))
         with np.errstate(divide="ignore"):
             trust = np.log(np.maximum(p_values, 0.0) / level) / np.log(self.trust_from)
         trust = np.clip(np.nan_to_num(trust, nan=1.0, neginf=0.0), 0.0, 1.0)
-        return np.where(flagged, 0.0, trust)
+        if self.trust_fall < 1:
+            before = np.array([state.trust.get(robot, 1.0) for robot in ids.tolist()])
+            trust = np.maximum(trust, before - self.trust_fall)
+        trust = np.where(flagged, 0.0, trust)
+        state.trust.update(zip(ids.tolist(), trust.tolist(), strict=True))
+        return trust
 
     def robot_record(self, robot: int, *, swarm: int = 0) -> tuple[NDArray[np.float64], int, int]:
         """What the detector holds of one robot: the log-likelihoods of its actions scored so
@@ -448,6 +471,7 @@ class OnlineDetector:
                     "excluded": swarm.excluded,
                     "settling": {str(r): v for r, v in swarm.settling.items()},
                     "last_seen": {str(r): v for r, v in swarm.last_seen.items()},
+                    "trust": {str(r): v for r, v in swarm.trust.items()},
                 }
                 for key, swarm in self._swarms.items()
             },
@@ -478,6 +502,7 @@ class OnlineDetector:
                         int(r): [float(x), float(y), int(t)]
                         for r, (x, y, t) in value["last_seen"].items()
                     },
+                    trust={int(r): float(v) for r, v in value.get("trust", {}).items()},
                 )
                 for key, value in state["swarms"].items()  # type: ignore[union-attr]
             }

@@ -162,10 +162,13 @@ class Trust:
             power weight ``SimulationConfig.trust_weight``).
         below: the p-value, as a multiple of the flag level, below which trust falls
             (``OnlineDetector``'s ``trust_from``).
+        fall: the most a robot's trust may fall in one step (``OnlineDetector``'s
+            ``trust_fall``; 1: no limit).
     """
 
     weight: float
     below: float
+    fall: float = 1.0
 
     def __post_init__(self) -> None:
         check_positive("trust weight", self.weight)
@@ -173,13 +176,20 @@ class Trust:
             raise ConfigurationError(
                 f"trust below: expected a multiple of the flag level > 1, got {self.below!r}"
             )
+        if not (isinstance(self.fall, int | float) and 0 < self.fall <= 1):
+            raise ConfigurationError(
+                f"trust fall: expected the most trust may fall in a step, in (0, 1], got "
+                f"{self.fall!r}"
+            )
 
     @property
-    def label(self) -> str:
-        """In words, for reports."""
+    def words(self) -> str:
+        """What the swarm does, as a report's clause."""
+        fall = "" if self.fall >= 1 else f", its trust falling by at most {self.fall:g} a step"
         return (
-            f"flags, and trust weighing the cells (a robot of no trust cedes {self.weight:g} "
-            f"areas per robot; trust falls below {self.below:g} times the flag level)"
+            f"a robot whose p-value is below {self.below:g} times the level it is flagged at "
+            f"cedes ground: its power weight in everyone's cells falls log-linearly to "
+            f"-{self.weight:g} polygon areas per robot at that level{fall}"
         )
 
 
@@ -190,8 +200,9 @@ def trust_key(trust: Trust | None) -> dict:
 
 
 #: The trust weighting the red team measured (docs/redteam.md): against attackers that stay
-#: just unflagged it closes the lab's gap, at some false exclusions.
-TRUST_DEFENCE = Trust(weight=0.5, below=8.0)
+#: just unflagged it closes the lab's gap; trust that falls at most 0.1 a step spares the
+#: normal robots' brief dips, so their false exclusions stay where flags alone leave them.
+TRUST_DEFENCE = Trust(weight=0.5, below=8.0, fall=0.1)
 
 
 #: An attacker in a scene: it swaps a scene's scripted antagonist for itself (same robot,
@@ -235,7 +246,11 @@ def countermeasure_outcomes(
     )
     attacked = (lambda: list(scenes)) if attack is None else (lambda: attack(scenes))
     plain = simulate(attacked(), config)
-    judge = OnlineDetector(detector, trust_from=None if trust is None else trust.below)
+    judge = OnlineDetector(
+        detector,
+        trust_from=None if trust is None else trust.below,
+        trust_fall=1.0 if trust is None else trust.fall,
+    )
     guarded = simulate(attacked(), guarded_config, step_hook=judge)
     honest = [np.array([not b.is_antagonist for b in s.behaviours]) for s in scenes]
     as_normal = [
@@ -524,14 +539,7 @@ _HEADER = f"| {' | '.join(_COLUMNS)} |\n|{'---|' * len(_COLUMNS)}"
 
 def _trust_words(key: dict) -> str:
     """How the job's swarm weighs its cells by trust, as the report's clause (empty: not)."""
-    if "trust" not in key:
-        return ""
-    trust = Trust(**key["trust"])
-    return (
-        f"; and robots the detector trusts less cede ground: a robot whose p-value is below "
-        f"{trust.below:g} times the level it is flagged at gets a power weight of down to "
-        f"-{trust.weight:g} polygon areas per robot in everyone's cells"
-    )
+    return "" if "trust" not in key else f"; and {Trust(**key['trust']).words}"
 
 
 def _number(value: float | int | None, digits: int = 3) -> str:

@@ -302,14 +302,7 @@ def redteam_lines(facts: dict[str, dict], summaries: dict[str, dict]) -> list[st
 
 def _countermeasure_words(key: dict) -> str:
     flags = "flagged robots are left out of the tessellation from the next step"
-    if "trust" not in key:
-        return flags
-    trust = Trust(**key["trust"])
-    return (
-        f"{flags}; and a robot whose p-value is below {trust.below:g} times the level it is "
-        f"flagged at cedes ground: its power weight in everyone's cells falls log-linearly to "
-        f"-{trust.weight:g} polygon areas per robot at that level"
-    )
+    return flags if "trust" not in key else f"{flags}; and {Trust(**key['trust']).words}"
 
 
 def _number(value: float | None, digits: int = 3) -> str:
