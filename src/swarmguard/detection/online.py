@@ -330,7 +330,7 @@ class OnlineDetector:
             vertices[None],
             [len(vertices)],
             include=include,
-            weights=weights[None] if weights.any() else None,
+            weights=weights[None],
         )
         order = np.argsort(rows)  # the encoder emits the included robots in index order
         actions = positions[both][order] - before[rows[order]]

@@ -99,7 +99,8 @@ def voronoi_cells(
         weights: (R, N) float64, square metres, power weights (None: all 0, the Voronoi
             cells): robot i's cell holds the points q with ``‖q − p_i‖² − w_i`` least, so a
             robot of lower weight cedes ground to its neighbours (a cell may then be empty).
-            With weights every cell is clipped by every robot, whatever the swarm's size.
+            With any weight not 0, every cell is clipped by every robot, whatever the swarm's
+            size.
 
     Returns:
         Cells with vertices (R, N, M, 2) and counts (R, N): M = V + 2N up to
@@ -150,7 +151,7 @@ def voronoi_cells(
     points, active, polygon, power = (
         np.ascontiguousarray(a) for a in (points, active, polygon, power)
     )
-    if n_robots > ALL_PAIRS_ROBOTS and weights is None:
+    if n_robots > ALL_PAIRS_ROBOTS and not power.any():
         cells = _cells_near(points, active, polygon, virtual_offset)
         if cells is not None:
             return cells

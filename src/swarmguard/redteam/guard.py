@@ -115,12 +115,7 @@ class DetectorGuard:
         positions = np.where(taking_part[..., None], context.broadcast_positions[run_rows], 0.0)
         weights = None if context.power_weights is None else context.power_weights[run_rows]
         batch = self.detector.model.encoder.encode(
-            positions,
-            taking_part,
-            vertices,
-            counts,
-            include=asking,
-            weights=weights if weights is not None and weights.any() else None,
+            positions, taking_part, vertices, counts, include=asking, weights=weights
         )
         return ModelInput.from_context(batch)
 

@@ -196,6 +196,7 @@ class Deployment:
         width, horizon = int(self.n_robots.max()), config.max_steps
         self.present = np.arange(width) < self.n_robots[:, None]
         self.polygon_vertices, self.polygon_counts = pad_polygons([s.polygon for s in scenarios])
+        self.polygon_areas = np.array([s.polygon.area for s in scenarios])  # (R,) m²
         self.table, self.behaviour_index = _behaviour_table(scenarios, width)
         self.drives = self.present & np.array(
             [[b.drives for b in s.behaviours] + [False] * (width - s.n_robots) for s in scenarios]
@@ -280,10 +281,7 @@ class Deployment:
         participating = run_present & ~state.excluded[rows]
         power_weights = state.power_weights[rows]
         cells = voronoi_cells(
-            run_broadcast,
-            self.polygon_vertices[rows],
-            participating,
-            weights=power_weights if power_weights.any() else None,
+            run_broadcast, self.polygon_vertices[rows], participating, weights=power_weights
         )
         context = PlanContext(
             step=step,
@@ -364,8 +362,7 @@ class Deployment:
         if verdict is not None and self.config.trust_weight > 0:
             trust = _check_trust(verdict.trust, view.present.shape)
             taking_part = view.present & ~flagged
-            areas = np.array([self.scenarios[run].polygon.area for run in rows.tolist()])
-            per_robot = areas / np.maximum(taking_part.sum(axis=1), 1)
+            per_robot = self.polygon_areas[rows] / np.maximum(taking_part.sum(axis=1), 1)
             state.power_weights[rows] = np.where(
                 taking_part, -self.config.trust_weight * (1.0 - trust) * per_robot[:, None], 0.0
             )
