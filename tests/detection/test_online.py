@@ -293,3 +293,21 @@ def test_it_is_made_from_a_detector_file_too(tmp_path: Path) -> None:
 
     path = save_detector(tmp_path / "d.detector", default_detector())
     assert OnlineDetector(path).detector.calibration == default_detector().calibration
+
+
+def test_a_clockwise_area_has_its_area_for_the_envelope() -> None:
+    """The lab's area files go clockwise; the envelope reads 8 m² over 4 robots either way."""
+    import warnings
+
+    from swarmguard.pretrained import load_named_detector
+
+    counter_clockwise = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 2.0], [0.0, 2.0]])
+    positions = np.array([[1.0, 0.5], [3.0, 0.5], [1.0, 1.5], [3.0, 1.5]])
+    said = []
+    for polygon in (counter_clockwise, counter_clockwise[::-1]):
+        online = OnlineDetector(load_named_detector("hera-lab"))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            online.update(0, [1, 2, 3, 4], positions, polygon)
+        said.append([str(w.message) for w in caught])
+    assert said[0] == said[1] and not any("m² per robot (" in line for line in said[0])

@@ -252,7 +252,8 @@ class OnlineDetector:
     def _warn_outside(
         self, state: _Swarm, swarm: int, robots: int, step: int, vertices: NDArray[np.float64]
     ) -> None:
-        area_m2 = abs(float(polygon_area_centroid(vertices)[0]))
+        # either orientation: the lab's area files and the published runs go clockwise
+        area_m2 = max(float(polygon_area_centroid(v)[0]) for v in (vertices, vertices[::-1]))
         said = self.detector.outside_envelope(n_robots=robots, n_steps=step, area_m2=area_m2)
         for way, line in said.items():
             if way in state.outside:
