@@ -76,9 +76,11 @@ def run_demo(
         guarded.run.broadcast_positions,
         guarded.run.behaviours,
         scenario.rois,
+        true=guarded.run.true_positions,
         p_values=guarded.p_values,
         first_flag_step=guarded.run.flagged_step,
         excluded=guarded.excluded,
+        flag_level=detector.calibration.flag_level(n_robots),
         title=f"{antagonist} among {n_robots} robots, the countermeasure on",
     )
     text = _report(run, seed, detector, decisions, scores.log_likelihood, guarded)

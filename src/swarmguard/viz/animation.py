@@ -8,18 +8,27 @@ from __future__ import annotations
 import os
 import uuid
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarmguard.errors import InputError
-from swarmguard.geometry import voronoi_cells
+from swarmguard.geometry import ConvexPolygon, voronoi_cells
 from swarmguard.viz.scenario import BEHAVIOUR_COLOURS
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.lines import Line2D
 
 __all__ = ["ANIMATION_FORMATS", "save_run_animation"]
 
 #: The file suffixes :func:`save_run_animation` writes.
 ANIMATION_FORMATS = (".gif", ".mp4")
+#: A flagged robot's edge and the flag level's line.
+FLAGGED_RED = "#d62728"
+#: An excluded robot's cross.
+EXCLUDED_GREY = "#404040"
 
 
 def save_run_animation(
@@ -29,28 +38,34 @@ def save_run_animation(
     behaviours: ArrayLike,
     rois: ArrayLike,
     *,
+    true: ArrayLike | None = None,
     p_values: ArrayLike | None = None,
     first_flag_step: ArrayLike | None = None,
     excluded: ArrayLike | None = None,
+    flag_level: float | None = None,
     title: str = "",
     fps: float = 2.0,
 ) -> Path:
     """Animate a run, one frame per step boundary, into a GIF or an mp4, atomically.
 
-    Each frame t shows the polygon, the Voronoi cells of the broadcast positions at t (of the
-    robots not excluded), each robot's broadcast trajectory so far, each antagonist's ROI
-    (star), and, given a detector's view, each robot's p-value after its last action and a
-    square once it is flagged; an excluded robot is drawn hollow and grey.
+    Each frame t shows the polygon, the Voronoi cells at t of the robots taking part, each
+    robot's broadcast trajectory so far in its behaviour's colour (its true one dashed, where it
+    differs: a spoofer's), each antagonist's ROI (star), and each robot as a dot, a square with
+    a red edge once it is flagged, or a dark cross once it is excluded; a legend says which is
+    which. Given p-values, a strip under the map draws each robot's p-value so far (log scale),
+    with the flag level as a red dashed line.
 
     Args:
         path: the file, ``.gif`` or ``.mp4``.
         polygon: (V, 2) float64, metres. broadcast: (T + 1, N, 2) float64, metres.
         behaviours: (N,) str. rois: (N, 2) float64, metres, NaN for none.
+        true: (T + 1, N, 2) float64, metres, the true positions, or None.
         p_values: (N, T) float64, each action's calibrated p-value (NaN: undecided), or None.
         first_flag_step: (N,) int, the action after which each robot was first flagged (-1:
             never), or None.
         excluded: (T + 1, N) bool, robots left out of the tessellation at each boundary, or
             None.
+        flag_level: the p-value a robot is flagged at (drawn in the strip), or None.
         title: drawn above every frame. fps: frames per second.
 
     Returns:
@@ -67,12 +82,13 @@ def save_run_animation(
         raise InputError(f"out: expected a {' or '.join(ANIMATION_FORMATS)} file, got {target}")
     if target.suffix == ".mp4" and not FFMpegWriter.isAvailable():
         raise InputError("out: an mp4 needs ffmpeg on the PATH; install it or write a .gif")
-    vertices = np.asarray(polygon, dtype=np.float64)
+    vertices = ConvexPolygon(polygon).vertices  # counter-clockwise, as the cells need
     positions = np.asarray(broadcast, dtype=np.float64)
     names, targets = np.asarray(behaviours).astype(str), np.asarray(rois, dtype=np.float64)
     if positions.ndim != 3 or positions.shape[2] != 2:
         raise InputError(f"broadcast: expected (T + 1, N, 2) metres, got {positions.shape}")
     frames, n_robots = positions.shape[:2]
+    actual = _optional(true, positions.shape, np.nan, np.float64, "true")
     p = _optional(p_values, (n_robots, frames - 1), np.nan, np.float64, "p_values")
     first = _optional(first_flag_step, (n_robots,), -1, np.int64, "first_flag_step")
     left_out = _optional(excluded, (frames, n_robots), False, bool, "excluded")
@@ -82,10 +98,23 @@ def save_run_animation(
             f"({n_robots}, 2)"
         )
     colours = [BEHAVIOUR_COLOURS.get(name, "#333333") for name in names]
-    fig, ax = plt.subplots(figsize=(7, 6))
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.06, top=0.94)  # fixed: no layout solver
+    lying = np.any(np.linalg.norm(actual - positions, axis=-1) > 1e-6, axis=0)  # NaN: False
+    strip = bool(np.isfinite(p).any())
+    fig = plt.figure(figsize=(9.5, 8.2 if strip else 6.4))
+    grid = fig.add_gridspec(2 if strip else 1, 1, height_ratios=[3.2, 1] if strip else [1])
+    ax = fig.add_subplot(grid[0])
+    strip_ax = fig.add_subplot(grid[1]) if strip else None
+    fig.subplots_adjust(left=0.08, right=0.72, bottom=0.06, top=0.95, hspace=0.22)  # fixed
+    fig.legend(
+        handles=_legend_handles(names, colours, lying, flag_level if strip else None),
+        loc="center left",
+        bbox_to_anchor=(0.73, 0.55),
+        frameon=False,
+        fontsize=9,
+    )
     low, high = vertices.min(axis=0), vertices.max(axis=0)
     margin = 0.05 * float(np.max(high - low))
+    floor = _strip_floor(p, flag_level)
 
     def draw(t: int) -> None:
         ax.clear()
@@ -95,30 +124,43 @@ def save_run_animation(
         outline = np.vstack([vertices, vertices[:1]])
         ax.plot(*outline.T, color="black", linewidth=1.5)
         cells = voronoi_cells(positions[t][None], vertices, ~left_out[t][None])
-        for robot in range(n_robots):
+        for robot in np.flatnonzero(~left_out[t]):
             cell = cells.polygon(0, robot)
             if len(cell):
                 ax.fill(*cell.T, facecolor="none", edgecolor="#bbbbbb", linewidth=0.8)
         for robot in range(n_robots):
-            colour = "#999999" if left_out[t, robot] else colours[robot]
-            ax.plot(*positions[: t + 1, robot].T, color=colour, linewidth=1.0)
-            flagged = 0 <= first[robot] < t  # flagged after an action already taken
-            marker = "s" if flagged else "o"
-            face = "none" if left_out[t, robot] else colour
-            ax.plot(*positions[t, robot], marker=marker, markersize=10 if flagged else 7,
-                    markerfacecolor=face, color=colour, linestyle="none")  # fmt: skip
+            colour = colours[robot]
+            ax.plot(
+                *positions[: t + 1, robot].T,
+                color=colour,
+                linewidth=1.0,
+                alpha=0.45 if left_out[t, robot] else 1.0,
+            )
+            if lying[robot]:
+                ax.plot(*actual[: t + 1, robot].T, color=colour, linewidth=1.0, linestyle="--")
+                ax.plot(*actual[t, robot], marker="o", markersize=4, color=colour)
             if np.all(np.isfinite(targets[robot])):
-                ax.plot(*targets[robot], marker="*", markersize=13, color=colour)
-            if t > 0 and np.isfinite(p[robot, t - 1]):
-                ax.annotate(f"p={p[robot, t - 1]:.2f}", positions[t, robot], fontsize=7,
-                            xytext=(4, 4), textcoords="offset points")  # fmt: skip
-        ax.set_title(f"{title} step {t}".strip())
+                ax.plot(
+                    *targets[robot],
+                    marker="*",
+                    markersize=15,
+                    color=colour,
+                    markeredgecolor="black",
+                    markeredgewidth=0.6,
+                    linestyle="none",
+                )
+            _draw_robot(
+                ax, positions[t, robot], colour, _state(first[robot], left_out[t, robot], t)
+            )
+        ax.set_title(f"{title} step {t}".strip(), fontsize=10)
+        if strip_ax is not None:
+            _draw_strip(strip_ax, p, colours, names, t, frames - 1, floor, flag_level)
 
     writer = FFMpegWriter(fps=fps) if target.suffix == ".mp4" else PillowWriter(fps=fps)
     target.parent.mkdir(parents=True, exist_ok=True)
     temporary = target.with_name(f".{target.stem}.{uuid.uuid4().hex}.tmp{target.suffix}")
     try:
-        with writer.saving(fig, str(temporary), dpi=100):
+        with writer.saving(fig, str(temporary), dpi=90):
             for t in range(frames):  # each frame drawn once, as it is grabbed
                 draw(t)
                 writer.grab_frame()
@@ -127,6 +169,133 @@ def save_run_animation(
         plt.close(fig)
         temporary.unlink(missing_ok=True)
     return target
+
+
+#: How a robot is drawn in each state: marker, size, face, edge colour, edge width.
+_STATES = {
+    "taking part": ("o", 8, None, "black", 0.6),
+    "flagged": ("s", 12, None, FLAGGED_RED, 2.6),
+    "excluded": ("X", 12, EXCLUDED_GREY, "white", 0.8),
+}
+
+
+def _state(first_flag: int, left_out: bool, t: int) -> str:
+    """A robot's state at boundary t: excluded, flagged (after an action already taken), or
+    taking part."""
+    if left_out:
+        return "excluded"
+    return "flagged" if 0 <= first_flag < t else "taking part"
+
+
+def _draw_robot(ax: Axes, position: NDArray[np.float64], colour: str, state: str) -> None:
+    marker, size, face, edge, width = _STATES[state]
+    ax.plot(
+        *position,
+        marker=marker,
+        markersize=size,
+        markerfacecolor=face or colour,
+        markeredgecolor=edge,
+        markeredgewidth=width,
+        linestyle="none",
+        zorder=5,
+    )
+
+
+def _legend_handles(
+    names: NDArray[np.str_], colours: list[str], lying: NDArray[np.bool_], flag_level: float | None
+) -> list[Line2D]:
+    """One entry per behaviour present, then the states, the ROI, true paths and the flag
+    level."""
+    from matplotlib.lines import Line2D
+
+    handles = [
+        Line2D(
+            [],
+            [],
+            color=colour,
+            marker="o",
+            markeredgecolor="black",
+            markeredgewidth=0.6,
+            linewidth=1.5,
+            label=name.replace("_", " "),
+        )
+        for name, colour in dict(zip(names.tolist(), colours, strict=True)).items()
+    ]
+    for state, label in (("flagged", "flagged"), ("excluded", "excluded (left out)")):
+        marker, size, face, edge, width = _STATES[state]
+        handles.append(
+            Line2D(
+                [],
+                [],
+                marker=marker,
+                markersize=size * 0.8,
+                linestyle="none",
+                markerfacecolor=face or "white",
+                markeredgecolor=edge,
+                markeredgewidth=width,
+                label=label,
+            )
+        )
+    handles.append(
+        Line2D(
+            [],
+            [],
+            marker="*",
+            markersize=12,
+            color="#999999",
+            linestyle="none",
+            markeredgecolor="black",
+            markeredgewidth=0.6,
+            label="ROI",
+        )
+    )
+    if lying.any():
+        handles.append(Line2D([], [], color="#555555", linestyle="--", label="true path"))
+    if flag_level is not None:
+        handles.append(Line2D([], [], color=FLAGGED_RED, linestyle="--", label="flag level"))
+    return handles
+
+
+def _strip_floor(p: NDArray[np.float64], flag_level: float | None) -> float:
+    """The strip's lowest p-value: a decade below the lowest non-zero one and the flag level."""
+    decided = p[np.isfinite(p) & (p > 0)]
+    lowest = min([*decided.tolist(), *([flag_level] if flag_level else []), 1.0])
+    return 10.0 ** np.floor(np.log10(lowest) - 1.0)
+
+
+def _draw_strip(
+    ax: Axes,
+    p: NDArray[np.float64],
+    colours: list[str],
+    names: NDArray[np.str_],
+    t: int,
+    steps: int,
+    floor: float,
+    flag_level: float | None,
+) -> None:
+    """Each robot's p-value after each action up to boundary t (0 drawn at the floor)."""
+    ax.clear()
+    ax.set_yscale("log")
+    ax.set_xlim(0, max(steps, 1))
+    ax.set_ylim(floor, 1.5)
+    after = np.arange(1, t + 1)
+    for robot, colour in enumerate(colours):
+        shown = np.maximum(p[robot, :t], floor)
+        antagonist = names[robot] != "normal"
+        ax.plot(
+            after,
+            shown,
+            color=colour,
+            linewidth=2.0 if antagonist else 0.9,
+            alpha=1.0 if antagonist else 0.7,
+            zorder=3 if antagonist else 2,
+        )
+    if flag_level is not None:
+        ax.axhline(flag_level, color=FLAGGED_RED, linestyle="--", linewidth=1.2)
+    ax.axvline(t, color="#888888", linewidth=0.8)
+    ax.set_xlabel("step", fontsize=9)
+    ax.set_ylabel("p-value", fontsize=9)
+    ax.tick_params(labelsize=8)
 
 
 def _optional(
