@@ -23,8 +23,10 @@ __all__ = [
 ]
 
 
-def import_extra(module: str, extra: str, needed_for: str) -> ModuleType:
-    """Import an optional extra's module.
+def import_extra(
+    module: str, extra: str, needed_for: str, package: str | None = None
+) -> ModuleType:
+    """Import an optional extra's module (from the PyPI ``package``, by default its name).
 
     Raises:
         ConfigurationError: it is not installed; the message says what needs it and how to
@@ -39,7 +41,7 @@ def import_extra(module: str, extra: str, needed_for: str) -> ModuleType:
     except ImportError:
         raise ConfigurationError(
             f'{needed_for} needs {module}, an optional extra: pip install -e ".[{extra}]" '
-            f"(or pip install {module})"
+            f"(or pip install {package or module})"
         ) from None
 
 

@@ -42,6 +42,10 @@ FLAGS_CHANNEL = "/swarmguard/flags"
 #: Publishes one message: ``publish(channel, data)`` (``lcm.LCM.publish``).
 Publish = Callable[[str, bytes], None]
 
+#: Hears of each decision: ``observe(boundary, update, excluded_ids)``, the robots the swarm
+#: left out of its tessellation during the step that ended at the boundary.
+Observe = Callable[[Boundary, OnlineUpdate, list[int]], None]
+
 
 @dataclass(frozen=True)
 class RobotStatus:
@@ -79,6 +83,7 @@ class Watcher:
         flags_channel: where decisions are published.
         countermeasure: the swarm excludes the robots flagged (the detector is told so).
         publish: sends a message (``lcm.LCM(url).publish``); None publishes nothing.
+        observe: called with every decision (a view that draws them), or None.
 
     Attributes:
         decisions: every boundary's :class:`~swarmguard.detection.OnlineUpdate`, in order.
@@ -94,9 +99,10 @@ class Watcher:
         flags_channel: str = FLAGS_CHANNEL,
         countermeasure: bool = False,
         publish: Publish | None = None,
+        observe: Observe | None = None,
     ) -> None:
         self.setup, self.layout, self.flags_channel = setup, layout, flags_channel
-        self.countermeasure, self.publish = countermeasure, publish
+        self.countermeasure, self.publish, self.observe = countermeasure, publish, observe
         self.online = None if detector is None else OnlineDetector(detector)
         if detector is not None:
             _warm_up(detector, setup)
@@ -176,6 +182,8 @@ class Watcher:
                 previous = self._latest.get(robot, (np.nan, np.nan))[0]
                 self._latest[robot] = (log_p if np.isfinite(log_p) else previous, p)
             updates.append(update)
+            if self.observe is not None:
+                self.observe(boundary, update, excluded)
             if self.publish is not None:
                 self.publish(self.flags_channel, self._message(update, boundary))
         return updates

@@ -21,7 +21,7 @@ from swarmguard.behaviours import BEHAVIOURS
 from swarmguard.bridge import FLAGS_CHANNEL, BroadcastLayout
 from swarmguard.bridge.bus import LAB_URL
 from swarmguard.checks import check_probability
-from swarmguard.cli.animate import animate_run
+from swarmguard.cli.animate import animate_run, record_run
 from swarmguard.cli.bridge import WatchOptions, describe_run, import_lcm, run_lab_sim, watch
 from swarmguard.cli.demo import run_demo
 from swarmguard.cli.detect import (
@@ -40,7 +40,7 @@ from swarmguard.cli.shipped import shipped_detector_table
 from swarmguard.cli.simulate import simulate_datasets
 from swarmguard.cli.train import train_with_progress
 from swarmguard.detection.envelope import OutsideEnvelopeWarning
-from swarmguard.errors import ConfigurationError, SwarmguardError
+from swarmguard.errors import ConfigurationError, InputError, SwarmguardError
 from swarmguard.experiments import (
     EXPERIMENT_TRAIN_RUNS,
     EXPERIMENT_TUNING_RUNS,
@@ -199,17 +199,27 @@ def demo(
 def animate_command(
     data: Annotated[Path, typer.Argument(help="A dataset folder (simulated, imported or lab).")],
     run: Annotated[int, typer.Option(help="The run id to animate.")],
-    out: Annotated[Path, typer.Option(help="The animation to write: .gif, or .mp4 (ffmpeg).")],
+    out: Annotated[
+        Path | None, typer.Option(help="The animation to write: .gif, or .mp4 (ffmpeg).")
+    ] = None,
+    rerun: Annotated[
+        Path | None,
+        typer.Option(help="Also (or instead) record the run for Rerun's viewer: an .rrd file."),
+    ] = None,
     detector: Annotated[
         str | None,
         typer.Option(help="Draw this detector's view: a shipped name or a detector file."),
     ] = None,
 ) -> None:
     """Animate one run step by step: cells, trajectories, ROIs and, with --detector, each
-    robot's p-value and flags."""
+    robot's p-value and flags; --rerun records it for Rerun's viewer (the view extra)."""
     with _exit_on_error("animate"):
-        path = animate_run(data, run, out, detector)
-    typer.echo(f"animation: {path}")
+        if out is None and rerun is None:
+            raise InputError("animate: give --out FILE.gif (or .mp4), --rerun FILE.rrd, or both")
+        if out is not None:
+            typer.echo(f"animation: {animate_run(data, run, out, detector)}")
+        if rerun is not None:
+            typer.echo(f"recording: {record_run(data, run, rerun, detector)}")
 
 
 @app.command()
@@ -778,6 +788,17 @@ def watch_command(
     ] = None,
     steps: Annotated[int | None, typer.Option(min=1, help="Stop after this many steps.")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace what is in --out.")] = False,
+    rerun: Annotated[
+        Path | None,
+        typer.Option(help="Record the map and every decision for Rerun's viewer: an .rrd file."),
+    ] = None,
+    view: Annotated[
+        bool,
+        typer.Option(
+            help="Show the map and the p-values live in Rerun's viewer (native where there is "
+            "a display, else a web page on 127.0.0.1); the view extra."
+        ),
+    ] = False,
 ) -> None:
     """Watch a swarm on its LCM bus (or replay a log): group the broadcasts into steps, run the
     online detector, publish its decisions, show them live, and write the run as a dataset.
@@ -796,6 +817,8 @@ def watch_command(
             duration_s=duration,
             steps=steps,
             overwrite=overwrite,
+            rerun=rerun,
+            view=view,
         )
         path, _ = watch(options, console)
     typer.echo(f"dataset: {path}")

@@ -7,8 +7,9 @@ import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
 from rich.console import Console
 from rich.live import Live
 from rich.table import Table
@@ -21,12 +22,18 @@ from swarmguard.bridge import (
     Watcher,
     load_lab_setup,
 )
+from swarmguard.bridge.area import LabSetup
 from swarmguard.bridge.bus import LogRecorder, open_bus, read_log
 from swarmguard.bridge.labsim import LabSimulation
+from swarmguard.bridge.steps import Boundary
+from swarmguard.detection import Detector, OnlineUpdate, expected_actions
 from swarmguard.errors import InputError
 from swarmguard.pretrained import load_named_detector
 from swarmguard.simulation import RunRecord, load_preset
 from swarmguard.simulation.presets import override_preset
+
+if TYPE_CHECKING:
+    from swarmguard.viz.rerun_view import SwarmRecording
 
 __all__ = ["WatchOptions", "describe_run", "import_lcm", "run_lab_sim", "status_table", "watch"]
 
@@ -47,6 +54,8 @@ class WatchOptions:
     duration_s: float | None = None
     steps: int | None = None
     overwrite: bool = False
+    rerun: Path | None = None
+    view: bool = False
 
 
 def status_table(watcher: Watcher) -> Table:
@@ -92,6 +101,7 @@ def watch(options: WatchOptions, console: Console) -> tuple[Path, Watcher]:
         raise InputError("watch: give --lcm URL (live) or --log FILE (a replay)")
     _refuse_other_dataset(options.out, options.overwrite)
     bus = open_bus(options.lcm) if options.lcm is not None else None
+    view = _WatchView.open(options, setup, detector, console)
     watcher = Watcher(
         detector,
         setup,
@@ -99,15 +109,85 @@ def watch(options: WatchOptions, console: Console) -> tuple[Path, Watcher]:
         flags_channel=options.flags_channel,
         countermeasure=options.countermeasure,
         publish=None if bus is None else bus.publish,
+        observe=view,
     )
-    if options.log is not None:
-        _replay(watcher, read_log(options.log), options.steps)
-    else:
-        _live(watcher, bus, options, console)
+    try:
+        if options.log is not None:
+            _replay(watcher, read_log(options.log), options.steps)
+        else:
+            _live(watcher, bus, options, console)
+    except BaseException:
+        if view is not None:
+            view.recording.discard()
+        raise
+    if view is not None:
+        recorded = view.recording.close()
+        if recorded is not None:
+            console.print(f"recording: {recorded}")
     job = {"command": "swarmguard watch", "source": str(options.log or options.lcm)}
     path = watcher.write_dataset(options.out, job, overwrite=True)
     console.print(status_table(watcher))
     return path, watcher
+
+
+class _WatchView:
+    """Draws each decision of ``watch`` into a Rerun recording (``--rerun``, ``--view``)."""
+
+    def __init__(self, recording: SwarmRecording, detector: Detector, polygon: Any) -> None:
+        self.recording, self.detector, self.polygon = recording, detector, polygon
+        self.started_s: float | None = None
+
+    @classmethod
+    def open(
+        cls, options: WatchOptions, setup: LabSetup, detector: Detector, console: Console
+    ) -> _WatchView | None:
+        """The view ``options`` ask for, with its viewer started (None: neither asked)."""
+        if options.rerun is None and not options.view:
+            return None
+        from swarmguard.viz.rerun_view import SwarmRecording, launch_viewer
+
+        viewer = None
+        if options.view:
+            viewer = launch_viewer()
+            where = viewer.web_url or "a native window"
+            console.print(
+                f"viewer: {where} (Rerun, pid {viewer.process.pid}; it stays open after watch "
+                "stops: close it, or kill that pid)",
+                soft_wrap=True,
+            )
+        size = None if setup.robots is None else len(setup.robots)
+        recording = SwarmRecording(
+            setup.polygon.vertices,
+            path=options.rerun,
+            viewer=viewer,
+            flag_level=detector.calibration.flag_level(size),
+            name=f"swarmguard watch {options.log or options.lcm}",
+        )
+        return cls(recording, detector, setup.polygon.vertices)
+
+    def __call__(self, boundary: Boundary, update: OnlineUpdate, excluded: list[int]) -> None:
+        ids = update.robot_ids
+        positions = np.array([[boundary.broadcasts[r].x, boundary.broadcasts[r].y] for r in ids])
+        left_out = np.isin(ids, excluded)
+        expected = np.full(positions.shape, np.nan)
+        if (~left_out).any():
+            expected[~left_out] = expected_actions(
+                self.detector.model, self.polygon, positions[~left_out], seed=update.step
+            )
+        if self.started_s is None:
+            self.started_s = boundary.opened_s
+        self.recording.log_boundary(
+            update.step,
+            ids,
+            positions,
+            time_s=boundary.opened_s - self.started_s,
+            excluded=left_out,
+            flagged=update.flagged,
+            log_likelihood=update.log_likelihood,
+            statistic=update.statistic,
+            p_values=update.p_values,
+            expected_actions=expected,
+        )
 
 
 def _refuse_other_dataset(out: Path, overwrite: bool) -> None:

@@ -61,6 +61,7 @@ from swarmguard.detection.online import OnlineDetector, OnlineUpdate
 from swarmguard.detection.scores import (
     RobotScores,
     concatenate_scores,
+    expected_actions,
     sample_actions,
     score_dataset,
     score_run,
@@ -95,6 +96,7 @@ __all__ = [
     "concatenate_scores",
     "conformal_threshold",
     "decide",
+    "expected_actions",
     "load_detector",
     "sample_actions",
     "save_detector",

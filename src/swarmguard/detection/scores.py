@@ -258,3 +258,21 @@ def sample_actions(
             ModelInput.from_context(samples.context), n, torch.Generator().manual_seed(seed)
         )
     return drawn.double().numpy()
+
+
+def expected_actions(
+    model: MotionModel, polygon: ArrayLike, positions: ArrayLike, n: int = 16, seed: int = 0
+) -> NDArray[np.float64]:
+    """The action the model expects of each robot: the mean of ``n`` it draws at the robot's
+    context (see :func:`sample_actions`).
+
+    Returns:
+        (N, 2) float64, metres, displacements from ``positions``.
+
+    Example:
+        >>> from swarmguard.models import build_model
+        >>> expected_actions(build_model("set"), [[0, 0], [4, 0], [4, 4], [0, 4]],
+        ...                  [[1.0, 1.0], [3.0, 1.0]]).shape
+        (2, 2)
+    """
+    return sample_actions(model, polygon, positions, n, seed).mean(axis=0)
