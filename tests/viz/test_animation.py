@@ -25,7 +25,7 @@ def test_a_gif_has_one_frame_per_boundary_and_nothing_half_written(tmp_path: Pat
     )
     path = save_run_animation(
         tmp_path / "run.gif", SQUARE, broadcast, ["normal", "spoofing"], [[np.nan] * 2, [0.5, 0.5]],
-        true=broadcast + [[0.0, 0.0], [0.5, 0.0]], p_values=[[0.5, 0.4], [0.02, 0.0]],
+        true=np.add(broadcast, [[0.0, 0.0], [0.5, 0.0]]), p_values=[[0.5, 0.4], [0.02, 0.0]],
         first_flag_step=[-1, 0], excluded=[[False, False], [False, True], [False, True]],
         flag_level=0.05,
     )  # fmt: skip

@@ -285,3 +285,20 @@ def test_the_native_viewer_starts_headless_on_loopback_and_takes_a_recording() -
         assert viewer.process.poll() is None
     finally:
         viewer.close()
+
+
+def test_view_serves_a_recording_on_loopback_and_refuses_what_is_not_one(tmp_path: Path) -> None:
+    out = tmp_path / "run.rrd"
+    with SwarmRecording(SQUARE, path=out) as recording:
+        recording.log_boundary(0, [1, 2], [[1.0, 1.0], [3.0, 1.0]])
+    result = runner.invoke(app, ["view", str(out), "--web"])
+    assert result.exit_code == 0, result.output
+    found = re.search(r"viewer: (http://127\.0\.0\.1:\d+)/\S*\s+\(Rerun, pid (\d+)", result.output)
+    assert found, result.output
+    try:
+        page = urllib.request.urlopen(found.group(1), timeout=10).read().decode()
+        assert '<meta name="rerun-analytics" content="off" />' in page
+    finally:
+        os.kill(int(found.group(2)), 15)
+    missing = runner.invoke(app, ["view", str(tmp_path / "none.rrd"), "--web"])
+    assert missing.exit_code == 2 and "expected an existing .rrd file" in missing.output

@@ -176,8 +176,19 @@ def demo(
     antagonist: Annotated[
         str, typer.Option(help=f"Antagonist behaviour: {', '.join(sorted(BEHAVIOURS))}.")
     ] = "spoofing",
-    robots: Annotated[int, typer.Option(min=2, max=200, help="Robots in the swarm.")] = 10,
-    seed: Annotated[int, typer.Option(help="Seed of every random choice.")] = 0,
+    robots: Annotated[
+        int | None,
+        typer.Option(
+            min=2, max=200, help="Robots in the swarm (default: as the sim preset draws)."
+        ),
+    ] = None,
+    seed: Annotated[
+        int | None,
+        typer.Option(
+            help="The scenario's seed; default: the first scene of the countermeasure experiment "
+            "in which the antagonist won its ROI without the countermeasure and lost it with it."
+        ),
+    ] = None,
     detector: Annotated[
         str | None,
         typer.Option(
@@ -220,6 +231,28 @@ def animate_command(
             typer.echo(f"animation: {animate_run(data, run, out, detector)}")
         if rerun is not None:
             typer.echo(f"recording: {record_run(data, run, rerun, detector)}")
+
+
+@app.command("view")
+def view_command(
+    recordings: Annotated[list[Path], typer.Argument(help="Rerun recordings (.rrd) to show.")],
+    web: Annotated[
+        bool | None,
+        typer.Option(
+            "--web/--native",
+            help="The web viewer on 127.0.0.1, or the native one (default: native where there "
+            "is a display).",
+        ),
+    ] = None,
+) -> None:
+    """Open recordings of --rerun in Rerun's viewer, with its usage analytics off (the view
+    extra)."""
+    from swarmguard.viz.rerun_view import launch_viewer
+
+    with _exit_on_error("view"):
+        viewer = launch_viewer(recordings, web=web)
+    where = viewer.web_url or "a native window"
+    typer.echo(f"viewer: {where} (Rerun, pid {viewer.process.pid}; close it, or kill that pid)")
 
 
 @app.command()

@@ -34,7 +34,7 @@ import tempfile
 import time
 import uuid
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
@@ -70,6 +70,8 @@ ROBOT_COLOURS = (
     "#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b",
     "#e377c2", "#bcbd22", "#17becf", "#393b79", "#637939",
 )  # fmt: skip
+#: A radius of -r draws r points on the screen, whatever the zoom (Rerun's convention).
+_UI_POINTS = -1.0
 #: The boundaries a trail reaches back.
 TRAIL_STEPS = 200
 
@@ -142,12 +144,17 @@ class Viewer:
 
 
 def launch_viewer(
-    *, web: bool | None = None, headless: bool = False, timeout_s: float = 20.0
+    recordings: Sequence[str | os.PathLike[str]] = (),
+    *,
+    web: bool | None = None,
+    headless: bool = False,
+    timeout_s: float = 20.0,
 ) -> Viewer:
     """Start a Rerun viewer on 127.0.0.1 in :func:`private_environment`, and wait until it
     listens.
 
     Args:
+        recordings: ``.rrd`` files for it to show.
         web: serve the web viewer (a page to open in a browser) instead of opening the native
             one; None: the native one where there is a display, else the web one.
         headless: run the native viewer without a window (for tests).
@@ -158,6 +165,10 @@ def launch_viewer(
         InputError: the viewer exited or did not listen in time (its last output is quoted).
     """
     require_rerun()
+    files = [Path(path) for path in recordings]
+    for path in files:
+        if path.suffix != ".rrd" or not path.is_file():
+            raise InputError(f"recordings: expected an existing .rrd file, got {path}")
     if web is None:
         web = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
     grpc_port = _free_port()
@@ -172,9 +183,15 @@ def launch_viewer(
         command += ["--hide-welcome-screen", "--expect-data-soon"]
         command += ["--headless"] if headless else []
         grpc_url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+    command += [str(path.resolve()) for path in files]
     with tempfile.TemporaryFile() as log:  # the viewer's output, quoted if it fails to start
         process = subprocess.Popen(
-            command, env=private_environment(), stdin=subprocess.DEVNULL, stdout=log, stderr=log
+            command,
+            env=private_environment(),
+            stdin=subprocess.DEVNULL,
+            stdout=log,
+            stderr=log,
+            start_new_session=True,  # a Ctrl-C that stops swarmguard leaves the viewer open
         )
         deadline = time.monotonic() + timeout_s
         while not _listening(grpc_port) or (web_url is not None and not _listening(web_port)):
@@ -308,6 +325,7 @@ class SwarmRecording:
                 rrb.Vertical(*series),
                 column_shares=[3, 2],
             ),
+            rrb.TimePanel(timeline="step", state="collapsed"),
             collapse_panels=True,
         )
 
@@ -409,7 +427,7 @@ class SwarmRecording:
             rr.LineStrips2D(
                 [np.array(self._robots[r].trail) for r in ids.tolist()],
                 colors=colours,
-                radii=0.15 * self._radius,
+                radii=_UI_POINTS * 1.2,
             ),
         )
         self._log_cells(positions, left_out, colours)
@@ -434,7 +452,7 @@ class SwarmRecording:
                     origins=positions[known],
                     vectors=action[known],
                     colors=[0, 120, 0],
-                    radii=0.2 * self._radius,
+                    radii=_UI_POINTS * 1.2,
                 ),
             )
         if self.flag_level is not None:
@@ -459,7 +477,7 @@ class SwarmRecording:
             if cells.counts[0, k] > 2
         ]
         self._stream.log(
-            "map/cells", rr.LineStrips2D(outlines, colors=[170, 170, 170], radii=0.1 * self._radius)
+            "map/cells", rr.LineStrips2D(outlines, colors=[170, 170, 170], radii=_UI_POINTS * 0.8)
         )
         self._stream.log(
             "map/lloyd_targets",
