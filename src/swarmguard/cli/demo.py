@@ -10,22 +10,27 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarmguard.atomic import write_atomic
-from swarmguard.behaviours import Normal, behaviour_from_name
+from swarmguard.behaviours import behaviour_from_name
 from swarmguard.detection import Decisions, Detector, OnlineDetector, sample_actions, score_run
+from swarmguard.experiments.demo_story import DemoStory, load_demo_story
 from swarmguard.geometry import coverage_cost
-from swarmguard.pretrained import default_detector, load_named_detector
+from swarmguard.pretrained import default_detector, default_detector_path, load_named_detector
 from swarmguard.simulation import (
     RunRecord,
     Scenario,
     SimulationConfig,
     StepView,
-    random_polygon,
+    load_preset,
     simulate,
 )
+from swarmguard.simulation.presets import override_preset
 from swarmguard.viz import plot_run, save_figure
 from swarmguard.viz.animation import save_run_animation
 
 __all__ = ["run_demo"]
+
+#: The preset the demo's scenes come from: the countermeasure experiment's.
+DEMO_PRESET = "sim"
 
 #: Actions drawn from the model per robot for the figure's arrows.
 _SAMPLED_ACTIONS = 30
@@ -43,30 +48,43 @@ class _Guarded:
 
 
 def run_demo(
-    out: Path, antagonist: str, n_robots: int, seed: int, detector_path: str | None = None
+    out: Path,
+    antagonist: str,
+    n_robots: int | None = None,
+    seed: int | None = None,
+    detector_path: str | None = None,
 ) -> tuple[Path, Path, Path]:
-    """Simulate ``n_robots`` HERA robots, the last one an ``antagonist``, twice: without and
-    with the detector (the shipped one unless ``detector_path``) in the loop excluding the
-    robots it flags. Writes ``out/demo.png`` (both runs; flagged robots drawn as squares,
-    arrows: actions the model expects at the last step), ``out/demo.gif`` (the run with the
-    countermeasure, step by step) and ``out/demo.md``.
+    """Simulate a swarm of the ``sim`` preset (``n_robots`` robots, or as many as it draws)
+    with one ``antagonist`` twice: without and with the detector (the shipped one unless
+    ``detector_path``) in the loop excluding the robots it flags. The scene is the one of
+    scenario seed ``seed``; without a seed, the first scene of the countermeasure experiment
+    in which that antagonist won its ROI without the countermeasure and lost it with it (see
+    :mod:`swarmguard.experiments.demo_story`). Writes ``out/demo.png`` (both runs; flagged
+    robots drawn as squares, arrows: actions the model expects at the last step),
+    ``out/demo.gif`` (the run with the countermeasure, step by step) and ``out/demo.md``.
 
     Returns:
         The figure's, the report's and the animation's paths.
     """
-    behaviour = behaviour_from_name(antagonist)
+    behaviour_from_name(antagonist)  # an unknown name fails here, before any work
     detector = default_detector() if detector_path is None else load_named_detector(detector_path)
-    rng = np.random.default_rng(seed)
-    polygon = random_polygon(rng, n_robots)
-    scenario = Scenario.sample(polygon, [Normal()] * (n_robots - 1) + [behaviour], seed=seed)
-    config = SimulationConfig()
+    preset = load_preset(DEMO_PRESET)
+    if n_robots is not None:
+        preset = override_preset(preset, [f"robots=[{n_robots}, {n_robots}]"])
+    choice = _choose_scene(antagonist, n_robots, seed)
+    scenario = preset.sample(choice.scenario_seed, antagonists=(antagonist,))
+    config = preset.simulation_config()
     run = simulate([scenario], config).run(0)
     vertices = scenario.polygon.vertices
     scores = score_run(detector.model, vertices, run.broadcast_positions)
     decisions = detector.decide(scores)
     guarded = _guarded_run(scenario, config, detector, run)
     sampled = sample_actions(
-        detector.model, vertices, run.broadcast_positions[-2], _SAMPLED_ACTIONS, seed
+        detector.model,
+        vertices,
+        run.broadcast_positions[-2],
+        _SAMPLED_ACTIONS,
+        choice.scenario_seed,
     )
     out.mkdir(parents=True, exist_ok=True)
     figure = _save_figure(run, decisions, guarded, sampled, out / "demo.png")
@@ -80,12 +98,74 @@ def run_demo(
         p_values=guarded.p_values,
         first_flag_step=guarded.run.flagged_step,
         excluded=guarded.excluded,
-        flag_level=detector.calibration.flag_level(n_robots),
-        title=f"{antagonist} among {n_robots} robots, the countermeasure on",
+        flag_level=detector.calibration.flag_level(scenario.n_robots),
+        title=f"{antagonist} among {scenario.n_robots} robots, the countermeasure on",
     )
-    text = _report(run, seed, detector, decisions, scores.log_likelihood, guarded)
+    story = _story_lines(choice, antagonist, detector_path)
+    text = _report(run, choice, detector, decisions, scores.log_likelihood, guarded, story)
     report = write_atomic(out / "demo.md", lambda handle: handle.write(text.encode()))
     return figure, report, animation
+
+
+@dataclass(frozen=True)
+class _SceneChoice:
+    """The demo's scene, and why it was chosen.
+
+    Attributes:
+        scenario_seed: the preset's scenario seed. scene: its index among the countermeasure
+            experiment's scenes of the antagonist type (None: not one of them).
+        story: what the experiment measured for the type (None: not measured).
+    """
+
+    scenario_seed: int
+    scene: int | None
+    story: DemoStory | None
+
+
+def _choose_scene(antagonist: str, n_robots: int | None, seed: int | None) -> _SceneChoice:
+    """The scene of ``seed``, or the first of the experiment's that tells the story."""
+    story = load_demo_story()
+    measured = story is not None and antagonist in story.kinds
+    if seed is not None:
+        return _SceneChoice(seed, None, story if measured else None)
+    if not measured or story is None or n_robots is not None:
+        return _SceneChoice(0, None, story if measured else None)
+    scenes = story.kinds[antagonist].story_scenes
+    scene = scenes[0] if scenes else 0
+    return _SceneChoice(story.scene_seed(antagonist, scene), scene, story)
+
+
+def _story_lines(choice: _SceneChoice, antagonist: str, detector_path: str | None) -> list[str]:
+    """How often the countermeasure experiment saw this demo's story, and whether this scene
+    is one of those: the sentences of one paragraph."""
+    story = choice.story
+    if story is None:
+        return [f"The countermeasure experiment did not measure `{antagonist}` antagonists."]
+    told = story.kinds[antagonist]
+    holds = detector_path is None and story.holds_for(default_detector_path())
+    lines = [
+        f"How often this happens: in `swarmguard experiment countermeasure --detector "
+        f"{story.detector}` (the `{story.preset}` preset, seed {story.seed}, {story.runs} "
+        f"scenes per type), a {antagonist.replace('_', ' ')} antagonist won its ROI in "
+        f"{told.won_without:.0%} of its scenes without the countermeasure and in "
+        f"{told.won_with:.0%} with it: it won without and lost with in {told.story:.0%} "
+        f"({len(told.story_scenes)} of {story.runs})."
+    ]
+    if choice.scene is not None:
+        lines.append(
+            f"This is scene {choice.scene} of them (scenario seed {choice.scenario_seed}), the "
+            "first in which it won without the countermeasure and lost with it."
+        )
+    else:
+        lines.append(
+            f"This scene (scenario seed {choice.scenario_seed}) was not chosen from them; "
+            "without --seed and --robots the demo shows the first that tells that story."
+        )
+    if not holds:
+        lines.append(
+            "Those figures were measured with the shipped `default` detector, not this one."
+        )
+    return lines
 
 
 def _guarded_run(
@@ -141,11 +221,12 @@ def _save_figure(
 
 def _report(
     run: RunRecord,
-    seed: int,
+    choice: _SceneChoice,
     detector: Detector,
     decisions: Decisions,
     log_likelihood: np.ndarray,
     guarded: _Guarded,
+    story: list[str],
 ) -> str:
     scenario, calibration = run.scenario, detector.calibration
     antagonists = np.flatnonzero(run.is_antagonist)
@@ -172,7 +253,8 @@ def _report(
         "# swarmguard demo",
         "",
         f"{scenario.n_robots} HERA robots in a {scenario.polygon.n_vertices}-gon of "
-        f"{scenario.polygon.area:.1f} m², seed {seed}: {run.n_steps} steps of "
+        f"{scenario.polygon.area:.1f} m² (the `{DEMO_PRESET}` preset, scenario seed "
+        f"{choice.scenario_seed}): {run.n_steps} steps of "
         f"{run.config.communication_interval:g} s, "
         f"{'converged' if run.converged else 'stopped at the step limit'}.",
         "",
@@ -184,12 +266,12 @@ def _report(
         "",
         f"**{verdict}**",
         "",
-        "| robot | behaviour | success | mean log p | lowest p-value | first flagged "
+        "| robot | behaviour | its ROI | mean log p | lowest p-value | first flagged "
         "after step | flagged |",
         "|---|---|---|---|---|---|---|",
     ]
     for robot in range(scenario.n_robots):
-        success = "yes" if run.success[robot] else ("no" if run.is_antagonist[robot] else "-")
+        success = _outcome(run.success[robot]) if run.is_antagonist[robot] else "-"
         valid = np.isfinite(log_likelihood[robot])
         mean = f"{log_likelihood[robot, valid].mean():.2f}" if valid.any() else "-"
         p_values = decisions.p_values[robot]
@@ -200,7 +282,7 @@ def _report(
             f"| {robot} | {run.behaviours[robot]} | {success} | {mean} | {p_value} "
             f"| {first if first >= 0 else '-'} | {'yes' if first >= 0 else 'no'} |"
         )
-    lines += ["", *_countermeasure_lines(run, guarded), ""]
+    lines += ["", *_countermeasure_lines(run, guarded), "", " ".join(story), ""]
     lines += [
         "![both runs: flagged robots as squares, arrows: actions the model expects](demo.png)",
         "",
@@ -217,9 +299,6 @@ def _countermeasure_lines(run: RunRecord, guarded: _Guarded) -> list[str]:
     excluded = [f"robot {r} after step {first[r]}" for r in np.flatnonzero(first >= 0)]
     falsely = int(np.sum(first[~run.is_antagonist] >= 0))
 
-    def outcome(success: bool) -> str:
-        return "got its ROI" if success else "did not get its ROI"
-
     return [
         "## With the countermeasure",
         "",
@@ -229,8 +308,12 @@ def _countermeasure_lines(run: RunRecord, guarded: _Guarded) -> list[str]:
         "",
         "| | antagonist | honest robots' coverage cost / honest robots alone |",
         "|---|---|---|",
-        f"| without the countermeasure | {outcome(bool(run.success[antagonists].any()))} "
+        f"| without the countermeasure | {_outcome(bool(run.success[antagonists].any()))} "
         f"| {guarded.coverage_ratio_without:.3f} |",
-        f"| with it | {outcome(bool(guarded.run.success[antagonists].any()))} "
+        f"| with it | {_outcome(bool(guarded.run.success[antagonists].any()))} "
         f"| {guarded.coverage_ratio:.3f} |",
     ]
+
+
+def _outcome(success: bool) -> str:
+    return "won its ROI" if success else "did not get its ROI"

@@ -114,47 +114,19 @@ def save_run_animation(
     )
     low, high = vertices.min(axis=0), vertices.max(axis=0)
     margin = 0.05 * float(np.max(high - low))
-    floor = _strip_floor(p, flag_level)
+    map_view = _MapArtists(ax, vertices, colours, targets, lying, (low - margin, high + margin))
+    strip_view = None
+    if strip_ax is not None:
+        strip_view = _StripArtists(strip_ax, colours, names, frames - 1, p, flag_level)
 
     def draw(t: int) -> None:
-        ax.clear()
-        ax.set_xlim(low[0] - margin, high[0] + margin)
-        ax.set_ylim(low[1] - margin, high[1] + margin)
-        ax.set_aspect("equal")
-        outline = np.vstack([vertices, vertices[:1]])
-        ax.plot(*outline.T, color="black", linewidth=1.5)
         cells = voronoi_cells(positions[t][None], vertices, ~left_out[t][None])
-        for robot in np.flatnonzero(~left_out[t]):
-            cell = cells.polygon(0, robot)
-            if len(cell):
-                ax.fill(*cell.T, facecolor="none", edgecolor="#bbbbbb", linewidth=0.8)
-        for robot in range(n_robots):
-            colour = colours[robot]
-            ax.plot(
-                *positions[: t + 1, robot].T,
-                color=colour,
-                linewidth=1.0,
-                alpha=0.45 if left_out[t, robot] else 1.0,
-            )
-            if lying[robot]:
-                ax.plot(*actual[: t + 1, robot].T, color=colour, linewidth=1.0, linestyle="--")
-                ax.plot(*actual[t, robot], marker="o", markersize=4, color=colour)
-            if np.all(np.isfinite(targets[robot])):
-                ax.plot(
-                    *targets[robot],
-                    marker="*",
-                    markersize=15,
-                    color=colour,
-                    markeredgecolor="black",
-                    markeredgewidth=0.6,
-                    linestyle="none",
-                )
-            _draw_robot(
-                ax, positions[t, robot], colour, _state(first[robot], left_out[t, robot], t)
-            )
-        ax.set_title(f"{title} step {t}".strip(), fontsize=10)
-        if strip_ax is not None:
-            _draw_strip(strip_ax, p, colours, names, t, frames - 1, floor, flag_level)
+        outlines = [cells.polygon(0, robot) for robot in np.flatnonzero(~left_out[t])]
+        states = [_state(first[robot], left_out[t, robot], t) for robot in range(n_robots)]
+        map_view.update(t, positions, actual, outlines, states, left_out[t])
+        map_view.title.set_text(f"{title} step {t}".strip())
+        if strip_view is not None:
+            strip_view.update(t, p)
 
     writer = FFMpegWriter(fps=fps) if target.suffix == ".mp4" else PillowWriter(fps=fps)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -187,18 +159,121 @@ def _state(first_flag: int, left_out: bool, t: int) -> str:
     return "flagged" if 0 <= first_flag < t else "taking part"
 
 
-def _draw_robot(ax: Axes, position: NDArray[np.float64], colour: str, state: str) -> None:
-    marker, size, face, edge, width = _STATES[state]
-    ax.plot(
-        *position,
-        marker=marker,
-        markersize=size,
-        markerfacecolor=face or colour,
-        markeredgecolor=edge,
-        markeredgewidth=width,
-        linestyle="none",
-        zorder=5,
-    )
+class _MapArtists:
+    """The map's artists, made once and moved each frame (redrawing axes is what costs)."""
+
+    def __init__(
+        self,
+        ax: Axes,
+        vertices: NDArray[np.float64],
+        colours: list[str],
+        targets: NDArray[np.float64],
+        lying: NDArray[np.bool_],
+        bounds: tuple[NDArray[np.float64], NDArray[np.float64]],
+    ) -> None:
+        from matplotlib.collections import LineCollection
+
+        (low, high), self.colours = bounds, colours
+        ax.set_xlim(low[0], high[0])
+        ax.set_ylim(low[1], high[1])
+        ax.set_aspect("equal")
+        outline = np.vstack([vertices, vertices[:1]])
+        ax.plot(*outline.T, color="black", linewidth=1.5)
+        self.cells = LineCollection([], colors="#bbbbbb", linewidths=0.8)
+        ax.add_collection(self.cells)
+        self.trails = [ax.plot([], [], color=colour, linewidth=1.0)[0] for colour in colours]
+        self.true_trails = {
+            robot: ax.plot([], [], color=colours[robot], linewidth=1.0, linestyle="--")[0]
+            for robot in np.flatnonzero(lying)
+        }
+        self.true_dots = {
+            robot: ax.plot([], [], marker="o", markersize=4, color=colours[robot])[0]
+            for robot in np.flatnonzero(lying)
+        }
+        for robot in np.flatnonzero(np.all(np.isfinite(targets), axis=1)):
+            ax.plot(
+                *targets[robot],
+                marker="*",
+                markersize=15,
+                color=colours[robot],
+                markeredgecolor="black",
+                markeredgewidth=0.6,
+                linestyle="none",
+            )
+        self.robots = [ax.plot([], [], linestyle="none", zorder=5)[0] for _ in range(len(colours))]
+        self.title = ax.set_title("", fontsize=10)
+
+    def update(
+        self,
+        t: int,
+        positions: NDArray[np.float64],
+        actual: NDArray[np.float64],
+        outlines: list[NDArray[np.float64]],
+        states: list[str],
+        left_out: NDArray[np.bool_],
+    ) -> None:
+        self.cells.set_segments([np.vstack([cell, cell[:1]]) for cell in outlines if len(cell)])
+        for robot, (trail, marker) in enumerate(zip(self.trails, self.robots, strict=True)):
+            trail.set_data(*positions[: t + 1, robot].T)
+            trail.set_alpha(0.45 if left_out[robot] else 1.0)
+            shape, size, face, edge, width = _STATES[states[robot]]
+            marker.set_data([positions[t, robot, 0]], [positions[t, robot, 1]])
+            marker.set(
+                marker=shape,
+                markersize=size,
+                markeredgecolor=edge,
+                markeredgewidth=width,
+                markerfacecolor=face or self.colours[robot],
+            )
+        for robot, trail in self.true_trails.items():
+            trail.set_data(*actual[: t + 1, robot].T)
+            self.true_dots[robot].set_data([actual[t, robot, 0]], [actual[t, robot, 1]])
+
+
+class _StripArtists:
+    """The strip of p-values under the map: each robot's p-value after each action so far (0
+    drawn at the floor), the flag level, and the current step."""
+
+    def __init__(
+        self,
+        ax: Axes,
+        colours: list[str],
+        names: NDArray[np.str_],
+        steps: int,
+        p: NDArray[np.float64],
+        flag_level: float | None,
+    ) -> None:
+        from matplotlib.ticker import NullLocator
+
+        self.floor = _strip_floor(p, flag_level)
+        ax.set_yscale("log")
+        ax.yaxis.set_minor_locator(NullLocator())
+        ax.set_xlim(0, max(steps, 1))
+        ax.set_ylim(self.floor, 1.5)
+        self.lines = []
+        for robot, colour in enumerate(colours):
+            antagonist = names[robot] != "normal"
+            line = ax.plot(
+                [],
+                [],
+                color=colour,
+                linewidth=2.0 if antagonist else 0.9,
+                alpha=1.0 if antagonist else 0.7,
+                zorder=3 if antagonist else 2,
+            )
+            self.lines.append(line[0])
+        if flag_level is not None:
+            ax.axhline(flag_level, color=FLAGGED_RED, linestyle="--", linewidth=1.2)
+        self.cursor = ax.axvline(0, color="#888888", linewidth=0.8)
+        ax.set_xlabel("step", fontsize=9)
+        ax.set_ylabel("p-value", fontsize=9)
+        ax.tick_params(labelsize=8)
+
+    def update(self, t: int, p: NDArray[np.float64]) -> None:
+        after = np.arange(1, t + 1)
+        for robot, line in enumerate(self.lines):
+            line.set_data(after, np.maximum(p[robot, :t], self.floor))
+        self.cursor.set_xdata([t, t])
 
 
 def _legend_handles(
@@ -261,41 +336,6 @@ def _strip_floor(p: NDArray[np.float64], flag_level: float | None) -> float:
     decided = p[np.isfinite(p) & (p > 0)]
     lowest = min([*decided.tolist(), *([flag_level] if flag_level else []), 1.0])
     return 10.0 ** np.floor(np.log10(lowest) - 1.0)
-
-
-def _draw_strip(
-    ax: Axes,
-    p: NDArray[np.float64],
-    colours: list[str],
-    names: NDArray[np.str_],
-    t: int,
-    steps: int,
-    floor: float,
-    flag_level: float | None,
-) -> None:
-    """Each robot's p-value after each action up to boundary t (0 drawn at the floor)."""
-    ax.clear()
-    ax.set_yscale("log")
-    ax.set_xlim(0, max(steps, 1))
-    ax.set_ylim(floor, 1.5)
-    after = np.arange(1, t + 1)
-    for robot, colour in enumerate(colours):
-        shown = np.maximum(p[robot, :t], floor)
-        antagonist = names[robot] != "normal"
-        ax.plot(
-            after,
-            shown,
-            color=colour,
-            linewidth=2.0 if antagonist else 0.9,
-            alpha=1.0 if antagonist else 0.7,
-            zorder=3 if antagonist else 2,
-        )
-    if flag_level is not None:
-        ax.axhline(flag_level, color=FLAGGED_RED, linestyle="--", linewidth=1.2)
-    ax.axvline(t, color="#888888", linewidth=0.8)
-    ax.set_xlabel("step", fontsize=9)
-    ax.set_ylabel("p-value", fontsize=9)
-    ax.tick_params(labelsize=8)
 
 
 def _optional(
