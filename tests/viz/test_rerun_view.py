@@ -302,3 +302,37 @@ def test_view_serves_a_recording_on_loopback_and_refuses_what_is_not_one(tmp_pat
         os.kill(int(found.group(2)), 15)
     missing = runner.invoke(app, ["view", str(tmp_path / "none.rrd"), "--web"])
     assert missing.exit_code == 2 and "expected an existing .rrd file" in missing.output
+
+
+def test_a_live_bus_with_the_countermeasure_records_the_excluded_robot(tmp_path: Path) -> None:
+    """The watcher on an in-process bus beside the simulated lab, as `watch --lcm --rerun`."""
+    pytest.importorskip("lcm", reason="the lcm extra is not installed")
+    from rich.console import Console
+
+    from swarmguard.bridge import LabSetup, Watcher
+    from swarmguard.bridge.bus import open_bus
+    from swarmguard.bridge.labsim import LabSimulation
+    from swarmguard.cli.bridge import WatchOptions, _WatchView
+    from swarmguard.pretrained import default_detector
+    from swarmguard.simulation import PRESETS
+
+    sim = PRESETS["sim"]
+    scenario = sim.sample(3, antagonists=("spoofing",))
+    setup = LabSetup(scenario.polygon, tuple(range(1, scenario.n_robots + 1)))
+    options = WatchOptions(area=tmp_path, out=tmp_path / "data", rerun=tmp_path / "live.rrd")
+    view = _WatchView.open(options, setup, default_detector(), Console(quiet=True))
+    bus = open_bus("memq://")
+    watcher = Watcher(
+        default_detector(), setup, countermeasure=True, publish=bus.publish, observe=view
+    )
+    bus.subscribe("/robot/euler", lambda channel, data: watcher.receive(channel, data))
+    run = LabSimulation(scenario, sim.simulation_config(), countermeasure=True, speed=0).run(bus)
+    assert view is not None and view.recording.close() == tmp_path / "live.rrd"
+    _verified(tmp_path / "live.rrd")
+    antagonist = int(np.flatnonzero(run.is_antagonist)[0]) + 1
+    flagged_after = int(run.flagged_step[antagonist - 1])
+    labels = {
+        row["step"]: row["Points2D:labels"] for row in _read(tmp_path / "live.rrd")["/map/robots"]
+    }
+    assert f"{antagonist} flagged" in labels[flagged_after + 1]
+    assert f"{antagonist} excluded" in labels[flagged_after + 2]

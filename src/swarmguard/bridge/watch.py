@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import time
+import warnings
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -31,7 +32,7 @@ from swarmguard.bridge.messages import (
 from swarmguard.bridge.steps import Boundary, StepAssembler
 from swarmguard.data import DatasetTables, DatasetWriter
 from swarmguard.data.observed import observed_run_tables
-from swarmguard.detection import Detector, OnlineDetector, OnlineUpdate
+from swarmguard.detection import Detector, OnlineDetector, OnlineUpdate, OutsideEnvelopeWarning
 from swarmguard.errors import InputError
 
 __all__ = ["FLAGS_CHANNEL", "RobotStatus", "Watcher"]
@@ -69,8 +70,10 @@ def _warm_up(detector: Detector, setup: LabSetup) -> None:
     centre = setup.polygon.vertices.mean(axis=0)
     starts = np.stack([centre, 0.5 * (centre + setup.polygon.vertices[0])])
     online = OnlineDetector(detector)
-    online.update(0, [0, 1], starts, setup.polygon.vertices)
-    online.update(1, [0, 1], starts + 0.01, setup.polygon.vertices)
+    with warnings.catch_warnings():  # a made-up swarm of two: outside any envelope, unsaid
+        warnings.simplefilter("ignore", OutsideEnvelopeWarning)
+        online.update(0, [0, 1], starts, setup.polygon.vertices)
+        online.update(1, [0, 1], starts + 0.01, setup.polygon.vertices)
 
 
 class Watcher:
