@@ -57,6 +57,16 @@ def _verified(path: Path) -> None:
     assert "verified without error" in done.stderr + done.stdout
 
 
+def _animate(data: Path, run: int, detector: str, out: Path) -> str:
+    """``swarmguard animate DATA --run RUN --detector D --rerun OUT``, its output; the recording
+    verified."""
+    args = ["animate", str(data), "--run", str(run), "--detector", detector, "--rerun", str(out)]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    _verified(out)
+    return result.output
+
+
 def _read(path: Path) -> dict[str, list[dict]]:
     """Every entity's rows (the columns of each chunk as Python values), by entity path."""
     rows: dict[str, list[dict]] = {}
@@ -98,12 +108,7 @@ def test_a_simulated_run_recorded_by_animate_reads_back_with_positions_and_p_val
     )  # fmt: skip
     assert made.exit_code == 0, made.output
     out = tmp_path / "run.rrd"
-    result = runner.invoke(
-        app, ["animate", str(data), "--run", "0", "--detector", "hera-lab", "--rerun", str(out)]
-    )
-    assert result.exit_code == 0, result.output
-    assert f"recording: {out}" in result.output
-    _verified(out)
+    assert f"recording: {out}" in _animate(data, 0, "hera-lab", out)
     run = read_dataset(data).arrays(0)
     rows = _read(out)
     robots = {row["step"]: row["Points2D:positions"] for row in rows["/map/robots"]}
@@ -142,14 +147,8 @@ def test_an_imported_lab_run_records_with_the_lab_ids_and_cells_of_its_clockwise
     imported = runner.invoke(app, ["import-reference", str(reference_sample), str(tmp_path)])
     assert imported.exit_code == 0, imported.output
     out = tmp_path / "lab.rrd"
-    result = runner.invoke(
-        app,
-        ["animate", str(tmp_path / "hardware"), "--run", "200", "--detector", "hera-lab",
-         "--rerun", str(out)],
-    )  # fmt: skip
-    assert result.exit_code == 0, result.output
-    assert "m² per robot" not in result.output  # its clockwise polygon has its area
-    _verified(out)
+    said = _animate(tmp_path / "hardware", 200, "hera-lab", out)
+    assert "m² per robot" not in said  # its clockwise polygon has its area
     rows = _read(out)
     cells = [row["LineStrips2D:strips"] for row in rows["/map/cells"] if row.get("step") == 0]
     run = read_dataset(tmp_path / "hardware").arrays(200)
@@ -187,13 +186,7 @@ def test_a_watched_log_records_live_and_its_dataset_records_again(tmp_path: Path
     assert [label.split()[0] for label in robots[2]] == [str(r) for r in ids if r != 2]
     assert any(name.startswith("/series/p_value/robot_") for name in rows)
     again = tmp_path / "again.rrd"
-    result = runner.invoke(
-        app,
-        ["animate", str(tmp_path / "watched"), "--run", "0", "--detector", "default",
-         "--rerun", str(again)],
-    )  # fmt: skip
-    assert result.exit_code == 0, result.output
-    _verified(again)
+    _animate(tmp_path / "watched", 0, "default", again)
     replayed = _read(again)
     for robot in ids:
         np.testing.assert_allclose(
