@@ -25,6 +25,10 @@ __all__ = ["ANIMATION_FORMATS", "save_run_animation"]
 
 #: The file suffixes :func:`save_run_animation` writes.
 ANIMATION_FORMATS = (".gif", ".mp4")
+#: The map's width and the strip's height on the page, inches (the map's height follows the
+#: polygon's shape).
+_MAP_WIDTH_IN = 6.1
+_STRIP_HEIGHT_IN = 1.7
 #: A flagged robot's edge and the flag level's line.
 FLAGGED_RED = "#d62728"
 #: An excluded robot's cross.
@@ -100,11 +104,16 @@ def save_run_animation(
     colours = [BEHAVIOUR_COLOURS.get(name, "#333333") for name in names]
     lying = np.any(np.linalg.norm(actual - positions, axis=-1) > 1e-6, axis=0)  # NaN: False
     strip = bool(np.isfinite(p).any())
-    fig = plt.figure(figsize=(9.5, 8.2 if strip else 6.4))
-    grid = fig.add_gridspec(2 if strip else 1, 1, height_ratios=[3.2, 1] if strip else [1])
+    low, high = vertices.min(axis=0), vertices.max(axis=0)
+    margin = 0.05 * float(np.max(high - low))
+    extent = high - low + 2 * margin
+    map_height_in = _MAP_WIDTH_IN * float(np.clip(extent[1] / extent[0], 0.45, 1.3))
+    heights = [map_height_in, _STRIP_HEIGHT_IN] if strip else [map_height_in]
+    fig = plt.figure(figsize=(_MAP_WIDTH_IN / 0.64, sum(heights) + 1.1 + 0.5 * strip))
+    grid = fig.add_gridspec(len(heights), 1, height_ratios=heights)
     ax = fig.add_subplot(grid[0])
     strip_ax = fig.add_subplot(grid[1]) if strip else None
-    fig.subplots_adjust(left=0.08, right=0.72, bottom=0.06, top=0.95, hspace=0.22)  # fixed
+    fig.subplots_adjust(left=0.08, right=0.72, bottom=0.09, top=0.94, hspace=0.3)  # fixed
     fig.legend(
         handles=_legend_handles(names, colours, lying, flag_level if strip else None),
         loc="center left",
@@ -112,8 +121,6 @@ def save_run_animation(
         frameon=False,
         fontsize=9,
     )
-    low, high = vertices.min(axis=0), vertices.max(axis=0)
-    margin = 0.05 * float(np.max(high - low))
     map_view = _MapArtists(ax, vertices, colours, targets, lying, (low - margin, high + margin))
     strip_view = None
     if strip_ax is not None:
