@@ -44,22 +44,28 @@ def masked_pool(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Mean and max over each sample's real rows; zeros for a sample without rows.
 
     Args:
-        values: (B, K, H) float. mask: (B, K) bool.
+        values: (N, H) float, the real rows of every sample, in the order of ``mask``'s True
+            entries (row-major). mask: (B, K) bool, True for real rows.
 
     Returns:
-        (B, 2 H): the masked mean, then the masked max.
+        (B, 2 H): the mean, then the max. The sums run over the padded (B, K, H) layout, zeros
+        at the padding, so they add in the same order whatever the padding.
 
     Example:
-        >>> values = torch.tensor([[[1.0], [3.0], [100.0]]])
-        >>> masked_pool(values, torch.tensor([[True, True, False]])).tolist()
-        [[2.0, 3.0]]
+        >>> values = torch.tensor([[1.0], [3.0], [5.0]])
+        >>> masked_pool(values, torch.tensor([[True, True], [False, False], [True, False]]))
+        tensor([[2., 3.],
+                [0., 0.],
+                [5., 5.]])
     """
-    weights = mask[..., None].to(values.dtype)
-    count = weights.sum(dim=1)
-    mean = (values * weights).sum(dim=1) / count.clamp(min=1.0)
+    samples, slots, width = mask.shape[0], mask.shape[1], values.shape[1]
+    spread = values.new_zeros((samples, slots, width))
+    spread[mask] = values
+    count = mask.sum(dim=1, keepdim=True).to(values.dtype)
+    mean = spread.sum(dim=1) / count.clamp(min=1.0)
     lowest = torch.finfo(values.dtype).min
-    floor = values.new_full((values.shape[0], 1, values.shape[2]), lowest)  # for K = 0
-    largest = torch.cat([torch.where(mask[..., None], values, lowest), floor], dim=1).amax(dim=1)
+    spread[~mask] = lowest
+    largest = spread.amax(dim=1) if slots else values.new_full((samples, width), lowest)
     return torch.cat([mean, torch.where(count > 0, largest, 0.0)], dim=-1)
 
 
@@ -131,11 +137,13 @@ class SetModel(PlanarBox, MotionModel):
         self.flow = autoregressive_planar_flow(embedding, transforms, bins, hidden)
 
     def embed(self, inputs: ModelInput) -> torch.Tensor:
-        """Per-row MLP → masked mean and max → MLP: (B, embedding), order-invariant."""
-        rows = torch.cat(
-            [inputs.rows, self.kinds(inputs.kinds.clamp(0, self.row_kinds - 1))], dim=-1
-        )
-        return self.pooled(masked_pool(self.rows(rows), inputs.mask))
+        """Per-row MLP → mean and max over each sample's rows → MLP: (B, embedding),
+        order-invariant. Only the real rows go through the per-row MLP (padding costs
+        nothing)."""
+        mask = inputs.mask
+        kinds = self.kinds(inputs.kinds[mask].clamp(0, self.row_kinds - 1))
+        rows = self.rows(torch.cat([inputs.rows[mask], kinds], dim=-1))
+        return self.pooled(masked_pool(rows, mask))
 
 
 class LloydModel(SetModel):
