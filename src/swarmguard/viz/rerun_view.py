@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from swarmguard.atomic import write_atomic
 from swarmguard.checks import import_extra
 from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.geometry import ConvexPolygon, cell_centroids, voronoi_cells
@@ -108,9 +109,7 @@ def private_environment() -> dict[str, str]:
         "data_dir_path": str(folder / "analytics"),
     }
     text = json.dumps(settings)
-    partial = config.with_name(f".{config.name}.{uuid.uuid4().hex}.tmp")
-    partial.write_text(text)
-    os.replace(partial, config)
+    write_atomic(config, lambda handle: handle.write(text.encode()))
     environment = {
         key: value
         for key, value in os.environ.items()
