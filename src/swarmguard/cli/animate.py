@@ -77,7 +77,7 @@ def record_run(data: Path, run_id: int, out: Path, detector: str | None = None) 
                 continue
             positions = run.broadcast[step, here]
             decided = {}
-            if online is not None and judge is not None:
+            if online is not None:
                 update = online.update(step, ids[here], positions, run.polygon)
                 decided = {
                     "flagged": update.flagged,
@@ -85,7 +85,11 @@ def record_run(data: Path, run_id: int, out: Path, detector: str | None = None) 
                     "statistic": update.statistic,
                     "p_values": update.p_values,
                     "expected_actions": expected_actions(
-                        judge.model, run.polygon, positions, EXPECTED_ACTION_SAMPLES, step
+                        online.detector.model,
+                        run.polygon,
+                        positions,
+                        EXPECTED_ACTION_SAMPLES,
+                        step,
                     ),
                 }
             recording.log_boundary(

@@ -251,8 +251,7 @@ def view_command(
 
     with _exit_on_error("view"):
         viewer = launch_viewer(recordings, web=web)
-    where = viewer.web_url or "a native window"
-    typer.echo(f"viewer: {where} (Rerun, pid {viewer.process.pid}; close it, or kill that pid)")
+    typer.echo(f"viewer: {viewer.where}; close it, or kill that pid)")
 
 
 @app.command()

@@ -149,10 +149,9 @@ class _WatchView:
         viewer = None
         if options.view:
             viewer = launch_viewer()
-            where = viewer.web_url or "a native window"
             console.print(
-                f"viewer: {where} (Rerun, pid {viewer.process.pid}; it stays open after watch "
-                "stops: close it, or kill that pid)",
+                f"viewer: {viewer.where}; it stays open after watch stops: close it, or kill "
+                "that pid)",
                 soft_wrap=True,
             )
         size = None if setup.robots is None else len(setup.robots)

@@ -15,13 +15,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarmguard.errors import InputError
 from swarmguard.geometry import ConvexPolygon, voronoi_cells
-from swarmguard.viz.scenario import BEHAVIOUR_COLOURS
+from swarmguard.viz.scenario import BEHAVIOUR_COLOURS, EXCLUDED_COLOUR, FLAGGED_COLOUR
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.lines import Line2D
 
-__all__ = ["ANIMATION_FORMATS", "save_run_animation"]
+__all__ = ["ANIMATION_FORMATS", "optional_array", "save_run_animation"]
 
 #: The file suffixes :func:`save_run_animation` writes.
 ANIMATION_FORMATS = (".gif", ".mp4")
@@ -29,10 +29,6 @@ ANIMATION_FORMATS = (".gif", ".mp4")
 #: polygon's shape).
 _MAP_WIDTH_IN = 6.1
 _STRIP_HEIGHT_IN = 1.7
-#: A flagged robot's edge and the flag level's line.
-FLAGGED_RED = "#d62728"
-#: An excluded robot's cross.
-EXCLUDED_GREY = "#404040"
 
 
 def save_run_animation(
@@ -92,10 +88,10 @@ def save_run_animation(
     if positions.ndim != 3 or positions.shape[2] != 2:
         raise InputError(f"broadcast: expected (T + 1, N, 2) metres, got {positions.shape}")
     frames, n_robots = positions.shape[:2]
-    actual = _optional(true, positions.shape, np.nan, np.float64, "true")
-    p = _optional(p_values, (n_robots, frames - 1), np.nan, np.float64, "p_values")
-    first = _optional(first_flag_step, (n_robots,), -1, np.int64, "first_flag_step")
-    left_out = _optional(excluded, (frames, n_robots), False, bool, "excluded")
+    actual = optional_array(true, positions.shape, np.nan, np.float64, "true")
+    p = optional_array(p_values, (n_robots, frames - 1), np.nan, np.float64, "p_values")
+    first = optional_array(first_flag_step, (n_robots,), -1, np.int64, "first_flag_step")
+    left_out = optional_array(excluded, (frames, n_robots), False, bool, "excluded")
     if names.shape != (n_robots,) or targets.shape != (n_robots, 2):
         raise InputError(
             f"behaviours {names.shape} and rois {targets.shape}: expected ({n_robots},) and "
@@ -126,9 +122,10 @@ def save_run_animation(
     if strip_ax is not None:
         strip_view = _StripArtists(strip_ax, colours, names, frames - 1, p, flag_level)
 
+    cells = voronoi_cells(positions, vertices, ~left_out)  # every frame's, at once
+
     def draw(t: int) -> None:
-        cells = voronoi_cells(positions[t][None], vertices, ~left_out[t][None])
-        outlines = [cells.polygon(0, robot) for robot in np.flatnonzero(~left_out[t])]
+        outlines = [cells.polygon(t, robot) for robot in np.flatnonzero(~left_out[t])]
         states = [_state(first[robot], left_out[t, robot], t) for robot in range(n_robots)]
         map_view.update(t, positions, actual, outlines, states, left_out[t])
         map_view.title.set_text(f"{title} step {t}".strip())
@@ -153,8 +150,8 @@ def save_run_animation(
 #: How a robot is drawn in each state: marker, size, face, edge colour, edge width.
 _STATES = {
     "taking part": ("o", 8, None, "black", 0.6),
-    "flagged": ("s", 12, None, FLAGGED_RED, 2.6),
-    "excluded": ("X", 12, EXCLUDED_GREY, "white", 0.8),
+    "flagged": ("s", 12, None, FLAGGED_COLOUR, 2.6),
+    "excluded": ("X", 12, EXCLUDED_COLOUR, "white", 0.8),
 }
 
 
@@ -270,7 +267,7 @@ class _StripArtists:
             )
             self.lines.append(line[0])
         if flag_level is not None:
-            ax.axhline(flag_level, color=FLAGGED_RED, linestyle="--", linewidth=1.2)
+            ax.axhline(flag_level, color=FLAGGED_COLOUR, linestyle="--", linewidth=1.2)
         self.cursor = ax.axvline(0, color="#888888", linewidth=0.8)
         ax.set_xlabel("step", fontsize=9)
         ax.set_ylabel("p-value", fontsize=9)
@@ -334,7 +331,7 @@ def _legend_handles(
     if lying.any():
         handles.append(Line2D([], [], color="#555555", linestyle="--", label="true path"))
     if flag_level is not None:
-        handles.append(Line2D([], [], color=FLAGGED_RED, linestyle="--", label="flag level"))
+        handles.append(Line2D([], [], color=FLAGGED_COLOUR, linestyle="--", label="flag level"))
     return handles
 
 
@@ -345,9 +342,19 @@ def _strip_floor(p: NDArray[np.float64], flag_level: float | None) -> float:
     return 10.0 ** np.floor(np.log10(lowest) - 1.0)
 
 
-def _optional(
+def optional_array(
     values: ArrayLike | None, shape: tuple[int, ...], fill: object, dtype: type, name: str
 ) -> NDArray:
+    """``values`` as an array of ``shape`` and ``dtype``, or that shape filled with ``fill``
+    where None.
+
+    Raises:
+        InputError: another shape; the message names ``name``.
+
+    Example:
+        >>> optional_array(None, (2,), -1, np.int64, "first_flag_step").tolist()
+        [-1, -1]
+    """
     if values is None:
         return np.full(shape, fill, dtype=dtype)
     array = np.asarray(values, dtype=dtype)

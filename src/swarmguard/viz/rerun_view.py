@@ -47,11 +47,10 @@ from swarmguard.atomic import write_atomic
 from swarmguard.checks import import_extra
 from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.geometry import ConvexPolygon, cell_centroids, voronoi_cells
-from swarmguard.viz.scenario import BEHAVIOUR_COLOURS
+from swarmguard.viz.animation import optional_array
+from swarmguard.viz.scenario import BEHAVIOUR_COLOURS, EXCLUDED_COLOUR, FLAGGED_COLOUR
 
 __all__ = [
-    "EXCLUDED_COLOUR",
-    "FLAGGED_COLOUR",
     "ROBOT_COLOURS",
     "TRAIL_STEPS",
     "SwarmRecording",
@@ -61,10 +60,6 @@ __all__ = [
     "require_rerun",
 ]
 
-#: A flagged robot's colour on the map.
-FLAGGED_COLOUR = "#d62728"
-#: An excluded robot's colour on the map.
-EXCLUDED_COLOUR = "#404040"
 #: Each robot's colour in the series (by id, cycling), and on the map where its behaviour is
 #: not known.
 ROBOT_COLOURS = (
@@ -131,6 +126,12 @@ class Viewer:
     process: subprocess.Popen[bytes]
     grpc_url: str
     web_url: str | None
+
+    @property
+    def where(self) -> str:
+        """Where to look, for a message: the page to open (or the native window) and the pid
+        that stops it."""
+        return f"{self.web_url or 'a native window'} (Rerun, pid {self.process.pid}"
 
     def close(self) -> None:
         """Stop the viewer (a native one the user closes stops by itself)."""
@@ -390,15 +391,17 @@ class SwarmRecording:
         rr, stream = self._rr, self._stream
         ids = np.asarray(robot_ids, dtype=np.int64).reshape(-1)
         count = len(ids)
-        positions = _rows(broadcast, (count, 2), np.nan, "broadcast")
+        positions = optional_array(broadcast, (count, 2), np.nan, np.float64, "broadcast")
         if not np.all(np.isfinite(positions)):
             raise InputError("broadcast: NaN or inf positions; log only the robots that broadcast")
-        left_out = _rows(excluded, (count,), False, "excluded").astype(bool)
-        marked = _rows(flagged, (count,), False, "flagged").astype(bool)
-        actual = _rows(true, (count, 2), np.nan, "true")
-        action = _rows(expected_actions, (count, 2), np.nan, "expected_actions")
+        left_out = optional_array(excluded, (count,), False, bool, "excluded")
+        marked = optional_array(flagged, (count,), False, bool, "flagged")
+        actual = optional_array(true, (count, 2), np.nan, np.float64, "true")
+        action = optional_array(
+            expected_actions, (count, 2), np.nan, np.float64, "expected_actions"
+        )
         series = {
-            kind: _rows(values, (count,), np.nan, name)
+            kind: optional_array(values, (count,), np.nan, np.float64, name)
             for kind, name, values in (
                 ("log_p", "log_likelihood", log_likelihood),
                 ("statistic", "statistic", statistic),
@@ -526,15 +529,6 @@ class SwarmRecording:
             self.close()
         else:
             self.discard()
-
-
-def _rows(values: ArrayLike | None, shape: tuple[int, ...], fill: float, name: str) -> NDArray:
-    if values is None:
-        return np.full(shape, fill)
-    array = np.asarray(values, dtype=np.float64)
-    if array.shape != shape:
-        raise InputError(f"{name}: expected shape {shape}, got {array.shape}")
-    return array
 
 
 def _rgb(colour: str) -> tuple[int, int, int]:

@@ -18,6 +18,9 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 __all__ = [
+    "BEHAVIOUR_COLOURS",
+    "EXCLUDED_COLOUR",
+    "FLAGGED_COLOUR",
     "plot_run",
     "plot_trajectories",
     "save_axes",
@@ -25,6 +28,10 @@ __all__ = [
     "save_run_figure",
 ]
 
+#: A flagged robot's mark and the flag level's line, in every picture.
+FLAGGED_COLOUR = "#d62728"
+#: An excluded robot's mark, in every picture.
+EXCLUDED_COLOUR = "#404040"
 #: One colour per behaviour, normal robots in grey.
 BEHAVIOUR_COLOURS = {
     "normal": "#7f7f7f",
