@@ -37,7 +37,23 @@ from swarmguard.models.base import (
 )
 from swarmguard.models.planar import PlanarBox, autoregressive_planar_flow
 
-__all__ = ["LloydModel", "SetModel", "masked_pool"]
+__all__ = ["LloydModel", "SetModel", "forward_in_place", "masked_pool"]
+
+
+def forward_in_place(mlp: nn.Sequential, features: torch.Tensor) -> torch.Tensor:
+    """``mlp(features)``, each ReLU overwriting the output of the layer before it: the same
+    numbers bit for bit, without a second tensor of every hidden layer (for a batch's context
+    rows, tens of megabytes each, whose allocation cost more than the ReLU).
+
+    Example:
+        >>> mlp = zuko.nn.MLP(3, 2, hidden_features=(8,))
+        >>> features = torch.randn(5, 3)
+        >>> torch.equal(forward_in_place(mlp, features), mlp(features))
+        True
+    """
+    for layer in mlp:
+        features = features.relu_() if isinstance(layer, nn.ReLU) else layer(features)
+    return features
 
 
 def masked_pool(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -64,7 +80,7 @@ def masked_pool(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     count = mask.sum(dim=1, keepdim=True).to(values.dtype)
     mean = spread.sum(dim=1) / count.clamp(min=1.0)
     lowest = torch.finfo(values.dtype).min
-    spread[~mask] = lowest
+    spread.masked_fill_(~mask[..., None], lowest)
     largest = spread.amax(dim=1) if slots else values.new_full((samples, width), lowest)
     return torch.cat([mean, torch.where(count > 0, largest, 0.0)], dim=-1)
 
@@ -142,8 +158,8 @@ class SetModel(PlanarBox, MotionModel):
         nothing)."""
         mask = inputs.mask
         kinds = self.kinds(inputs.kinds[mask].clamp(0, self.row_kinds - 1))
-        rows = self.rows(torch.cat([inputs.rows[mask], kinds], dim=-1))
-        return self.pooled(masked_pool(rows, mask))
+        rows = forward_in_place(self.rows, torch.cat([inputs.rows[mask], kinds], dim=-1))
+        return forward_in_place(self.pooled, masked_pool(rows, mask))
 
 
 class LloydModel(SetModel):
