@@ -3,8 +3,9 @@
 1. The time of one :meth:`~swarmguard.detection.OnlineDetector.update` (encode the contexts,
    the Lloyd targets included, score every robot's action and decide) for a swarm of 100, 1,000
    and 10,000 robots spread over a square at 10 m² a robot, moving a few centimetres a step,
-   the median of several steps; and, for contrast, the same detector reading every robot of a
-   1,000-robot swarm.
+   the median of several steps, and the ratio of the 10,000-robot step to the 1,000-robot one;
+   the 1,000-robot step again after 500 steps (a step's cost must not grow with the run); and,
+   for contrast, the same detector reading every robot of a 1,000-robot swarm.
 2. Whether reading only the nearest robots costs detection: ``--swarm-runs`` simulated runs
    of 40-60 robots (the ``sim`` preset's scenes, one antagonist each of the five types, seed
    ``--seed``), judged by the detector reading every robot and by the same detector reading its
@@ -34,8 +35,11 @@ from swarmguard.simulation.presets import override_preset
 ANTAGONISTS = ("brute_force", "sneaky", "weibull", "aggressive_weibull", "spoofing")
 
 
-def online_step_milliseconds(detector: Detector, robots: int, steps: int = 5) -> float:
-    """Median milliseconds of one online update of a spread swarm of ``robots``."""
+def online_step_milliseconds(
+    detector: Detector, robots: int, steps: int = 5, after: int = 0
+) -> float:
+    """Median milliseconds of one online update of a spread swarm of ``robots``, timed after
+    ``after`` untimed steps."""
     rng = np.random.default_rng(0)
     side = np.sqrt(robots * 10.0)
     square = [[0.0, 0.0], [side, 0.0], [side, side], [0.0, side]]
@@ -46,11 +50,12 @@ def online_step_milliseconds(detector: Detector, robots: int, steps: int = 5) ->
         warnings.simplefilter("ignore", OutsideEnvelopeWarning)
         online.update(0, ids, positions, square)
     times = []
-    for step in range(1, steps + 1):
+    for step in range(1, after + steps + 1):
         positions = np.clip(positions + rng.normal(0.0, 0.05, positions.shape), 0.1, side - 0.1)
         start = time.perf_counter()
         online.update(step, ids, positions, square)
-        times.append(time.perf_counter() - start)
+        if step > after:
+            times.append(time.perf_counter() - start)
     return 1000.0 * float(np.median(times))
 
 
@@ -79,9 +84,13 @@ def main() -> None:
     detector = load_named_detector(args.detector)
     nearest = detector.model.encoder.neighbours
     print(f"detector_neighbours: {nearest if nearest is not None else 'all'} robots")
+    milliseconds = {}
     for robots in (100, 1000, 10000):
-        milliseconds = online_step_milliseconds(detector, robots)
-        print(f"online_step_ms_{robots}_robots: {milliseconds:.1f} ms")
+        milliseconds[robots] = online_step_milliseconds(detector, robots)
+        print(f"online_step_ms_{robots}_robots: {milliseconds[robots]:.1f} ms")
+    print(f"online_step_ratio_10000_to_1000: {milliseconds[10000] / milliseconds[1000]:.1f} x")
+    late = online_step_milliseconds(detector, 1000, after=500)
+    print(f"online_step_ms_1000_robots_after_500_steps: {late:.1f} ms")
     everyone = detector.reading(None)
     print(
         f"online_step_ms_1000_robots_reading_all: {online_step_milliseconds(everyone, 1000):.1f} ms"

@@ -18,6 +18,7 @@ from swarmguard.detection import (
     MeanCriterion,
     NaiveCriterion,
     calibrate,
+    running_statistic,
 )
 from swarmguard.errors import ConfigurationError, InputError
 
@@ -114,6 +115,54 @@ def test_vectorised_statistics_match_the_definition(
     for step in range(steps + 1):
         prefix = criterion.statistic(log_p[:, :step], valid[:, :step])
         np.testing.assert_allclose(prefix, expected[:, :step], rtol=1e-12)
+
+
+joint_criteria = st.builds(
+    JointCriterion,
+    minimum_reference=st.lists(st.floats(-3.0, 1.0), min_size=1, max_size=6),
+    mean_reference=st.lists(st.floats(-2.0, 1.0), min_size=1, max_size=6),
+    window_reference=st.lists(st.floats(-2.0, 1.0), min_size=1, max_size=6),
+    skip_actions=st.integers(0, 2),
+    min_actions=st.integers(1, 4),
+    window=st.integers(0, 4),
+)
+
+
+@given(
+    st.one_of(criteria, joint_criteria),
+    st.lists(st.integers(0, 11), min_size=1, max_size=5),
+    st.integers(0, 2**32 - 1),
+)
+def test_the_running_statistic_equals_the_statistic_bit_for_bit(
+    criterion: Criterion, lengths: list[int], seed: int
+) -> None:
+    rng = np.random.default_rng(seed)
+    steps = max(lengths)
+    valid = np.arange(steps)[None, :] < np.array(lengths)[:, None]
+    log_p = np.where(rng.random(valid.shape) < 0.2, -4.0, rng.normal(size=valid.shape))
+    expected = criterion.statistic(log_p, valid)
+    running = running_statistic(criterion, len(lengths))
+    assert running is not None
+    for step in range(steps):
+        rows = np.flatnonzero(valid[:, step])
+        advanced = running.advance(rows, log_p[rows, step])
+        np.testing.assert_array_equal(advanced, expected[rows, step])
+
+
+def test_the_running_statistic_grows_and_knows_only_its_criteria() -> None:
+    running = running_statistic(MeanCriterion(min_actions=1), robots=1)
+    assert running is not None
+    running.advance(np.array([0]), np.array([2.0]))
+    running.grow(np.array([1]), robots=2)  # a new robot before the first one
+    assert running.advance(np.array([0, 1]), np.array([4.0, 0.0])).tolist() == [4.0, 1.0]
+
+    class Custom:
+        name, min_actions = "custom", 1
+
+        def statistic(self, log_likelihood: object, valid: object) -> np.ndarray:
+            return np.zeros((1, 1))
+
+    assert running_statistic(Custom(), robots=2) is None
 
 
 def test_every_criterion_follows_the_protocol() -> None:

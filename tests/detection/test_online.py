@@ -12,6 +12,7 @@ import pytest
 
 from swarmguard.behaviours import Normal
 from swarmguard.detection import Detector, OnlineDetector, calibrate, score_run
+from swarmguard.detection import online as online_module
 from swarmguard.detection.online import _Swarm
 from swarmguard.errors import InputError
 from swarmguard.geometry import ConvexPolygon
@@ -90,6 +91,27 @@ def test_step_by_step_decisions_equal_offline_bit_for_bit(runs: list, detector: 
     assert flags > 0  # the decisions compared flag someone
 
 
+def test_a_criterion_without_a_running_statistic_is_recomputed_to_the_same_decisions(
+    runs: list, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    detector = default_detector()
+    run = runs[1]
+    polygon, ids = run.scenario.polygon.vertices, np.arange(run.broadcast_positions.shape[1])
+    running, recomputed = OnlineDetector(detector), OnlineDetector(detector)
+    running.update(0, ids, run.broadcast_positions[0], polygon)
+    monkeypatch.setattr(online_module, "running_statistic", lambda criterion, robots: None)
+    recomputed.update(0, ids, run.broadcast_positions[0], polygon)
+    for step, positions in enumerate(run.broadcast_positions[1:], start=1):
+        keep = ids[(ids + step) % 5 != 0]  # robots missing now and then
+        mine, theirs = (
+            online.update(step, keep, positions[keep], polygon) for online in (running, recomputed)
+        )
+        np.testing.assert_array_equal(mine.statistic, theirs.statistic)
+        np.testing.assert_array_equal(mine.flagged, theirs.flagged)
+    assert np.isfinite(mine.statistic).any()
+    assert recomputed._swarms[0].running is None and running._swarms[0].running is not None
+
+
 def test_missing_late_and_repeated_robots_and_steps_are_handled(runs: list) -> None:
     online = OnlineDetector(default_detector())
     run = runs[0]
@@ -157,12 +179,13 @@ def test_trust_falls_log_linearly_from_its_bar_to_the_flag_level() -> None:
     level = detector.calibration.flag_level(5)
     p_values = np.array([np.nan, 1.0, 8 * level, 4 * level, level, 0.0])
     flagged = np.array([False] * 5 + [True])
-    ids = np.arange(5)
+    swarm = _Swarm()
+    rows = swarm.rows_of(np.arange(5))
     np.testing.assert_allclose(
-        online._trust(_Swarm(), ids, p_values[1:], flagged[1:]), [1, 1, 2 / 3, 0, 0], atol=1e-12
+        online._trust(swarm, rows, p_values[1:], flagged[1:]), [1, 1, 2 / 3, 0, 0], atol=1e-12
     )
-    assert online._trust(_Swarm(), np.arange(1), p_values[:1], flagged[:1]).tolist() == [1]
-    unweighted = OnlineDetector(detector)._trust(_Swarm(), ids, p_values[1:], flagged[1:])
+    assert online._trust(swarm, rows[:1], p_values[:1], flagged[:1]).tolist() == [1]
+    unweighted = OnlineDetector(detector)._trust(swarm, rows, p_values[1:], flagged[1:])
     assert unweighted.tolist() == [1] * 4 + [0]
     for bad in (1.0, 0.5, float("inf"), "8"):
         with pytest.raises(InputError, match="trust_from"):
@@ -173,7 +196,8 @@ def test_trust_falls_at_most_trust_fall_a_step_and_recovers_at_once() -> None:
     detector = default_detector()
     online = OnlineDetector(detector, trust_from=8.0, trust_fall=0.25)
     level = detector.calibration.flag_level(3)
-    swarm, ids = _Swarm(), np.arange(3)
+    swarm = _Swarm()
+    ids = swarm.rows_of(np.arange(3))
     unflagged = np.zeros(3, dtype=bool)
     suspect = np.array([1.0001 * level, 1.0001 * level, 1.0])  # no trust, no trust, full
     falls = [online._trust(swarm, ids, suspect, unflagged) for _ in range(2)]
@@ -197,7 +221,8 @@ def test_as_a_step_hook_trust_falls_by_trust_fall_and_survives_a_restart() -> No
 
     def hook(view: object) -> object:
         verdict = online(view)  # type: ignore[arg-type]
-        trusts.append(dict(online._swarms[0].trust))
+        swarm = online._swarms[0]
+        trusts.append(dict(zip(swarm.known.tolist(), swarm.trust.tolist(), strict=True)))
         return verdict
 
     simulate(scenarios[:1], config, step_hook=hook)
@@ -205,12 +230,17 @@ def test_as_a_step_hook_trust_falls_by_trust_fall_and_survives_a_restart() -> No
         before[r] - after[r]
         for before, after in itertools.pairwise(trusts)
         for r in after
-        if after[r]
+        if r in before and after[r]
     ]
     assert max(drops) == pytest.approx(0.1)
     restored = OnlineDetector(detector, trust_from=1e6, trust_fall=0.1)
     restored.restore(json.loads(json.dumps(online.state())))
-    assert restored._swarms[0].trust == online._swarms[0].trust
+    before, after = online._swarms[0], restored._swarms[0]
+    for name in ("known", "trust", "lengths", "first_flag", "worst", "last_step"):
+        np.testing.assert_array_equal(getattr(after, name), getattr(before, name))
+    every = np.arange(len(before.known))
+    for mine, theirs in zip(after.records(every), before.records(every), strict=True):
+        np.testing.assert_array_equal(mine, theirs)
 
 
 def test_as_a_step_hook_with_trust_it_scores_in_the_weighted_cells_the_swarm_used() -> None:

@@ -43,7 +43,9 @@ from swarmguard.detection.criteria import (
     JointCriterion,
     MeanCriterion,
     NaiveCriterion,
+    RunningStatistic,
     check_log_likelihood,
+    running_statistic,
 )
 from swarmguard.detection.detector import (
     DETECTOR_FORMAT,
@@ -86,6 +88,7 @@ __all__ = [
     "OnlineUpdate",
     "OutsideEnvelopeWarning",
     "RobotScores",
+    "RunningStatistic",
     "Stratum",
     "SwarmFdrWarning",
     "calibrate",
@@ -98,6 +101,7 @@ __all__ = [
     "decide",
     "expected_actions",
     "load_detector",
+    "running_statistic",
     "sample_actions",
     "save_detector",
     "score_dataset",

@@ -13,6 +13,11 @@ robot has fewer than ``min_actions`` actions so far). Lower is more anomalous fo
 a robot is flagged at step t when its statistic is below the criterion's threshold
 (:mod:`swarmguard.detection.calibration` sets it).
 
+An online detector need not recompute a statistic over a robot's whole record each step: every
+criterion here also keeps a :class:`RunningStatistic`, a few numbers per robot (its count, its
+minimum, its sum in order, ...) that one more action advances to the statistic after it, the same
+to the bit as :meth:`~Criterion.statistic` (the sums add in the order ``np.cumsum`` does).
+
 Example:
     >>> log_p = [[1.0, -2.0, 0.5, 0.0], [0.2, 0.4, 0.0, 0.0]]
     >>> valid = [[True, True, True, True], [True, True, False, False]]
@@ -40,7 +45,9 @@ __all__ = [
     "JointCriterion",
     "MeanCriterion",
     "NaiveCriterion",
+    "RunningStatistic",
     "check_log_likelihood",
+    "running_statistic",
 ]
 
 
@@ -383,7 +390,15 @@ class JointCriterion:
         Raises:
             ConfigurationError: the criterion has no references yet (calibrate it).
         """
-        parts = self.parts(log_likelihood, valid)
+        return self.smallest_p_value(self.parts(log_likelihood, valid))
+
+    def smallest_p_value(self, parts: dict[str, NDArray[np.float64]]) -> NDArray[np.float64]:
+        """The statistic from its parts' values (as :meth:`parts` gives them, any shape): the
+        smallest of their p-values against the references; NaN where every part is NaN.
+
+        Raises:
+            ConfigurationError: the criterion has no references yet (calibrate it).
+        """
         if not all(getattr(self, name) for name in parts):
             raise ConfigurationError(
                 "joint criterion: no reference scores; calibrate it (swarmguard calibrate "
@@ -425,4 +440,126 @@ CRITERIA: dict[
     "mean": MeanCriterion,
     "binomial": BinomialCriterion,
     "joint": JointCriterion,
+}
+
+
+@dataclass
+class RunningStatistic:
+    """A criterion's statistic kept up to date one action at a time, for R robots.
+
+    ``memory`` is (R, W) float64 (counts are exact as floats), in the layout of the criterion's
+    :func:`running_statistic`; :meth:`advance` reads and updates the rows it is given.
+
+    Example:
+        >>> running = running_statistic(MeanCriterion(min_actions=2), robots=2)
+        >>> [running.advance(np.arange(2), np.array(step)).tolist() for step in ([1.0, 4.0],
+        ...  [3.0, 0.0])]
+        [[nan, nan], [2.0, 2.0]]
+    """
+
+    criterion: NaiveCriterion | MeanCriterion | BinomialCriterion | JointCriterion
+    memory: NDArray[np.float64]
+
+    def advance(self, rows: NDArray[np.int64], log_likelihood: NDArray[np.float64]) -> NDArray:
+        """Add one action to each of ``rows`` (distinct): (R',) log-likelihoods → (R',) the
+        statistic after it (NaN while undecided), as :meth:`~Criterion.statistic` gives at that
+        action."""
+        memory = self.memory[rows]
+        statistic = _ADVANCE[type(self.criterion)](self.criterion, memory, log_likelihood)
+        self.memory[rows] = memory
+        return statistic
+
+    def grow(self, kept: NDArray[np.int64], robots: int) -> None:
+        """Make room for ``robots`` rows, the present ones moving to rows ``kept``, the new ones
+        fresh (no action yet)."""
+        grown = np.tile(_fresh_memory(self.criterion), (robots, 1))
+        grown[kept] = self.memory
+        self.memory = grown
+
+
+def running_statistic(criterion: Criterion, robots: int) -> RunningStatistic | None:
+    """A :class:`RunningStatistic` of ``criterion`` for ``robots`` robots with no action yet;
+    None for a criterion of another kind (a caller then recomputes :meth:`~Criterion.statistic`
+    over each record).
+
+    Example:
+        >>> running_statistic(NaiveCriterion(), robots=3).memory.shape
+        (3, 2)
+    """
+    if type(criterion) not in _ADVANCE:
+        return None
+    return RunningStatistic(criterion, np.tile(_fresh_memory(criterion), (robots, 1)))  # type: ignore[arg-type]
+
+
+def _fresh_memory(criterion: Criterion) -> NDArray[np.float64]:
+    """(W,) a robot's memory before its first action: counts and sums 0, its minimum +inf."""
+    if isinstance(criterion, NaiveCriterion):
+        return np.array([0.0, np.inf])  # actions, minimum
+    if isinstance(criterion, JointCriterion):  # actions, kept, minimum, sum, last sums (ring)
+        return np.concatenate([[0.0, 0.0, np.inf, 0.0], np.zeros(criterion.window)])
+    return np.zeros(2)  # mean: actions, sum; binomial: actions, improbable ones
+
+
+def _advance_naive(
+    criterion: NaiveCriterion, memory: NDArray[np.float64], values: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    memory[:, 0] += 1
+    memory[:, 1] = np.minimum(memory[:, 1], values)
+    return np.where(memory[:, 0] >= criterion.min_actions, memory[:, 1], np.nan)
+
+
+def _advance_mean(
+    criterion: MeanCriterion, memory: NDArray[np.float64], values: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    memory[:, 0] += 1
+    memory[:, 1] += values
+    return np.where(memory[:, 0] >= criterion.min_actions, memory[:, 1] / memory[:, 0], np.nan)
+
+
+def _advance_binomial(
+    criterion: BinomialCriterion, memory: NDArray[np.float64], values: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    memory[:, 0] += 1
+    memory[:, 1] += values < criterion.action_threshold
+    counts, improbable = memory[:, 0].astype(np.int64), memory[:, 1].astype(np.int64)
+    decidable = counts >= criterion.min_actions
+    statistic = np.full(len(values), np.nan)
+    statistic[decidable] = bdtrc(
+        improbable[decidable] - 1, counts[decidable], criterion.action_rate
+    )
+    return statistic
+
+
+def _advance_joint(
+    criterion: JointCriterion, memory: NDArray[np.float64], values: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    memory[:, 0] += 1
+    kept = memory[:, 0] > criterion.skip_actions
+    memory[kept, 1] += 1
+    memory[kept, 2] = np.minimum(memory[kept, 2], values[kept])
+    memory[kept, 3] += values[kept]
+    count = memory[:, 1]
+    parts = {
+        "minimum_reference": np.where(kept, memory[:, 2], np.nan),
+        "mean_reference": np.where(
+            kept & (count >= criterion.min_actions), memory[:, 3] / np.maximum(count, 1), np.nan
+        ),
+    }
+    if criterion.window:
+        slot = 4 + (count.astype(np.int64) % criterion.window)
+        rows = np.flatnonzero(kept)
+        earlier = memory[rows, slot[rows]]  # the sum `window` kept actions ago (0 before)
+        memory[rows, slot[rows]] = memory[rows, 3]
+        recent = np.full(len(values), np.nan)
+        recent[rows] = (memory[rows, 3] - earlier) / criterion.window
+        parts["window_reference"] = np.where(count >= criterion.window, recent, np.nan)
+    return criterion.smallest_p_value(parts)
+
+
+#: How each kind of criterion advances its memory by one action.
+_ADVANCE = {
+    NaiveCriterion: _advance_naive,
+    MeanCriterion: _advance_mean,
+    BinomialCriterion: _advance_binomial,
+    JointCriterion: _advance_joint,
 }

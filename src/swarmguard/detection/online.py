@@ -11,6 +11,10 @@ action is scored for it), join late or leave; a step that repeats or goes back i
 counted. The state is JSON-able (:meth:`~OnlineDetector.state`), so a restarted detector goes
 on where it stopped, and the detector is a :data:`swarmguard.simulation.StepHook`.
 
+A step costs time linear in the swarm and does not grow with the run: the memory is arrays
+with a row per robot, and the criterion's statistic is advanced by the new action alone
+(:class:`~swarmguard.detection.RunningStatistic`), the same to the bit as over the whole record.
+
 With ``trust_from`` it also says how far it trusts each robot: fully while the robot's p-value
 is at least ``trust_from`` times the level it is flagged at, falling log-linearly to 0 at that
 level, and with ``trust_fall`` by at most that much a step (it recovers at once), so a normal
@@ -28,7 +32,7 @@ import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 import torch
@@ -36,6 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarmguard.atomic import write_atomic
 from swarmguard.detection.calibration import swarm_flags
+from swarmguard.detection.criteria import RunningStatistic, running_statistic
 from swarmguard.detection.detector import Detector, load_detector
 from swarmguard.detection.envelope import OutsideEnvelopeWarning
 from swarmguard.errors import InputError
@@ -89,19 +94,99 @@ class OnlineUpdate:
 
 @dataclass
 class _Swarm:
-    """One swarm's memory: the last boundary, and each robot's log p and first flag."""
+    """One swarm's memory, in arrays: every robot ever heard is a row, in id order.
+
+    Attributes:
+        step: the last accepted boundary (-1: none yet).
+        robot_ids: (M,) int64, the robots heard there, as given; positions: (M, 2) float64,
+            metres, their broadcasts; polygon: (V, 2) float64, metres.
+        known: (K,) int64, sorted, the id of each row.
+        history: (K, C) float64, each row's log-likelihoods so far in its first ``lengths``
+            entries (C grows by doubling, so appending a step costs O(K)).
+        lengths: (K,) int64. first_flag: (K,) int64, the action after which the robot was
+            first flagged (-1: never). worst: (K,) float64, the lowest statistic so far (inf:
+            none yet). last_xy: (K, 2) float64, metres, and last_step: (K,) int64, each
+            robot's last broadcast. trust: (K,) float64, at the last decision (1 before).
+            current: (K,) float64, the statistic after each robot's last action (NaN:
+            undecided).
+        running: the criterion's :class:`~swarmguard.detection.RunningStatistic` of every row
+            (None for a criterion without one: the statistic is then recomputed over each
+            record).
+        excluded: ids left out of the tessellation during the last step. settling: id →
+            actions still unscored after an exclusion displaced the robot. outside: the ways
+            out of the envelope warned of.
+    """
 
     step: int = -1
-    robot_ids: list[int] = field(default_factory=list)
-    positions: list[list[float]] = field(default_factory=list)
-    polygon: list[list[float]] = field(default_factory=list)
-    log_likelihood: dict[int, list[float]] = field(default_factory=dict)
-    first_flag_step: dict[int, int] = field(default_factory=dict)
+    robot_ids: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    positions: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
+    polygon: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
+    known: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    history: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 8)))
+    lengths: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    first_flag: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    worst: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    last_xy: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
+    last_step: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    trust: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    current: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    running: RunningStatistic | None = None
     excluded: list[int] = field(default_factory=list)
     settling: dict[int, int] = field(default_factory=dict)
-    last_seen: dict[int, list[float]] = field(default_factory=dict)  # id: [x, y, step]
-    trust: dict[int, float] = field(default_factory=dict)  # at the last decision, by id
-    outside: set[str] = field(default_factory=set)  # the ways out of the envelope warned of
+    outside: set[str] = field(default_factory=set)
+
+    #: Each per-row array's value for a robot not heard before.
+    _FRESH: ClassVar[dict[str, float]] = {
+        "history": np.nan,
+        "lengths": 0,
+        "first_flag": -1,
+        "worst": np.inf,
+        "last_xy": np.nan,
+        "last_step": -1,
+        "trust": 1.0,
+        "current": np.nan,
+    }
+
+    def rows_of(self, ids: NDArray[np.int64]) -> NDArray[np.int64]:
+        """The rows of ``ids``, adding a fresh row for each robot not heard before."""
+        new = np.setdiff1d(ids, self.known)
+        if len(new):
+            merged = np.union1d(self.known, new)
+            kept = np.searchsorted(merged, self.known)
+            for name, fresh in self._FRESH.items():
+                before = getattr(self, name)
+                grown = np.full((len(merged), *before.shape[1:]), fresh, dtype=before.dtype)
+                grown[kept] = before
+                setattr(self, name, grown)
+            if self.running is not None:
+                self.running.grow(kept, len(merged))
+            self.known = merged
+        return np.searchsorted(self.known, ids)
+
+    def append(self, rows: NDArray[np.int64], values: NDArray[np.float64]) -> None:
+        """Add one log-likelihood to each of ``rows`` (distinct)."""
+        self._reserve(int(self.lengths[rows].max(initial=0)) + 1)
+        self.history[rows, self.lengths[rows]] = values
+        self.lengths[rows] += 1
+
+    def append_record(self, row: int, values: list[float]) -> None:
+        """Set one row's whole record (a restored state's), replacing what it held."""
+        self._reserve(len(values))
+        self.history[row, : len(values)] = values
+        self.lengths[row] = len(values)
+
+    def _reserve(self, width: int) -> None:
+        """Make room for ``width`` log-likelihoods a row, at least doubling when it grows."""
+        if width > self.history.shape[1]:
+            wider = np.full((len(self.known), max(width, 2 * self.history.shape[1])), np.nan)
+            wider[:, : self.history.shape[1]] = self.history
+            self.history = wider
+
+    def records(self, rows: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """(R, T) log-likelihoods of ``rows`` and which are real (T: the longest record)."""
+        lengths = self.lengths[rows]
+        values = self.history[rows, : int(lengths.max(initial=0))]
+        return values, np.arange(values.shape[1]) < lengths[:, None]
 
 
 class OnlineDetector:
@@ -210,7 +295,9 @@ class OnlineDetector:
             raise InputError("broadcast_positions: NaN or inf; leave a robot out instead")
         if vertices.ndim != 2 or vertices.shape[0] < 3 or vertices.shape[1] != 2:
             raise InputError(f"polygon: expected (V >= 3, 2) metres, got {vertices.shape}")
-        state = self._swarms.setdefault(swarm, _Swarm())
+        if swarm not in self._swarms:
+            self._swarms[swarm] = self._new_swarm()
+        state = self._swarms[swarm]
         if step <= state.step:
             self.refused += 1
             empty = np.zeros(0)
@@ -227,7 +314,7 @@ class OnlineDetector:
             )
         scored = np.full(len(ids), np.nan)
         left_out = np.asarray(excluded_ids, dtype=np.int64).reshape(-1)
-        if step == state.step + 1 and state.robot_ids:
+        if step == state.step + 1 and len(state.robot_ids):
             self._note_exclusions(state, left_out)
             scored = self._score(state, ids, positions, left_out, robot_weights or {})
             for robot in ids[np.isin(ids, list(state.settling))].tolist():
@@ -236,17 +323,19 @@ class OnlineDetector:
                 if state.settling[robot] <= 0:
                     del state.settling[robot]
         state.excluded = sorted(set(left_out.tolist()))
-        for robot, value in zip(ids.tolist(), scored.tolist(), strict=True):
-            if np.isfinite(value):
-                state.log_likelihood.setdefault(robot, []).append(value)
-        for robot, (x, y) in zip(ids.tolist(), positions.tolist(), strict=True):
-            state.last_seen[robot] = [x, y, step]
+        rows = state.rows_of(ids)
+        finite = np.isfinite(scored)
+        state.append(rows[finite], scored[finite])
+        if state.running is not None:
+            state.current[rows[finite]] = state.running.advance(rows[finite], scored[finite])
+        state.last_xy[rows] = positions
+        state.last_step[rows] = step
         self._warn_outside(state, swarm, len(ids), step, vertices)
         state.step = step
-        state.robot_ids = ids.tolist()
-        state.positions = positions.tolist()
-        state.polygon = vertices.tolist()
-        self.latest[swarm] = self._decide(state, step, ids, scored)
+        state.robot_ids = ids.copy()
+        state.positions = positions.copy()
+        state.polygon = vertices.copy()
+        self.latest[swarm] = self._decide(state, step, ids, rows, scored)
         return self.latest[swarm]
 
     def _warn_outside(
@@ -273,7 +362,7 @@ class OnlineDetector:
         if self.settle_steps == 0 or len(new) == 0:
             return
         before_ids, seen, _ = self._seen(state)
-        vertices = np.asarray(state.polygon, dtype=np.float64)[None]
+        vertices = state.polygon[None]
         earlier = ~np.isin(before_ids, state.excluded)[None]
         now = ~np.isin(before_ids, excluded)[None]
         moved = before_ids[
@@ -287,20 +376,13 @@ class OnlineDetector:
         """What the swarm saw at the last boundary, by robot id: its broadcasts, and the last
         broadcast of each robot missing there for at most ``HELD_BROADCAST_STEPS`` boundaries
         (the robots keep the last message they received); and which of them arrived there."""
-        ids = list(state.robot_ids)
-        positions = list(state.positions)
-        present = set(state.robot_ids)
-        for robot, (x, y, seen_at) in state.last_seen.items():
-            if robot not in present and 0 < state.step - seen_at <= HELD_BROADCAST_STEPS:
-                ids.append(robot)
-                positions.append([x, y])
-        order = np.argsort(np.asarray(ids, dtype=np.int64), kind="stable")
+        missing_for = state.step - state.last_step
+        held = (missing_for > 0) & (missing_for <= HELD_BROADCAST_STEPS)
+        ids = np.concatenate([state.robot_ids, state.known[held]])
+        positions = np.concatenate([state.positions, state.last_xy[held]])
+        order = np.argsort(ids, kind="stable")
         real = np.arange(len(ids)) < len(state.robot_ids)
-        return (
-            np.asarray(ids, dtype=np.int64)[order],
-            np.asarray(positions, dtype=np.float64).reshape(-1, 2)[order],
-            real[order],
-        )
+        return ids[order], positions[order], real[order]
 
     def _score(
         self,
@@ -313,18 +395,20 @@ class OnlineDetector:
         """log p of the actions from the last boundary to this one, in its context (without the
         ``excluded`` robots, with the swarm's power weights)."""
         before_ids, before, real = self._seen(state)
-        vertices = np.asarray(state.polygon, dtype=np.float64)
+        vertices = state.polygon
         taking_part = ~np.isin(before_ids, excluded)
-        at = {r: i for i, r in enumerate(before_ids.tolist()) if taking_part[i] and real[i]}
-        both = np.array([robot in at for robot in ids.tolist()], dtype=bool)
+        where = np.minimum(np.searchsorted(before_ids, ids), len(before_ids) - 1)
+        both = (before_ids[where] == ids) & taking_part[where] & real[where]
         scored = np.full(len(ids), np.nan)
         if not both.any():
             return scored
-        rows = np.array([at[robot] for robot in ids[both].tolist()], dtype=np.int64)
+        rows = where[both]
         include = np.zeros((1, len(before_ids)), dtype=bool)
         include[0, rows] = True
         model = self.detector.model
-        weights = np.array([float(robot_weights.get(robot, 0.0)) for robot in before_ids.tolist()])
+        weights = np.zeros(len(before_ids))
+        if robot_weights:
+            weights[:] = [float(robot_weights.get(robot, 0.0)) for robot in before_ids.tolist()]
         batch = model.encoder.encode(
             before[None],
             taking_part[None],
@@ -345,18 +429,24 @@ class OnlineDetector:
         return scored
 
     def _decide(
-        self, state: _Swarm, step: int, ids: NDArray[np.int64], scored: NDArray[np.float64]
+        self,
+        state: _Swarm,
+        step: int,
+        ids: NDArray[np.int64],
+        rows: NDArray[np.int64],
+        scored: NDArray[np.float64],
     ) -> OnlineUpdate:
         calibration = self.detector.calibration
-        histories = [state.log_likelihood.get(robot, []) for robot in ids.tolist()]
-        lengths = np.array([len(history) for history in histories], dtype=np.int64)
-        values = np.full((len(ids), int(lengths.max(initial=0))), np.nan)
-        valid = np.arange(values.shape[1]) < lengths[:, None]
-        values[valid] = np.concatenate([np.asarray(h, dtype=np.float64) for h in histories] or [[]])
-        running = calibration.statistic(values, valid)  # every robot at once
-        decided = lengths > 0
-        statistic = np.full(len(ids), np.nan)
-        statistic[decided] = running[np.flatnonzero(decided), lengths[decided] - 1]
+        lengths = state.lengths[rows]
+        if state.running is not None:
+            statistic = state.current[rows]
+        else:  # a criterion of another kind: over every record again
+            running = calibration.statistic(*state.records(rows))
+            decided = lengths > 0
+            statistic = np.full(len(ids), np.nan)
+            statistic[decided] = running[np.flatnonzero(decided), lengths[decided] - 1]
+        # a running statistic's earlier values stay as they were: fold in the new one
+        state.worst[rows] = np.fmin(state.worst[rows], statistic)
         swarm_sizes = np.full(len(ids), len(ids))  # the robots heard from at this step
         p_values = calibration.p_values_of(statistic[:, None], swarm_sizes)[:, 0]
         if calibration.swarm_fdr is None:
@@ -364,20 +454,19 @@ class OnlineDetector:
         else:
             tested = p_values
             if calibration.mode == "anytime":  # each robot's lowest p-value so far
-                worst = np.fmin.reduce(np.where(valid, running, np.nan), axis=1, initial=np.inf)
-                tested = calibration.p_values_of(worst[:, None], swarm_sizes)[:, 0]
+                tested = calibration.p_values_of(state.worst[rows, None], swarm_sizes)[:, 0]
             current = swarm_flags(
                 tested[:, None],
                 np.ones((len(ids), 1), bool),
                 np.zeros(len(ids)),
                 calibration.swarm_fdr,
             )[:, 0]
-        for robot, length in zip(ids[current].tolist(), lengths[current].tolist(), strict=True):
-            state.first_flag_step.setdefault(robot, length - 1)
-        first = np.array([state.first_flag_step.get(r, -1) for r in ids.tolist()], np.int64)
+        newly = current & (state.first_flag[rows] < 0)
+        state.first_flag[rows[newly]] = lengths[newly] - 1
+        first = state.first_flag[rows]
         flagged = first >= 0 if calibration.mode == "anytime" else current
         return OnlineUpdate(
-            trust=self._trust(state, ids, p_values, flagged),
+            trust=self._trust(state, rows, p_values, flagged),
             step=step,
             accepted=True,
             robot_ids=ids,
@@ -391,7 +480,7 @@ class OnlineDetector:
     def _trust(
         self,
         state: _Swarm,
-        ids: NDArray[np.int64],
+        rows: NDArray[np.int64],
         p_values: NDArray[np.float64],
         flagged: NDArray[np.bool_],
     ) -> NDArray[np.float64]:
@@ -400,15 +489,14 @@ class OnlineDetector:
         last decision; 1 while undecided, 0 once flagged."""
         if self.trust_from is None:
             return np.where(flagged, 0.0, 1.0)
-        level = self.detector.calibration.flag_level(len(ids))
+        level = self.detector.calibration.flag_level(len(rows))
         with np.errstate(divide="ignore"):
             trust = np.log(np.maximum(p_values, 0.0) / level) / np.log(self.trust_from)
         trust = np.clip(np.nan_to_num(trust, nan=1.0, neginf=0.0), 0.0, 1.0)
         if self.trust_fall < 1:
-            before = np.array([state.trust.get(robot, 1.0) for robot in ids.tolist()])
-            trust = np.maximum(trust, before - self.trust_fall)
+            trust = np.maximum(trust, state.trust[rows] - self.trust_fall)
         trust = np.where(flagged, 0.0, trust)
-        state.trust.update(zip(ids.tolist(), trust.tolist(), strict=True))
+        state.trust[rows] = trust
         return trust
 
     def robot_record(self, robot: int, *, swarm: int = 0) -> tuple[NDArray[np.float64], int, int]:
@@ -424,8 +512,11 @@ class OnlineDetector:
         state = self._swarms.get(swarm)
         if state is None:
             return np.zeros(0), -1, 0
-        values = np.asarray(state.log_likelihood.get(robot, []), dtype=np.float64)
-        return values, int(state.first_flag_step.get(robot, -1)), len(state.robot_ids)
+        row = int(np.searchsorted(state.known, robot))
+        if row == len(state.known) or state.known[row] != robot:
+            return np.zeros(0), -1, len(state.robot_ids)
+        values = state.history[row, : state.lengths[row]].copy()
+        return values, int(state.first_flag[row]), len(state.robot_ids)
 
     def __call__(self, view: StepView) -> NDArray[np.bool_] | StepVerdict:
         """As a :data:`swarmguard.simulation.StepHook`: every run of the view is a swarm (by its
@@ -461,21 +552,7 @@ class OnlineDetector:
         return {
             "version": STATE_VERSION,
             "refused": self.refused,
-            "swarms": {
-                str(key): {
-                    "step": swarm.step,
-                    "robot_ids": swarm.robot_ids,
-                    "positions": swarm.positions,
-                    "polygon": swarm.polygon,
-                    "log_likelihood": {str(r): v for r, v in swarm.log_likelihood.items()},
-                    "first_flag_step": {str(r): v for r, v in swarm.first_flag_step.items()},
-                    "excluded": swarm.excluded,
-                    "settling": {str(r): v for r, v in swarm.settling.items()},
-                    "last_seen": {str(r): v for r, v in swarm.last_seen.items()},
-                    "trust": {str(r): v for r, v in swarm.trust.items()},
-                }
-                for key, swarm in self._swarms.items()
-            },
+            "swarms": {str(key): _swarm_state(swarm) for key, swarm in self._swarms.items()},
         }
 
     def restore(self, state: dict[str, object]) -> None:
@@ -488,23 +565,7 @@ class OnlineDetector:
             raise InputError(f"state: expected an online detector state of version {STATE_VERSION}")
         try:
             swarms = {
-                int(key): _Swarm(
-                    step=int(value["step"]),
-                    robot_ids=[int(r) for r in value["robot_ids"]],
-                    positions=[[float(x), float(y)] for x, y in value["positions"]],
-                    polygon=[[float(x), float(y)] for x, y in value["polygon"]],
-                    log_likelihood={
-                        int(r): [float(x) for x in v] for r, v in value["log_likelihood"].items()
-                    },
-                    first_flag_step={int(r): int(v) for r, v in value["first_flag_step"].items()},
-                    excluded=[int(r) for r in value["excluded"]],
-                    settling={int(r): int(v) for r, v in value["settling"].items()},
-                    last_seen={
-                        int(r): [float(x), float(y), int(t)]
-                        for r, (x, y, t) in value["last_seen"].items()
-                    },
-                    trust={int(r): float(v) for r, v in value.get("trust", {}).items()},
-                )
+                int(key): self._swarm_from(value)
                 for key, value in state["swarms"].items()  # type: ignore[union-attr]
             }
         except (KeyError, TypeError, ValueError, AttributeError) as error:
@@ -512,6 +573,49 @@ class OnlineDetector:
         self._swarms = swarms
         self.latest = {}
         self.refused = int(state.get("refused", 0))  # type: ignore[arg-type]
+
+    def _new_swarm(self, **memory: object) -> _Swarm:
+        """A swarm's memory, empty but for ``memory``, with the criterion's running statistic."""
+        running = running_statistic(self.detector.calibration.criterion, robots=0)
+        return _Swarm(running=running, **memory)  # type: ignore[arg-type]
+
+    def _swarm_from(self, value: dict) -> _Swarm:
+        """A swarm's memory from its part of :meth:`state`."""
+        swarm = self._new_swarm(
+            step=int(value["step"]),
+            robot_ids=np.array([int(r) for r in value["robot_ids"]], dtype=np.int64),
+            positions=np.array(value["positions"], dtype=np.float64).reshape(-1, 2),
+            polygon=np.array(value["polygon"], dtype=np.float64).reshape(-1, 2),
+            excluded=[int(r) for r in value["excluded"]],
+            settling={int(r): int(v) for r, v in value["settling"].items()},
+        )
+        seen = {int(r): (float(x), float(y), int(t)) for r, (x, y, t) in value["last_seen"].items()}
+        histories = {int(r): [float(x) for x in v] for r, v in value["log_likelihood"].items()}
+        flags = {int(r): int(v) for r, v in value["first_flag_step"].items()}
+        trust = {int(r): float(v) for r, v in value.get("trust", {}).items()}
+        ids = np.array(sorted({*seen, *histories, *flags, *trust}), dtype=np.int64)
+        rows = dict(zip(ids.tolist(), swarm.rows_of(ids).tolist(), strict=True))
+        for robot, (x, y, at) in seen.items():
+            swarm.last_xy[rows[robot]] = x, y
+            swarm.last_step[rows[robot]] = at
+        for robot, values in histories.items():
+            swarm.append_record(rows[robot], values)
+        for robot, first in flags.items():
+            swarm.first_flag[rows[robot]] = first
+        for robot, level in trust.items():
+            swarm.trust[rows[robot]] = level
+        values, valid = swarm.records(np.arange(len(ids)))
+        if swarm.running is None:
+            statistic = self.detector.calibration.statistic(values, valid)
+        else:  # replayed action by action, as they came
+            statistic = np.full(values.shape, np.nan)
+            for action in range(values.shape[1]):
+                robots = np.flatnonzero(valid[:, action])
+                statistic[robots, action] = swarm.running.advance(robots, values[robots, action])
+            last = np.flatnonzero(swarm.lengths)
+            swarm.current[last] = statistic[last, swarm.lengths[last] - 1]
+        swarm.worst = np.fmin.reduce(np.where(valid, statistic, np.nan), axis=1, initial=np.inf)
+        return swarm
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write :meth:`state` to a JSON file, atomically."""
@@ -529,3 +633,33 @@ class OnlineDetector:
         except (OSError, ValueError) as error:
             raise InputError(f"{path}: not a readable online detector state: {error}") from None
         self.restore(state)
+
+
+def _swarm_state(swarm: _Swarm) -> dict[str, object]:
+    """One swarm's part of :meth:`OnlineDetector.state` (the layout of version 2)."""
+    ids = swarm.known.tolist()
+    return {
+        "step": swarm.step,
+        "robot_ids": swarm.robot_ids.tolist(),
+        "positions": swarm.positions.tolist(),
+        "polygon": swarm.polygon.tolist(),
+        "log_likelihood": {
+            str(robot): swarm.history[row, :length].tolist()
+            for row, (robot, length) in enumerate(zip(ids, swarm.lengths.tolist(), strict=True))
+            if length > 0
+        },
+        "first_flag_step": {
+            str(robot): first
+            for robot, first in zip(ids, swarm.first_flag.tolist(), strict=True)
+            if first >= 0
+        },
+        "excluded": swarm.excluded,
+        "settling": {str(robot): left for robot, left in swarm.settling.items()},
+        "last_seen": {
+            str(robot): [x, y, at]
+            for robot, (x, y), at in zip(
+                ids, swarm.last_xy.tolist(), swarm.last_step.tolist(), strict=True
+            )
+        },
+        "trust": {str(robot): t for robot, t in zip(ids, swarm.trust.tolist(), strict=True)},
+    }
