@@ -100,8 +100,10 @@ def test_experiment_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
     assert "| tuning | tuning | 2 | 100 |" in report  # 400 × 0.005: four times the paper's
     assert (out / "models" / "set.pt").exists() and list((out / "detectors").glob("*.detector"))
     assert json.loads((out / "report" / "timings.json").read_text())["train_minutes_set"] > 0
+    assert "## Time\n\nThis invocation, with 1 worker process, in minutes of wall time: " in report
     again = runner.invoke(app, [*args, "--max-minutes", "0.02", "--workers", "1"])
-    assert again.exit_code == 0 and (out / "report" / "report.md").read_text() == report
+    rewritten = (out / "report" / "report.md").read_text()
+    assert again.exit_code == 0 and rewritten.split("## Time")[0] == report.split("## Time")[0]
     unknown = runner.invoke(app, ["experiment", "ablation", "--out", str(out)])
     assert unknown.exit_code == 2 and "expected 'paper'" in unknown.output
 

@@ -49,3 +49,35 @@ def test_cached_scores_belong_to_one_model_and_one_dataset(
     with np.load(cache) as stored:
         assert str(stored["model_digest"]) == "model-b"
         assert str(stored["dataset_fingerprint"]) == more.fingerprint
+
+
+def test_models_train_side_by_side_and_each_is_scored_once_after_its_training(
+    tmp_path: Path,
+) -> None:
+    events: list[tuple[str, int, int]] = []
+    report = paper.run_paper_experiment(
+        tmp_path,
+        scale=0.005,
+        train_runs=600,
+        models=("set", "baseline"),
+        workers=2,
+        max_minutes=0.02,
+        on_progress=lambda *event: events.append(event),
+    )
+    text = report.read_text()
+    assert "## Time\n\nThis invocation, with 2 worker processes, in minutes of wall time: " in text
+    assert "calibrate and evaluate" in text
+    assert " of 50 epochs: its time limit)" in text.split("## Time")[1]  # 0.02 minutes cut `set`
+    scored = sorted(p.name for p in (tmp_path / "data").iterdir() if p.name != "training")
+    for model in ("set", "baseline"):
+        stages = [stage for stage, _, _ in events]
+        last_epoch = max(i for i, stage in enumerate(stages) if stage == f"train {model}")
+        for name in scored:
+            assert (tmp_path / "scores" / model / f"{name}.npz").exists()
+            mine = [(i, n, total) for i, (s, n, total) in enumerate(events)
+                    if s == f"score {model} {name}"]  # fmt: skip
+            assert mine[0][0] > last_epoch  # scored once its training was over
+            assert sum(n for _, n, _ in mine) == mine[0][2]  # every run once, no more
+    timings = (tmp_path / "report" / "timings.json").read_text()
+    for key in ("train_wall_minutes", "score_wall_minutes", "evaluate_minutes", "total_minutes"):
+        assert f'"{key}"' in timings

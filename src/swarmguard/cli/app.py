@@ -1013,7 +1013,12 @@ def experiment_command(
         ),
     ] = ",".join(f"{value:g}" for value in NESTED_CAUTIOUS_PENALTIES),
     workers: Annotated[
-        int | None, typer.Option(min=1, help="Simulation processes (default: all cores).")
+        int | None,
+        typer.Option(
+            min=1,
+            help="Worker processes (default: all cores): they simulate, and in `paper` train "
+            "the models side by side and score with each as soon as it is trained.",
+        ),
     ] = None,
     max_minutes: Annotated[
         float | None,

@@ -12,12 +12,17 @@ import dataclasses
 import hashlib
 import io
 import json
+import multiprocessing
 import os
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
+import torch
 
 from swarmguard.atomic import write_atomic
 from swarmguard.data import Dataset, read_dataset
@@ -39,7 +44,13 @@ from swarmguard.simulation.generate import (
     paper_jobs,
     worker_pool,
 )
-from swarmguard.training import RECOMMENDED_TRAINING, train, training_data_for
+from swarmguard.training import (
+    RECOMMENDED_TRAINING,
+    TrainingConfig,
+    TrainingResult,
+    train,
+    training_data_for,
+)
 from swarmguard.viz import save_report, save_scenario_figures
 
 __all__ = [
@@ -134,53 +145,234 @@ def run_paper_experiment(
             f"models: expected some of {', '.join(RECOMMENDED_TRAINING)}, got {list(models)}"
         )
     root = Path(out)
-    timings: dict[str, float] = {}
+    n_workers = workers or os.cpu_count() or 1
+    timings: dict[str, float] = {"workers": n_workers}
     started = time.monotonic()
-    datasets = _simulate(root / "data", jobs, workers, on_progress)
-    timings["simulate_minutes"] = (time.monotonic() - started) / 60
-    model_paths = {}
-    for name in models:
-        config = dataclasses.replace(RECOMMENDED_TRAINING[name], seed=seed)
-        if max_minutes is not None:
-            config = dataclasses.replace(config, max_minutes=max_minutes)
-        stage = f"train {name}"
-        result = train(
-            training_data_for(name, datasets["training"], seed=config.seed),
-            name,
-            root / "models" / f"{name}.pt",
-            config,
-            on_epoch=lambda record, best, stage=stage, total=config.epochs: on_progress(
-                stage, 1, total
-            ),
-        )
-        model_paths[name] = result.model_path
+    with worker_pool(n_workers) as pool:
+        datasets = _simulate(root / "data", jobs, n_workers, pool, on_progress)
+        timings["simulate_minutes"] = (time.monotonic() - started) / 60
+        configs = {name: _training_config(name, seed, max_minutes) for name in models}
+        parallel = pool if n_workers > 1 else None
+        scored = [name for name in datasets if name == "tuning" or name.startswith("test-")]
+        results = _train_and_score(root, configs, scored, parallel, n_workers, on_progress)
+    for name, result in results.items():
         timings[f"train_minutes_{name}"] = sum(r.seconds for r in result.history) / 60
         timings[f"best_epoch_{name}"] = result.best_epoch
+        timings[f"epochs_{name}"] = len(result.history)
+        timings[f"epochs_planned_{name}"] = configs[name].epochs
         timings[f"val_loglik_2d_{name}"] = result.best_validation_loglik
-    started = time.monotonic()
+    timings["train_wall_minutes"] = results.train_minutes
+    timings["score_wall_minutes"] = results.score_minutes
+    evaluated = time.monotonic()
+    model_paths = {name: results[name].model_path for name in models}
     report = _evaluate(root, datasets, model_paths, seed, on_progress)
-    timings["evaluate_minutes"] = (time.monotonic() - started) / 60
+    timings["evaluate_minutes"] = (time.monotonic() - evaluated) / 60
+    timings["total_minutes"] = (time.monotonic() - started) / 60
+    text = report.read_text() + _time_section(timings, models)
+    write_atomic(report, lambda handle: handle.write(text.encode()))
     text = json.dumps(timings, indent=2)
     write_atomic(root / "report" / "timings.json", lambda handle: handle.write(text.encode()))
     return report
 
 
+def _training_config(name: str, seed: int, max_minutes: float | None) -> TrainingConfig:
+    """The model's recommended training, with the experiment's seed (and time limit)."""
+    config = dataclasses.replace(RECOMMENDED_TRAINING[name], seed=seed)
+    return config if max_minutes is None else dataclasses.replace(config, max_minutes=max_minutes)
+
+
 def _simulate(
-    folder: Path, jobs: dict[str, DatasetJob], workers: int | None, on_progress: Progress
+    folder: Path,
+    jobs: dict[str, DatasetJob],
+    n_workers: int,
+    pool: Executor,
+    on_progress: Progress,
 ) -> dict[str, Dataset]:
-    n_workers = workers or os.cpu_count() or 1
-    with worker_pool(n_workers) as pool:
-        for name, job in jobs.items():
-            generate_dataset(
-                folder / name,
-                job,
-                workers=n_workers,
-                pool=pool,
-                progress=lambda n, name=name, total=job.runs: on_progress(
-                    f"simulate {name}", n, total
-                ),
-            )
+    for name, job in jobs.items():
+        generate_dataset(
+            folder / name,
+            job,
+            workers=n_workers,
+            pool=pool,
+            progress=lambda n, name=name, total=job.runs: on_progress(f"simulate {name}", n, total),
+        )
     return {name: read_dataset(folder / name) for name in jobs}
+
+
+class _Trained(dict[str, TrainingResult]):
+    """Each model's training, by name, and the wall minutes the stage took: training (until
+    the last model was trained) and the scoring that was left after it."""
+
+    train_minutes: float = 0.0
+    score_minutes: float = 0.0
+
+
+@dataclass(frozen=True)
+class _TrainingTask:
+    """Train one model of the experiment (in this process or a worker's)."""
+
+    name: str
+    data: Path
+    model_path: Path
+    config: TrainingConfig
+    threads: int | None  # torch's threads in a worker process; None: as they are
+
+
+@dataclass(frozen=True)
+class _ScoringTask:
+    """Score one dataset with one trained model into the experiment's score cache."""
+
+    model_name: str
+    model_path: Path
+    data: Path
+    cache: Path
+    threads: int | None
+
+
+class _Events(Protocol):
+    """Where a task says how far it is: a queue to the experiment's process, or its callback."""
+
+    def put(self, event: tuple[str, int, int]) -> None: ...
+
+
+@dataclass(frozen=True)
+class _Direct:
+    """Events of a task run in the experiment's own process, passed on at once."""
+
+    on_progress: Progress
+
+    def put(self, event: tuple[str, int, int]) -> None:
+        self.on_progress(*event)
+
+
+def _run_training(task: _TrainingTask, events: _Events) -> TrainingResult:
+    if task.threads is not None:
+        torch.set_num_threads(task.threads)
+    stage, epochs = f"train {task.name}", task.config.epochs
+    return train(
+        training_data_for(task.name, read_dataset(task.data), seed=task.config.seed),
+        task.name,
+        task.model_path,
+        task.config,
+        on_epoch=lambda record, best: events.put((stage, 1, epochs)),
+    )
+
+
+def _run_scoring(task: _ScoringTask, events: _Events) -> None:
+    if task.threads is not None:
+        torch.set_num_threads(task.threads)
+    model, _ = load_model(task.model_path)
+    dataset = read_dataset(task.data)
+    stage, total = f"score {task.model_name} {task.data.name}", len(dataset.runs)
+    _cached_scores(
+        task.cache,
+        _model_digest(task.model_path),
+        model,
+        dataset,
+        lambda n: events.put((stage, n, total)),
+    )
+
+
+def _train_and_score(
+    root: Path,
+    configs: dict[str, TrainingConfig],
+    scored: list[str],
+    pool: Executor | None,
+    n_workers: int,
+    on_progress: Progress,
+) -> _Trained:
+    """Train every model and score the ``scored`` datasets with each into the score cache.
+
+    With a ``pool``, each worker process trains with ``cores / workers`` torch threads (one on
+    this 2-core machine, where a batch of 512 samples keeps a second thread nearly idle:
+    ``paper`` trains as fast on one), the longest training first, and each model's scoring
+    starts as soon as it is trained, beside the trainings left; without, one after the other.
+    """
+    trained = _Trained()
+    started = time.monotonic()
+    folders = [root / "data" / name for name in scored]
+    threads = None if pool is None else max(1, (os.cpu_count() or 1) // n_workers)
+    longest_first = sorted(configs, key=lambda n: -(configs[n].max_minutes or configs[n].epochs))
+    tasks = {
+        name: _TrainingTask(
+            name, root / "data" / "training", root / "models" / f"{name}.pt", configs[name], threads
+        )
+        for name in longest_first
+    }
+
+    def scoring(name: str) -> list[_ScoringTask]:
+        model_path = trained[name].model_path
+        return [
+            _ScoringTask(
+                name, model_path, folder, root / "scores" / name / f"{folder.name}.npz", threads
+            )
+            for folder in folders
+        ]
+
+    if pool is None:
+        events = _Direct(on_progress)
+        for name, task in tasks.items():
+            trained[name] = _run_training(task, events)
+        trained.train_minutes = (time.monotonic() - started) / 60
+        trained_at = time.monotonic()
+        for name in tasks:
+            for score_task in scoring(name):
+                _run_scoring(score_task, events)
+        trained.score_minutes = (time.monotonic() - trained_at) / 60
+        return trained
+    with multiprocessing.get_context("forkserver").Manager() as manager:
+        queue = manager.Queue()
+        training = {pool.submit(_run_training, task, queue): name for name, task in tasks.items()}
+        pending: set[Future] = set(training)
+        trained_at = started
+        while pending:
+            done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+            while not queue.empty():
+                on_progress(*queue.get())
+            for future in done:
+                result = future.result()  # a worker's error is the experiment's
+                if future in training:
+                    trained[training[future]] = result
+                    pending |= {
+                        pool.submit(_run_scoring, t, queue) for t in scoring(training[future])
+                    }
+                    if len(trained) == len(tasks):
+                        trained_at = time.monotonic()
+                        trained.train_minutes = (trained_at - started) / 60
+        while not queue.empty():
+            on_progress(*queue.get())
+    trained.score_minutes = (time.monotonic() - trained_at) / 60
+    return trained
+
+
+def _model_digest(path: Path) -> str:
+    """What the score cache is keyed to: the model file's bytes."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+def _time_section(timings: dict[str, float], models: Sequence[str]) -> str:
+    """The report's lines on the wall time of each stage of this invocation."""
+    each = ", ".join(_training_time(name, timings) for name in models)
+    workers = timings["workers"]
+    return (
+        "\n## Time\n\n"
+        f"This invocation, with {workers:g} worker process{'es' if workers != 1 else ''}, in "
+        f"minutes of wall time: simulate {timings['simulate_minutes']:.1f}; train "
+        f"{timings['train_wall_minutes']:.1f} (each model's training in all its invocations: "
+        f"{each}); score {timings['score_wall_minutes']:.1f} after the last training (the "
+        f"rest beside it); calibrate and evaluate {timings['evaluate_minutes']:.1f}; "
+        f"{timings['total_minutes']:.1f} in all. The datasets, models and scores an earlier "
+        "invocation left are reused.\n"
+    )
+
+
+def _training_time(name: str, timings: dict[str, float]) -> str:
+    """A model's minutes of training, and the epochs it had if its time limit cut them."""
+    text = f"`{name}` {timings[f'train_minutes_{name}']:.1f}"
+    trained, planned = timings[f"epochs_{name}"], timings[f"epochs_planned_{name}"]
+    return text + (
+        f" ({trained:g} of {planned:g} epochs: its time limit)" if trained < planned else ""
+    )
 
 
 def detector_plan() -> list[tuple[str, float, str, float | None]]:
@@ -204,7 +396,7 @@ def _evaluate(
     skipped: list[str] = []
     for model_name, path in model_paths.items():
         model, metadata = load_model(path)
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+        digest = _model_digest(path)
 
         def cached(
             model: MotionModel,
@@ -301,7 +493,6 @@ def _cached_scores(
                 and "dataset_fingerprint" in stored
                 and str(stored["dataset_fingerprint"]) == dataset.fingerprint
             ):
-                on_runs(len(dataset.runs))
                 return RobotScores(**{name: stored[name] for name in fields})
     scores = score_dataset(model, dataset, on_runs=on_runs)
     buffer = io.BytesIO()
