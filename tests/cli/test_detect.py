@@ -101,6 +101,7 @@ def test_experiment_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
     assert (out / "models" / "set.pt").exists() and list((out / "detectors").glob("*.detector"))
     assert json.loads((out / "report" / "timings.json").read_text())["train_minutes_set"] > 0
     assert "## Time\n\nThis invocation, with 1 worker process, in minutes of wall time: " in report
+    assert " after training; " in report and "beside it" not in report  # one worker: in turn
     again = runner.invoke(app, [*args, "--max-minutes", "0.02", "--workers", "1"])
     rewritten = (out / "report" / "report.md").read_text()
     assert again.exit_code == 0 and rewritten.split("## Time")[0] == report.split("## Time")[0]

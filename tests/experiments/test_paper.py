@@ -66,7 +66,7 @@ def test_models_train_side_by_side_and_each_is_scored_once_after_its_training(
     )
     text = report.read_text()
     assert "## Time\n\nThis invocation, with 2 worker processes, in minutes of wall time: " in text
-    assert "calibrate and evaluate" in text
+    assert "after the last training (the rest beside it); calibrate and evaluate" in text
     assert " of 50 epochs: its time limit)" in text.split("## Time")[1]  # 0.02 minutes cut `set`
     scored = sorted(p.name for p in (tmp_path / "data").iterdir() if p.name != "training")
     for model in ("set", "baseline"):

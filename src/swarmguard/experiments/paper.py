@@ -354,13 +354,14 @@ def _time_section(timings: dict[str, float], models: Sequence[str]) -> str:
     """The report's lines on the wall time of each stage of this invocation."""
     each = ", ".join(_training_time(name, timings) for name in models)
     workers = timings["workers"]
+    scored = "after the last training (the rest beside it)" if workers > 1 else "after training"
     return (
         "\n## Time\n\n"
         f"This invocation, with {workers:g} worker process{'es' if workers != 1 else ''}, in "
         f"minutes of wall time: simulate {timings['simulate_minutes']:.1f}; train "
         f"{timings['train_wall_minutes']:.1f} (each model's training in all its invocations: "
-        f"{each}); score {timings['score_wall_minutes']:.1f} after the last training (the "
-        f"rest beside it); calibrate and evaluate {timings['evaluate_minutes']:.1f}; "
+        f"{each}); score {timings['score_wall_minutes']:.1f} {scored}; calibrate and evaluate "
+        f"{timings['evaluate_minutes']:.1f}; "
         f"{timings['total_minutes']:.1f} in all. The datasets, models and scores an earlier "
         "invocation left are reused.\n"
     )
