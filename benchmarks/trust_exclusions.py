@@ -11,9 +11,10 @@ countermeasure on: flags only, and with the trust defence
   same, so a rise shows as robots flagged only with trust);
 - the lowest p-value, as a multiple of the flag level, that the robots flagged only with trust
   had with flags only (how near the threshold they already were);
-- the change of each action's log-likelihood from flags only to trust, for the actions of robots
-  whose own power weight was below 0 during the step, of robots beside one (a neighbour's weight
-  below 0) and of the rest.
+- the change of each action's log-likelihood from flags only to trust (the same robot's action
+  at the same step, where both runs scored one), for the actions of robots whose own power
+  weight was below 0 during the step, of robots with another robot of their swarm below 0, and
+  of the rest.
 
 Issue 27 asks that false exclusions do not rise with the defence; this measures by how much
 they do, and where.
@@ -39,8 +40,9 @@ _BATCH = 50
 
 
 class _Watching(OnlineDetector):
-    """An online detector that keeps each robot's lowest p-value and the power weights of its
-    swarm at every step, by (scene, robot) and (scene, robot, step)."""
+    """An online detector that keeps each robot's lowest p-value, by (scene, robot), and the
+    log-likelihood of each scored action with the robot's own power weight and the lowest of its
+    swarm during that step, by (scene, robot, step of the action)."""
 
     def __init__(self, detector: Detector, trust: Trust | None, scene_offset: int) -> None:
         super().__init__(
@@ -50,29 +52,35 @@ class _Watching(OnlineDetector):
         )
         self.scene_offset = scene_offset
         self.lowest_p: dict[tuple[int, int], float] = {}
-        self.weights: dict[tuple[int, int, int], tuple[float, float]] = {}
+        self.actions: dict[tuple[int, int, int], tuple[float, float, float]] = {}
 
     def update(self, step, robot_ids, positions, polygon, *, swarm=0, **options):  # type: ignore[override]
         decided = super().update(step, robot_ids, positions, polygon, swarm=swarm, **options)
         scene = self.scene_offset + swarm
         weights = options.get("robot_weights") or {}
-        lowest_other = min(weights.values(), default=0.0)
-        for robot, p_value in zip(
-            decided.robot_ids.tolist(), decided.p_values.tolist(), strict=True
+        lowest = min(weights.values(), default=0.0)
+        for robot, log_likelihood, p_value in zip(
+            decided.robot_ids.tolist(),
+            decided.log_likelihood.tolist(),
+            decided.p_values.tolist(),
+            strict=True,
         ):
             if p_value == p_value:
                 key = (scene, robot)
                 self.lowest_p[key] = min(self.lowest_p.get(key, np.inf), p_value)
-            self.weights[(scene, robot, step)] = (weights.get(robot, 0.0), lowest_other)
+            if log_likelihood == log_likelihood:
+                own = weights.get(robot, 0.0)
+                self.actions[(scene, robot, step - 1)] = (log_likelihood, own, lowest)
         return decided
 
 
 def watch(
     detector: Detector, preset: ScenarioPreset, seeds: list[int], trust: Trust | None
-) -> tuple[dict, dict, dict, dict]:
-    """Flagged, lowest p-value and per-action log-likelihoods by (scene, robot), and power
-    weights by (scene, robot, step), of the scenes of ``seeds`` with the detector in the loop."""
-    flagged, lowest, records, weights = {}, {}, {}, {}
+) -> tuple[dict, dict, dict]:
+    """Flagged and lowest p-value by (scene, robot), and each scored action's log-likelihood
+    with the power weights of its step (:class:`_Watching`), of the scenes of ``seeds`` with the
+    detector in the loop."""
+    flagged, lowest, actions = {}, {}, {}
     for start in range(0, len(seeds), _BATCH):
         scenes = [preset.sample(seed, antagonists=()) for seed in seeds[start : start + _BATCH]]
         config = dataclasses.replace(
@@ -85,10 +93,9 @@ def watch(
         for k, scene in enumerate(scenes):
             for robot in range(len(scene.behaviours)):
                 flagged[(start + k, robot)] = bool(result.flagged_step[k, robot] >= 0)
-                records[(start + k, robot)] = judge.robot_record(robot, swarm=k)[0]
         lowest |= judge.lowest_p
-        weights |= judge.weights
-    return flagged, lowest, records, weights
+        actions |= judge.actions
+    return flagged, lowest, actions
 
 
 def main() -> None:
@@ -105,8 +112,8 @@ def main() -> None:
     level = detector.calibration.flag_level()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", OutsideEnvelopeWarning)
-        flags, flags_lowest, flags_records, _ = watch(detector, preset, seeds, None)
-        trust, _, trust_records, weights = watch(detector, preset, seeds, TRUST_DEFENCE)
+        flags, flags_lowest, flags_actions = watch(detector, preset, seeds, None)
+        trust, _, trust_actions = watch(detector, preset, seeds, TRUST_DEFENCE)
     robots = sorted(flags)
     only_flags = [r for r in robots if flags[r] and not trust[r]]
     only_trust = [r for r in robots if trust[r] and not flags[r]]
@@ -119,13 +126,11 @@ def main() -> None:
     if near:
         print(f"trust_exclusions_only_with_trust_lowest_p_median: {np.median(near):.2f} x level")
         print(f"trust_exclusions_only_with_trust_lowest_p_max: {np.max(near):.2f} x level")
-    changes: dict[str, list[float]] = {"own_weight": [], "beside": [], "unweighted": []}
-    for key, values in trust_records.items():
-        before = flags_records[key]
-        for action in range(min(len(values), len(before))):
-            own, lowest_other = weights.get((*key, action + 1), (0.0, 0.0))
-            group = "own_weight" if own < 0 else "beside" if lowest_other < 0 else "unweighted"
-            changes[group].append(values[action] - before[action])
+    changes: dict[str, list[float]] = {"own_weight": [], "other_weight": [], "unweighted": []}
+    for key, (log_likelihood, own, lowest) in trust_actions.items():
+        if key in flags_actions:
+            group = "own_weight" if own < 0 else "other_weight" if lowest < 0 else "unweighted"
+            changes[group].append(log_likelihood - flags_actions[key][0])
     for group, values in changes.items():
         change = np.asarray(values)
         print(f"trust_exclusions_actions_{group}: {len(change)} actions")
