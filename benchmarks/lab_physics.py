@@ -24,16 +24,18 @@ over runs, and ``<detector>_fpr_fold<k>`` (the spread over folds).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import tempfile
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from benchmarks.separability import ANTAGONISTS, SHARED_LAB_RUNS, anytime_errors
-from swarmguard.data import read_dataset, robot_truth
+from swarmguard.data import Dataset, read_dataset, robot_truth
 from swarmguard.data.importers.reference import import_reference
 from swarmguard.detection import OutsideEnvelopeWarning, load_detector
 from swarmguard.evaluation import rate_with_interval
@@ -92,23 +94,64 @@ def fold_flags(
     }
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_experiment_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options that name a finished experiment: ``--experiment``, ``--reference``,
+    ``--seed``."""
     parser.add_argument("--experiment", type=Path, required=True, help="experiment lab --out")
     parser.add_argument("--reference", type=Path, default=SHARED_LAB_RUNS)
+    parser.add_argument("--seed", type=int, default=0, help="of the experiment's folds")
+
+
+@contextlib.contextmanager
+def experiment_folds(
+    experiment: Path, reference: Path, seed: int
+) -> Iterator[tuple[Dataset, list[Path], dict[int, int]]]:
+    """The real runs (imported into a temporary folder, removed on exit), the ``fold-*``
+    folders of a finished ``experiment lab --out`` run, and each run's fold (seed ``seed``)."""
+    fold_dirs = sorted(experiment.glob("fold-*"))
+    if not fold_dirs:
+        raise SystemExit(f"--experiment: no fold-* folders in {experiment}")
+    with tempfile.TemporaryDirectory() as folder:
+        lab = read_dataset(import_reference(reference, Path(folder)).datasets["hardware"])
+        yield lab, fold_dirs, assign_folds(lab, len(fold_dirs), seed)
+
+
+def print_pooled_rates(
+    pooled: dict[str, list[NDArray[np.bool_]]],
+    kinds: NDArray[np.str_],
+    run_ids: NDArray[np.int64],
+    seed: int,
+) -> None:
+    """Print each detector's FPR and TPR per antagonist type over the folds' robots pooled
+    (``pooled``: each fold's flags, in the order of ``kinds`` and ``run_ids``), with 95 %
+    bootstrap intervals over runs (seeded) and counts."""
+    rng = np.random.default_rng(seed)
+    for name, parts in pooled.items():
+        flagged = np.concatenate(parts)
+        for label, members in [("fpr", kinds == "normal")] + [
+            (f"tpr_{kind}", kinds == kind) for kind in ANTAGONISTS
+        ]:
+            rate = rate_with_interval(flagged & members, members, run_ids, rng)
+            print(
+                f"{name}_{label}: {rate.value:.3f} fraction [{rate.low:.3f}, {rate.high:.3f}] "
+                f"({rate.count}/{rate.total})"
+            )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_experiment_arguments(parser)
     parser.add_argument("--detector", default="sim-joint-5%", help="each fold's detector file")
     parser.add_argument(
         "--shipped", default=None, help="judge every fold with this detector (a name or file)"
     )
     parser.add_argument("--fpr", type=float, default=0.05)
-    parser.add_argument("--seed", type=int, default=0, help="of the experiment's folds")
     args = parser.parse_args()
-    fold_dirs = sorted(args.experiment.glob("fold-*"))
-    if not fold_dirs:
-        raise SystemExit(f"--experiment: no fold-* folders in {args.experiment}")
-    with tempfile.TemporaryDirectory() as folder:
-        lab = read_dataset(import_reference(args.reference, Path(folder)).datasets["hardware"])
-        fold_of_run = assign_folds(lab, len(fold_dirs), args.seed)
+    with experiment_folds(args.experiment, args.reference, args.seed) as (
+        lab,
+        fold_dirs,
+        fold_of_run,
+    ):
         run_id, robot, _, residual = anytime_errors(one_step_residuals(lab, behaviours=None))
         residual_of = {(int(r), int(b)): s for r, b, s in zip(run_id, robot, residual, strict=True)}
         pooled: dict[str, list[NDArray[np.bool_]]] = {name: [] for name in DETECTORS}
@@ -137,18 +180,7 @@ def main() -> None:
                 print(f"{name}_fpr_fold{fold}: {fold_flagged[normal].mean():.3f} fraction")
             truth.append(kinds[in_fold])
             runs.append(scores.run_id[in_fold])
-    kinds, run_ids = np.concatenate(truth), np.concatenate(runs)
-    rng = np.random.default_rng(args.seed)
-    for name in DETECTORS:
-        flagged = np.concatenate(pooled[name])
-        for label, members in [("fpr", kinds == "normal")] + [
-            (f"tpr_{kind}", kinds == kind) for kind in ANTAGONISTS
-        ]:
-            rate = rate_with_interval(flagged & members, members, run_ids, rng)
-            print(
-                f"{name}_{label}: {rate.value:.3f} fraction [{rate.low:.3f}, {rate.high:.3f}] "
-                f"({rate.count}/{rate.total})"
-            )
+    print_pooled_rates(pooled, np.concatenate(truth), np.concatenate(runs), args.seed)
 
 
 if __name__ == "__main__":
