@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from benchmarks.lab_physics import (
     add_experiment_arguments,
     experiment_folds,
+    pool_fold_flags,
     print_pooled_rates,
 )
 from swarmguard.data import Dataset, read_dataset, robot_truth
@@ -49,7 +50,6 @@ from swarmguard.detection import (
 )
 from swarmguard.models import load_model
 
-DETECTORS = ("recipe_sim", "recipe_lab", "ensemble_sim", "ensemble_lab", "mixture_sim", "labs_sim")
 #: The fold's files of each lighter penalty (experiment lab's names for the recipe's 4 and 16).
 MODEL_FILES = {1.0: "lloyd-penalty-1.pt", 4.0: "lloyd.pt"}
 TUNING_FOLDERS = {4.0: "tuning-penalty-4", 16.0: "tuning", 64.0: "tuning-penalty-64"}
@@ -137,9 +137,10 @@ def fold_flags(
         "labs_sim": (joint(tuning_scores[4.0], cautious), lab_scores[4.0]),
     }
     judged = np.isin(mixed_lab.run_id, judged_runs)
-    flags = {}
-    for name, (detector, scores) in decided.items():
-        flags[name] = detector.decide(scores.select(judged)).verdict
+    flags = {
+        name: detector.decide(scores.select(judged)).verdict
+        for name, (detector, scores) in decided.items()
+    }
     return flags, mixed_lab.select(judged)
 
 
@@ -152,7 +153,7 @@ def main() -> None:
         fold_dirs,
         fold_of_run,
     ):
-        pooled: dict[str, list[NDArray[np.bool_]]] = {name: [] for name in DETECTORS}
+        pooled: dict[str, list[NDArray[np.bool_]]] = {}
         truth, runs = [], []
         for fold, fold_dir in enumerate(fold_dirs):
             judged_runs = sorted(r for r, k in fold_of_run.items() if k == fold)
@@ -162,10 +163,7 @@ def main() -> None:
                 flags, judged = fold_flags(fold_dir, lab, own_runs, judged_runs)
             run_id = judged.run_id
             kinds = robot_truth(lab, run_id, judged.robot).behaviour
-            for name, fold_flagged in flags.items():
-                pooled[name].append(fold_flagged)
-                normal = kinds == "normal"
-                print(f"{name}_fpr_fold{fold}: {fold_flagged[normal].mean():.3f} fraction")
+            pool_fold_flags(pooled, flags, kinds == "normal", fold)
             truth.append(kinds)
             runs.append(run_id)
     print_pooled_rates(pooled, np.concatenate(truth), np.concatenate(runs), args.seed)

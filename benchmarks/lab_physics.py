@@ -43,8 +43,6 @@ from swarmguard.experiments.lab import assign_folds
 from swarmguard.identification import one_step_residuals
 from swarmguard.pretrained import load_named_detector
 
-DETECTORS = ("flow_sim", "flow_lab", "residual_lab", "both_lab")
-
 
 def conformal_p(scores: NDArray[np.float64], reference: NDArray[np.float64]) -> NDArray:
     """(M,) split-conformal p-values of ``scores`` among ``reference`` (higher = more
@@ -116,6 +114,19 @@ def experiment_folds(
         yield lab, fold_dirs, assign_folds(lab, len(fold_dirs), seed)
 
 
+def pool_fold_flags(
+    pooled: dict[str, list[NDArray[np.bool_]]],
+    flags: dict[str, NDArray[np.bool_]],
+    normal: NDArray[np.bool_],
+    fold: int,
+) -> None:
+    """Add one fold's flags of each detector to ``pooled`` and print the fold's FPR
+    (``normal``: which of the fold's robots are normal)."""
+    for name, fold_flagged in flags.items():
+        pooled.setdefault(name, []).append(fold_flagged)
+        print(f"{name}_fpr_fold{fold}: {fold_flagged[normal].mean():.3f} fraction")
+
+
 def print_pooled_rates(
     pooled: dict[str, list[NDArray[np.bool_]]],
     kinds: NDArray[np.str_],
@@ -154,7 +165,7 @@ def main() -> None:
     ):
         run_id, robot, _, residual = anytime_errors(one_step_residuals(lab, behaviours=None))
         residual_of = {(int(r), int(b)): s for r, b, s in zip(run_id, robot, residual, strict=True)}
-        pooled: dict[str, list[NDArray[np.bool_]]] = {name: [] for name in DETECTORS}
+        pooled: dict[str, list[NDArray[np.bool_]]] = {}
         truth, runs = [], []
         for fold, fold_dir in enumerate(fold_dirs):
             detector = (
@@ -174,10 +185,7 @@ def main() -> None:
             flags = fold_flags(
                 flow, physics, decisions.verdict, ~in_fold & (kinds == "normal"), in_fold, args.fpr
             )
-            for name, fold_flagged in flags.items():
-                pooled[name].append(fold_flagged)
-                normal = kinds[in_fold] == "normal"
-                print(f"{name}_fpr_fold{fold}: {fold_flagged[normal].mean():.3f} fraction")
+            pool_fold_flags(pooled, flags, kinds[in_fold] == "normal", fold)
             truth.append(kinds[in_fold])
             runs.append(scores.run_id[in_fold])
     print_pooled_rates(pooled, np.concatenate(truth), np.concatenate(runs), args.seed)
