@@ -199,6 +199,48 @@ def test_padding_rows_change_nothing(name: str) -> None:
     )
 
 
+def swarms_of_sizes(model: MotionModel, sizes: list[int]) -> ModelInput:
+    """One context of each swarm size in a 4 m square, in one batch: rows of several widths."""
+    rng = np.random.default_rng(3)
+    polygon = np.array([[[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]]])
+    batches = []
+    for robots in sizes:
+        positions = rng.uniform(0.5, 3.5, size=(1, robots, 2))
+        context = model.encoder.encode(positions, np.ones((1, robots), bool), polygon, [4])
+        batches.append(ModelInput.from_context(context)[:1])
+    return ModelInput.concatenate(batches)
+
+
+@pytest.mark.parametrize("name", ["set", "lloyd"])
+def test_what_padding_rows_hold_changes_nothing(name: str) -> None:
+    model = tiny(name)
+    inputs = swarms_of_sizes(model, [2, 6, 3])
+    garbage = torch.tensor([math.nan, math.inf, 1e30, -7.0, 3.0, 0.5, 2.0])[: inputs.rows.shape[2]]
+    rows = torch.where(inputs.mask[..., None], inputs.rows, garbage)
+    kinds = torch.where(inputs.mask, inputs.kinds, 2)
+    with torch.no_grad():
+        filled = model.embed(ModelInput(rows, inputs.mask, kinds))
+        assert torch.isfinite(filled).all()
+        torch.testing.assert_close(filled, model.embed(inputs), atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize("name", ["set", "lloyd"])
+def test_embedding_in_slices_equals_one_pass(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    from swarmguard.models import set_model
+
+    model = tiny(name)
+    inputs = swarms_of_sizes(model, [2, 8, 5, 3, 7, 2, 4, 6, 8, 3, 5, 2])
+    with torch.no_grad():
+        monkeypatch.setattr(set_model, "ROWS_PER_SLICE", 10**9)
+        whole = model.embed(inputs)
+        monkeypatch.setattr(set_model, "ROWS_PER_SLICE", 3 * inputs.mask.shape[1])
+        sliced = model.embed(inputs)
+        alone = torch.cat([model.embed(inputs[i : i + 1]) for i in range(len(inputs))])
+    assert sliced.shape == (len(inputs), model.hyperparameters["embedding"])
+    torch.testing.assert_close(sliced, whole, atol=1e-6, rtol=0)
+    torch.testing.assert_close(alone, whole, atol=1e-6, rtol=0)
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_out_of_support_gets_the_floor_and_finite_gradients(name: str) -> None:
     model = tiny(name)

@@ -39,6 +39,11 @@ from swarmguard.models.planar import PlanarBox, autoregressive_planar_flow
 
 __all__ = ["LloydModel", "SetModel", "forward_in_place", "masked_pool"]
 
+#: Context rows (real and padding) per slice of :meth:`SetModel.embed`. A slice's hidden layers
+#: (about 4,000 real rows × 64 float32, 1 MB each) stay in the CPU's cache; a whole pass's would
+#: be tens of megabytes, and allocating and reading them back cost more than the arithmetic.
+ROWS_PER_SLICE = 8192
+
 
 def forward_in_place(mlp: nn.Sequential, features: torch.Tensor) -> torch.Tensor:
     """``mlp(features)``, each ReLU overwriting the output of the layer before it: the same
@@ -60,28 +65,30 @@ def masked_pool(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Mean and max over each sample's real rows; zeros for a sample without rows.
 
     Args:
-        values: (N, H) float, the real rows of every sample, in the order of ``mask``'s True
-            entries (row-major). mask: (B, K) bool, True for real rows.
+        values: (B, K, H) float, every sample's rows, padding included (finite).
+        mask: (B, K) bool, True for real rows.
 
     Returns:
-        (B, 2 H): the mean, then the max. The sums run over the padded (B, K, H) layout, zeros
-        at the padding, so they add in the same order whatever the padding.
+        (B, 2 H): the mean, then the max. The sums run over the padded layout, zeros at the
+        padding, so they add in the same order whatever the padding. ``values`` is
+        overwritten (its padding set to the lowest float).
 
     Example:
-        >>> values = torch.tensor([[1.0], [3.0], [5.0]])
+        >>> values = torch.tensor([[[1.0], [3.0]], [[7.0], [9.0]], [[5.0], [8.0]]])
         >>> masked_pool(values, torch.tensor([[True, True], [False, False], [True, False]]))
         tensor([[2., 3.],
                 [0., 0.],
                 [5., 5.]])
     """
-    samples, slots, width = mask.shape[0], mask.shape[1], values.shape[1]
-    spread = values.new_zeros((samples, slots, width))
-    spread[mask] = values
-    count = mask.sum(dim=1, keepdim=True).to(values.dtype)
-    mean = spread.sum(dim=1) / count.clamp(min=1.0)
+    samples, width = values.shape[0], values.shape[2]
+    real = mask.to(values.dtype)
+    count = real.sum(dim=1, keepdim=True)
+    mean = (values * real[..., None]).sum(dim=1) / count.clamp(min=1.0)
     lowest = torch.finfo(values.dtype).min
-    spread.masked_fill_(~mask[..., None], lowest)
-    largest = spread.amax(dim=1) if slots else values.new_full((samples, width), lowest)
+    if mask.shape[1]:
+        largest = values.add_(((1.0 - real) * lowest)[..., None]).amax(dim=1)
+    else:
+        largest = values.new_full((samples, width), lowest)
     return torch.cat([mean, torch.where(count > 0, largest, 0.0)], dim=-1)
 
 
@@ -154,12 +161,34 @@ class SetModel(PlanarBox, MotionModel):
 
     def embed(self, inputs: ModelInput) -> torch.Tensor:
         """Per-row MLP → mean and max over each sample's rows → MLP: (B, embedding),
-        order-invariant. Only the real rows go through the per-row MLP (padding costs
-        nothing)."""
-        mask = inputs.mask
-        kinds = self.kinds(inputs.kinds[mask].clamp(0, self.row_kinds - 1))
-        rows = forward_in_place(self.rows, torch.cat([inputs.rows[mask], kinds], dim=-1))
-        return forward_in_place(self.pooled, masked_pool(rows, mask))
+        order-invariant. The rows go through the per-row MLP in slices of samples of at most
+        :data:`ROWS_PER_SLICE` rows, each slice cut to its widest sample (what padding is
+        left is zeroed, and pooling ignores it): the same numbers as one pass, in less time."""
+        samples_per_slice = max(1, ROWS_PER_SLICE // max(1, inputs.mask.shape[1]))
+        pooled = [
+            self._pool_rows(inputs[first:last])
+            for first, last in _slices(len(inputs), samples_per_slice)
+        ]
+        return forward_in_place(self.pooled, torch.cat(pooled))
+
+    def _pool_rows(self, inputs: ModelInput) -> torch.Tensor:
+        """The per-row MLP of every row of ``inputs``, pooled: (B, 2 H)."""
+        samples, width = inputs.mask.shape
+        features = torch.cat(
+            [
+                torch.where(inputs.mask[..., None], inputs.rows, 0.0),
+                self.kinds(inputs.kinds.clamp(0, self.row_kinds - 1)),
+            ],
+            dim=-1,
+        )
+        hidden = forward_in_place(self.rows, features.view(-1, features.shape[-1]))
+        return masked_pool(hidden.view(samples, width, hidden.shape[-1]), inputs.mask)
+
+
+def _slices(total: int, size: int) -> list[tuple[int, int]]:
+    """(first, last) bounds of consecutive slices of ``size`` covering ``range(total)``; one
+    empty slice when ``total`` is 0 (so an empty batch still pools to (0, 2 H))."""
+    return [(first, min(first + size, total)) for first in range(0, total, size)] or [(0, 0)]
 
 
 class LloydModel(SetModel):
