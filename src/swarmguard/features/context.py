@@ -276,6 +276,15 @@ def _entities(
     return offsets, valid, np.broadcast_to(kinds, valid.shape), span.max(axis=-1)[scene], R
 
 
+def _records(array: NDArray[np.float64]) -> NDArray[np.void]:
+    """A (..., F) array viewed as (...) records of its F values (a view where the last axis
+    is contiguous): numpy moves records through a boolean mask several times as fast as it
+    moves the rows of the (..., F) array, and the bytes are the same."""
+    contiguous = np.ascontiguousarray(array)
+    record = np.dtype((np.void, contiguous.shape[-1] * contiguous.itemsize))
+    return contiguous.view(record)[..., 0]
+
+
 def _compact(
     rows: NDArray[np.float64],
     valid: NDArray[np.bool_],
@@ -286,7 +295,7 @@ def _compact(
     count = valid.sum(axis=1)
     mask = np.arange(count.max(initial=0)) < count[:, None]  # (B, K)
     compact = np.zeros((*mask.shape, rows.shape[2]), dtype=rows.dtype)
-    compact[mask] = rows[valid]  # both in row-major order: entity order is kept
+    _records(compact)[mask] = _records(rows)[valid]  # both row-major: entity order is kept
     compact_kinds = np.zeros(mask.shape, dtype=np.int8)
     compact_kinds[mask] = kinds[valid]
     context = ContextSet(rows=compact, mask=mask, kinds=compact_kinds)
