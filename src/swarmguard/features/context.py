@@ -403,14 +403,22 @@ def paper_context(
         include=include,
         neighbours=neighbours,
     )
+    return ContextSet(rows=_paper_rows(relative), mask=relative.mask, kinds=relative.kinds)
+
+
+def _paper_rows(relative: ContextSet, extra_rows: int = 0, columns: int = 5) -> NDArray[np.float32]:
+    """The paper's rows of a raw context: (B, K + ``extra_rows``, ``columns``) float32, the
+    paper's five values first; every other slot zero (padding: d = 0 and kind 0 give zeros)."""
     d, kinds = relative.rows, relative.kinds
+    samples, slots = kinds.shape
     distance = np.hypot(d[..., 0], d[..., 1])
-    rows = np.empty((*kinds.shape, 5), dtype=np.float32)  # padding: d = 0 and kind 0 give zeros
-    rows[..., :2] = d / np.where(distance > 0, distance, 1.0)[..., None]  # (0, 0) at distance 0
-    rows[..., 2] = distance_scale(distance)
-    rows[..., 3] = kinds >= KIND_VERTEX
-    rows[..., 4] = kinds == KIND_ROBOT
-    return ContextSet(rows=rows, mask=relative.mask, kinds=kinds)
+    rows = np.zeros((samples, slots + extra_rows, columns), dtype=np.float32)
+    paper = rows[:, :slots]
+    paper[..., :2] = d / np.where(distance > 0, distance, 1.0)[..., None]  # (0, 0) at distance 0
+    paper[..., 2] = distance_scale(distance)
+    paper[..., 3] = kinds >= KIND_VERTEX
+    paper[..., 4] = kinds == KIND_ROBOT
+    return rows
 
 
 def lloyd_targets(
@@ -490,17 +498,16 @@ def lloyd_context(
         >>> context.rows[0, -1].astype(float).round(4).tolist()  # the centroid (1, 2): 1 m north
         [0.0, 1.0, 0.3177, 0.0, 0.0, 0.0, 0.5893]
     """
-    paper = paper_context(
+    relative = relative_context(
         positions, present, polygon_vertices, polygon_counts, include=include, neighbours=neighbours
     )
     targets = lloyd_targets(
         positions, present, polygon_vertices, polygon_counts, include=include, weights=weights
     )
-    count = paper.mask.sum(axis=1)
-    B, K = paper.mask.shape
-    rows = np.zeros((B, K + 1, 7), dtype=np.float32)
-    rows[:, :K, :5] = paper.rows
-    kinds = np.concatenate([paper.kinds, np.zeros((B, 1), np.int8)], axis=1)
+    count = relative.mask.sum(axis=1)
+    B, K = relative.mask.shape
+    rows = _paper_rows(relative, extra_rows=1, columns=7)
+    kinds = np.concatenate([relative.kinds, np.zeros((B, 1), np.int8)], axis=1)
     mask = np.arange(K + 1) <= count[:, None]
     distance = np.hypot(targets[:, 0], targets[:, 1])
     target_rows = np.zeros((B, 7))
