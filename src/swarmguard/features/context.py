@@ -250,7 +250,8 @@ def _entities(
     p = pos[scene, robot][:, None, :]  # (B, 1, 2)
     if neighbours is None or neighbours >= N - 1:
         others = present[scene] & (np.arange(N) != robot[:, None])  # (B, N)
-        robot_offsets = pos[scene] - p
+        robot_offsets = pos[scene]
+        robot_offsets -= p
     else:
         chosen = nearest_others(pos, present, include, neighbours)  # (B, k)
         others = chosen >= 0
@@ -414,7 +415,9 @@ def _paper_rows(relative: ContextSet, extra_rows: int = 0, columns: int = 5) -> 
     distance = np.hypot(d[..., 0], d[..., 1])
     rows = np.zeros((samples, slots + extra_rows, columns), dtype=np.float32)
     paper = rows[:, :slots]
-    paper[..., :2] = d / np.where(distance > 0, distance, 1.0)[..., None]  # (0, 0) at distance 0
+    safe_distance = np.where(distance > 0, distance, 1.0)  # (0, 0) at distance 0
+    for axis in (0, 1):  # column by column: no (B, K, 2) temporary
+        paper[..., axis] = d[..., axis] / safe_distance
     paper[..., 2] = distance_scale(distance)
     paper[..., 3] = kinds >= KIND_VERTEX
     paper[..., 4] = kinds == KIND_ROBOT
@@ -577,7 +580,7 @@ def concatenate_contexts(contexts: Sequence[ContextSet]) -> ContextSet:
         contexts: one or more batches with the same number of features F and the same dtype.
 
     Returns:
-        The samples of all batches in order.
+        The samples of all batches in order (a single batch as it is).
 
     Raises:
         InputError: no batch, or batches with different F or dtypes.
@@ -595,14 +598,17 @@ def concatenate_contexts(contexts: Sequence[ContextSet]) -> ContextSet:
     features = {(c.rows.shape[2], c.rows.dtype) for c in contexts}
     if len(features) > 1:
         raise InputError(f"concatenate_contexts: batches differ in (F, dtype): {features}")
+    if len(contexts) == 1:
+        return contexts[0]
     K = max(c.rows.shape[1] for c in contexts)
-
-    def padded(array: NDArray, fill: object) -> NDArray:
-        widths = [(0, 0), (0, K - array.shape[1])] + [(0, 0)] * (array.ndim - 2)
-        return np.pad(array, widths, constant_values=fill)
-
-    return ContextSet(
-        rows=np.concatenate([padded(c.rows, 0) for c in contexts]),
-        mask=np.concatenate([padded(c.mask, False) for c in contexts]),
-        kinds=np.concatenate([padded(c.kinds, KIND_PADDING) for c in contexts]),
-    )
+    samples = sum(len(c.mask) for c in contexts)
+    rows = np.zeros((samples, K, contexts[0].rows.shape[2]), dtype=contexts[0].rows.dtype)
+    mask = np.zeros((samples, K), dtype=bool)
+    kinds = np.full((samples, K), KIND_PADDING, np.result_type(*(c.kinds for c in contexts)))
+    first = 0
+    for context in contexts:  # each batch copied once, into its padded place
+        last, width = first + len(context.mask), context.mask.shape[1]
+        rows[first:last, :width], mask[first:last, :width] = context.rows, context.mask
+        kinds[first:last, :width] = context.kinds
+        first = last
+    return ContextSet(rows=rows, mask=mask, kinds=kinds)
