@@ -90,6 +90,43 @@ def test_scores_of_chosen_runs_and_unknown_runs(datasets: dict[str, Path]) -> No
         score_dataset(tiny_model(), dataset, runs=[999])
 
 
+def test_scores_are_the_same_in_any_number_of_threads(
+    datasets: dict[str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from swarmguard.detection import scores as scores_module
+
+    monkeypatch.setattr(scores_module, "_RUNS_PER_CHUNK", 4)  # 30 runs: 8 chunks to share
+    dataset = read_dataset(datasets["tuning"])
+    model = tiny_model("lloyd")
+    before = torch.get_num_threads()
+    progress: list[int] = []
+    alone = score_dataset(model, dataset, threads=1)
+    shared = score_dataset(model, dataset, threads=3, on_runs=progress.append)
+    assert torch.get_num_threads() == before  # torch's own threads come back
+    assert sum(progress) == len(dataset.runs) and len(progress) == 8
+    for field in ("run_id", "robot", "valid", "out_of_support", "swarm_size"):
+        assert np.array_equal(getattr(alone, field), getattr(shared, field)), field
+    assert np.array_equal(alone.log_likelihood, shared.log_likelihood, equal_nan=True)
+    for threads in (0, -1, 1.5, True):
+        with pytest.raises(InputError, match="threads"):
+            score_dataset(model, dataset, threads=threads)
+
+
+def test_a_failing_chunk_raises_and_gives_torch_its_threads_back(
+    datasets: dict[str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from swarmguard.detection import scores as scores_module
+
+    def broken(*args: object, **kwargs: object) -> None:
+        raise RuntimeError("encoding failed")
+
+    monkeypatch.setattr(scores_module, "samples_from_dataset", broken)
+    before = torch.get_num_threads()
+    with pytest.raises(RuntimeError, match="encoding failed"):
+        score_dataset(tiny_model(), read_dataset(datasets["tuning"]), threads=2)
+    assert torch.get_num_threads() == before
+
+
 def test_concatenated_scores_pad_steps(datasets: dict[str, Path]) -> None:
     dataset = read_dataset(datasets["tuning"])
     scores = score_dataset(tiny_model(), dataset)

@@ -11,7 +11,9 @@ sees (which run and robot); who a robot really is lives in the dataset
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import contextlib
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -25,8 +27,9 @@ from swarmguard.models import ModelInput, MotionModel
 
 __all__ = ["RobotScores", "concatenate_scores", "sample_actions", "score_dataset", "score_run"]
 
-#: Runs encoded and scored together (bounds the memory of their contexts).
-_RUNS_PER_CHUNK = 64
+#: Runs encoded and scored together, one chunk per thread at a time (bounds the memory of
+#: their contexts, and gives the threads enough chunks to share).
+_RUNS_PER_CHUNK = 16
 
 #: Samples per forward pass of the model.
 _SAMPLES_PER_PASS = 8192
@@ -108,6 +111,20 @@ def concatenate_scores(parts: Sequence[RobotScores]) -> RobotScores:
     )
 
 
+@contextlib.contextmanager
+def _scoring_threads(threads: int) -> Iterator[ThreadPoolExecutor]:
+    """A pool of ``threads`` threads; with more than one, torch's intra-op threads are 1 until
+    it closes (each chunk's work then runs on the thread that scores it)."""
+    before = torch.get_num_threads()
+    if threads > 1:
+        torch.set_num_threads(1)
+    try:
+        with ThreadPoolExecutor(threads, thread_name_prefix="swarmguard-score") as pool:
+            yield pool
+    finally:
+        torch.set_num_threads(before)
+
+
 def score_dataset(
     model: MotionModel,
     dataset: Dataset,
@@ -115,22 +132,36 @@ def score_dataset(
     runs: Sequence[int] | None = None,
     name: str | None = None,
     on_runs: Callable[[int], None] | None = None,
+    threads: int | None = None,
 ) -> RobotScores:
-    """Score every robot's every action of a dataset's runs, in batches of runs.
+    """Score every robot's every action of a dataset's runs, in chunks of runs.
+
+    With several threads, each thread encodes and scores chunks of its own with one torch
+    thread (torch's intra-op threads are set to 1 meanwhile, then restored): the encoding
+    runs beside the model, and the small matrix products of a chunk waste no time waiting
+    for each other. The scores are the same whatever the threads.
 
     Args:
         model: a trained model (its encoder encodes the contexts).
         dataset: a dataset read with all three tables.
         runs: the run ids to score; None: all.
         name: the dataset name to record for each robot; None: the folder's name.
-        on_runs: called with the number of runs after each batch of runs is scored (progress).
+        on_runs: called with the number of runs after each chunk of runs is scored
+            (progress), in the calling thread.
+        threads: how many chunks to score at once (>= 1); None: ``torch.get_num_threads()``,
+            so a process that gave torch one thread scores in one.
 
     Returns:
         One row per robot of the runs, in (run id, robot) order.
 
     Raises:
-        InputError: an unknown run id (see :func:`swarmguard.features.samples_from_dataset`).
+        InputError: an unknown run id (see :func:`swarmguard.features.samples_from_dataset`),
+            or ``threads`` below 1.
     """
+    if threads is None:
+        threads = torch.get_num_threads()
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise InputError(f"threads: expected a whole number >= 1, got {threads!r}")
     robots = dataset.robots
     run_table = dataset.runs.set_index("run_id")
     wanted = run_table.index.to_numpy() if runs is None else np.sort(np.asarray(runs, np.int64))
@@ -150,22 +181,31 @@ def score_dataset(
 
     swarm_size = run_table.loc[run_id, "n_robots"].to_numpy().astype(np.int64)
     model.eval()
-    for start in range(0, len(wanted), _RUNS_PER_CHUNK):
-        chunk = wanted[start : start + _RUNS_PER_CHUNK]
+
+    def score_chunk(chunk: NDArray[np.int64]) -> tuple[tuple[NDArray, NDArray], NDArray, NDArray]:
         samples = samples_from_dataset(dataset, runs=chunk.tolist(), encoder=model.encoder)
         inputs = ModelInput.from_context(samples.context)
         actions = torch.as_tensor(samples.actions, dtype=torch.float32)
-        rows = first_row[np.searchsorted(wanted, samples.run_ids)] + samples.robots
+        parts = []
         with torch.no_grad():
             for first in range(0, len(samples), _SAMPLES_PER_PASS):
                 part = slice(first, first + _SAMPLES_PER_PASS)
-                density, outside = model.log_score(inputs[part], actions[part])
-                at = (rows[part], samples.steps[part])
-                log_likelihood[at] = density.double().numpy()
-                out_of_support[at] = outside.numpy()
-                valid[at] = True
-        if on_runs is not None:
-            on_runs(len(chunk))
+                parts.append(model.log_score(inputs[part], actions[part]))
+        density = torch.cat([d for d, _ in parts]) if parts else torch.zeros(0)
+        outside = torch.cat([o for _, o in parts]) if parts else torch.zeros(0, dtype=torch.bool)
+        rows = first_row[np.searchsorted(wanted, samples.run_ids)] + samples.robots
+        return (rows, samples.steps), density.double().numpy(), outside.numpy()
+
+    chunks = [wanted[s : s + _RUNS_PER_CHUNK] for s in range(0, len(wanted), _RUNS_PER_CHUNK)]
+    with _scoring_threads(threads) as pool:
+        for chunk, (at, density, outside) in zip(
+            chunks, pool.map(score_chunk, chunks), strict=True
+        ):
+            log_likelihood[at] = density
+            out_of_support[at] = outside
+            valid[at] = True
+            if on_runs is not None:
+                on_runs(len(chunk))
     return RobotScores(
         dataset=np.full(len(run_id), name or dataset.path.name).astype(np.str_),
         run_id=run_id,

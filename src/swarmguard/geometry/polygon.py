@@ -356,7 +356,7 @@ def points_in_polygons(
     return inside
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _points_in_polygons(
     points: NDArray[np.float64],
     vertices: NDArray[np.float64],

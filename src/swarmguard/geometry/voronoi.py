@@ -314,7 +314,7 @@ def _clip_by(
     return count
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _clip_cells(
     points: NDArray[np.float64],
     active: NDArray[np.bool_],
