@@ -40,8 +40,8 @@ from swarmguard.models.planar import PlanarBox, autoregressive_planar_flow
 __all__ = ["LloydModel", "SetModel", "forward_in_place", "masked_pool"]
 
 #: Context rows (real and padding) per slice of :meth:`SetModel.embed`. A slice's hidden layers
-#: (about 4,000 real rows × 64 float32, 1 MB each) stay in the CPU's cache; a whole pass's would
-#: be tens of megabytes, and allocating and reading them back cost more than the arithmetic.
+#: (8,192 rows × 64 float32, 2 MB each) stay in the CPU's caches; a whole pass's would be tens
+#: of megabytes, and allocating, masking and reading them back cost more than the arithmetic.
 ROWS_PER_SLICE = 8192
 
 
