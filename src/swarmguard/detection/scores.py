@@ -112,15 +112,18 @@ def concatenate_scores(parts: Sequence[RobotScores]) -> RobotScores:
 
 
 @contextlib.contextmanager
-def _scoring_threads(threads: int) -> Iterator[ThreadPoolExecutor]:
-    """A pool of ``threads`` threads; with more than one, torch's intra-op threads are 1 until
-    it closes (each chunk's work then runs on the thread that scores it)."""
+def _chunk_mapper(threads: int) -> Iterator[Callable[..., Iterator]]:
+    """``map`` over chunks, on ``threads`` threads: the calling thread alone for one; else a
+    pool, with torch's intra-op threads at 1 until it closes (each chunk's work then runs on
+    the thread that scores it)."""
+    if threads == 1:
+        yield map
+        return
     before = torch.get_num_threads()
-    if threads > 1:
-        torch.set_num_threads(1)
+    torch.set_num_threads(1)
     try:
         with ThreadPoolExecutor(threads, thread_name_prefix="swarmguard-score") as pool:
-            yield pool
+            yield pool.map
     finally:
         torch.set_num_threads(before)
 
@@ -197,9 +200,9 @@ def score_dataset(
         return (rows, samples.steps), density.double().numpy(), outside.numpy()
 
     chunks = [wanted[s : s + _RUNS_PER_CHUNK] for s in range(0, len(wanted), _RUNS_PER_CHUNK)]
-    with _scoring_threads(threads) as pool:
+    with _chunk_mapper(threads) as map_chunks:
         for chunk, (at, density, outside) in zip(
-            chunks, pool.map(score_chunk, chunks), strict=True
+            chunks, map_chunks(score_chunk, chunks), strict=True
         ):
             log_likelihood[at] = density
             out_of_support[at] = outside
