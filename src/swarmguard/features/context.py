@@ -213,26 +213,23 @@ def nearest_others(
         [[2, 3], [2, 3], [0, 3], [0, 2]]
     """
     scene, robot = np.nonzero(include)
-    chosen = np.full((len(scene), neighbours), -1, dtype=np.int64)
+    robots = present.shape[1]
+    found = np.full((len(scene), neighbours + 1), robots, dtype=np.int64)  # robots: none found
+    full = np.zeros(len(scene), dtype=bool)  # rows that found neighbours + 1 robots
     bounds = np.searchsorted(scene, np.arange(present.shape[0] + 1))
-    for index in np.flatnonzero(np.diff(bounds)):
+    for index in np.flatnonzero(np.diff(bounds)):  # one tree per scene
         members = np.flatnonzero(present[index])
-        rows = np.arange(bounds[index], bounds[index + 1])
+        rows = slice(bounds[index], bounds[index + 1])
         wanted = min(neighbours + 1, len(members))  # the robot itself may be one of them
         if wanted == 0:
             continue
-        _, found = cKDTree(positions[index, members]).query(positions[index, robot[rows]], wanted)
-        found = members[np.reshape(found, (len(rows), wanted))]  # nearest first
-        keep = found != robot[rows, None]
-        keep[keep.all(axis=1) & (wanted > neighbours), -1] = False  # not itself: the farthest
-        width = int(keep.sum(axis=1).max())
-        order = np.argsort(~keep, axis=1, kind="stable")[:, :width]
-        picked = np.where(
-            np.take_along_axis(keep, order, 1), np.take_along_axis(found, order, 1), -1
-        )
-        picked = np.sort(np.where(picked < 0, present.shape[1], picked), axis=1)
-        chosen[rows, :width] = np.where(picked < present.shape[1], picked, -1)
-    return chosen
+        _, nearest = cKDTree(positions[index, members]).query(positions[index, robot[rows]], wanted)
+        found[rows, :wanted] = members[np.reshape(nearest, (-1, wanted))]  # nearest first
+        full[rows] = wanted > neighbours
+    keep = (found < robots) & (found != robot[:, None])
+    keep[(keep | (found == robots)).all(axis=1) & full, -1] = False  # not itself: the farthest
+    picked = np.sort(np.where(keep, found, robots), axis=1)[:, :neighbours]
+    return np.where(picked < robots, picked, -1)
 
 
 def _entities(
