@@ -22,6 +22,7 @@ Degenerate swarms follow three rules, never a crash or a NaN:
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numba
@@ -226,7 +227,7 @@ def _cells_near(
     unsure = 2.0 * np.sqrt(cells.extents) * (1.0 + _REACH_MARGIN) >= reach
     if not unsure.any():
         return cells.result()
-    lists: list[tuple[int, int, NDArray[np.int64]]] = []
+    pairs: list[tuple[int, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = []
     for run, robots in ((r, np.flatnonzero(unsure[r])) for r in np.flatnonzero(unsure.any(1))):
         tree, members = trees[run]
         counts = cells.counts[run, robots]
@@ -234,13 +235,18 @@ def _cells_near(
         owner = np.repeat(robots, counts)
         radius = np.linalg.norm(corners - points[run, owner], axis=-1) * (1.0 + _REACH_MARGIN)
         found = tree.query_ball_point(corners, radius)
-        starts = np.concatenate([[0], np.cumsum(counts)])
-        for robot, first, last in zip(robots, starts[:-1], starts[1:], strict=True):
-            near = np.unique(np.concatenate([np.asarray(f, np.int64) for f in found[first:last]]))
-            lists.append((run, robot, members[near]))
-    wider = np.full((n_runs, n_robots, max(len(near) for *_, near in lists)), -1, np.int64)
-    for run, robot, near in lists:
-        wider[run, robot, : len(near)] = near
+        lengths = np.fromiter(map(len, found), np.int64, len(found))
+        near = np.fromiter(itertools.chain.from_iterable(found), np.int64, int(lengths.sum()))
+        # each (robot, nearby member) once, by robot, then member: the robot's candidates
+        robot, member = np.divmod(
+            np.unique(np.repeat(owner, lengths) * len(members) + near), len(members)
+        )
+        first = np.searchsorted(robot, robot)  # where each robot's candidates start
+        pairs.append((run, robot, np.arange(len(robot)) - first, members[member]))
+    width = max((int(rank.max(initial=-1)) + 1 for *_, rank, _ in pairs), default=0)
+    wider = np.full((n_runs, n_robots, width), -1, np.int64)
+    for run, robot, rank, member in pairs:
+        wider[run, robot, rank] = member
     return cells.result() if cells.clip(wider, unsure) else None
 
 
