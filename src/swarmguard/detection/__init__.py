@@ -60,6 +60,7 @@ from swarmguard.detection.detector import (
 )
 from swarmguard.detection.envelope import Envelope, OutsideEnvelopeWarning
 from swarmguard.detection.online import OnlineDetector, OnlineUpdate
+from swarmguard.detection.residual import score_residuals
 from swarmguard.detection.scores import (
     RobotScores,
     concatenate_scores,
@@ -105,6 +106,7 @@ __all__ = [
     "sample_actions",
     "save_detector",
     "score_dataset",
+    "score_residuals",
     "score_run",
     "swarm_flags",
 ]

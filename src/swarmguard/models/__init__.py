@@ -13,6 +13,10 @@ normal), with a finite floor and a flag for actions outside its support; detecti
   centroid a normal robot drives to);
 - ``"baseline"`` (:class:`BaselineModel`): the earlier paper's two LSTMs and 2-D flow.
 
+:class:`ResidualModel` is of another kind: the density of the one-step residual (a robot's step
+minus the step physics predicted), not of the action given a snapshot
+(:mod:`swarmguard.models.residual`).
+
 :func:`build_model` makes one by name, :func:`save_model` / :func:`load_model` store it in one
 file: a JSON header and tensors-only weights.
 
@@ -45,6 +49,12 @@ from swarmguard.models.base import (
 )
 from swarmguard.models.baseline import BaselineModel
 from swarmguard.models.paper import PaperModel
+from swarmguard.models.residual import (
+    ResidualModel,
+    load_residual_model,
+    residual_inputs,
+    save_residual_model,
+)
 from swarmguard.models.set_model import LloydModel, SetModel
 
 __all__ = [
@@ -55,12 +65,16 @@ __all__ = [
     "ModelInput",
     "MotionModel",
     "PaperModel",
+    "ResidualModel",
     "SetModel",
     "build_model",
     "build_saved_model",
     "count_weights",
     "load_model",
+    "load_residual_model",
     "model_class",
+    "residual_inputs",
     "save_model",
+    "save_residual_model",
     "training_datasets",
 ]
