@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from swarmguard.data import Dataset
-from swarmguard.detection.scores import RobotScores
+from swarmguard.detection.scores import RobotScores, chosen_runs
 from swarmguard.errors import InputError
 from swarmguard.identification import one_step_residuals
 from swarmguard.models.residual import ResidualModel, residual_inputs
@@ -61,10 +61,7 @@ def score_residuals(
         (True, True)
     """
     table = dataset.runs.set_index("run_id")
-    wanted = table.index.to_numpy() if runs is None else np.sort(np.asarray(runs, np.int64))
-    unknown = np.setdiff1d(wanted, table.index.to_numpy())
-    if unknown.size:
-        raise InputError(f"runs: {unknown[:5].tolist()} are not runs of {dataset.path}")
+    wanted = chosen_runs(dataset, runs)
     guarded = wanted[table.loc[wanted, "countermeasure"].to_numpy().astype(bool)]
     if guarded.size:
         raise InputError(

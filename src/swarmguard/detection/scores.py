@@ -111,6 +111,20 @@ def concatenate_scores(parts: Sequence[RobotScores]) -> RobotScores:
     )
 
 
+def chosen_runs(dataset: Dataset, runs: Sequence[int] | None) -> NDArray[np.int64]:
+    """The run ids to score, sorted: ``runs``, or all of the dataset's if None.
+
+    Raises:
+        InputError: an id that is not a run of the dataset.
+    """
+    known = dataset.runs["run_id"].to_numpy()
+    wanted = np.sort(known if runs is None else np.asarray(runs, np.int64)).astype(np.int64)
+    unknown = np.setdiff1d(wanted, known)
+    if unknown.size:
+        raise InputError(f"runs: {unknown[:5].tolist()} are not runs of {dataset.path}")
+    return wanted
+
+
 @contextlib.contextmanager
 def _chunk_mapper(threads: int) -> Iterator[Callable[..., Iterator]]:
     """``map`` over chunks, on ``threads`` threads: the calling thread alone for one; else a
@@ -167,10 +181,7 @@ def score_dataset(
         raise InputError(f"threads: expected a whole number >= 1, got {threads!r}")
     robots = dataset.robots
     run_table = dataset.runs.set_index("run_id")
-    wanted = run_table.index.to_numpy() if runs is None else np.sort(np.asarray(runs, np.int64))
-    unknown = np.setdiff1d(wanted, run_table.index.to_numpy())
-    if unknown.size:
-        raise InputError(f"runs: {unknown[:5].tolist()} are not runs of {dataset.path}")
+    wanted = chosen_runs(dataset, runs)
     keep = np.isin(robots["run_id"].to_numpy(), wanted)
     run_id = robots["run_id"].to_numpy()[keep].astype(np.int64)
     robot = robots["robot"].to_numpy()[keep].astype(np.int32)
