@@ -20,6 +20,7 @@ from swarmguard.identification.fit import (
     simulate_residuals,
     split_runs,
 )
+from swarmguard.identification.prediction import OneStepPredictor
 from swarmguard.identification.residuals import (
     Residuals,
     one_step_residuals,
@@ -33,6 +34,7 @@ __all__ = [
     "REPORT_STRATA",
     "SEARCH_SPACE",
     "Identification",
+    "OneStepPredictor",
     "Residuals",
     "identify",
     "one_step_residuals",

@@ -18,19 +18,15 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from swarmguard.batched import put_rows, take_rows
 from swarmguard.behaviours import BEHAVIOURS
 from swarmguard.data import Dataset
-from swarmguard.dynamics import limit_speed
 from swarmguard.errors import InputError
 from swarmguard.geometry import (
     ConvexPolygon,
-    cell_centroids,
     nearest_other_distances,
     pad_polygons,
-    points_in_polygons,
-    voronoi_cells,
 )
+from swarmguard.identification.prediction import OneStepPredictor
 from swarmguard.simulation.config import SimulationConfig
 
 __all__ = [
@@ -236,31 +232,15 @@ def residuals_from_arrays(
     present = np.arange(width) < np.asarray(n_robots)[:, None]
     broadcast = np.where(present[:, None, :, None], broadcast, 0.0)
     vertices, counts = pad_polygons(polygons)
-    model = config.dynamics_model()
-    state = model.initial_state(broadcast[:, 0])
-    speed_limits = np.full(present.shape, config.max_speed_per_axis)
+    predictor = OneStepPredictor(config, broadcast[:, 0])
     parts: dict[str, list[NDArray]] = {f.name: [] for f in fields(Residuals)}
     for step in range(int(np.max(n_steps, initial=0))):
         rows = np.flatnonzero(step < np.asarray(n_steps))
         here = broadcast[rows, step]
-        cells = voronoi_cells(here, vertices[rows], present[rows])
-        targets = cell_centroids(cells, here)
+        predicted = predictor.predict(here, present[rows], vertices[rows], counts[rows], runs=rows)
         moving = np.zeros(present.shape, dtype=bool)
         moving[rows] = present[rows]
         robot_run = np.nonzero(moving)[0]
-        robot_state = take_rows(state, moving)
-        model.positions(robot_state)[:] = broadcast[:, step][moving]
-        robot_targets = targets[present[rows]]
-        for _ in range(config.control_intervals_per_step):
-            positions = model.positions(robot_state)
-            inside = points_in_polygons(
-                positions[:, None], vertices[robot_run], counts[robot_run], strict=True
-            )[:, 0]
-            commands = np.where(inside[:, None], robot_targets - positions, 0.0)
-            robot_state = model.advance(
-                robot_state, limit_speed(commands, speed_limits[moving]), config.control_interval
-            )
-        put_rows(state, moving, robot_state)
         nearest = np.full(present.shape, np.inf)
         nearest[rows] = nearest_other_distances(here, present[rows])
         keep = reported[moving]
@@ -271,7 +251,7 @@ def residuals_from_arrays(
         parts["behaviour"].append(behaviour_names[moving][keep])
         parts["variant"].append(variant_names[robot_run[keep]])
         parts["nearest_neighbour_m"].append(nearest[moving][keep])
-        parts["predicted_action"].append(model.positions(robot_state)[keep] - start)
+        parts["predicted_action"].append(predicted[present[rows]][keep] - start)
         parts["real_action"].append(broadcast[:, step + 1][moving][keep] - start)
     if not parts["run_id"]:
         raise InputError("broadcast: no run has a step to measure")
