@@ -16,7 +16,9 @@ detectors judge their flow's:
 - ``residual_model_lab``: the same references, the threshold from the real normal robots of
   the fold's own runs (those its labs were identified on);
 - ``residual_ensemble_sim`` / ``residual_ensemble_lab``: trained on the labs of penalties 1 and
-  4 together, references from the cautious labs of 4, 16 and 64 together: no penalty chosen.
+  4 together, references from the cautious labs of 4, 16 and 64, each lab a stratum (as
+  ``swarmguard calibrate`` with several ``--data`` makes them; ``_sim`` keeps the lowest of
+  their thresholds): no penalty chosen.
 
 The model, its features and its training were fixed before any figure was read; every
 threshold comes from runs other than the judged fold's. It prints, pooled over the folds,
@@ -41,7 +43,7 @@ from benchmarks.lab_physics import (
     print_pooled_rates,
 )
 from swarmguard.data import read_dataset, robot_truth
-from swarmguard.detection import calibrate, concatenate_scores, score_residuals
+from swarmguard.detection import calibrate_detector, score_residuals
 from swarmguard.identification import Residuals, one_step_residuals
 from swarmguard.training import fit_residual_model
 
@@ -88,27 +90,30 @@ def main() -> None:
                     seed=args.seed,
                 )
                 print(f"{name}_fold{fold}_validation_loglik: {fit.validation_loglik:.3f} per m^2")
-                tuning = concatenate_scores(
-                    [
-                        score_residuals(fit.model, read_dataset(fold_dir / "data" / f))
-                        for f in tuning_folders
-                    ]
+                tuning = [read_dataset(fold_dir / "data" / f) for f in tuning_folders]
+                simulated = calibrate_detector(
+                    fit.model,
+                    {},
+                    tuning,
+                    scores=[score_residuals(fit.model, dataset) for dataset in tuning],
+                    criterion="joint",
+                    fpr=0.05,
                 )
-                simulated = calibrate("joint", tuning.log_likelihood, tuning.valid, fpr=0.05)
                 real = score_residuals(fit.model, lab)
                 kinds = robot_truth(lab, real.run_id, real.robot).behaviour
                 in_fold = np.array([fold_of_run[int(r)] == fold for r in real.run_id])
-                own = ~in_fold & (kinds == "normal")
-                on_lab = calibrate(
-                    "joint",
-                    real.log_likelihood[own],
-                    real.valid[own],
+                on_lab = calibrate_detector(
+                    fit.model,
+                    {},
+                    lab,
+                    scores=real.select(~in_fold),
+                    criterion="joint",
                     fpr=0.05,
-                    references=simulated.criterion,
+                    references=simulated.calibration.criterion,
                 )
                 judged = real.select(in_fold)
-                flags[f"{name}_sim"] = simulated.ever_flagged(judged.log_likelihood, judged.valid)
-                flags[f"{name}_lab"] = on_lab.ever_flagged(judged.log_likelihood, judged.valid)
+                flags[f"{name}_sim"] = simulated.decide(judged).verdict
+                flags[f"{name}_lab"] = on_lab.decide(judged).verdict
             pool_fold_flags(pooled, flags, kinds[in_fold] == "normal", fold)
             truth.append(kinds[in_fold])
             runs.append(real.run_id[in_fold])

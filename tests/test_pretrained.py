@@ -12,6 +12,7 @@ from swarmguard.data.importers.reference import import_reference
 from swarmguard.detection import calibrate_detector, score_dataset, score_run
 from swarmguard.errors import ModelFileError
 from swarmguard.evaluation import judge
+from swarmguard.models import ResidualModel
 from swarmguard.pretrained import (
     SHIPPED_DETECTORS,
     default_detector,
@@ -127,7 +128,54 @@ def test_the_hera_lab_detector_holds_on_the_runs_its_identification_left_out(
         assert verdict[outcomes.behaviour == behaviour].mean() >= least, behaviour
 
 
-@pytest.mark.parametrize("name", sorted(SHIPPED_DETECTORS))
+def test_the_hera_lab_residual_detector_is_as_documented() -> None:
+    """docs/pretrained.md, "hera-lab-residual": a residual model of the lab's HERA timing,
+    trained on two identified labs, references from three cautious ones in strata, its
+    threshold from the 87 real normal robots of the 36 development runs the labs fitted."""
+    detector = load_named_detector("hera-lab-residual")
+    assert isinstance(detector.model, ResidualModel)
+    prediction = detector.model.hyperparameters["prediction"]
+    assert prediction["dynamics"] == "hera" and prediction["control_intervals_per_step"] == 15
+    assert len(detector.model_metadata["training"]["datasets"]) == 2
+    assert detector.envelopes["training"].presets == ("hera-lab", "hera-lab-penalty-1")
+    calibration = detector.calibration
+    assert (calibration.criterion.name, calibration.mode, calibration.fpr) == (
+        "joint",
+        "anytime",
+        0.05,
+    )
+    assert detector.tuning["runs"] == 36 and detector.tuning["robots"] == 87
+    assert len(calibration.criterion.mean_reference) == 5665  # of 5,994 simulated robots
+
+
+def test_the_hera_lab_residual_detector_holds_on_the_runs_its_labs_left_out(
+    lab_runs: Path, tmp_path: Path
+) -> None:
+    """docs/pretrained.md: on the 36 held-out development runs FPR 3.3 % (3 of 92), and every
+    brute-force, sneaky, Weibull and spoofing robot, 6 of 7 aggressive Weibull ones."""
+    report = import_reference(lab_runs, tmp_path)
+    lab = read_dataset(report.datasets["hardware"])
+    detector = load_named_detector("hera-lab-residual")
+    fitted = sorted(set(lab.runs.run_id) - set(HERA_LAB_HELD_OUT_RUNS))
+    again = calibrate_detector(
+        detector.model,
+        detector.model_metadata,
+        lab,
+        scores=score_dataset(detector.model, lab, runs=fitted),
+        criterion="joint",
+        references=detector.calibration.criterion,
+    )
+    assert again.calibration.threshold == detector.calibration.threshold  # set on those runs
+    judged = judge({"residual": detector}, {"lab": lab}, runs=list(HERA_LAB_HELD_OUT_RUNS))
+    outcomes = judged["residual"].outcomes
+    verdict, normal = outcomes.verdict, outcomes.behaviour == "normal"
+    assert normal.sum() == 92 and verdict[normal].sum() == 3
+    found = {"sneaky": 1.0, "weibull": 1.0, "aggressive_weibull": 0.85, "spoofing": 1.0}
+    for behaviour, least in {**found, "brute_force": 1.0}.items():
+        assert verdict[outcomes.behaviour == behaviour].mean() >= least, behaviour
+
+
+@pytest.mark.parametrize("name", sorted(set(SHIPPED_DETECTORS) - {"hera-lab-residual"}))
 def test_shipped_detectors_read_19_neighbours_and_score_small_swarms_as_reading_all(
     name: str,
 ) -> None:

@@ -64,7 +64,7 @@ from swarmguard.pretrained import detector_path
 from swarmguard.scaleout import executor_for
 from swarmguard.simulation.generate import PAPER_TRAIN_RUNS, PAPER_TUNING_RUNS
 from swarmguard.simulation.presets import load_preset, override_preset
-from swarmguard.training import TrainingConfig
+from swarmguard.training import TrainingConfig, train_residual_model
 from swarmguard.training.ablation import ABLATIONS, run_ablation
 from swarmguard.training.search import TrainingPlan, load_training_plan, run_search
 
@@ -441,7 +441,11 @@ def train_command(
     ],
     out: Annotated[Path, typer.Option(help="The model file to write.")],
     model: Annotated[
-        str | None, typer.Option(help="paper, baseline, set or lloyd (or the --config's).")
+        str | None,
+        typer.Option(
+            help="paper, baseline, set or lloyd (or the --config's); or residual: the density "
+            "of the one-step residual (docs/lab.md), fitted in seconds."
+        ),
     ] = None,
     config: Annotated[
         Path | None,
@@ -481,6 +485,36 @@ def train_command(
     """Train a model of normal motion; rerun the same command to resume after an interrupt.
     Without --config the settings default to 200 epochs, batch 512, learning rate 0.009,
     patience 20, cosine schedule, seed 0."""
+    if model == "residual":
+        with _exit_on_error("train"):
+            given = {
+                "--config": config,
+                "--patience": patience,
+                "--max-minutes": max_minutes,
+                "--schedule": schedule,
+                "--init-from": init_from,
+            }
+            unused = [flag for flag, value in given.items() if value is not None]
+            if unused:
+                raise ConfigurationError(
+                    f"{', '.join(unused)}: the residual model trains for --epochs with a "
+                    "cosine schedule and keeps its best epoch; leave them out"
+                )
+            fit = train_residual_model(
+                data,
+                out,
+                epochs=epochs or 40,
+                batch_size=batch_size or 1024,
+                learning_rate=lr or 3e-3,
+                seed=seed or 0,
+            )
+        typer.echo(f"model: {out}")
+        typer.echo(
+            f"best epoch {fit.best_epoch}: validation log-likelihood "
+            f"{fit.validation_loglik:.3f} (one-step residual, m^-2), "
+            f"{fit.train_robot_steps} robot-steps"
+        )
+        return
     with _exit_on_error("train"):
         plan = (
             load_training_plan(config)

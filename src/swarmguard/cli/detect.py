@@ -22,7 +22,7 @@ from swarmguard.detection import (
 )
 from swarmguard.errors import ConfigurationError, InputError, ModelFileError
 from swarmguard.evaluation import judge
-from swarmguard.models import MotionModel, load_model
+from swarmguard.models import MotionModel, ResidualModel, load_model, load_residual_model
 from swarmguard.pretrained import RENAMED_DETECTORS, SHIPPED_DETECTORS, load_named_detector
 from swarmguard.viz import save_report, save_scenario_figures
 
@@ -38,7 +38,7 @@ __all__ = [
 
 
 def score_with_progress(
-    model: MotionModel,
+    model: MotionModel | ResidualModel,
     dataset: Dataset,
     progress: Progress,
     runs: list[int] | None = None,
@@ -126,7 +126,9 @@ def parse_size_bands(text: str | None) -> list[int] | None:
     return check_size_bands(bands).tolist()
 
 
-def load_model_or_detector(name_or_path: str) -> tuple[MotionModel, dict, Criterion | None]:
+def load_model_or_detector(
+    name_or_path: str,
+) -> tuple[MotionModel | ResidualModel, dict, Criterion | None]:
     """The model, its training facts and, for a detector, its criterion, from a model file, a
     detector file or a shipped detector's name (so a shipped model can be recalibrated on a
     lab's own runs)."""
@@ -142,7 +144,13 @@ def load_model_or_detector(name_or_path: str) -> tuple[MotionModel, dict, Criter
             f"--model: {name_or_path!r} is no file and not a shipped detector "
             f"({', '.join(SHIPPED_DETECTORS)}); give a model file (swarmguard train) or a detector"
         )
-    return (*load_model(name_or_path), None)
+    try:
+        return (*load_model(name_or_path), None)
+    except ModelFileError as not_a_flow:
+        try:
+            return (*load_residual_model(name_or_path), None)
+        except ModelFileError:
+            raise not_a_flow from None
 
 
 def calibrate_with_progress(

@@ -38,7 +38,7 @@ from swarmguard.detection.criteria import JointCriterion
 from swarmguard.detection.envelope import Envelope
 from swarmguard.detection.scores import RobotScores, concatenate_scores, score_dataset
 from swarmguard.errors import ConfigurationError, InputError, KeywordFix, ModelFileError
-from swarmguard.models import MotionModel, build_saved_model, training_datasets
+from swarmguard.models import MotionModel, ResidualModel, build_saved_model, training_datasets
 
 __all__ = [
     "DETECTOR_FORMAT",
@@ -107,7 +107,8 @@ class Detector:
     """A model of normal motion and a calibrated criterion.
 
     Attributes:
-        model: the motion model (eval mode).
+        model: the motion model (eval mode), or a residual model (its scores are of the robots'
+            one-step residuals: :func:`~swarmguard.detection.score_residuals`).
         calibration: criterion, mode, target rate, threshold and tuning scores.
         model_metadata: the model's training facts (data fingerprint, epoch, validation figure,
             and the training runs' ``envelope``).
@@ -115,7 +116,7 @@ class Detector:
             runs' ``envelope``).
     """
 
-    model: MotionModel
+    model: MotionModel | ResidualModel
     calibration: Calibration
     model_metadata: dict
     tuning: dict
@@ -199,6 +200,11 @@ class Detector:
             >>> default_detector().reading(8).model.encoder.neighbours
             8
         """
+        if isinstance(self.model, ResidualModel):
+            raise ConfigurationError(
+                "neighbours: a residual detector predicts each robot from its own cell; it "
+                "has no context of neighbours to bound"
+            )
         if "neighbours" not in self.model.hyperparameters:
             raise ConfigurationError(
                 f"neighbours: model {self.model.name!r} reads every robot; the set and lloyd "
@@ -298,7 +304,7 @@ def _swarm_decisions(
 
 
 def calibrate_detector(
-    model: MotionModel,
+    model: MotionModel | ResidualModel,
     model_metadata: dict,
     tuning: Dataset | Sequence[Dataset],
     *,
@@ -506,7 +512,11 @@ def load_detector(path: str | os.PathLike[str]) -> Detector:
             f"reads version {DETECTOR_VERSION}: recalibrate or use that release"
         )
     try:
-        model = build_saved_model(str(header["model"]), header["hyperparameters"])
+        model = (
+            ResidualModel(**header["hyperparameters"])
+            if header["model"] == ResidualModel.name
+            else build_saved_model(str(header["model"]), header["hyperparameters"])
+        )
         model.load_state_dict(weights)
         calibration = Calibration.from_dict(header["calibration"])
     except (ConfigurationError, InputError, KeyError, TypeError, RuntimeError) as error:

@@ -23,6 +23,13 @@ over a few steps. A swarm that weighs its tessellation by trust
 (``SimulationConfig.trust_weight``) gives a suspect less ground before it is flagged; the
 detector then scores each action in the context of the power-weighted cells the swarm used
 (``robot_weights``), as the robots drove.
+
+A detector of a :class:`~swarmguard.models.ResidualModel` scores each robot's one-step
+residual instead: the swarm's robots drive one predicted step from what it saw
+(:class:`~swarmguard.identification.OneStepPredictor`), each robot's wheels' state carried from
+its last predicted step (kept in the state, so a restart goes on with it), and the model gives
+the density of where the robot really landed; on a whole run without the countermeasure this
+equals :func:`~swarmguard.detection.score_residuals`.
 """
 
 from __future__ import annotations
@@ -43,10 +50,17 @@ from swarmguard.detection.calibration import swarm_flags
 from swarmguard.detection.criteria import RunningStatistic, running_statistic
 from swarmguard.detection.detector import Detector, load_detector
 from swarmguard.detection.envelope import OutsideEnvelopeWarning
+from swarmguard.detection.residual import prediction_config
 from swarmguard.errors import InputError
 from swarmguard.features import HELD_BROADCAST_STEPS, SETTLE_STEPS, displaced_by_exclusion
-from swarmguard.geometry import polygon_area_centroid
-from swarmguard.models import ModelInput
+from swarmguard.geometry import (
+    ConvexPolygon,
+    nearest_other_distances,
+    pad_polygons,
+    polygon_area_centroid,
+)
+from swarmguard.identification import OneStepPredictor
+from swarmguard.models import ModelInput, ResidualModel, residual_inputs
 from swarmguard.simulation import StepVerdict
 
 if TYPE_CHECKING:
@@ -114,7 +128,9 @@ class _Swarm:
             record).
         excluded: ids left out of the tessellation during the last step. settling: id →
             actions still unscored after an exclusion displaced the robot. outside: the ways
-            out of the envelope warned of.
+            out of the envelope warned of. wheels: id → the state a residual detector's
+            prediction carries for the robot (:meth:`~swarmguard.identification.
+            OneStepPredictor.robot_state`).
     """
 
     step: int = -1
@@ -134,6 +150,7 @@ class _Swarm:
     excluded: list[int] = field(default_factory=list)
     settling: dict[int, int] = field(default_factory=dict)
     outside: set[str] = field(default_factory=set)
+    wheels: dict[int, dict[str, list[float] | float]] = field(default_factory=dict)
 
     #: Each per-row array's value for a robot not heard before.
     _FRESH: ClassVar[dict[str, float]] = {
@@ -227,6 +244,15 @@ class OnlineDetector:
         trust_fall: float = 1.0,
     ) -> None:
         self.detector = detector if isinstance(detector, Detector) else load_detector(detector)
+        self._prediction = None
+        if isinstance(self.detector.model, ResidualModel):
+            self._prediction = prediction_config(self.detector.model)
+            if self._prediction is None:
+                raise InputError(
+                    "detector: its residual model keeps no prediction settings, so a live "
+                    "swarm's steps cannot be predicted; fit it with prediction=... (swarmguard "
+                    "train --model residual records the dataset's)"
+                )
         if isinstance(settle_steps, bool) or not isinstance(settle_steps, int) or settle_steps < 0:
             raise InputError(f"settle_steps: expected an integer >= 0, got {settle_steps!r}")
         if trust_from is not None and not (
@@ -400,15 +426,20 @@ class OnlineDetector:
         where = np.minimum(np.searchsorted(before_ids, ids), len(before_ids) - 1)
         both = (before_ids[where] == ids) & taking_part[where] & real[where]
         scored = np.full(len(ids), np.nan)
+        weights = np.zeros(len(before_ids))
+        if robot_weights:
+            weights[:] = [float(robot_weights.get(robot, 0.0)) for robot in before_ids.tolist()]
+        if self._prediction is not None:
+            scored[both] = self._residual_log_densities(
+                state, before_ids, before, taking_part, weights, where[both], positions[both]
+            )
+            return scored
         if not both.any():
             return scored
         rows = where[both]
         include = np.zeros((1, len(before_ids)), dtype=bool)
         include[0, rows] = True
         model = self.detector.model
-        weights = np.zeros(len(before_ids))
-        if robot_weights:
-            weights[:] = [float(robot_weights.get(robot, 0.0)) for robot in before_ids.tolist()]
         batch = model.encoder.encode(
             before[None],
             taking_part[None],
@@ -427,6 +458,47 @@ class OnlineDetector:
         values[order] = density.double().numpy()
         scored[both] = values
         return scored
+
+    def _residual_log_densities(
+        self,
+        state: _Swarm,
+        before_ids: NDArray[np.int64],
+        before: NDArray[np.float64],
+        taking_part: NDArray[np.bool_],
+        weights: NDArray[np.float64],
+        rows: NDArray[np.int64],
+        after: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """A residual detector's log density of the actions of the robots at ``rows`` of what
+        the swarm saw at the last boundary, which ended at ``after``: every robot seen there
+        drives one predicted step from it, its wheels' state carried from its last one (at
+        rest when first seen), in the cells of the robots taking part."""
+        predictor = OneStepPredictor(self._prediction, before[None])
+        for slot, robot in enumerate(before_ids.tolist()):
+            if robot in state.wheels:
+                predictor.set_robot_state(0, slot, state.wheels[robot])
+        vertices, counts = pad_polygons([ConvexPolygon(state.polygon)])
+        predicted = predictor.predict(
+            before[None],
+            np.ones((1, len(before_ids)), dtype=bool),
+            vertices,
+            counts,
+            participating=taking_part[None],
+            weights=weights[None],
+        )[0]
+        for slot, robot in enumerate(before_ids.tolist()):
+            state.wheels[robot] = predictor.robot_state(0, slot)
+        if len(rows) == 0:
+            return np.zeros(0)
+        nearest = nearest_other_distances(before[None], taking_part[None])[0]
+        inputs = residual_inputs(
+            predicted[rows] - before[rows],
+            after - predicted[rows],
+            nearest[rows],
+            np.full(len(rows), state.step),
+        )
+        with torch.no_grad():
+            return self.detector.model.log_prob(*inputs).double().numpy()
 
     def _decide(
         self,
@@ -588,6 +660,7 @@ class OnlineDetector:
             polygon=np.array(value["polygon"], dtype=np.float64).reshape(-1, 2),
             excluded=[int(r) for r in value["excluded"]],
             settling={int(r): int(v) for r, v in value["settling"].items()},
+            wheels={int(r): dict(v) for r, v in value.get("wheels", {}).items()},
         )
         seen = {int(r): (float(x), float(y), int(t)) for r, (x, y, t) in value["last_seen"].items()}
         histories = {int(r): [float(x) for x in v] for r, v in value["log_likelihood"].items()}
@@ -662,4 +735,5 @@ def _swarm_state(swarm: _Swarm) -> dict[str, object]:
             )
         },
         "trust": {str(robot): t for robot, t in zip(ids, swarm.trust.tolist(), strict=True)},
+        "wheels": {str(robot): values for robot, values in swarm.wheels.items()},
     }

@@ -11,15 +11,45 @@ from collections.abc import Sequence
 
 import numpy as np
 import torch
+from numpy.typing import ArrayLike, NDArray
 
 from swarmguard.data import Dataset
 from swarmguard.detection.scores import RobotScores, chosen_runs
 from swarmguard.errors import InputError
-from swarmguard.identification import one_step_residuals
-from swarmguard.models.residual import ResidualModel, residual_inputs
+from swarmguard.geometry import ConvexPolygon, nearest_other_distances, pad_polygons
+from swarmguard.identification import OneStepPredictor, one_step_residuals
+from swarmguard.models.residual import (
+    PREDICTION_SETTINGS,
+    ResidualModel,
+    residual_from_frame,
+    residual_inputs,
+)
 from swarmguard.simulation import SimulationConfig
 
-__all__ = ["score_residuals"]
+__all__ = [
+    "prediction_config",
+    "prediction_settings",
+    "sample_residual_actions",
+    "score_residuals",
+    "score_run_residuals",
+]
+
+
+def prediction_settings(config: SimulationConfig) -> dict[str, float | int | str]:
+    """The loop settings a :class:`ResidualModel` keeps of how its steps are predicted.
+
+    Example:
+        >>> prediction_settings(SimulationConfig())["dynamics"]
+        'hera'
+    """
+    return {name: getattr(config, name) for name in PREDICTION_SETTINGS}
+
+
+def prediction_config(model: ResidualModel) -> SimulationConfig | None:
+    """The loop settings the model predicts with; None where it keeps none (then a dataset's
+    own are used)."""
+    settings = model.hyperparameters.get("prediction")
+    return None if settings is None else SimulationConfig(**settings)
 
 
 def score_residuals(
@@ -38,8 +68,8 @@ def score_residuals(
             (the prediction assumes that every robot stays in the tessellation).
         runs: the run ids to score; None: all.
         name: the dataset name to record for each robot; None: the folder's name.
-        config: the model that predicts; None: the dynamics the dataset recorded (HERA for
-            real runs).
+        config: the model that predicts; None: the model's own (:func:`prediction_config`),
+            else the dynamics the dataset recorded (HERA for real runs).
 
     Returns:
         One row per robot of the runs, in (run id, robot) order; an action is valid up to the
@@ -68,6 +98,7 @@ def score_residuals(
             f"runs: {guarded[:5].tolist()} were recorded with the countermeasure, and the "
             "residual's prediction keeps every robot in the tessellation; score runs without it"
         )
+    config = config or prediction_config(model)
     residuals = one_step_residuals(dataset, config, runs=wanted.tolist(), behaviours=None)
     features, target = residual_inputs(
         residuals.predicted_action,
@@ -101,4 +132,96 @@ def score_residuals(
         out_of_support=np.zeros(valid.shape, dtype=bool),
         valid=valid,
         swarm_size=table.loc[run_id, "n_robots"].to_numpy().astype(np.int64),
+    )
+
+
+def sample_residual_actions(
+    model: ResidualModel, polygon: ArrayLike, positions: ArrayLike, n: int, seed: int = 0
+) -> NDArray[np.float64]:
+    """``n`` actions per robot from a residual model, for pictures: the step our simulator
+    predicts from ``positions`` with the wheels at rest (one snapshot does not carry the
+    wheels' state a moving robot has), plus residuals the model draws.
+
+    Args:
+        model: a residual model. polygon: (V, 2) float64, metres, convex.
+        positions: (N, 2) float64, metres. n: samples per robot. seed: of the draw.
+
+    Returns:
+        (n, N, 2) float64, metres.
+    """
+    here = np.asarray(positions, dtype=np.float64)
+    if here.ndim != 2 or here.shape[1] != 2:
+        raise InputError(f"positions: expected (N, 2) metres, got shape {here.shape}")
+    vertices, counts = pad_polygons([ConvexPolygon(np.asarray(polygon, dtype=np.float64))])
+    present = np.ones((1, len(here)), dtype=bool)
+    config = prediction_config(model) or SimulationConfig()
+    predicted = OneStepPredictor(config, here[None]).predict(here[None], present, vertices, counts)
+    step = predicted[0] - here
+    features, _ = residual_inputs(
+        step,
+        np.zeros_like(step),
+        nearest_other_distances(here[None], present)[0],
+        np.ones(len(here), dtype=np.int64),
+    )
+    model.eval()
+    with torch.no_grad():
+        drawn = model.sample(features, n, torch.Generator().manual_seed(seed)).double().numpy()
+    return step + residual_from_frame(step, drawn)
+
+
+def score_run_residuals(
+    model: ResidualModel,
+    polygon: ArrayLike,
+    broadcast: ArrayLike,
+    *,
+    run_id: int = 0,
+    name: str = "run",
+) -> RobotScores:
+    """A residual model's scores of one run given as arrays, step by step as
+    :class:`~swarmguard.detection.OnlineDetector` scores it (so the two agree bit for bit).
+
+    Args:
+        model: a residual model that keeps its prediction settings.
+        polygon: (V, 2) float64, metres, convex. broadcast: (T + 1, N, 2) float64, metres.
+        run_id, name: what the scores record as the run and the dataset.
+
+    Raises:
+        InputError: wrong shapes, NaN or inf positions, or a model without prediction settings.
+    """
+    positions = np.asarray(broadcast, dtype=np.float64)
+    if positions.ndim != 3 or positions.shape[0] < 1 or positions.shape[2] != 2:
+        raise InputError(f"broadcast: expected shape (T+1, N, 2), got {positions.shape}")
+    if not np.all(np.isfinite(positions)):
+        raise InputError("broadcast: NaN or inf positions")
+    config = prediction_config(model)
+    if config is None:
+        raise InputError(
+            "model: keeps no prediction settings; fit it with prediction=... or score a dataset "
+            "(score_residuals), which records its own"
+        )
+    steps, n_robots = positions.shape[0] - 1, positions.shape[1]
+    vertices, counts = pad_polygons([ConvexPolygon(np.asarray(polygon, dtype=np.float64))])
+    predictor = OneStepPredictor(config, positions[:1])
+    everyone = np.ones((1, n_robots), dtype=bool)
+    log_likelihood = np.zeros((n_robots, steps))
+    model.eval()
+    for step in range(steps):
+        before = positions[step]
+        predicted = predictor.predict(before[None], everyone, vertices, counts)[0]
+        inputs = residual_inputs(
+            predicted - before,
+            positions[step + 1] - predicted,
+            nearest_other_distances(before[None], everyone)[0],
+            np.full(n_robots, step),
+        )
+        with torch.no_grad():
+            log_likelihood[:, step] = model.log_prob(*inputs).double().numpy()
+    return RobotScores(
+        dataset=np.full(n_robots, name).astype(np.str_),
+        run_id=np.full(n_robots, run_id, dtype=np.int64),
+        robot=np.arange(n_robots, dtype=np.int32),
+        log_likelihood=log_likelihood,
+        out_of_support=np.zeros((n_robots, steps), dtype=bool),
+        valid=np.ones((n_robots, steps), dtype=bool),
+        swarm_size=np.full(n_robots, n_robots, dtype=np.int64),
     )

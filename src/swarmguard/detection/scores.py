@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 from swarmguard.data import Dataset
 from swarmguard.errors import InputError
 from swarmguard.features import samples_from_arrays, samples_from_dataset
-from swarmguard.models import ModelInput, MotionModel
+from swarmguard.models import ModelInput, MotionModel, ResidualModel
 
 __all__ = ["RobotScores", "concatenate_scores", "sample_actions", "score_dataset", "score_run"]
 
@@ -143,7 +143,7 @@ def _chunk_mapper(threads: int) -> Iterator[Callable[..., Iterator]]:
 
 
 def score_dataset(
-    model: MotionModel,
+    model: MotionModel | ResidualModel,
     dataset: Dataset,
     *,
     runs: Sequence[int] | None = None,
@@ -158,8 +158,11 @@ def score_dataset(
     runs beside the model, and the small matrix products of a chunk waste no time waiting
     for each other. The scores are the same whatever the threads.
 
+    A :class:`~swarmguard.models.ResidualModel` scores the robots' one-step residuals instead
+    (:func:`~swarmguard.detection.score_residuals`), on the calling thread.
+
     Args:
-        model: a trained model (its encoder encodes the contexts).
+        model: a trained model (its encoder encodes the contexts), or a residual model.
         dataset: a dataset read with all three tables.
         runs: the run ids to score; None: all.
         name: the dataset name to record for each robot; None: the folder's name.
@@ -175,6 +178,13 @@ def score_dataset(
         InputError: an unknown run id (see :func:`swarmguard.features.samples_from_dataset`),
             or ``threads`` below 1.
     """
+    if isinstance(model, ResidualModel):
+        from swarmguard.detection.residual import score_residuals  # it builds on this module
+
+        scores = score_residuals(model, dataset, runs=runs, name=name)
+        if on_runs is not None:
+            on_runs(len(np.unique(scores.run_id)))
+        return scores
     if threads is None:
         threads = torch.get_num_threads()
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
@@ -232,7 +242,7 @@ def score_dataset(
 
 
 def score_run(
-    model: MotionModel,
+    model: MotionModel | ResidualModel,
     polygon: ArrayLike,
     broadcast: ArrayLike,
     *,
@@ -245,7 +255,8 @@ def score_run(
     so the two agree bit for bit.
 
     Args:
-        model: a trained model.
+        model: a trained model, or a residual model
+            (:func:`~swarmguard.detection.residual.score_run_residuals`).
         polygon: (V, 2) float64, metres. broadcast: (T + 1, N, 2) float64, metres.
         run_id, name: what the scores record as the run and the dataset.
 
@@ -259,6 +270,10 @@ def score_run(
         >>> scores.log_likelihood.shape, bool(scores.valid.all())
         ((2, 1), True)
     """
+    if isinstance(model, ResidualModel):
+        from swarmguard.detection.residual import score_run_residuals
+
+        return score_run_residuals(model, polygon, broadcast, run_id=run_id, name=name)
     samples = samples_from_arrays(polygon, broadcast, run_id, encoder=model.encoder)
     n_robots = np.asarray(broadcast).shape[1]
     steps = len(samples) // max(n_robots, 1)
@@ -284,9 +299,14 @@ def score_run(
 
 
 def sample_actions(
-    model: MotionModel, polygon: ArrayLike, positions: ArrayLike, n: int, seed: int = 0
+    model: MotionModel | ResidualModel,
+    polygon: ArrayLike,
+    positions: ArrayLike,
+    n: int,
+    seed: int = 0,
 ) -> NDArray[np.float64]:
-    """``n`` actions per robot from the model's p(action | context), for pictures.
+    """``n`` actions per robot from the model's p(action | context), for pictures (a residual
+    model's: :func:`~swarmguard.detection.residual.sample_residual_actions`).
 
     Args:
         model: a trained model. polygon: (V, 2) float64, metres.
@@ -302,6 +322,10 @@ def sample_actions(
         ...                [[1.0, 1.0], [3.0, 1.0]], n=5).shape
         (5, 2, 2)
     """
+    if isinstance(model, ResidualModel):
+        from swarmguard.detection.residual import sample_residual_actions
+
+        return sample_residual_actions(model, polygon, positions, n, seed)
     here = np.asarray(positions, dtype=np.float64)
     if here.ndim != 2 or here.shape[1] != 2:
         raise InputError(f"positions: expected (N, 2) metres, got shape {here.shape}")
@@ -315,7 +339,11 @@ def sample_actions(
 
 
 def expected_actions(
-    model: MotionModel, polygon: ArrayLike, positions: ArrayLike, n: int = 16, seed: int = 0
+    model: MotionModel | ResidualModel,
+    polygon: ArrayLike,
+    positions: ArrayLike,
+    n: int = 16,
+    seed: int = 0,
 ) -> NDArray[np.float64]:
     """The action the model expects of each robot: the mean of ``n`` it draws at the robot's
     context (see :func:`sample_actions`).

@@ -24,6 +24,7 @@ from swarmguard.identification.prediction import OneStepPredictor
 from swarmguard.identification.residuals import (
     Residuals,
     one_step_residuals,
+    recorded_config,
     residuals_from_arrays,
     run_variants,
     shuffled_runs_by_variant,
@@ -38,6 +39,7 @@ __all__ = [
     "Residuals",
     "identify",
     "one_step_residuals",
+    "recorded_config",
     "residual_quantiles",
     "residuals_from_arrays",
     "run_variants",

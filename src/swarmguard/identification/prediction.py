@@ -60,6 +60,34 @@ class OneStepPredictor:
         """(R, N): swarms and robots per swarm."""
         return self.model.positions(self.state).shape[:2]
 
+    def robot_state(self, run: int, robot: int) -> dict[str, list[float] | float]:
+        """One robot's carried state (its wheels, controllers and pose), JSON-able: what
+        :meth:`set_robot_state` takes back."""
+        return {
+            field.name: getattr(self.state, field.name)[run, robot].tolist()
+            for field in fields(self.state)
+        }
+
+    def set_robot_state(self, run: int, robot: int, values: dict[str, list[float] | float]) -> None:
+        """Give one robot the state :meth:`robot_state` returned (of this dynamics model).
+
+        Raises:
+            InputError: fields this model's state does not have, or values of other shapes.
+        """
+        names = {field.name for field in fields(self.state)}
+        if set(values) != names:
+            raise InputError(
+                f"values: expected the state fields {sorted(names)}, got {sorted(values)}"
+            )
+        for name, value in values.items():
+            target = getattr(self.state, name)
+            given = np.asarray(value, dtype=np.float64)
+            if given.shape != target.shape[2:]:
+                raise InputError(
+                    f"values[{name!r}]: expected shape {target.shape[2:]}, got {given.shape}"
+                )
+            target[run, robot] = given
+
     def add_robots(self, positions: ArrayLike) -> None:
         """Append K robots to every swarm, at rest at ``positions``: (R, K, 2) float64, metres."""
         added = np.asarray(positions, dtype=np.float64)

@@ -15,7 +15,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
 import numpy as np
-import pandas as pd
 from numpy.typing import NDArray
 
 from swarmguard.behaviours import BEHAVIOURS
@@ -32,6 +31,7 @@ from swarmguard.simulation.config import SimulationConfig
 __all__ = [
     "Residuals",
     "one_step_residuals",
+    "recorded_config",
     "residuals_from_arrays",
     "run_variants",
     "shuffled_runs_by_variant",
@@ -161,7 +161,7 @@ def one_step_residuals(
                 f"behaviours: unknown {unknown_behaviours}; choose from {sorted(BEHAVIOURS)} "
                 "or 'unknown', or None for every robot"
             )
-    config = config or _dataset_config(table.loc[wanted[0]])
+    config = config or recorded_config(dataset, int(wanted[0]))
     arrays = [dataset.arrays(int(run_id)) for run_id in wanted]
     variants = run_variants(dataset)
     width = max(run.broadcast.shape[1] for run in arrays)
@@ -258,8 +258,19 @@ def residuals_from_arrays(
     return Residuals(**{name: np.concatenate(values) for name, values in parts.items()})
 
 
-def _dataset_config(run: pd.Series) -> SimulationConfig:
-    """The loop settings a dataset recorded for one of its runs (HERA unless kinematic)."""
+def recorded_config(dataset: Dataset, run_id: int | None = None) -> SimulationConfig:
+    """The loop settings a dataset recorded for one of its runs (its first if None): timing,
+    speed limit and dynamics (HERA unless kinematic), what predicts its robots' steps.
+
+    Raises:
+        InputError: ``run_id`` is not a run of the dataset.
+    """
+    table = dataset.runs.set_index("run_id")
+    if run_id is None:
+        run_id = int(table.index.min())
+    if run_id not in table.index:
+        raise InputError(f"run_id: {run_id} is not a run of {dataset.path}")
+    run = table.loc[run_id]
     return SimulationConfig(
         communication_interval=float(run["communication_interval_s"]),
         control_intervals_per_step=int(run["control_intervals_per_step"]),

@@ -25,8 +25,9 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -37,9 +38,11 @@ from swarmguard.atomic import write_atomic
 from swarmguard.errors import InputError, ModelFileError
 
 __all__ = [
+    "PREDICTION_SETTINGS",
     "RESIDUAL_FILE_FORMAT",
     "ResidualModel",
     "load_residual_model",
+    "residual_from_frame",
     "residual_inputs",
     "save_residual_model",
 ]
@@ -53,8 +56,24 @@ FAR_M = 3.0
 #: The ``format`` field of a residual model file's header.
 RESIDUAL_FILE_FORMAT = "swarmguard-residual-model"
 
+#: The loop settings a model records of how its residuals' steps were predicted.
+PREDICTION_SETTINGS = (
+    "communication_interval",
+    "control_interval",
+    "control_intervals_per_step",
+    "max_speed_per_axis",
+    "dynamics",
+)
+
 #: The features the model reads, in order.
 FEATURES = ("log_predicted_step", "log_nearest_neighbour", "first_step")
+
+
+def _frame(predicted: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(K, 2) unit vectors along each predicted step (the x axis below a micrometre)."""
+    length = np.hypot(predicted[:, 0], predicted[:, 1])
+    framed = length > 1e-6
+    return np.where(framed[:, None], predicted / np.where(framed, length, 1.0)[:, None], [1, 0])
 
 
 def residual_inputs(
@@ -95,8 +114,7 @@ def residual_inputs(
             f"{steps.shape}"
         )
     length = np.hypot(predicted[:, 0], predicted[:, 1])
-    framed = length > 1e-6
-    along = np.where(framed[:, None], predicted / np.where(framed, length, 1.0)[:, None], [1, 0])
+    along = _frame(predicted)
     frame = np.stack(
         [
             (residual * along).sum(axis=1),
@@ -120,17 +138,46 @@ class ResidualModel(nn.Module):
     Args:
         components: Gaussians in the mixture.
         hidden: units of each of the MLP's two hidden layers.
+        prediction: how the residual's step is predicted, the loop settings of the runs the
+            model learned from (``communication_interval``, ``control_interval``,
+            ``control_intervals_per_step``, ``max_speed_per_axis``, ``dynamics``: a
+            :class:`swarmguard.simulation.SimulationConfig`'s names); None: those a dataset
+            records, wherever it is scored.
 
     Raises:
-        InputError: a count below 1.
+        InputError: a count below 1, or prediction settings that are not a mapping of those
+            names.
     """
 
-    def __init__(self, components: int = 8, hidden: int = 64) -> None:
+    name: ClassVar[str] = "residual"
+
+    def __init__(
+        self,
+        components: int = 8,
+        hidden: int = 64,
+        prediction: Mapping[str, float | int | str] | None = None,
+    ) -> None:
         super().__init__()
         for name, value in (("components", components), ("hidden", hidden)):
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise InputError(f"{name}: expected an integer of at least 1, got {value!r}")
-        self.hyperparameters = {"components": components, "hidden": hidden}
+        if prediction is not None:
+            unknown = (
+                set(prediction) - set(PREDICTION_SETTINGS)
+                if isinstance(prediction, Mapping)
+                else {"(not a mapping)"}
+            )
+            if unknown:
+                raise InputError(
+                    f"prediction: unknown settings {sorted(unknown)}; expected some of "
+                    f"{', '.join(PREDICTION_SETTINGS)}"
+                )
+            prediction = dict(prediction)
+        self.hyperparameters = {
+            "components": components,
+            "hidden": hidden,
+            "prediction": prediction,
+        }
         self.register_buffer("feature_mean", torch.zeros(len(FEATURES)))
         self.register_buffer("feature_std", torch.ones(len(FEATURES)))
         self.net = nn.Sequential(
@@ -146,17 +193,57 @@ class ResidualModel(nn.Module):
         self.feature_mean.copy_(features.mean(dim=0))
         self.feature_std.copy_(features.std(dim=0).clamp(min=1e-6))
 
+    def _mixture(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Each residual's mixture: log weights (K, C), centres (K, C, 2) and log scales
+        (K, C, 2), in centimetres."""
+        out = self.net((features - self.feature_mean) / self.feature_std)
+        out = out.view(-1, self.hyperparameters["components"], 5)
+        return torch.log_softmax(out[..., 0], dim=-1), out[..., 1:3], out[..., 3:5].clamp(-5, 5)
+
+    def sample(
+        self, features: torch.Tensor, n: int, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """(n, K, 2) float32 residuals drawn from the model, in centimetres in the predicted
+        step's frame (:func:`residual_from_frame` puts them in the plane)."""
+        log_weights, centre, log_scale = self._mixture(features)
+        picked = torch.multinomial(
+            log_weights.exp(), n, replacement=True, generator=generator
+        ).T  # (n, K)
+        rows = torch.arange(len(features))
+        noise = torch.randn((n, len(features), 2), generator=generator)
+        return centre[rows, picked] + log_scale[rows, picked].exp() * noise
+
     def log_prob(self, features: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """(K,) float32: log density of each residual in m⁻² (features and target as
         :func:`residual_inputs` gives them)."""
-        components = self.hyperparameters["components"]
-        out = self.net((features - self.feature_mean) / self.feature_std)
-        out = out.view(-1, components, 5)
-        log_weights = torch.log_softmax(out[..., 0], dim=-1)
-        centre, log_scale = out[..., 1:3], out[..., 3:5].clamp(-5.0, 5.0)
+        log_weights, centre, log_scale = self._mixture(features)
         z = (target[:, None, :] - centre) / log_scale.exp()
         per_component = -0.5 * (z**2).sum(-1) - log_scale.sum(-1) - math.log(2 * math.pi)
         return torch.logsumexp(log_weights + per_component, dim=-1) + 2 * math.log(CM_PER_M)
+
+
+def residual_from_frame(
+    predicted_action: NDArray[np.float64], framed: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Residuals in metres from their frame (the inverse of :func:`residual_inputs`' target).
+
+    Args:
+        predicted_action: (K, 2) float64, metres. framed: (..., K, 2) float64, centimetres
+            along the predicted step and across it.
+
+    Returns:
+        (..., K, 2) float64, metres, in the plane.
+
+    Example:
+        >>> predicted = np.array([[0.0, 0.5]])
+        >>> _, target = residual_inputs(predicted, np.array([[0.01, 0.02]]), np.ones(1), [1])
+        >>> residual_from_frame(predicted, target.double().numpy()).round(6).tolist()
+        [[0.01, 0.02]]
+    """
+    along = _frame(np.asarray(predicted_action, dtype=np.float64))
+    left = np.stack([-along[:, 1], along[:, 0]], axis=1)
+    values = np.asarray(framed, dtype=np.float64) / CM_PER_M
+    return values[..., :1] * along + values[..., 1:] * left
 
 
 def save_residual_model(

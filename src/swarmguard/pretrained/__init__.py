@@ -13,7 +13,12 @@ package, known by a name that every ``--detector`` option accepts as well as a f
 - ``hera-lab``: for the HERA lab's real robots: trained on the ``hera-lab`` preset (the lab's
   scenes and the perturbations identified on 36 of its development runs), the joint
   criterion's references from ``hera-lab-cautious`` (the same, identified erring towards a
-  noisier lab), its threshold from the real normal robots of those 36 runs.
+  noisier lab), its threshold from the real normal robots of those 36 runs;
+- ``hera-lab-residual``: the same lab, judged by physics: the residual model (the density of
+  each robot's one-step residual, its step predicted by our HERA simulator from the broadcasts)
+  fitted to the labs identified with lighter penalties 1 and 4, the joint criterion's
+  references from the cautious labs of 4, 16 and 64, its threshold from the same 87 real normal
+  robots; no lighter penalty chosen. The red team's attackers do not know it.
 
 ``docs/pretrained.md`` says how each was made, command by command, with the seeds.
 """
@@ -81,6 +86,15 @@ SHIPPED_DETECTORS: dict[str, ShippedDetector] = {
         "references from hera-lab-cautious and its threshold from real normal robots",
         "swarmguard identify (twice) on 36 development runs, train on hera-lab, references from "
         "hera-lab-cautious, threshold from the 87 real normal robots of the same 36 runs",
+    ),
+    "hera-lab-residual": ShippedDetector(
+        "hera-lab-residual",
+        "hera-lab-residual.detector",
+        "the HERA lab's real robots, by physics: the density of each robot's one-step residual "
+        "from our HERA simulator's prediction, joint criterion, threshold from real robots",
+        "swarmguard identify (four lighter penalties) on 36 development runs, train --model "
+        "residual on two labs, references from three cautious ones, threshold from the 87 real "
+        "normal robots of the same 36 runs (docs/pretrained.md)",
     ),
 }
 

@@ -25,8 +25,9 @@ from numpy.typing import NDArray
 from swarmguard.behaviours import PlanContext
 from swarmguard.checks import check_count, check_positive
 from swarmguard.detection import Detector
+from swarmguard.errors import ConfigurationError
 from swarmguard.geometry import pad_polygons
-from swarmguard.models import ModelInput
+from swarmguard.models import ModelInput, ResidualModel
 
 __all__ = ["DetectorGuard"]
 
@@ -55,7 +56,9 @@ class DetectorGuard:
         seed: of the samples.
 
     Raises:
-        ConfigurationError: a margin that is not positive, fewer than one sample.
+        ConfigurationError: a margin that is not positive, fewer than one sample, or a detector
+            of the one-step residual (the attackers screen actions with a flow of actions in
+            their context; one that knows the residual is not built).
 
     Example:
         >>> from swarmguard.pretrained import default_detector
@@ -68,6 +71,12 @@ class DetectorGuard:
     ) -> None:
         check_positive("margin", margin)
         check_count("samples", samples)
+        if isinstance(detector.model, ResidualModel):
+            raise ConfigurationError(
+                "detector: a residual detector scores the one-step residual, and the red "
+                "team's attackers know flow detectors only; give a flow detector (hera-lab, "
+                "default)"
+            )
         self.detector, self.margin, self.samples = detector, float(margin), samples
         self._generator = torch.Generator().manual_seed(seed)
         self._records: dict[tuple[int, int], _Record] = {}

@@ -14,7 +14,7 @@ from swarmguard.training.loop import (
     scheduled_learning_rate,
     train,
 )
-from swarmguard.training.residual import ResidualFit, fit_residual_model
+from swarmguard.training.residual import ResidualFit, fit_residual_model, train_residual_model
 
 __all__ = [
     "RECOMMENDED_TRAINING",
@@ -26,5 +26,6 @@ __all__ = [
     "load_training_data",
     "scheduled_learning_rate",
     "train",
+    "train_residual_model",
     "training_data_for",
 ]

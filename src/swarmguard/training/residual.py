@@ -16,18 +16,24 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import torch
 
 from swarmguard.checks import check_count, check_positive, check_probability
+from swarmguard.data import read_dataset
+from swarmguard.detection import Envelope, prediction_settings
 from swarmguard.errors import InputError
-from swarmguard.identification import Residuals
-from swarmguard.models.residual import ResidualModel, residual_inputs
+from swarmguard.identification import Residuals, one_step_residuals, recorded_config
+from swarmguard.models.residual import ResidualModel, residual_inputs, save_residual_model
 
-__all__ = ["ResidualFit", "fit_residual_model"]
+__all__ = ["ResidualFit", "fit_residual_model", "train_residual_model"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,6 +64,7 @@ def fit_residual_model(
     validation_fraction: float = 0.1,
     components: int = 8,
     hidden: int = 64,
+    prediction: Mapping[str, float | int | str] | None = None,
     seed: int = 0,
 ) -> ResidualFit:
     """Fit p(residual | predicted step, nearest neighbour, first step) by maximum likelihood.
@@ -71,7 +78,9 @@ def fit_residual_model(
             one_step_residuals` of simulated runs), of at least two runs.
         epochs, batch_size, learning_rate: the training.
         validation_fraction: share of the runs held out, in (0, 1).
-        components, hidden: the model's (:class:`ResidualModel`).
+        components, hidden, prediction: the model's (:class:`ResidualModel`); give
+            ``prediction`` the loop settings of the runs the residuals come from, so that the
+            model predicts a live swarm the same way.
         seed: the runs held out, the initial weights and the batches.
 
     Returns:
@@ -107,7 +116,7 @@ def fit_residual_model(
     validation_x, validation_y = features[held_out], target[held_out]
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        model = ResidualModel(components=components, hidden=hidden)
+        model = ResidualModel(components=components, hidden=hidden, prediction=prediction)
         model.standardise(train_x)
         optimiser = torch.optim.Adam(model.parameters(), lr=learning_rate)
         generator = torch.Generator().manual_seed(seed)
@@ -137,3 +146,76 @@ def fit_residual_model(
         train_robot_steps=int((~held_out).sum()),
         validation_robot_steps=int(held_out.sum()),
     )
+
+
+def train_residual_model(
+    data: Path | Sequence[Path],
+    out: Path,
+    *,
+    epochs: int = 40,
+    batch_size: int = 1024,
+    learning_rate: float = 3e-3,
+    seed: int = 0,
+) -> ResidualFit:
+    """Fit the residual model to the normal robots of one or more simulated datasets and write
+    it to ``out`` (:func:`~swarmguard.models.save_residual_model`), with the datasets'
+    fingerprints (calibration refuses them), their loop settings (how a live swarm's steps
+    are predicted) and their envelope. What ``swarmguard train --model residual`` runs.
+
+    Raises:
+        InputError: datasets of different loop settings (timing, speed limit, dynamics), or
+            what :func:`fit_residual_model` refuses.
+    """
+    folders = [Path(data)] if isinstance(data, str | Path) else [Path(f) for f in data]
+    datasets = [read_dataset(folder) for folder in folders]
+    settings = [prediction_settings(recorded_config(dataset)) for dataset in datasets]
+    if any(other != settings[0] for other in settings[1:]):
+        raise InputError(
+            f"data: the datasets were simulated with different loop settings ({settings}); "
+            "a residual model predicts with one: train on datasets of one lab"
+        )
+    parts = [one_step_residuals(dataset) for dataset in datasets]
+    offset = 0
+    shifted = []
+    for part in parts:  # run ids kept apart, so the held-out share stays by run
+        shifted.append(dataclasses.replace(part, run_id=part.run_id + offset))
+        offset += int(part.run_id.max(initial=-1)) + 1
+    residuals = Residuals(
+        **{
+            field.name: np.concatenate([getattr(part, field.name) for part in shifted])
+            for field in dataclasses.fields(Residuals)
+        }
+    )
+    fit = fit_residual_model(
+        residuals,
+        epochs=epochs,
+        batch_size=batch_size,
+        learning_rate=learning_rate,
+        prediction=settings[0],
+        seed=seed,
+    )
+    fingerprints = [dataset.fingerprint for dataset in datasets]
+    runs = pd.concat([dataset.runs for dataset in datasets], ignore_index=True)
+    save_residual_model(
+        out,
+        fit.model,
+        {
+            "training": {
+                "model": ResidualModel.name,
+                "data": fingerprints[0],
+                "datasets": fingerprints,
+                "config": {
+                    "epochs": epochs,
+                    "batch_size": batch_size,
+                    "learning_rate": learning_rate,
+                    "seed": seed,
+                },
+            },
+            "epoch": fit.best_epoch,
+            "validation_loglik_2d": fit.validation_loglik,
+            "train_robot_steps": fit.train_robot_steps,
+            "validation_robot_steps": fit.validation_robot_steps,
+            "envelope": Envelope.of_runs(runs).to_dict(),
+        },
+    )
+    return fit

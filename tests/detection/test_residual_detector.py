@@ -1,0 +1,234 @@
+"""A detector of the one-step residual: calibrated, saved, judging offline and online alike, a
+restart that goes on with the wheels' state, and the places that refuse it; and the CLI's
+``train --model residual`` end to end."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from swarmguard.bridge import Broadcast
+from swarmguard.bridge.bus import LogRecorder
+from swarmguard.cli import app
+from swarmguard.cli.bridge import area_toml
+from swarmguard.data import read_dataset
+from swarmguard.detection import (
+    OnlineDetector,
+    OutsideEnvelopeWarning,
+    calibrate_detector,
+    load_detector,
+    sample_actions,
+    save_detector,
+    score_residuals,
+    score_run,
+)
+from swarmguard.errors import ConfigurationError, InputError
+from swarmguard.models import ResidualModel, load_residual_model
+from swarmguard.redteam import DetectorGuard
+from swarmguard.simulation import load_preset
+from swarmguard.simulation.generate import DatasetJob, generate_dataset
+from swarmguard.training import train_residual_model
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Runs of the identified lab, a residual model fitted to some and a detector of it."""
+    root = tmp_path_factory.mktemp("residual-detector")
+    jobs = {
+        "train": DatasetJob(30, load_preset("hera-lab"), seed=1),
+        "tuning": DatasetJob(30, load_preset("hera-lab-cautious"), seed=2),
+        "test": DatasetJob(6, load_preset("hera-lab"), antagonists=("weibull",), seed=3),
+    }
+    paths = {name: generate_dataset(root / name, job, workers=1) for name, job in jobs.items()}
+    paths["model"] = root / "residual.pt"
+    train_residual_model(paths["train"], paths["model"], epochs=4)
+    model, metadata = load_residual_model(paths["model"])
+    detector = calibrate_detector(
+        model, metadata, read_dataset(paths["tuning"]), criterion="joint", fpr=0.2
+    )
+    paths["detector"] = save_detector(root / "residual.detector", detector)
+    return paths
+
+
+def test_a_residual_detector_is_saved_and_scores_as_the_model(lab: dict[str, Path]) -> None:
+    detector = load_detector(lab["detector"])
+    assert isinstance(detector.model, ResidualModel)
+    assert detector.model.hyperparameters["prediction"]["dynamics"] == "hera"
+    test = read_dataset(lab["test"])
+    scores = detector.score(test)
+    direct = score_residuals(detector.model, test)
+    np.testing.assert_array_equal(scores.log_likelihood, direct.log_likelihood)
+    assert detector.decide(scores).verdict.shape == (len(scores),)
+    with pytest.raises(InputError, match="trained on this data"):
+        model, metadata = load_residual_model(lab["model"])
+        calibrate_detector(model, metadata, read_dataset(lab["train"]), criterion="joint")
+
+
+def _online_run(online: OnlineDetector, run, steps: range) -> list[np.ndarray]:
+    ids = np.arange(run.broadcast.shape[1])
+    return [
+        online.update(step, ids, run.broadcast[step], run.polygon).log_likelihood for step in steps
+    ]
+
+
+def test_online_scores_equal_offline_ones_and_survive_a_restart(lab: dict[str, Path]) -> None:
+    detector = load_detector(lab["detector"])
+    test = read_dataset(lab["test"])
+    offline = detector.score(test)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OutsideEnvelopeWarning)
+        for run_id in test.runs["run_id"].tolist():
+            run = test.arrays(run_id)
+            steps = run.broadcast.shape[0]
+            online = OnlineDetector(detector)
+            updates = _online_run(online, run, range(steps))
+            rows = np.flatnonzero(offline.run_id == run_id)[
+                np.argsort(offline.robot[offline.run_id == run_id])
+            ]
+            for step in range(1, steps):
+                np.testing.assert_allclose(
+                    updates[step], offline.log_likelihood[rows, step - 1], atol=1e-3
+                )
+            half = steps // 2
+            first = OnlineDetector(detector)
+            _online_run(first, run, range(half))
+            restarted = OnlineDetector(detector)
+            restarted.restore(first.state())
+            np.testing.assert_array_equal(
+                _online_run(restarted, run, range(half, steps))[-1], updates[-1]
+            )
+
+
+def test_what_cannot_take_a_residual_detector_says_so(lab: dict[str, Path]) -> None:
+    detector = load_detector(lab["detector"])
+    with pytest.raises(ConfigurationError, match="attackers know flow detectors"):
+        DetectorGuard(detector)
+    with pytest.raises(ConfigurationError, match="no context of neighbours"):
+        detector.reading(4)
+    unknowing = dataclasses.replace(detector, model=ResidualModel())
+    with pytest.raises(InputError, match="no prediction settings"):
+        OnlineDetector(unknowing)
+
+
+def test_pictures_draw_the_predicted_step_plus_residuals(lab: dict[str, Path]) -> None:
+    detector = load_detector(lab["detector"])
+    square = [[0.0, 0.0], [3.0, 0.0], [3.0, 3.0], [0.0, 3.0]]
+    drawn = sample_actions(detector.model, square, [[0.5, 0.5], [2.5, 2.0]], n=200, seed=1)
+    assert drawn.shape == (200, 2, 2)
+    towards_centroid = np.array([[1.0, 0.9], [-0.9, -0.4]])  # each cell's centroid is that way
+    assert (np.einsum("nrk,rk->nr", drawn, towards_centroid).mean(axis=0) > 0).all()
+
+
+def test_the_cli_trains_calibrates_and_evaluates_a_residual_detector(
+    lab: dict[str, Path], tmp_path: Path
+) -> None:
+    model = tmp_path / "r.pt"
+    trained = runner.invoke(
+        app,
+        [
+            "train",
+            "--model",
+            "residual",
+            "--data",
+            str(lab["train"]),
+            "--out",
+            str(model),
+            "--epochs",
+            "2",
+        ],
+    )
+    assert trained.exit_code == 0, trained.output
+    assert "one-step residual" in trained.output and model.is_file()
+    detector = tmp_path / "r.detector"
+    calibrated = runner.invoke(
+        app,
+        [
+            "calibrate",
+            "--model",
+            str(model),
+            "--data",
+            str(lab["tuning"]),
+            "--criterion",
+            "joint",
+            "--fpr",
+            "0.2",
+            "--out",
+            str(detector),
+        ],
+    )
+    assert calibrated.exit_code == 0, calibrated.output
+    evaluated = runner.invoke(
+        app,
+        [
+            "evaluate",
+            "--detector",
+            str(detector),
+            "--data",
+            str(lab["test"]),
+            "--out",
+            str(tmp_path / "report"),
+        ],
+    )
+    assert evaluated.exit_code == 0, evaluated.output
+    assert (tmp_path / "report" / "report.md").is_file()
+    refused = runner.invoke(
+        app,
+        [
+            "train",
+            "--model",
+            "residual",
+            "--data",
+            str(lab["train"]),
+            "--out",
+            str(model),
+            "--patience",
+            "3",
+        ],
+    )
+    assert refused.exit_code != 0 and "--patience" in refused.output
+
+
+def test_one_run_scores_as_online_bit_for_bit_and_the_watcher_replays_it(
+    lab: dict[str, Path], tmp_path: Path
+) -> None:
+    detector = load_detector(lab["detector"])
+    run = read_dataset(lab["test"]).arrays(0)
+    offline = score_run(detector.model, run.polygon, run.broadcast)
+    online = OnlineDetector(detector)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OutsideEnvelopeWarning)
+        updates = _online_run(online, run, range(run.broadcast.shape[0]))
+    for step in range(1, run.broadcast.shape[0]):
+        np.testing.assert_array_equal(updates[step], offline.log_likelihood[:, step - 1])
+    log = tmp_path / "run.lcmlog"
+    with LogRecorder(log) as recorder:
+        for step, positions in enumerate(run.broadcast):
+            for robot, (x, y) in enumerate(positions.tolist()):
+                message = Broadcast(robot + 1, step, x, y).encode()
+                recorder.write("/robot/euler", message, 1e9 + 3 * step)
+    area = tmp_path / "area.toml"
+    area.write_text(area_toml(run.polygon, list(range(1, run.broadcast.shape[1] + 1)), 3.0))
+    replayed = runner.invoke(
+        app,
+        [
+            "watch",
+            "--log",
+            str(log),
+            "--area",
+            str(area),
+            "--detector",
+            str(lab["detector"]),
+            "--out",
+            str(tmp_path / "replayed"),
+        ],
+    )
+    assert replayed.exit_code == 0, replayed.output
+    decided = detector.decide(detector.score(read_dataset(tmp_path / "replayed")))
+    np.testing.assert_array_equal(decided.first_flag_step, detector.decide(offline).first_flag_step)
