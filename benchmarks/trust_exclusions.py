@@ -40,12 +40,16 @@ import numpy as np
 import torch
 
 from swarmguard.data import read_dataset
-from swarmguard.detection import Detector, OnlineDetector, OutsideEnvelopeWarning
+from swarmguard.detection import (
+    Detector,
+    OnlineDetector,
+    OutsideEnvelopeWarning,
+    predicted_step_inputs,
+)
 from swarmguard.experiments import TRUST_DEFENCE
 from swarmguard.experiments.countermeasure import Trust
-from swarmguard.geometry import ConvexPolygon, nearest_other_distances, pad_polygons
 from swarmguard.identification import OneStepPredictor, one_step_residuals
-from swarmguard.models import ResidualModel, residual_inputs
+from swarmguard.models import ResidualModel
 from swarmguard.pretrained import load_named_detector
 from swarmguard.simulation import SimulationConfig, simulate
 from swarmguard.simulation.presets import ScenarioPreset, load_preset, override_preset
@@ -134,25 +138,18 @@ class _Watching(OnlineDetector):
             return
         predictor, before = self._predictors[swarm]
         taking_part = ~np.isin(ids, excluded)
-        vertices, counts = pad_polygons([ConvexPolygon(polygon)])
-        predicted = predictor.predict(
-            before[None],
-            np.ones((1, len(ids)), dtype=bool),
-            vertices,
-            counts,
-            participating=taking_part[None],
-            weights=np.array([[weights.get(int(robot), 0.0) for robot in ids]]),
-        )[0]
-        nearest = nearest_other_distances(before[None], taking_part[None])[0]
-        rows = np.flatnonzero(taking_part)
-        inputs = residual_inputs(
-            predicted[rows] - before[rows],
-            here[rows] - predicted[rows],
-            nearest[rows],
-            np.full(len(rows), step - 1),
+        features, target, _ = predicted_step_inputs(
+            predictor,
+            before,
+            here,
+            polygon,
+            step - 1,
+            participating=taking_part,
+            weights=np.array([weights.get(int(robot), 0.0) for robot in ids]),
         )
+        rows = np.flatnonzero(taking_part)
         with torch.no_grad():
-            density = model.log_prob(*inputs).double().numpy()
+            density = model.log_prob(features[rows], target[rows]).double().numpy()
         lowest = min(weights.values(), default=0.0)
         for row, value in zip(rows.tolist(), density.tolist(), strict=True):
             robot = int(ids[row])

@@ -11,7 +11,7 @@ from swarmguard.data import read_dataset
 from swarmguard.data.importers.reference import import_reference
 from swarmguard.detection import calibrate_detector, score_dataset, score_run
 from swarmguard.errors import ModelFileError
-from swarmguard.evaluation import judge
+from swarmguard.evaluation import RobotOutcomes, judge
 from swarmguard.models import ResidualModel
 from swarmguard.pretrained import (
     SHIPPED_DETECTORS,
@@ -100,14 +100,12 @@ def test_the_hera_lab_detector_is_as_documented() -> None:
     )
 
 
-def test_the_hera_lab_detector_holds_on_the_runs_its_identification_left_out(
-    lab_runs: Path, tmp_path: Path
-) -> None:
-    """docs/pretrained.md: FPR 3.3 % on the 36 held-out development runs; TPR 1.0 of brute
-    force, Weibull and spoofing, 0.947 of sneaky, 0.857 of aggressive Weibull (6 of 7)."""
-    report = import_reference(lab_runs, tmp_path)
-    lab = read_dataset(report.datasets["hardware"])
-    detector = load_named_detector("hera-lab")
+def _held_out_outcomes(name: str, lab_runs: Path, folder: Path) -> RobotOutcomes:
+    """The shipped lab detector ``name``'s outcomes on the 36 development runs its
+    identifications held out, after checking that its threshold is the one the other 36 runs'
+    real normal robots give."""
+    lab = read_dataset(import_reference(lab_runs, folder).datasets["hardware"])
+    detector = load_named_detector(name)
     fitted = sorted(set(lab.runs.run_id) - set(HERA_LAB_HELD_OUT_RUNS))
     again = calibrate_detector(
         detector.model,
@@ -118,8 +116,16 @@ def test_the_hera_lab_detector_holds_on_the_runs_its_identification_left_out(
         references=detector.calibration.criterion,
     )
     assert again.calibration.threshold == detector.calibration.threshold  # set on those runs
-    judged = judge({"hera-lab": detector}, {"lab": lab}, runs=list(HERA_LAB_HELD_OUT_RUNS))
-    outcomes = judged["hera-lab"].outcomes
+    judged = judge({name: detector}, {"lab": lab}, runs=list(HERA_LAB_HELD_OUT_RUNS))
+    return judged[name].outcomes
+
+
+def test_the_hera_lab_detector_holds_on_the_runs_its_identification_left_out(
+    lab_runs: Path, tmp_path: Path
+) -> None:
+    """docs/pretrained.md: FPR 3.3 % on the 36 held-out development runs; TPR 1.0 of brute
+    force, Weibull and spoofing, 0.947 of sneaky, 0.857 of aggressive Weibull (6 of 7)."""
+    outcomes = _held_out_outcomes("hera-lab", lab_runs, tmp_path)
     verdict, normal = outcomes.verdict, outcomes.behaviour == "normal"
     assert normal.sum() == 92
     assert verdict[normal].mean() <= 0.05
@@ -153,21 +159,7 @@ def test_the_hera_lab_residual_detector_holds_on_the_runs_its_labs_left_out(
 ) -> None:
     """docs/pretrained.md: on the 36 held-out development runs FPR 3.3 % (3 of 92), and every
     brute-force, sneaky, Weibull and spoofing robot, 6 of 7 aggressive Weibull ones."""
-    report = import_reference(lab_runs, tmp_path)
-    lab = read_dataset(report.datasets["hardware"])
-    detector = load_named_detector("hera-lab-residual")
-    fitted = sorted(set(lab.runs.run_id) - set(HERA_LAB_HELD_OUT_RUNS))
-    again = calibrate_detector(
-        detector.model,
-        detector.model_metadata,
-        lab,
-        scores=score_dataset(detector.model, lab, runs=fitted),
-        criterion="joint",
-        references=detector.calibration.criterion,
-    )
-    assert again.calibration.threshold == detector.calibration.threshold  # set on those runs
-    judged = judge({"residual": detector}, {"lab": lab}, runs=list(HERA_LAB_HELD_OUT_RUNS))
-    outcomes = judged["residual"].outcomes
+    outcomes = _held_out_outcomes("hera-lab-residual", lab_runs, tmp_path)
     verdict, normal = outcomes.verdict, outcomes.behaviour == "normal"
     assert normal.sum() == 92 and verdict[normal].sum() == 3
     found = {"sneaky": 1.0, "weibull": 1.0, "aggressive_weibull": 0.85, "spoofing": 1.0}

@@ -129,69 +129,19 @@ def test_pictures_draw_the_predicted_step_plus_residuals(lab: dict[str, Path]) -
 def test_the_cli_trains_calibrates_and_evaluates_a_residual_detector(
     lab: dict[str, Path], tmp_path: Path
 ) -> None:
-    model = tmp_path / "r.pt"
-    trained = runner.invoke(
-        app,
-        [
-            "train",
-            "--model",
-            "residual",
-            "--data",
-            str(lab["train"]),
-            "--out",
-            str(model),
-            "--epochs",
-            "2",
-        ],
-    )
+    model, detector = tmp_path / "r.pt", tmp_path / "r.detector"
+    train = f"train --model residual --data {lab['train']} --out {model}".split()
+    trained = runner.invoke(app, [*train, "--epochs", "2"])
     assert trained.exit_code == 0, trained.output
     assert "one-step residual" in trained.output and model.is_file()
-    detector = tmp_path / "r.detector"
-    calibrated = runner.invoke(
-        app,
-        [
-            "calibrate",
-            "--model",
-            str(model),
-            "--data",
-            str(lab["tuning"]),
-            "--criterion",
-            "joint",
-            "--fpr",
-            "0.2",
-            "--out",
-            str(detector),
-        ],
-    )
+    calibrate = f"calibrate --model {model} --data {lab['tuning']} --criterion joint --fpr 0.2"
+    calibrated = runner.invoke(app, [*calibrate.split(), "--out", str(detector)])
     assert calibrated.exit_code == 0, calibrated.output
-    evaluated = runner.invoke(
-        app,
-        [
-            "evaluate",
-            "--detector",
-            str(detector),
-            "--data",
-            str(lab["test"]),
-            "--out",
-            str(tmp_path / "report"),
-        ],
-    )
+    evaluate = f"evaluate --detector {detector} --data {lab['test']} --out {tmp_path / 'report'}"
+    evaluated = runner.invoke(app, evaluate.split())
     assert evaluated.exit_code == 0, evaluated.output
     assert (tmp_path / "report" / "report.md").is_file()
-    refused = runner.invoke(
-        app,
-        [
-            "train",
-            "--model",
-            "residual",
-            "--data",
-            str(lab["train"]),
-            "--out",
-            str(model),
-            "--patience",
-            "3",
-        ],
-    )
+    refused = runner.invoke(app, [*train, "--patience", "3"])
     assert refused.exit_code != 0 and "--patience" in refused.output
 
 

@@ -60,7 +60,12 @@ from swarmguard.detection.detector import (
 )
 from swarmguard.detection.envelope import Envelope, OutsideEnvelopeWarning
 from swarmguard.detection.online import OnlineDetector, OnlineUpdate
-from swarmguard.detection.residual import prediction_config, prediction_settings, score_residuals
+from swarmguard.detection.residual import (
+    predicted_step_inputs,
+    prediction_config,
+    prediction_settings,
+    score_residuals,
+)
 from swarmguard.detection.scores import (
     RobotScores,
     concatenate_scores,
@@ -102,6 +107,7 @@ __all__ = [
     "decide",
     "expected_actions",
     "load_detector",
+    "predicted_step_inputs",
     "prediction_config",
     "prediction_settings",
     "running_statistic",

@@ -50,17 +50,14 @@ from swarmguard.detection.calibration import swarm_flags
 from swarmguard.detection.criteria import RunningStatistic, running_statistic
 from swarmguard.detection.detector import Detector, load_detector
 from swarmguard.detection.envelope import OutsideEnvelopeWarning
-from swarmguard.detection.residual import prediction_config
+from swarmguard.detection.residual import predicted_step_inputs, prediction_config
 from swarmguard.errors import InputError
 from swarmguard.features import HELD_BROADCAST_STEPS, SETTLE_STEPS, displaced_by_exclusion
 from swarmguard.geometry import (
-    ConvexPolygon,
-    nearest_other_distances,
-    pad_polygons,
     polygon_area_centroid,
 )
 from swarmguard.identification import OneStepPredictor
-from swarmguard.models import ModelInput, ResidualModel, residual_inputs
+from swarmguard.models import ModelInput, ResidualModel
 from swarmguard.simulation import StepVerdict
 
 if TYPE_CHECKING:
@@ -477,28 +474,23 @@ class OnlineDetector:
         for slot, robot in enumerate(before_ids.tolist()):
             if robot in state.wheels:
                 predictor.set_robot_state(0, slot, state.wheels[robot])
-        vertices, counts = pad_polygons([ConvexPolygon(state.polygon)])
-        predicted = predictor.predict(
-            before[None],
-            np.ones((1, len(before_ids)), dtype=bool),
-            vertices,
-            counts,
-            participating=taking_part[None],
-            weights=weights[None],
-        )[0]
+        landed = before.copy()
+        landed[rows] = after
+        features, target, _ = predicted_step_inputs(
+            predictor,
+            before,
+            landed,
+            state.polygon,
+            state.step,
+            participating=taking_part,
+            weights=weights,
+        )
         for slot, robot in enumerate(before_ids.tolist()):
             state.wheels[robot] = predictor.robot_state(0, slot)
         if len(rows) == 0:
             return np.zeros(0)
-        nearest = nearest_other_distances(before[None], taking_part[None])[0]
-        inputs = residual_inputs(
-            predicted[rows] - before[rows],
-            after - predicted[rows],
-            nearest[rows],
-            np.full(len(rows), state.step),
-        )
         with torch.no_grad():
-            return self.detector.model.log_prob(*inputs).double().numpy()
+            return self.detector.model.log_prob(features[rows], target[rows]).double().numpy()
 
     def _decide(
         self,

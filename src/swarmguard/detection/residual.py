@@ -27,6 +27,7 @@ from swarmguard.models.residual import (
 from swarmguard.simulation import SimulationConfig
 
 __all__ = [
+    "predicted_step_inputs",
     "prediction_config",
     "prediction_settings",
     "sample_residual_actions",
@@ -50,6 +51,53 @@ def prediction_config(model: ResidualModel) -> SimulationConfig | None:
     own are used)."""
     settings = model.hyperparameters.get("prediction")
     return None if settings is None else SimulationConfig(**settings)
+
+
+def predicted_step_inputs(
+    predictor: OneStepPredictor,
+    before: NDArray[np.float64],
+    after: NDArray[np.float64] | None,
+    polygon: ArrayLike,
+    step: int,
+    *,
+    participating: NDArray[np.bool_] | None = None,
+    weights: NDArray[np.float64] | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, NDArray[np.float64]]:
+    """Drive one swarm (the predictor's only one) one predicted step from ``before`` and give
+    a residual model's inputs for every robot: features, residual target and the predicted
+    step.
+
+    Args:
+        predictor: of one swarm of N robots. before: (N, 2) float64, metres, where every robot
+            starts the step (each drives). after: (N, 2) float64, metres, where each landed
+            (None: a zero residual, for drawing).
+        polygon: (V, 2) float64, metres, convex. step: the step's index (0 = first).
+        participating: (N,) bool, the robots in the tessellation (None: all). weights: (N,)
+            float64, square metres, their power weights (None: all 0).
+
+    Returns:
+        :func:`~swarmguard.models.residual_inputs`' features and target, and the (N, 2)
+        predicted steps in metres.
+    """
+    vertices, counts = pad_polygons([ConvexPolygon(np.asarray(polygon, dtype=np.float64))])
+    taking_part = np.ones(len(before), dtype=bool) if participating is None else participating
+    predicted = predictor.predict(
+        before[None],
+        np.ones((1, len(before)), dtype=bool),
+        vertices,
+        counts,
+        participating=taking_part[None],
+        weights=None if weights is None else weights[None],
+    )[0]
+    predicted_step = predicted - before
+    residual = np.zeros_like(predicted_step) if after is None else after - predicted
+    features, target = residual_inputs(
+        predicted_step,
+        residual,
+        nearest_other_distances(before[None], taking_part[None])[0],
+        np.full(len(before), step),
+    )
+    return features, target, predicted_step
 
 
 def score_residuals(
@@ -152,16 +200,9 @@ def sample_residual_actions(
     here = np.asarray(positions, dtype=np.float64)
     if here.ndim != 2 or here.shape[1] != 2:
         raise InputError(f"positions: expected (N, 2) metres, got shape {here.shape}")
-    vertices, counts = pad_polygons([ConvexPolygon(np.asarray(polygon, dtype=np.float64))])
-    present = np.ones((1, len(here)), dtype=bool)
     config = prediction_config(model) or SimulationConfig()
-    predicted = OneStepPredictor(config, here[None]).predict(here[None], present, vertices, counts)
-    step = predicted[0] - here
-    features, _ = residual_inputs(
-        step,
-        np.zeros_like(step),
-        nearest_other_distances(here[None], present)[0],
-        np.ones(len(here), dtype=np.int64),
+    features, _, step = predicted_step_inputs(
+        OneStepPredictor(config, here[None]), here, None, polygon, step=1
     )
     model.eval()
     with torch.no_grad():
@@ -200,22 +241,15 @@ def score_run_residuals(
             "(score_residuals), which records its own"
         )
     steps, n_robots = positions.shape[0] - 1, positions.shape[1]
-    vertices, counts = pad_polygons([ConvexPolygon(np.asarray(polygon, dtype=np.float64))])
     predictor = OneStepPredictor(config, positions[:1])
-    everyone = np.ones((1, n_robots), dtype=bool)
     log_likelihood = np.zeros((n_robots, steps))
     model.eval()
     for step in range(steps):
-        before = positions[step]
-        predicted = predictor.predict(before[None], everyone, vertices, counts)[0]
-        inputs = residual_inputs(
-            predicted - before,
-            positions[step + 1] - predicted,
-            nearest_other_distances(before[None], everyone)[0],
-            np.full(n_robots, step),
+        features, target, _ = predicted_step_inputs(
+            predictor, positions[step], positions[step + 1], polygon, step
         )
         with torch.no_grad():
-            log_likelihood[:, step] = model.log_prob(*inputs).double().numpy()
+            log_likelihood[:, step] = model.log_prob(features, target).double().numpy()
     return RobotScores(
         dataset=np.full(n_robots, name).astype(np.str_),
         run_id=np.full(n_robots, run_id, dtype=np.int64),
