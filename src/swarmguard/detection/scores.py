@@ -178,6 +178,10 @@ def score_dataset(
         InputError: an unknown run id (see :func:`swarmguard.features.samples_from_dataset`),
             or ``threads`` below 1.
     """
+    if threads is None:
+        threads = torch.get_num_threads()
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise InputError(f"threads: expected a whole number >= 1, got {threads!r}")
     if isinstance(model, ResidualModel):
         from swarmguard.detection.residual import score_residuals  # it builds on this module
 
@@ -185,10 +189,6 @@ def score_dataset(
         if on_runs is not None:
             on_runs(len(np.unique(scores.run_id)))
         return scores
-    if threads is None:
-        threads = torch.get_num_threads()
-    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-        raise InputError(f"threads: expected a whole number >= 1, got {threads!r}")
     robots = dataset.robots
     run_table = dataset.runs.set_index("run_id")
     wanted = chosen_runs(dataset, runs)
