@@ -86,14 +86,17 @@ def test_experiment_lab_end_to_end_at_a_tiny_scale(lab_runs: Path, tmp_path: Pat
                     "lab joint 5%", "lab mean 5%", "lab naive 5%")  # fmt: skip
     penalties = {f"trained on penalty {t}" + c for t in (1, 4) for c in ("", ", cautious 4",
                  ", cautious 16", ", cautious 64")}  # fmt: skip
+    ensemble = {f"residual ensemble {row}, no penalty chosen" for row in five_percent[::4]}
     for fold in (0, 1):  # each fold's choice, made on its own runs, is named with its figures
         chosen = report.split(f"- fold {fold}: ")[1].split(" (on its own runs: FPR ")[0]
-        row, _, labs = chosen.partition(", ")
-        assert row in five_percent and labs in penalties, chosen
+        row, _, labs = chosen.removeprefix("residual ").partition(", ")
+        assert chosen in ensemble or (row in five_percent and labs in penalties), chosen
     assert "(4, 16), (1, 4), (1, 16), (1, 64), (4, 4), (4, 64)" in report
     penalty_64 = (out / "fold-1" / "lab-penalty-64.toml").read_text()
     assert "lighter_penalty 64" in penalty_64.splitlines()[0]
     assert (out / "fold-1" / "lloyd-penalty-1.pt").exists()
+    for stem in ("1", "4", "4+1"):  # the residual models the nested choice also weighs
+        assert (out / "fold-1" / f"residual-penalty-{stem}.pt").exists()
     assert (out / "report" / "residuals.png").stat().st_size > 10_000
     assert "Residuals, fold 1, cautious lab" in report
     cautious = (out / "fold-1" / "cautious-lab.toml").read_text()

@@ -9,7 +9,8 @@ from its simulated normal runs) and once erring towards a noisier lab, the *caut
 simulated normal runs calibrate the criteria (simulation only: a threshold set where the tail is
 at least as heavy as the real one holds on it, while the model stays as sharp as the fitted lab
 allows). The same criteria are also calibrated on the own runs' real normal robots (a lab that
-has some normal runs of its own).
+has some normal runs of its own). The fold's nested choice weighs them beside detectors of other
+lighter penalties and of the one-step residual, choosing on the own runs alone.
 Every detector then decides on the fold's runs, which nothing was fitted to, and the decisions
 of all folds are pooled into one report beside the published hardware numbers (SPEC §9), with
 bootstrap intervals over runs and the residual figure of each fold's identification.
@@ -18,6 +19,7 @@ bootstrap intervals over runs and the residual figure of each fold's identificat
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import os
 import time
@@ -48,11 +50,17 @@ from swarmguard.evaluation import (
 )
 from swarmguard.experiments.progress import Progress, no_progress
 from swarmguard.identification import identify, shuffled_runs_by_variant
-from swarmguard.models import MotionModel, load_model
+from swarmguard.models import MotionModel, ResidualModel, load_model, load_residual_model
 from swarmguard.simulation import PRESETS, ScenarioPreset, load_preset
 from swarmguard.simulation.generate import DatasetJob, generate_dataset, worker_pool
 from swarmguard.simulation.presets import preset_toml
-from swarmguard.training import RECOMMENDED_TRAINING, TrainingConfig, train, training_data_for
+from swarmguard.training import (
+    RECOMMENDED_TRAINING,
+    TrainingConfig,
+    train,
+    train_residual_model,
+    training_data_for,
+)
 from swarmguard.viz import save_report, save_residual_figure
 
 __all__ = [
@@ -187,7 +195,9 @@ def run_lab_experiment(
         nested_penalties, nested_cautious_penalties: the penalties whose labs the nested
             choice also weighs: a model trained on the lab of each of the first, calibrated on
             the cautious lab of each of the second at least as large
-            (:func:`choose_on_own_runs`).
+            (:func:`choose_on_own_runs`); each once as a ``lloyd`` flow and once as a residual
+            model (:class:`~swarmguard.models.ResidualModel`), and a residual model of all the
+            labs trained on, its references from every cautious lab.
         workers: simulation processes (default: all cores).
         on_progress: called as stages advance.
 
@@ -236,25 +246,34 @@ def run_lab_experiment(
             penalty: labs.trained(penalty, data, training, on_progress)
             for penalty, data in train_data.items()
         }
+        residuals = {
+            penalty: labs.residual((penalty,), [data], seed, on_progress)
+            for penalty, data in train_data.items()
+        }
+        kinds = {"": models, "residual ": residuals}
         own_scores = {
-            penalty: score_dataset(model, lab, runs=own_runs.tolist(), name="lab")
-            for penalty, (model, _) in models.items()
+            (kind, penalty): score_dataset(model, lab, runs=own_runs.tolist(), name="lab")
+            for kind, table in kinds.items()
+            for penalty, (model, _) in table.items()
         }
         candidates: dict[str, NestedCandidate] = {}
         fixed: dict[str, Detector] = {}
-        for train_penalty, cautious in pairs:
-            model, metadata = models[train_penalty]
+        for (train_penalty, cautious), kind in itertools.product(pairs, kinds):
+            model, metadata = kinds[kind][train_penalty]
             scores = {
                 "simulation": score_dataset(model, tuning[cautious]),
-                "lab": own_scores[train_penalty],
+                "lab": own_scores[(kind, train_penalty)],
             }
             tuning_sets = {"simulation": tuning[cautious], "lab": lab}
-            recipe = (train_penalty, cautious) == (lighter_penalty, cautious_lighter_penalty)
+            recipe = not kind and (train_penalty, cautious) == (
+                lighter_penalty,
+                cautious_lighter_penalty,
+            )
             simulated_joint = None
             for row in LAB_DETECTORS:
                 label, source, criterion, fpr, confidence = row
                 lab_joint = (source, criterion) == ("lab", "joint")
-                name = _nested_label(label, source, criterion, train_penalty, cautious)
+                name = kind + _nested_label(label, source, criterion, train_penalty, cautious)
                 if not recipe and (fpr != NESTED_FPR or name in candidates):
                     continue
                 try:
@@ -282,8 +301,14 @@ def run_lab_experiment(
                 if fpr == NESTED_FPR and name not in candidates:
                     references = simulated_joint if criterion == "joint" else None
                     candidates[name] = NestedCandidate(
-                        name, row, detector, own_scores[train_penalty], references
+                        name, row, detector, own_scores[(kind, train_penalty)], references
                     )
+        candidates |= _residual_ensemble_candidates(
+            labs.residual(tuple(train_data), list(train_data.values()), seed, on_progress),
+            [tuning[cautious] for cautious in dict.fromkeys(c for _, c in pairs)],
+            lab,
+            own_runs,
+        )
         on_progress(f"score fold {fold}", 1, 1)
         chosen, reason = choose_on_own_runs(list(candidates.values()), lab, own_runs, seed + fold)
         choices.append(f"fold {fold}: {chosen.label} ({reason})")
@@ -417,6 +442,48 @@ def choose_on_own_runs(
     return candidates[-negative_order], reason
 
 
+def _residual_ensemble_candidates(
+    residual: tuple[ResidualModel, dict[str, object]],
+    tuning: Sequence[Dataset],
+    lab: Dataset,
+    own_runs: NDArray[np.int64],
+) -> dict[str, NestedCandidate]:
+    """The nested choice's candidates of a residual model learned from every lab a fold
+    trains on: its joint criterion's references from every cautious lab (each a stratum), the
+    threshold from those simulated robots ("sim") or from the real normal robots of the fold's
+    own runs ("lab"); no lighter penalty chosen."""
+    model, metadata = residual
+    simulated = calibrate_detector(
+        model,
+        metadata,
+        list(tuning),
+        scores=[score_dataset(model, dataset) for dataset in tuning],
+        criterion="joint",
+        fpr=NESTED_FPR,
+    )
+    own_scores = score_dataset(model, lab, runs=own_runs.tolist(), name="lab")
+    on_lab = calibrate_detector(
+        model,
+        metadata,
+        lab,
+        scores=own_scores,
+        criterion="joint",
+        fpr=NESTED_FPR,
+        references=simulated.calibration.criterion,
+    )
+    rows = {row[0]: row for row in LAB_DETECTORS}
+    label = "residual ensemble {}, no penalty chosen"
+    return {
+        label.format(name): NestedCandidate(
+            label.format(name), rows[name], detector, own_scores, references
+        )
+        for name, detector, references in (
+            ("sim joint 5%", simulated, simulated.calibration.criterion),
+            ("lab joint 5%", on_lab, simulated.calibration.criterion),
+        )
+    }
+
+
 def _nested_pairs(
     lighter_penalty: float,
     cautious_lighter_penalty: float,
@@ -519,6 +586,29 @@ class _FoldLabs:
                 progress=lambda n: on_progress(stage, n, runs),
             )
         )
+
+    def residual(
+        self,
+        penalties: tuple[float, ...],
+        data: Sequence[Dataset],
+        seed: int,
+        on_progress: Progress,
+    ) -> tuple[ResidualModel, dict[str, object]]:
+        """The residual model fitted to ``data``, the runs of the labs identified with
+        ``penalties``; kept under the fold's folder, and fitted again only if the data
+        changed."""
+        stem = "+".join(f"{penalty:g}" for penalty in penalties)
+        path = self.folder / f"residual-penalty-{stem}.pt"
+        fingerprints = [dataset.fingerprint for dataset in data]
+        if path.exists():
+            model, metadata = load_residual_model(path)
+            if metadata.get("training", {}).get("datasets") == fingerprints:
+                return model, metadata
+        stage = f"fit fold {self.fold} residual {stem}"
+        on_progress(stage, 0, 1)
+        train_residual_model([dataset.path for dataset in data], path, seed=seed)
+        on_progress(stage, 1, 1)
+        return load_residual_model(path)
 
     def trained(
         self, penalty: float, data: Dataset, training: TrainingConfig, on_progress: Progress
@@ -627,8 +717,11 @@ def _method_section(
         "type at a false-positive rate within 5 %. It weighs the 5 % rows of models trained on "
         "the labs identified with each lighter penalty and calibrated on the cautious labs of "
         f"each (train, cautious) pair: {', '.join(f'({t:g}, {c:g})' for t, c in pairs)}, so "
-        "that the penalties too are chosen inside the training folds. The fold's runs are then "
-        "judged by the chosen detector.",
+        "that the penalties too are chosen inside the training folds; the same rows of residual "
+        "models (the density of each robot's one-step residual from our HERA simulator's "
+        "prediction) fitted to the same labs; and a residual model fitted to every lab trained "
+        "on, its joint references from every cautious lab (`residual ensemble`). The fold's "
+        "runs are then judged by the chosen detector.",
         "",
         *(f"- {choice}" for choice in choices),
         "",
