@@ -120,11 +120,12 @@ def score_residuals(
             else the dynamics the dataset recorded (HERA for real runs).
 
     Returns:
-        One row per robot of the runs, in (run id, robot) order; an action is valid up to the
-        robot's first step without a finite residual (a lost broadcast ends what is scored).
+        One row per robot of the runs, in (run id, robot) order, every action valid.
 
     Raises:
-        InputError: runs recorded with the countermeasure, or an unknown run id.
+        InputError: runs recorded with the countermeasure or with lost broadcasts (the
+            watcher's datasets hold NaN there; score such a run online, where the watcher
+            holds a lost robot's last broadcast), or an unknown run id.
 
     Example:
         >>> import tempfile
@@ -147,6 +148,18 @@ def score_residuals(
             "residual's prediction keeps every robot in the tessellation; score runs without it"
         )
     config = config or prediction_config(model)
+    step_rows = dataset.steps
+    mine = np.isin(step_rows["run_id"].to_numpy(), wanted)
+    broadcast = step_rows[["broadcast_x", "broadcast_y"]].to_numpy()[mine]
+    lost = ~np.isfinite(broadcast).all(axis=1)
+    if lost.any():
+        runs_lost = np.unique(step_rows["run_id"].to_numpy()[mine][lost])
+        raise InputError(
+            f"runs: {runs_lost[:5].tolist()} have lost broadcasts (NaN positions), and the "
+            "residual's prediction needs every robot's broadcast at every step; score complete "
+            "runs, or run the detector online (swarmguard watch), where a lost robot's last "
+            "broadcast is held"
+        )
     residuals = one_step_residuals(dataset, config, runs=wanted.tolist(), behaviours=None)
     features, target = residual_inputs(
         residuals.predicted_action,
