@@ -182,3 +182,26 @@ def test_one_run_scores_as_online_bit_for_bit_and_the_watcher_replays_it(
     assert replayed.exit_code == 0, replayed.output
     decided = detector.decide(detector.score(read_dataset(tmp_path / "replayed")))
     np.testing.assert_array_equal(decided.first_flag_step, detector.decide(offline).first_flag_step)
+
+
+def test_online_it_takes_lost_broadcasts_late_robots_and_exclusions(lab: dict[str, Path]) -> None:
+    """A robot silent at one boundary has no action into or out of it, one that joins late is
+    scored from its second boundary, and one the swarm leaves out is not scored (those it
+    displaced settle), while the others go on being scored."""
+    detector = load_detector(lab["detector"])
+    run = read_dataset(lab["test"]).arrays(1)
+    ids = np.arange(run.broadcast.shape[1])
+    online = OnlineDetector(detector)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OutsideEnvelopeWarning)
+        late = ids[-1]
+        first = online.update(0, ids[:-1], run.broadcast[0, :-1], run.polygon)
+        assert late not in first.robot_ids
+        joined = online.update(1, ids, run.broadcast[1], run.polygon)
+        assert np.isnan(joined.log_likelihood[-1]) and np.isfinite(joined.log_likelihood[:-1]).all()
+        silent = online.update(2, ids[1:], run.broadcast[2, 1:], run.polygon)
+        assert np.isfinite(silent.log_likelihood).all()  # the late robot is scored now
+        back = online.update(3, ids, run.broadcast[3], run.polygon)
+        assert np.isnan(back.log_likelihood[0])  # no action out of a boundary it missed
+        left_out = online.update(4, ids, run.broadcast[4], run.polygon, excluded_ids=[ids[1]])
+        assert np.isnan(left_out.log_likelihood[1]) and np.isfinite(left_out.log_likelihood).any()
