@@ -170,7 +170,6 @@ def score_residuals(
     model.eval()
     with torch.no_grad():
         density = model.log_prob(features, target).double().numpy()
-    density[~(np.isfinite(residuals.residual).all(axis=1))] = np.nan
     robots = dataset.robots
     keep = np.isin(robots["run_id"].to_numpy(), wanted)
     run_id = robots["run_id"].to_numpy()[keep].astype(np.int64)
@@ -184,7 +183,8 @@ def score_residuals(
     )
     log_likelihood = np.full((len(run_id), steps), np.nan)
     log_likelihood[row, residuals.step] = density
-    valid = np.cumprod(np.isfinite(log_likelihood), axis=1).astype(bool)
+    valid = np.zeros(log_likelihood.shape, dtype=bool)  # each run's steps: shorter runs end early
+    valid[row, residuals.step] = True
     return RobotScores(
         dataset=np.full(len(run_id), name or dataset.path.name).astype(np.str_),
         run_id=run_id,
