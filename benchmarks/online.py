@@ -26,6 +26,7 @@ import numpy as np
 from swarmguard.data import read_dataset
 from swarmguard.detection import Detector, OnlineDetector, OutsideEnvelopeWarning
 from swarmguard.evaluation import evaluate
+from swarmguard.models import ResidualModel
 from swarmguard.pretrained import load_named_detector
 from swarmguard.simulation import PRESETS
 from swarmguard.simulation.generate import DatasetJob, generate_dataset
@@ -82,8 +83,10 @@ def main() -> None:
     parser.add_argument("--work", type=Path, default=None, help="keep the simulated runs here")
     args = parser.parse_args()
     detector = load_named_detector(args.detector)
-    nearest = detector.model.encoder.neighbours
-    print(f"detector_neighbours: {nearest if nearest is not None else 'all'} robots")
+    residual = isinstance(detector.model, ResidualModel)  # its robots are predicted, not read
+    nearest = None if residual else detector.model.encoder.neighbours
+    if not residual:
+        print(f"detector_neighbours: {nearest if nearest is not None else 'all'} robots")
     milliseconds = {}
     for robots in (100, 1000, 10000):
         milliseconds[robots] = online_step_milliseconds(detector, robots)
@@ -91,6 +94,8 @@ def main() -> None:
     print(f"online_step_ratio_10000_to_1000: {milliseconds[10000] / milliseconds[1000]:.1f} x")
     late = online_step_milliseconds(detector, 1000, after=500)
     print(f"online_step_ms_1000_robots_after_500_steps: {late:.1f} ms")
+    if residual:
+        return
     everyone = detector.reading(None)
     print(
         f"online_step_ms_1000_robots_reading_all: {online_step_milliseconds(everyone, 1000):.1f} ms"

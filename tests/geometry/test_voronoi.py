@@ -17,6 +17,7 @@ from swarmguard.geometry import (
     cell_second_moments,
     convex_hull_polygon,
     coverage_cost,
+    nearest_other_distances,
     nearest_site_owns,
     pad_polygons,
     voronoi,
@@ -279,3 +280,20 @@ def test_power_weights_are_checked_and_taken_by_large_swarms_too() -> None:
         voronoi_cells(sites, SQUARE.vertices, weights=np.zeros(80))
     with pytest.raises(InputError, match="finite weight"):
         voronoi_cells(sites, SQUARE.vertices, weights=np.full((1, 80), np.nan))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_large_swarms_find_their_nearest_neighbours_by_tree_to_the_bit(seed: int) -> None:
+    """Beyond NEAREST_BY_TREE_ROBOTS robots the k-d tree gives every pairwise minimum exactly,
+    coincident robots, ties and absent robots included."""
+    rng = np.random.default_rng(seed)
+    runs, robots = 2, voronoi.NEAREST_BY_TREE_ROBOTS + 40
+    positions = np.round(rng.uniform(0.0, 6.0, (runs, robots, 2)), 1)  # ties and coincidences
+    positions[:, :10] = positions[:, 10:20]
+    present = rng.random((runs, robots)) < 0.7
+    present[1] = False
+    present[1, 3] = True  # one robot alone: inf for it, its distance for the others
+    others = present[:, None, :] & ~np.eye(robots, dtype=bool)
+    gaps = np.linalg.norm(positions[:, :, None] - positions[:, None], axis=-1)
+    pairwise = np.min(np.where(others, gaps, np.inf), axis=-1)
+    np.testing.assert_array_equal(nearest_other_distances(positions, present), pairwise)

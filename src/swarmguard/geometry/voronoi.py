@@ -502,6 +502,11 @@ def nearest_site_owns(
     return ~np.any(closer, axis=-1)
 
 
+#: Robots per swarm beyond which :func:`nearest_other_distances` searches a k-d tree rather than
+#: every pair.
+NEAREST_BY_TREE_ROBOTS = 256
+
+
 def nearest_other_distances(positions: ArrayLike, present: ArrayLike) -> NDArray[np.float64]:
     """Each robot's distance to the nearest other present robot of its run.
 
@@ -518,6 +523,28 @@ def nearest_other_distances(positions: ArrayLike, present: ArrayLike) -> NDArray
         [[5.0, 5.0, 7.81]]
     """
     pts = np.asarray(positions, dtype=np.float64)
-    others = np.asarray(present, dtype=bool)[:, None, :] & ~np.eye(pts.shape[1], dtype=bool)
+    mask = np.asarray(present, dtype=bool)
+    if pts.shape[1] > NEAREST_BY_TREE_ROBOTS:
+        return _nearest_by_tree(pts, mask)
+    others = mask[:, None, :] & ~np.eye(pts.shape[1], dtype=bool)
     gaps = np.linalg.norm(pts[:, :, None] - pts[:, None], axis=-1)
     return np.min(np.where(others, gaps, np.inf), axis=-1)
+
+
+def _nearest_by_tree(pts: NDArray[np.float64], present: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """:func:`nearest_other_distances` by a k-d tree per run, for large swarms (the pairwise
+    distances of 10,000 robots take seconds): each robot's nearest other present robot is found
+    by the tree, and its distance computed as the pairwise one is, so the two agree to the bit."""
+    nearest = np.full(present.shape, np.inf)
+    for run in range(pts.shape[0]):
+        members = np.flatnonzero(present[run])
+        if members.size == 0:
+            continue
+        _, found = cKDTree(pts[run, members]).query(pts[run], k=min(2, members.size))
+        found = members[np.asarray(found).reshape(pts.shape[1], -1)]
+        robots = np.arange(pts.shape[1])
+        pick = np.where(found[:, 0] == robots, found[:, -1], found[:, 0])
+        other = pick != robots
+        gap = np.linalg.norm(pts[run, robots[other]] - pts[run, pick[other]], axis=-1)
+        nearest[run, robots[other]] = gap
+    return nearest
