@@ -29,7 +29,6 @@ counts, and ``<detector>_fpr_fold<k>``.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -44,24 +43,13 @@ from benchmarks.lab_physics import (
 )
 from swarmguard.data import read_dataset, robot_truth
 from swarmguard.detection import calibrate_detector, score_residuals
-from swarmguard.identification import Residuals, one_step_residuals
+from swarmguard.identification import Residuals, concatenate_residuals, one_step_residuals
 from swarmguard.training import fit_residual_model
 
 
 def pooled_residuals(folders: Sequence[Path]) -> Residuals:
     """The normal robots' residuals of several simulated datasets, their run ids kept apart."""
-    parts = [
-        dataclasses.replace(residuals, run_id=residuals.run_id + offset * 10**7)
-        for offset, residuals in enumerate(
-            one_step_residuals(read_dataset(folder)) for folder in folders
-        )
-    ]
-    return Residuals(
-        **{
-            field.name: np.concatenate([getattr(part, field.name) for part in parts])
-            for field in dataclasses.fields(Residuals)
-        }
-    )
+    return concatenate_residuals([one_step_residuals(read_dataset(f)) for f in folders])
 
 
 def main() -> None:

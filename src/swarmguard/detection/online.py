@@ -53,9 +53,7 @@ from swarmguard.detection.envelope import OutsideEnvelopeWarning
 from swarmguard.detection.residual import predicted_step_inputs, prediction_config
 from swarmguard.errors import InputError
 from swarmguard.features import HELD_BROADCAST_STEPS, SETTLE_STEPS, displaced_by_exclusion
-from swarmguard.geometry import (
-    polygon_area_centroid,
-)
+from swarmguard.geometry import polygon_area_centroid
 from swarmguard.identification import OneStepPredictor
 from swarmguard.models import ModelInput, ResidualModel
 from swarmguard.simulation import StepVerdict

@@ -14,7 +14,7 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 
 from swarmguard.data import Dataset
-from swarmguard.detection.scores import RobotScores, chosen_runs
+from swarmguard.detection.scores import RobotScores, ScoreLayout
 from swarmguard.errors import InputError
 from swarmguard.geometry import ConvexPolygon, nearest_other_distances, pad_polygons
 from swarmguard.identification import OneStepPredictor, one_step_residuals
@@ -139,9 +139,10 @@ def score_residuals(
         >>> scores.valid.shape[0] == len(dataset.robots), bool(scores.valid[:, 0].all())
         (True, True)
     """
-    table = dataset.runs.set_index("run_id")
-    wanted = chosen_runs(dataset, runs)
-    guarded = wanted[table.loc[wanted, "countermeasure"].to_numpy().astype(bool)]
+    layout = ScoreLayout.of(dataset, runs)
+    wanted = layout.runs
+    recorded = dataset.runs.set_index("run_id").loc[wanted, "countermeasure"]
+    guarded = wanted[recorded.to_numpy().astype(bool)]
     if guarded.size:
         raise InputError(
             f"runs: {guarded[:5].tolist()} were recorded with the countermeasure, and the "
@@ -170,29 +171,19 @@ def score_residuals(
     model.eval()
     with torch.no_grad():
         density = model.log_prob(features, target).double().numpy()
-    robots = dataset.robots
-    keep = np.isin(robots["run_id"].to_numpy(), wanted)
-    run_id = robots["run_id"].to_numpy()[keep].astype(np.int64)
-    robot = robots["robot"].to_numpy()[keep].astype(np.int32)
-    order = np.lexsort((robot, run_id))
-    run_id, robot = run_id[order], robot[order]
-    steps = int(table.loc[wanted, "n_steps"].max())
-    row = np.searchsorted(
-        run_id * (robot.max(initial=0) + 1) + robot,
-        residuals.run_id * (robot.max(initial=0) + 1) + residuals.robot,
-    )
-    log_likelihood = np.full((len(run_id), steps), np.nan)
-    log_likelihood[row, residuals.step] = density
+    at = (layout.rows(residuals.run_id, residuals.robot), residuals.step)
+    log_likelihood = np.full((len(layout.run_id), layout.steps), np.nan)
+    log_likelihood[at] = density
     valid = np.zeros(log_likelihood.shape, dtype=bool)  # each run's steps: shorter runs end early
-    valid[row, residuals.step] = True
+    valid[at] = True
     return RobotScores(
-        dataset=np.full(len(run_id), name or dataset.path.name).astype(np.str_),
-        run_id=run_id,
-        robot=robot,
-        log_likelihood=np.where(valid, log_likelihood, np.nan),
+        dataset=np.full(len(layout.run_id), name or dataset.path.name).astype(np.str_),
+        run_id=layout.run_id,
+        robot=layout.robot,
+        log_likelihood=log_likelihood,
         out_of_support=np.zeros(valid.shape, dtype=bool),
         valid=valid,
-        swarm_size=table.loc[run_id, "n_robots"].to_numpy().astype(np.int64),
+        swarm_size=layout.swarm_size,
     )
 
 

@@ -111,18 +111,53 @@ def concatenate_scores(parts: Sequence[RobotScores]) -> RobotScores:
     )
 
 
-def chosen_runs(dataset: Dataset, runs: Sequence[int] | None) -> NDArray[np.int64]:
-    """The run ids to score, sorted: ``runs``, or all of the dataset's if None.
+@dataclass(frozen=True, eq=False)
+class ScoreLayout:
+    """Where each robot of some runs of a dataset goes in :class:`RobotScores`: one row per
+    robot, in (run id, robot) order, one column per step.
 
-    Raises:
-        InputError: an id that is not a run of the dataset.
+    Attributes:
+        runs: (R,) int64, the run ids scored, sorted. run_id: (M,) int64 and robot: (M,)
+            int32, each row's robot. swarm_size: (M,) int64, robots in its run.
+        steps: columns, the longest run's steps. first_row: (R,) int64, each run's first row.
     """
-    known = dataset.runs["run_id"].to_numpy()
-    wanted = np.sort(known if runs is None else np.asarray(runs, np.int64)).astype(np.int64)
-    unknown = np.setdiff1d(wanted, known)
-    if unknown.size:
-        raise InputError(f"runs: {unknown[:5].tolist()} are not runs of {dataset.path}")
-    return wanted
+
+    runs: NDArray[np.int64]
+    run_id: NDArray[np.int64]
+    robot: NDArray[np.int32]
+    swarm_size: NDArray[np.int64]
+    steps: int
+    first_row: NDArray[np.int64]
+
+    @classmethod
+    def of(cls, dataset: Dataset, runs: Sequence[int] | None) -> ScoreLayout:
+        """The layout of ``runs`` (None: every run) of ``dataset``.
+
+        Raises:
+            InputError: an id that is not a run of the dataset.
+        """
+        run_table = dataset.runs.set_index("run_id")
+        known = run_table.index.to_numpy()
+        wanted = np.sort(known if runs is None else np.asarray(runs, np.int64)).astype(np.int64)
+        unknown = np.setdiff1d(wanted, known)
+        if unknown.size:
+            raise InputError(f"runs: {unknown[:5].tolist()} are not runs of {dataset.path}")
+        robots = dataset.robots
+        keep = np.isin(robots["run_id"].to_numpy(), wanted)
+        run_id = robots["run_id"].to_numpy()[keep].astype(np.int64)
+        first_row = np.cumsum(np.bincount(np.searchsorted(wanted, run_id), minlength=len(wanted)))
+        return cls(
+            runs=wanted,
+            run_id=run_id,
+            robot=robots["robot"].to_numpy()[keep].astype(np.int32),
+            swarm_size=run_table.loc[run_id, "n_robots"].to_numpy().astype(np.int64),
+            steps=int(run_table.loc[wanted, "n_steps"].to_numpy().max(initial=0)),
+            first_row=np.concatenate([[0], first_row[:-1]]).astype(np.int64),
+        )
+
+    def rows(self, run_ids: NDArray[np.int64], robots: NDArray[np.int32]) -> NDArray[np.int64]:
+        """The row of each (run id, robot)."""
+        return self.first_row[np.searchsorted(self.runs, run_ids)] + robots
 
 
 @contextlib.contextmanager
@@ -189,21 +224,11 @@ def score_dataset(
         if on_runs is not None:
             on_runs(len(np.unique(scores.run_id)))
         return scores
-    robots = dataset.robots
-    run_table = dataset.runs.set_index("run_id")
-    wanted = chosen_runs(dataset, runs)
-    keep = np.isin(robots["run_id"].to_numpy(), wanted)
-    run_id = robots["run_id"].to_numpy()[keep].astype(np.int64)
-    robot = robots["robot"].to_numpy()[keep].astype(np.int32)
-    n_steps = run_table.loc[wanted, "n_steps"].to_numpy().astype(np.int64)
-    steps = int(n_steps.max(initial=0))
-    first_row = np.cumsum(np.bincount(np.searchsorted(wanted, run_id), minlength=len(wanted)))
-    first_row = np.concatenate([[0], first_row[:-1]])
-    log_likelihood = np.full((len(run_id), steps), np.nan)
-    out_of_support = np.zeros((len(run_id), steps), dtype=bool)
-    valid = np.zeros((len(run_id), steps), dtype=bool)  # an action is valid once it is scored
-
-    swarm_size = run_table.loc[run_id, "n_robots"].to_numpy().astype(np.int64)
+    layout = ScoreLayout.of(dataset, runs)
+    wanted, shape = layout.runs, (len(layout.run_id), layout.steps)
+    log_likelihood = np.full(shape, np.nan)
+    out_of_support = np.zeros(shape, dtype=bool)
+    valid = np.zeros(shape, dtype=bool)  # an action is valid once it is scored
     model.eval()
 
     def score_chunk(chunk: NDArray[np.int64]) -> tuple[tuple[NDArray, NDArray], NDArray, NDArray]:
@@ -217,7 +242,7 @@ def score_dataset(
                 parts.append(model.log_score(inputs[part], actions[part]))
         density = torch.cat([d for d, _ in parts]) if parts else torch.zeros(0)
         outside = torch.cat([o for _, o in parts]) if parts else torch.zeros(0, dtype=torch.bool)
-        rows = first_row[np.searchsorted(wanted, samples.run_ids)] + samples.robots
+        rows = layout.rows(samples.run_ids, samples.robots)
         return (rows, samples.steps), density.double().numpy(), outside.numpy()
 
     chunks = [wanted[s : s + _RUNS_PER_CHUNK] for s in range(0, len(wanted), _RUNS_PER_CHUNK)]
@@ -231,13 +256,13 @@ def score_dataset(
             if on_runs is not None:
                 on_runs(len(chunk))
     return RobotScores(
-        dataset=np.full(len(run_id), name or dataset.path.name).astype(np.str_),
-        run_id=run_id,
-        robot=robot,
+        dataset=np.full(len(layout.run_id), name or dataset.path.name).astype(np.str_),
+        run_id=layout.run_id,
+        robot=layout.robot,
         log_likelihood=log_likelihood,
         out_of_support=out_of_support,
         valid=valid,
-        swarm_size=swarm_size,
+        swarm_size=layout.swarm_size,
     )
 
 

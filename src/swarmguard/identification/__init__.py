@@ -23,6 +23,7 @@ from swarmguard.identification.fit import (
 from swarmguard.identification.prediction import OneStepPredictor
 from swarmguard.identification.residuals import (
     Residuals,
+    concatenate_residuals,
     one_step_residuals,
     recorded_config,
     residuals_from_arrays,
@@ -37,6 +38,7 @@ __all__ = [
     "Identification",
     "OneStepPredictor",
     "Residuals",
+    "concatenate_residuals",
     "identify",
     "one_step_residuals",
     "recorded_config",

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,6 +30,7 @@ from swarmguard.simulation.config import SimulationConfig
 
 __all__ = [
     "Residuals",
+    "concatenate_residuals",
     "one_step_residuals",
     "recorded_config",
     "residuals_from_arrays",
@@ -85,6 +86,35 @@ class Residuals:
     def select(self, rows: NDArray[np.bool_] | NDArray[np.int64]) -> Residuals:
         """The robot-steps at ``rows`` (a mask or indices)."""
         return Residuals(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})
+
+
+def concatenate_residuals(parts: Sequence[Residuals]) -> Residuals:
+    """The robot-steps of several measurements (of different datasets, say) as one, each part's
+    run ids moved past the previous parts' so that no two parts share a run: what a split by
+    run needs.
+
+    Raises:
+        InputError: no part.
+
+    Example:
+        >>> part = Residuals(np.array([0, 2]), np.zeros(2, np.int32), np.zeros(2, np.int32),
+        ...     np.array(["normal"] * 2), np.array([""] * 2), np.ones(2), np.zeros((2, 2)),
+        ...     np.zeros((2, 2)))
+        >>> concatenate_residuals([part, part]).run_id.tolist()
+        [0, 2, 3, 5]
+    """
+    if not parts:
+        raise InputError("parts: expected at least one measurement of residuals")
+    shifted, offset = [], 0
+    for part in parts:
+        shifted.append(replace(part, run_id=part.run_id + offset))
+        offset += int(part.run_id.max(initial=-1)) + 1
+    return Residuals(
+        **{
+            f.name: np.concatenate([getattr(part, f.name) for part in shifted])
+            for f in fields(Residuals)
+        }
+    )
 
 
 def run_variants(dataset: Dataset) -> dict[int, str]:

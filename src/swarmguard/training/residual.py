@@ -16,7 +16,6 @@ Example:
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -30,7 +29,12 @@ from swarmguard.checks import check_count, check_positive, check_probability
 from swarmguard.data import read_dataset
 from swarmguard.detection import Envelope, prediction_settings
 from swarmguard.errors import InputError
-from swarmguard.identification import Residuals, one_step_residuals, recorded_config
+from swarmguard.identification import (
+    Residuals,
+    concatenate_residuals,
+    one_step_residuals,
+    recorded_config,
+)
 from swarmguard.models.residual import ResidualModel, residual_inputs, save_residual_model
 
 __all__ = ["ResidualFit", "fit_residual_model", "train_residual_model"]
@@ -174,18 +178,7 @@ def train_residual_model(
             f"data: the datasets were simulated with different loop settings ({settings}); "
             "a residual model predicts with one: train on datasets of one lab"
         )
-    parts = [one_step_residuals(dataset) for dataset in datasets]
-    offset = 0
-    shifted = []
-    for part in parts:  # run ids kept apart, so the held-out share stays by run
-        shifted.append(dataclasses.replace(part, run_id=part.run_id + offset))
-        offset += int(part.run_id.max(initial=-1)) + 1
-    residuals = Residuals(
-        **{
-            field.name: np.concatenate([getattr(part, field.name) for part in shifted])
-            for field in dataclasses.fields(Residuals)
-        }
-    )
+    residuals = concatenate_residuals([one_step_residuals(dataset) for dataset in datasets])
     fit = fit_residual_model(
         residuals,
         epochs=epochs,
