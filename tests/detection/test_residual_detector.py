@@ -29,7 +29,6 @@ from swarmguard.detection import (
 )
 from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.models import ResidualModel, load_residual_model
-from swarmguard.redteam import DetectorGuard
 from swarmguard.simulation import load_preset
 from swarmguard.simulation.generate import DatasetJob, generate_dataset
 from swarmguard.training import train_residual_model
@@ -108,8 +107,6 @@ def test_online_scores_equal_offline_ones_and_survive_a_restart(lab: dict[str, P
 
 def test_what_cannot_take_a_residual_detector_says_so(lab: dict[str, Path]) -> None:
     detector = load_detector(lab["detector"])
-    with pytest.raises(ConfigurationError, match="attackers know flow detectors"):
-        DetectorGuard(detector)
     with pytest.raises(ConfigurationError, match="no context of neighbours"):
         detector.reading(4)
     unknowing = dataclasses.replace(detector, model=ResidualModel())

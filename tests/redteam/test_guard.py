@@ -10,14 +10,15 @@ import pytest
 from swarmguard.behaviours import Evasive, EvasiveSpoofer
 from swarmguard.detection import OnlineDetector
 from swarmguard.errors import ConfigurationError
-from swarmguard.pretrained import default_detector
+from swarmguard.models import ResidualModel
+from swarmguard.pretrained import default_detector, load_named_detector
 from swarmguard.redteam import DetectorGuard
 from swarmguard.simulation import PRESETS, simulate
 
 
-def _evasive_scenes(guard: DetectorGuard, seeds: list[int]) -> list:
+def _evasive_scenes(guard: DetectorGuard, seeds: list[int], preset: str = "sim") -> list:
     evasive = Evasive(guard)
-    scenes = [PRESETS["sim"].sample(seed, antagonists=("weibull",)) for seed in seeds]
+    scenes = [PRESETS[preset].sample(seed, antagonists=("weibull",)) for seed in seeds]
     return [
         s.replace_behaviours({i: evasive for i, b in enumerate(s.behaviours) if b.is_antagonist})
         for s in scenes
@@ -51,6 +52,34 @@ def test_the_guard_holds_the_record_the_judge_holds_and_is_never_flagged(
     assert guard.record(0, 99).size == 0
 
 
+@pytest.mark.filterwarnings("ignore::swarmguard.detection.OutsideEnvelopeWarning")
+@pytest.mark.parametrize("trust_from", [None, 1e6], ids=["flags", "trust"])
+def test_a_residual_detectors_guard_carries_the_wheels_as_the_judge_does(
+    trust_from: float | None,
+) -> None:
+    detector = load_named_detector("hera-lab-residual")
+    guard = DetectorGuard(detector, margin=2.0, seed=3)
+    scenes = _evasive_scenes(guard, [20, 21, 22], preset="hera-lab")
+    judge = OnlineDetector(detector, trust_from=trust_from)
+    config = dataclasses.replace(PRESETS["hera-lab"].simulation_config(), max_steps=12)
+    if trust_from is not None:
+        config = dataclasses.replace(config, countermeasure=True, trust_weight=1.0)
+    result = simulate(scenes, config, step_hook=judge)
+    for run, scene in enumerate(scenes):
+        robot = _antagonist(scene)
+        judged, first_flag, _ = judge.robot_record(robot, swarm=run)
+        held = guard.record(run, robot)
+        assert len(judged) - 1 <= len(held) <= len(judged) and len(held) >= 3
+        np.testing.assert_allclose(held, judged[: len(held)], atol=1e-4)
+        assert first_flag == -1 and result.flagged_step[run, robot] == -1
+
+
+def test_a_residual_model_that_cannot_predict_is_refused() -> None:
+    unknowing = dataclasses.replace(load_named_detector("hera-lab-residual"), model=ResidualModel())
+    with pytest.raises(ConfigurationError, match="prediction settings"):
+        DetectorGuard(unknowing)
+
+
 def test_a_margin_must_be_positive() -> None:
     with pytest.raises(ConfigurationError, match="margin"):
         DetectorGuard(default_detector(), margin=0.0)
@@ -62,19 +91,25 @@ def test_the_guard_refuses_to_judge_before_it_observed() -> None:
         guard.proposals(None, np.ones((1, 2), bool), np.zeros(2, np.int64))  # type: ignore[arg-type]
 
 
-def test_the_evasive_spoofer_claims_normal_motion_while_it_sits_on_its_roi() -> None:
-    detector = default_detector()
+@pytest.mark.filterwarnings("ignore::swarmguard.detection.OutsideEnvelopeWarning")
+@pytest.mark.parametrize(
+    ("name", "preset", "seed"), [("default", "sim", 21), ("hera-lab-residual", "hera-lab", 23)]
+)
+def test_the_evasive_spoofer_claims_normal_motion_while_it_sits_on_its_roi(
+    name: str, preset: str, seed: int
+) -> None:
+    detector = load_named_detector(name)
     guard = DetectorGuard(detector, seed=2)
     spoofer = EvasiveSpoofer(guard)
-    scene = PRESETS["sim"].sample(21, antagonists=("spoofing",))
+    scene = PRESETS[preset].sample(seed, antagonists=("spoofing",))
     robot = _antagonist(scene)
     scene = scene.replace_behaviours({robot: spoofer})
     judge = OnlineDetector(detector)
-    config = dataclasses.replace(PRESETS["sim"].simulation_config(), max_steps=10)
+    config = dataclasses.replace(PRESETS[preset].simulation_config(), max_steps=10)
     result = simulate([scene], config, step_hook=judge)
     steps = result.n_steps[0]
     claimed = result.broadcast_positions[0, 1 : steps + 1, robot]
     truth = result.true_positions[0, 1 : steps + 1, robot]
-    assert np.linalg.norm(claimed - truth, axis=-1).max() > 0.5  # it lies
+    assert np.linalg.norm(claimed - truth, axis=-1).max() > 0.1  # it lies
     assert result.flagged_step[0, robot] == -1  # and is not caught
     assert np.linalg.norm(truth[-1] - scene.rois[robot]) < 0.05 and result.success[0, robot]

@@ -12,11 +12,19 @@ p-value stays at least ``margin`` times the level it is flagged at. A first acti
 as if a typical one came before it: a criterion may skip it, but a robot that spends it far
 from its centroid finds no normal-looking action from there (measured: charging on the first
 step gets the robot flagged on the second).
+
+A flow detector scores an action in the robot's encoded context; a residual detector scores
+what is left of it once our simulator predicted the step from the broadcasts, the wheels'
+state carried on (:class:`~swarmguard.identification.OneStepPredictor`). The guard of a
+residual detector carries each guarded robot's predicted wheels' state as the judge does, so
+it too holds the judge's record of the robot, and its model's samples are the predicted step
+plus drawn residuals.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -24,10 +32,12 @@ from numpy.typing import NDArray
 
 from swarmguard.behaviours import PlanContext
 from swarmguard.checks import check_count, check_positive
-from swarmguard.detection import Detector
+from swarmguard.detection import Detector, prediction_config
 from swarmguard.errors import ConfigurationError
-from swarmguard.geometry import pad_polygons
-from swarmguard.models import ModelInput, ResidualModel
+from swarmguard.geometry import nearest_other_distances, pad_polygons
+from swarmguard.identification import OneStepPredictor
+from swarmguard.models import ModelInput, ResidualModel, residual_inputs
+from swarmguard.models.residual import residual_from_frame
 
 __all__ = ["DetectorGuard"]
 
@@ -35,30 +45,179 @@ __all__ = ["DetectorGuard"]
 _TYPICAL_SAMPLES = 16
 
 
+@dataclass(frozen=True)
+class _PredictedStep:
+    """What a residual detector scores a robot's next action against: the step predicted
+    from the boundary it starts at (metres), the nearest other robot's distance there
+    (metres) and the action's index (0 = the first, from rest)."""
+
+    step: NDArray[np.float64]
+    nearest_m: float
+    index: int
+
+
 @dataclass
 class _Record:
-    """One guarded robot: its log-likelihoods so far, and its context and broadcast at the
-    last boundary it planned at (to score the action that ends at the next)."""
+    """One guarded robot: its log-likelihoods so far, its context and broadcast at the last
+    boundary it planned at (to score the action that ends at the next), and, for a residual
+    detector, its predicted wheels' state."""
 
     log_likelihood: list[float] = field(default_factory=list)
-    inputs: ModelInput | None = None
+    inputs: ModelInput | _PredictedStep | None = None
     broadcast: NDArray[np.float64] | None = None
+    wheels: dict[str, list[float] | float] | None = None
+
+
+class _ActionScores(Protocol):
+    """How a detector's model scores K guarded robots' actions at one boundary."""
+
+    def take(self, context: PlanContext, robots: NDArray[np.bool_], records: list[_Record]) -> None:
+        """Take the K robots' contexts at this boundary (and keep each in its record)."""
+        ...
+
+    def realised(self, records: list[_Record], actions: NDArray[np.float64]) -> NDArray:
+        """(M,) float64: log p of the actions (M, 2) metres that M robots realised from the
+        contexts their records keep."""
+        ...
+
+    def sample(self, n: int, generator: torch.Generator) -> NDArray[np.float64]:
+        """(n, K, 2) float64, metres: actions the model draws at the K contexts."""
+        ...
+
+    def log_p(self, actions: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(K, C) float64: log p of C candidate actions (K, C, 2) metres per context."""
+        ...
+
+
+class _FlowActions:
+    """A flow's scores: p(action | the robot's encoded context)."""
+
+    def __init__(self, detector: Detector) -> None:
+        self.model = detector.model
+        self._inputs: ModelInput | None = None
+
+    def take(self, context: PlanContext, robots: NDArray[np.bool_], records: list[_Record]) -> None:
+        run_rows = np.flatnonzero(robots.any(axis=1))
+        vertices, counts = pad_polygons([context.polygons[row] for row in run_rows])
+        asking = robots[run_rows]
+        taking_part = context.participating[run_rows] | asking  # each asker sees itself
+        positions = np.where(taking_part[..., None], context.broadcast_positions[run_rows], 0.0)
+        weights = None if context.power_weights is None else context.power_weights[run_rows]
+        batch = self.model.encoder.encode(
+            positions, taking_part, vertices, counts, include=asking, weights=weights
+        )
+        self._inputs = ModelInput.from_context(batch)
+        for k, record in enumerate(records):
+            record.inputs = self._inputs[k]
+
+    def realised(self, records: list[_Record], actions: NDArray[np.float64]) -> NDArray:
+        inputs = ModelInput.concatenate([record.inputs for record in records])
+        return self._score(inputs, actions)
+
+    def _score(self, inputs: ModelInput, actions: NDArray[np.float64]) -> NDArray[np.float64]:
+        with torch.no_grad():
+            density = self.model.log_score(inputs, torch.as_tensor(actions, dtype=torch.float32))
+        return density[0].double().numpy()
+
+    def sample(self, n: int, generator: torch.Generator) -> NDArray[np.float64]:
+        with torch.no_grad():
+            return self.model.sample(self._inputs, n, generator).double().numpy()
+
+    def log_p(self, actions: NDArray[np.float64]) -> NDArray[np.float64]:
+        n_robots, n_candidates = actions.shape[:2]
+        repeated = self._inputs[torch.arange(n_robots).repeat_interleave(n_candidates)]
+        return self._score(repeated, actions.reshape(-1, 2)).reshape(n_robots, n_candidates)
+
+
+class _ResidualActions:
+    """A residual model's scores: p(action − the predicted step | the predicted step)."""
+
+    def __init__(self, detector: Detector) -> None:
+        self.model: ResidualModel = detector.model
+        config = prediction_config(self.model)
+        if config is None:
+            raise ConfigurationError(
+                "detector: its residual model keeps no prediction settings, so the guard cannot "
+                "predict a robot's step as the judge does; fit it with prediction=..."
+            )
+        self.config = config
+        self._current: list[_PredictedStep] = []
+
+    def take(self, context: PlanContext, robots: NDArray[np.bool_], records: list[_Record]) -> None:
+        """Drive every guarded robot one predicted step from the broadcasts, its wheels' state
+        carried from its last (at rest when first seen), in the cells of the robots taking
+        part, as the judge does."""
+        run_rows = np.flatnonzero(robots.any(axis=1))
+        asking = robots[run_rows]
+        positions = context.broadcast_positions[run_rows]
+        taking_part = context.participating[run_rows]
+        predictor = OneStepPredictor(self.config, positions)
+        slots = list(zip(*np.nonzero(asking), strict=True))
+        for (row, robot), record in zip(slots, records, strict=True):
+            if record.wheels is not None:
+                predictor.set_robot_state(int(row), int(robot), record.wheels)
+        vertices, counts = pad_polygons([context.polygons[row] for row in run_rows])
+        weights = None if context.power_weights is None else context.power_weights[run_rows]
+        predicted = predictor.predict(
+            positions, asking, vertices, counts, participating=taking_part, weights=weights
+        )
+        steps = (predicted - positions)[asking]
+        nearest = nearest_other_distances(positions, taking_part)[asking]
+        self._current = []
+        for k, ((row, robot), record) in enumerate(zip(slots, records, strict=True)):
+            record.wheels = predictor.robot_state(int(row), int(robot))
+            record.inputs = _PredictedStep(steps[k], float(nearest[k]), context.step)
+            self._current.append(record.inputs)
+
+    def _score(
+        self, predicted: list[_PredictedStep], actions: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """(M,) log p of actions (M, 2) metres, one against each of M predicted steps."""
+        steps = np.stack([p.step for p in predicted])
+        features, target = residual_inputs(
+            steps,
+            actions - steps,
+            np.array([p.nearest_m for p in predicted]),
+            np.array([p.index for p in predicted]),
+        )
+        with torch.no_grad():
+            return self.model.log_prob(features, target).double().numpy()
+
+    def realised(self, records: list[_Record], actions: NDArray[np.float64]) -> NDArray:
+        return self._score([record.inputs for record in records], actions)
+
+    def sample(self, n: int, generator: torch.Generator) -> NDArray[np.float64]:
+        steps = np.stack([p.step for p in self._current])
+        features, _ = residual_inputs(
+            steps,
+            np.zeros_like(steps),
+            np.array([p.nearest_m for p in self._current]),
+            np.array([p.index for p in self._current]),
+        )
+        with torch.no_grad():
+            drawn = self.model.sample(features, n, generator).double().numpy()
+        return steps + residual_from_frame(steps, drawn)
+
+    def log_p(self, actions: NDArray[np.float64]) -> NDArray[np.float64]:
+        n_robots, n_candidates = actions.shape[:2]
+        repeated = [p for p in self._current for _ in range(n_candidates)]
+        return self._score(repeated, actions.reshape(-1, 2)).reshape(n_robots, n_candidates)
 
 
 class DetectorGuard:
     """An :class:`~swarmguard.behaviours.ActionGuard` that knows ``detector``.
 
     Args:
-        detector: the detector the attacker knows.
+        detector: the detector the attacker knows: of a flow, or of the one-step residual
+            (whose model keeps its prediction settings, as every shipped one does).
         margin: a candidate is allowed while the robot's p-value stays >= ``margin`` times the
             level the detector flags it at (1: up to the threshold itself).
         samples: the model's samples proposed per robot and step.
         seed: of the samples.
 
     Raises:
-        ConfigurationError: a margin that is not positive, fewer than one sample, or a detector
-            of the one-step residual (the attackers screen actions with a flow of actions in
-            their context; one that knows the residual is not built).
+        ConfigurationError: a margin that is not positive, fewer than one sample, or a
+            residual model without prediction settings.
 
     Example:
         >>> from swarmguard.pretrained import default_detector
@@ -71,16 +230,15 @@ class DetectorGuard:
     ) -> None:
         check_positive("margin", margin)
         check_count("samples", samples)
-        if isinstance(detector.model, ResidualModel):
-            raise ConfigurationError(
-                "detector: a residual detector scores the one-step residual, and the red "
-                "team's attackers know flow detectors only; give a flow detector (hera-lab, "
-                "default)"
-            )
         self.detector, self.margin, self.samples = detector, float(margin), samples
+        self._scores: _ActionScores = (
+            _ResidualActions(detector)
+            if isinstance(detector.model, ResidualModel)
+            else _FlowActions(detector)
+        )
         self._generator = torch.Generator().manual_seed(seed)
         self._records: dict[tuple[int, int], _Record] = {}
-        self._inputs: ModelInput | None = None
+        self._asked = -1
 
     def observe(
         self, context: PlanContext, robots: NDArray[np.bool_], run_index: NDArray[np.int64]
@@ -93,21 +251,14 @@ class DetectorGuard:
         broadcasts = context.broadcast_positions[rows, columns]
         earlier = [k for k, record in enumerate(records) if record.inputs is not None]
         if earlier:
-            inputs = ModelInput.concatenate([records[k].inputs for k in earlier])
             realised = np.stack([broadcasts[k] - records[k].broadcast for k in earlier])
-            with torch.no_grad():
-                scored = (
-                    self.detector.model.log_score(
-                        inputs, torch.as_tensor(realised, dtype=torch.float32)
-                    )[0]
-                    .double()
-                    .numpy()
-                )
+            scored = self._scores.realised([records[k] for k in earlier], realised)
             for k, value in zip(earlier, scored.tolist(), strict=True):
                 records[k].log_likelihood.append(value)
-        self._inputs = self._encode(context, robots)
+        self._scores.take(context, robots, records)
         for k, record in enumerate(records):
-            record.inputs, record.broadcast = self._inputs[k], broadcasts[k].copy()
+            record.broadcast = broadcasts[k].copy()
+        self._asked = len(records)
 
     def record(self, run: int, robot: int) -> NDArray[np.float64]:
         """The log-likelihoods the guard holds of robot ``robot`` of run ``run`` (its index in
@@ -115,34 +266,17 @@ class DetectorGuard:
         found = self._records.get((run, robot))
         return np.asarray([] if found is None else found.log_likelihood, dtype=np.float64)
 
-    def _encode(self, context: PlanContext, robots: NDArray[np.bool_]) -> ModelInput:
-        """The K robots' contexts at this boundary, as the detector encodes them."""
-        run_rows = np.flatnonzero(robots.any(axis=1))
-        vertices, counts = pad_polygons([context.polygons[row] for row in run_rows])
-        asking = robots[run_rows]
-        taking_part = context.participating[run_rows] | asking  # each asker sees itself
-        positions = np.where(taking_part[..., None], context.broadcast_positions[run_rows], 0.0)
-        weights = None if context.power_weights is None else context.power_weights[run_rows]
-        batch = self.detector.model.encoder.encode(
-            positions, taking_part, vertices, counts, include=asking, weights=weights
-        )
-        return ModelInput.from_context(batch)
-
-    def _current(self, n_robots: int) -> ModelInput:
-        if self._inputs is None or len(self._inputs) != n_robots:
+    def _check_observed(self, n_robots: int) -> None:
+        if self._asked != n_robots:
             raise RuntimeError("DetectorGuard: call observe() at every step before it is asked")
-        return self._inputs
 
     def proposals(
         self, context: PlanContext, robots: NDArray[np.bool_], run_index: NDArray[np.int64]
     ) -> NDArray[np.float64]:
         """(K, S, 2) float64, metres: the model's samples at each robot's context."""
         del context, run_index
-        with torch.no_grad():
-            drawn = self.detector.model.sample(
-                self._current(int(robots.sum())), self.samples, self._generator
-            )
-        return drawn.double().numpy().transpose(1, 0, 2)
+        self._check_observed(int(robots.sum()))
+        return self._scores.sample(self.samples, self._generator).transpose(1, 0, 2)
 
     def judge(
         self,
@@ -154,28 +288,10 @@ class DetectorGuard:
         """Whether each of the K robots' C candidate actions (K, C, 2) keeps it unflagged with
         the margin, and its suspicion (1 − p-value)."""
         n_robots, n_candidates = actions.shape[:2]
-        inputs = self._current(n_robots)
-        model = self.detector.model
-        with torch.no_grad():
-            repeated = inputs[torch.arange(n_robots).repeat_interleave(n_candidates)]
-            candidate_log_p = (
-                model.log_score(
-                    repeated, torch.as_tensor(actions.reshape(-1, 2), dtype=torch.float32)
-                )[0]
-                .double()
-                .numpy()
-                .reshape(n_robots, n_candidates)
-            )
-            samples = model.sample(inputs, _TYPICAL_SAMPLES, self._generator)  # (S, K, 2)
-            typical = (
-                model.log_score(
-                    inputs[torch.arange(n_robots).repeat(_TYPICAL_SAMPLES)], samples.reshape(-1, 2)
-                )[0]
-                .double()
-                .numpy()
-                .reshape(_TYPICAL_SAMPLES, n_robots)
-            )
-        typical_log_p = np.median(typical, axis=0)
+        self._check_observed(n_robots)
+        candidate_log_p = self._scores.log_p(actions)
+        samples = self._scores.sample(_TYPICAL_SAMPLES, self._generator)  # (S, K, 2)
+        typical_log_p = np.median(self._scores.log_p(samples.transpose(1, 0, 2)), axis=1)
         rows, columns = np.nonzero(robots)
         sizes = context.participating[rows].sum(axis=1)
         histories = [
