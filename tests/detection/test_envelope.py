@@ -12,6 +12,7 @@ import torch
 from typer.testing import CliRunner
 
 from swarmguard.cli import app
+from swarmguard.cli.app import ENVELOPE_WARNINGS_SHOWN, _exit_on_error
 from swarmguard.data import read_dataset
 from swarmguard.detection import (
     Envelope,
@@ -150,3 +151,15 @@ def test_evaluation_counts_only_the_runs_it_judges(folders: dict[str, Path], det
         )
     said = [str(w.message) for w in caught if issubclass(w.category, OutsideEnvelopeWarning)]
     assert len(said) == 1 and "2 of 2 runs" in said[0]
+
+
+def test_a_command_prints_the_first_envelope_warnings_then_how_many_more(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    with _exit_on_error("evaluate"):
+        for swarm in range(ENVELOPE_WARNINGS_SHOWN + 3):
+            warnings.warn(f"swarm {swarm} at step 0: outside", OutsideEnvelopeWarning, stacklevel=1)
+    printed = capsys.readouterr().err
+    assert f"swarm {ENVELOPE_WARNINGS_SHOWN - 1} at step 0" in printed
+    assert f"swarm {ENVELOPE_WARNINGS_SHOWN} at step 0" not in printed
+    assert "3 more like these" in printed

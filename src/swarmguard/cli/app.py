@@ -102,23 +102,37 @@ KEYWORD_ALIASES: dict[str, dict[str, str]] = {
 def _exit_on_error(command: str) -> Iterator[None]:
     """Report a :class:`SwarmguardError` in red on standard error, naming ``command``'s flags
     where it names keyword arguments (:data:`KEYWORD_ALIASES`), and exit with status 2; show
-    each :class:`OutsideEnvelopeWarning` as a yellow ``warning:`` line."""
+    each :class:`OutsideEnvelopeWarning` as a yellow ``warning:`` line (the first
+    :data:`ENVELOPE_WARNINGS_SHOWN` of them, then how many more there were)."""
     with warnings.catch_warnings():
         warnings.simplefilter("always", OutsideEnvelopeWarning)
-        warnings.showwarning = _printing_envelope_warnings(warnings.showwarning)
+        printer = _EnvelopeWarnings(warnings.showwarning)
+        warnings.showwarning = printer.show
         try:
             yield
         except SwarmguardError as error:
             message = command_line_message(error, command_line_flags(command))
             error_console.print(f"[red]error:[/red] {escape(message)}", soft_wrap=True)
             raise typer.Exit(code=2) from error
+        finally:
+            printer.print_unshown()
 
 
-def _printing_envelope_warnings(shown: Callable[..., None]) -> Callable[..., None]:
-    """A ``warnings.showwarning`` that prints envelope warnings as ``warning:`` lines and
-    passes every other warning to ``shown``."""
+#: Envelope warnings a command prints in full; an experiment that simulates thousands of
+#: swarms outside a detector's envelope says how many more there were instead.
+ENVELOPE_WARNINGS_SHOWN = 5
+
+
+class _EnvelopeWarnings:
+    """A ``warnings.showwarning`` that prints envelope warnings as ``warning:`` lines, the
+    first :data:`ENVELOPE_WARNINGS_SHOWN` in full, and passes every other warning to
+    ``shown``."""
+
+    def __init__(self, shown: Callable[..., None]) -> None:
+        self.shown, self.count = shown, 0
 
     def show(
+        self,
         message: Warning | str,
         category: type[Warning],
         filename: str,
@@ -126,13 +140,23 @@ def _printing_envelope_warnings(shown: Callable[..., None]) -> Callable[..., Non
         file: TextIO | None = None,
         line: str | None = None,
     ) -> None:
-        if issubclass(category, OutsideEnvelopeWarning):
+        if not issubclass(category, OutsideEnvelopeWarning):
+            self.shown(message, category, filename, lineno, file, line)
+            return
+        self.count += 1
+        if self.count <= ENVELOPE_WARNINGS_SHOWN:
             text = escape(str(message))
             error_console.print(f"[yellow]warning:[/yellow] {text}", soft_wrap=True)
-        else:
-            shown(message, category, filename, lineno, file, line)
 
-    return show
+    def print_unshown(self) -> None:
+        """Say how many envelope warnings were not printed, if any."""
+        unshown = self.count - ENVELOPE_WARNINGS_SHOWN
+        if unshown > 0:
+            error_console.print(
+                f"[yellow]warning:[/yellow] {unshown:,} more like these (outside the detector's "
+                "envelope), not shown",
+                soft_wrap=True,
+            )
 
 
 @functools.cache
