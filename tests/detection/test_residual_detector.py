@@ -9,6 +9,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pytest
 from typer.testing import CliRunner
 
@@ -16,7 +17,7 @@ from swarmguard.bridge import Broadcast
 from swarmguard.bridge.bus import LogRecorder
 from swarmguard.cli import app
 from swarmguard.cli.bridge import area_toml
-from swarmguard.data import read_dataset
+from swarmguard.data import DatasetWriter, read_dataset, read_tables
 from swarmguard.detection import (
     OnlineDetector,
     OutsideEnvelopeWarning,
@@ -202,3 +203,44 @@ def test_online_it_takes_lost_broadcasts_late_robots_and_exclusions(lab: dict[st
         assert np.isnan(back.log_likelihood[0])  # no action out of a boundary it missed
         left_out = online.update(4, ids, run.broadcast[4], run.polygon, excluded_ids=[ids[1]])
         assert np.isnan(left_out.log_likelihood[1]) and np.isfinite(left_out.log_likelihood).any()
+
+
+def test_a_watched_run_with_lost_broadcasts_scores_offline_as_it_scored_live(
+    lab: dict[str, Path], tmp_path: Path
+) -> None:
+    """Offline, a lost broadcast is held as the watcher holds it (up to three boundaries):
+    the robot still drives and takes its cell, and only actions with a broadcast at both ends
+    are scored."""
+    detector = load_detector(lab["detector"])
+    tables = read_tables(lab["test"])
+    steps = tables.steps.to_pandas()
+    run_id = int(steps["run_id"].min())
+    lost = (steps["run_id"] == run_id) & (
+        ((steps["robot"] == 0) & (steps["step"] == 2))
+        | ((steps["robot"] == 1) & steps["step"].between(1, 5))  # past the hold
+    )
+    for axis in ("broadcast_x", "broadcast_y"):
+        column = tables.steps.schema.get_field_index(axis)
+        values = np.where(lost, np.nan, steps[axis].to_numpy())
+        tables = dataclasses.replace(
+            tables, steps=tables.steps.set_column(column, axis, pa.array(values))
+        )
+    writer = DatasetWriter(tmp_path / "watched", {"command": "test"})
+    writer.write_shard(0, tables)
+    watched = read_dataset(writer.finish())
+    offline = score_residuals(detector.model, watched, runs=[run_id])
+    run = watched.arrays(run_id)
+    online = OnlineDetector(detector)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OutsideEnvelopeWarning)
+        for step, positions in enumerate(run.broadcast):
+            arrived = np.flatnonzero(np.isfinite(positions).all(axis=1))
+            update = online.update(step, arrived, positions[arrived], run.polygon)
+            if step == 0:
+                continue
+            live = np.full(len(positions), np.nan)
+            live[update.robot_ids] = update.log_likelihood
+            np.testing.assert_allclose(offline.log_likelihood[:, step - 1], live, atol=1e-4)
+            np.testing.assert_array_equal(offline.valid[:, step - 1], np.isfinite(live))
+    assert not offline.valid[0, 1:3].any() and not offline.valid[1, :6].any()
+    assert offline.valid[1, 6:].any() and offline.valid[0, 3:].all()

@@ -180,17 +180,3 @@ def test_scores_refuse_runs_with_the_countermeasure(tmp_path: Path) -> None:
     with pytest.raises(InputError, match=r"\[1\] were recorded with the countermeasure"):
         score_residuals(ResidualModel(), guarded)
     assert len(score_residuals(ResidualModel(), guarded, runs=[0])) == 3
-
-
-def test_scores_refuse_runs_with_lost_broadcasts(tmp_path: Path) -> None:
-    tables = example_tables(n_runs=2, n_robots=3, n_steps=3)
-    column = tables.steps.schema.get_field_index("broadcast_x")
-    values = tables.steps.column("broadcast_x").to_numpy(zero_copy_only=False).copy()
-    values[-1] = np.nan  # run 1's last robot lost its last broadcast
-    steps = tables.steps.set_column(column, "broadcast_x", pa.array(values))
-    writer = DatasetWriter(tmp_path / "lossy", {"command": "test"})
-    writer.write_shard(0, dataclasses.replace(tables, steps=steps))
-    lossy = read_dataset(writer.finish())
-    with pytest.raises(InputError, match=r"\[1\] have lost broadcasts"):
-        score_residuals(ResidualModel(), lossy)
-    assert len(score_residuals(ResidualModel(), lossy, runs=[0])) == 3

@@ -113,19 +113,21 @@ def score_residuals(
     Args:
         model: a trained residual model.
         dataset: a dataset read with all three tables, of runs without the countermeasure
-            (the prediction assumes that every robot stays in the tessellation).
+            (the prediction assumes that every robot stays in the tessellation). A lost
+            broadcast (NaN, as a watcher records it) is held as the online detector holds it,
+            so a watched run scores here as it scored live; an action is scored where a
+            broadcast arrived at both of its ends.
         runs: the run ids to score; None: all.
         name: the dataset name to record for each robot; None: the folder's name.
         config: the model that predicts; None: the model's own (:func:`prediction_config`),
             else the dynamics the dataset recorded (HERA for real runs).
 
     Returns:
-        One row per robot of the runs, in (run id, robot) order, every action valid.
+        One row per robot of the runs, in (run id, robot) order, each action with a broadcast
+        at both ends valid.
 
     Raises:
-        InputError: runs recorded with the countermeasure or with lost broadcasts (the
-            watcher's datasets hold NaN there; score such a run online, where the watcher
-            holds a lost robot's last broadcast), or an unknown run id.
+        InputError: runs recorded with the countermeasure, or an unknown run id.
 
     Example:
         >>> import tempfile
@@ -149,18 +151,6 @@ def score_residuals(
             "residual's prediction keeps every robot in the tessellation; score runs without it"
         )
     config = config or prediction_config(model)
-    step_rows = dataset.steps
-    mine = np.isin(step_rows["run_id"].to_numpy(), wanted)
-    broadcast = step_rows[["broadcast_x", "broadcast_y"]].to_numpy()[mine]
-    lost = ~np.isfinite(broadcast).all(axis=1)
-    if lost.any():
-        runs_lost = np.unique(step_rows["run_id"].to_numpy()[mine][lost])
-        raise InputError(
-            f"runs: {runs_lost[:5].tolist()} have lost broadcasts (NaN positions), and the "
-            "residual's prediction needs every robot's broadcast at every step; score complete "
-            "runs, or run the detector online (swarmguard watch), where a lost robot's last "
-            "broadcast is held"
-        )
     residuals = one_step_residuals(dataset, config, runs=wanted.tolist(), behaviours=None)
     features, target = residual_inputs(
         residuals.predicted_action,

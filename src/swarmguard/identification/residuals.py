@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from swarmguard.behaviours import BEHAVIOURS
 from swarmguard.data import Dataset
 from swarmguard.errors import InputError
+from swarmguard.features import held_broadcasts
 from swarmguard.geometry import (
     ConvexPolygon,
     nearest_other_distances,
@@ -236,11 +237,15 @@ def residuals_from_arrays(
 
     All runs advance together, one step at a time: the robots start each step at their
     broadcast positions, the wheels' state carried on from the previous step's prediction, and
-    drive to their Lloyd targets with ``config``'s dynamics, timing and speed limit.
+    drive to their Lloyd targets with ``config``'s dynamics, timing and speed limit. A robot
+    whose broadcast did not arrive (NaN) is held where it last broadcast, for up to
+    :data:`~swarmguard.features.HELD_BROADCAST_STEPS` boundaries, as the swarm and the online
+    detector hold it: it still drives and takes its cell; only actions with a broadcast at
+    both ends are measured.
 
     Args:
-        broadcast: (R, T + 1, N, 2) float64, metres, padded with anything past each run's
-            steps and robots.
+        broadcast: (R, T + 1, N, 2) float64, metres, NaN where a broadcast was lost, padded
+            with anything past each run's steps and robots.
         n_steps: (R,) steps of each run. n_robots: (R,) robots of each run.
         reported: (R, N) bool: the robots to report (usually the normal ones).
         polygons: the R runs' polygons.
@@ -251,7 +256,7 @@ def residuals_from_arrays(
     Returns:
         One row per reported robot-step, ordered by (step, run, robot).
     """
-    n_runs, _, width = broadcast.shape[:3]
+    n_runs, horizon, width = broadcast.shape[:3]
     run_ids = np.arange(n_runs) if run_ids is None else np.asarray(run_ids, dtype=np.int64)
     variant_names = np.asarray(variants if variants is not None else [""] * n_runs, dtype=np.str_)
     behaviour_names = (
@@ -259,21 +264,27 @@ def residuals_from_arrays(
         if behaviours is None
         else np.asarray(behaviours, dtype=np.str_)
     )
-    present = np.arange(width) < np.asarray(n_robots)[:, None]
-    broadcast = np.where(present[:, None, :, None], broadcast, 0.0)
+    robots = np.arange(width) < np.asarray(n_robots)[:, None]
+    arrived = robots[:, None] & np.isfinite(broadcast).all(axis=-1)  # (R, T + 1, N)
+    held, seen = held_broadcasts(
+        np.where(arrived[..., None], broadcast, np.nan).reshape(-1, width, 2),
+        np.tile(np.arange(horizon), n_runs),
+    )
+    seen = seen.reshape(arrived.shape)
+    broadcast = np.where(seen[..., None], held.reshape(broadcast.shape), 0.0)
     vertices, counts = pad_polygons(polygons)
     predictor = OneStepPredictor(config, broadcast[:, 0])
     parts: dict[str, list[NDArray]] = {f.name: [] for f in fields(Residuals)}
     for step in range(int(np.max(n_steps, initial=0))):
         rows = np.flatnonzero(step < np.asarray(n_steps))
-        here = broadcast[rows, step]
-        predicted = predictor.predict(here, present[rows], vertices[rows], counts[rows], runs=rows)
-        moving = np.zeros(present.shape, dtype=bool)
-        moving[rows] = present[rows]
+        here, present = broadcast[rows, step], seen[rows, step]
+        predicted = predictor.predict(here, present, vertices[rows], counts[rows], runs=rows)
+        moving = np.zeros(robots.shape, dtype=bool)
+        moving[rows] = present
         robot_run = np.nonzero(moving)[0]
-        nearest = np.full(present.shape, np.inf)
-        nearest[rows] = nearest_other_distances(here, present[rows])
-        keep = reported[moving]
+        nearest = np.full(robots.shape, np.inf)
+        nearest[rows] = nearest_other_distances(here, present)
+        keep = (reported & arrived[:, step] & arrived[:, step + 1])[moving]
         start = broadcast[:, step][moving][keep]
         parts["run_id"].append(run_ids[robot_run[keep]])
         parts["robot"].append(np.nonzero(moving)[1][keep].astype(np.int32))
@@ -281,7 +292,7 @@ def residuals_from_arrays(
         parts["behaviour"].append(behaviour_names[moving][keep])
         parts["variant"].append(variant_names[robot_run[keep]])
         parts["nearest_neighbour_m"].append(nearest[moving][keep])
-        parts["predicted_action"].append(predicted[present[rows]][keep] - start)
+        parts["predicted_action"].append(predicted[present][keep] - start)
         parts["real_action"].append(broadcast[:, step + 1][moving][keep] - start)
     if not parts["run_id"]:
         raise InputError("broadcast: no run has a step to measure")
