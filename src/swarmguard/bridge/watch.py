@@ -80,7 +80,7 @@ class Watcher:
     """An online detector fed by a swarm's broadcasts (see the module's docstring).
 
     Args:
-        detector: the detector (``load_named_detector("hera-lab")``); None only records.
+        detector: the detector (``load_named_detector("hera-lab-residual")``); None only records.
         setup: the lab's polygon, robots and interval.
         layout: where the broadcasts are and what they hold.
         flags_channel: where decisions are published.

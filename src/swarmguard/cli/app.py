@@ -857,8 +857,12 @@ def watch_command(
         Path | None, typer.Option(help="Replay an LCM log instead, as fast as possible.")
     ] = None,
     detector: Annotated[
-        str, typer.Option(help="A shipped detector's name or a detector file.")
-    ] = "hera-lab",
+        str,
+        typer.Option(
+            help="A shipped detector's name or a detector file (default: the lab's detector of "
+            "the one-step residual; hera-lab is its flow)."
+        ),
+    ] = "hera-lab-residual",
     out: Annotated[
         Path, typer.Option(help="Where the received run is written as a dataset when it stops.")
     ] = Path("swarmguard-watch"),

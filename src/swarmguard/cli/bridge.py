@@ -44,7 +44,7 @@ class WatchOptions:
 
     area: Path
     out: Path
-    detector: str = "hera-lab"
+    detector: str = "hera-lab-residual"
     lcm: str | None = None
     log: Path | None = None
     record: Path | None = None
