@@ -6,13 +6,14 @@ import dataclasses
 import json
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from swarmguard.bridge import Broadcast, LabSetup, Watcher
+from swarmguard.bridge import Broadcast, LabSetup, ObeyedFlagsWarning, Watcher
 from swarmguard.bridge.bus import LogRecorder, open_bus, require_lcm
 from swarmguard.bridge.labsim import LabSimulation
 from swarmguard.bridge.lcmtypes import flags_t
@@ -21,8 +22,9 @@ from swarmguard.cli.bridge import area_toml
 from swarmguard.data import read_dataset
 from swarmguard.detection import OnlineDetector, score_run
 from swarmguard.errors import ConfigurationError
-from swarmguard.pretrained import default_detector
+from swarmguard.pretrained import default_detector, load_named_detector
 from swarmguard.simulation import PRESETS, simulate
+from swarmguard.simulation.presets import override_preset
 
 SIM = PRESETS["sim"]
 CHANNEL = "/robot/euler"
@@ -140,6 +142,37 @@ def test_the_loop_closes_over_an_in_process_bus_as_with_the_hook(tmp_path: Path)
     assert dataset.robots["flagged_step"].tolist() == over_the_bus.flagged_step.tolist()
     offline = default_detector().decide(default_detector().score(dataset))
     np.testing.assert_array_equal(watcher.decisions[-1].statistic, offline.final_statistic)
+
+
+@pytest.mark.filterwarnings("ignore::swarmguard.detection.OutsideEnvelopeWarning")
+@pytest.mark.parametrize("obeyed", [True, False], ids=["robots-obey", "robots-ignore"])
+def test_a_watcher_not_told_infers_that_the_robots_obey_its_flags(obeyed: bool) -> None:
+    """The docs' simulated lab (seed 3): the sneaky robot is flagged after step 6. Judged in
+    cells the robots no longer used, every honest robot was flagged after it; a watcher that
+    infers the countermeasure flags none, and one beside robots that ignore the flags infers
+    nothing."""
+    preset = override_preset(PRESETS["hera-lab"], ["robots=[5, 5]"])
+    scenario = preset.sample(3, antagonists=("sneaky",))
+    bus = open_bus("memq://")
+    watcher = Watcher(
+        load_named_detector("hera-lab-residual"),
+        LabSetup(scenario.polygon, tuple(range(1, 6))),
+        publish=bus.publish,
+    )
+    bus.subscribe(CHANNEL, lambda channel, data: watcher.receive(channel, data))
+    lab = LabSimulation(scenario, preset.simulation_config(), countermeasure=obeyed, speed=0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ObeyedFlagsWarning)
+        result = lab.run(bus)
+    antagonist = int(np.flatnonzero(result.is_antagonist)[0])
+    assert result.flagged_step[antagonist] >= 0
+    assert (result.flagged_step[~result.is_antagonist] == -1).all()
+    inferred = [w for w in caught if issubclass(w.category, ObeyedFlagsWarning)]
+    if obeyed:
+        assert watcher.countermeasure and watcher.countermeasure_inferred_at is not None
+        assert len(inferred) == 1 and "--countermeasure" in str(inferred[0].message)
+    else:
+        assert not watcher.countermeasure and not inferred
 
 
 def test_a_recorded_log_replays_and_imports_to_the_same_decisions(

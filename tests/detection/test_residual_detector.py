@@ -244,3 +244,21 @@ def test_a_watched_run_with_lost_broadcasts_scores_offline_as_it_scored_live(
             np.testing.assert_array_equal(offline.valid[:, step - 1], np.isfinite(live))
     assert not offline.valid[0, 1:3].any() and not offline.valid[1, :6].any()
     assert offline.valid[1, 6:].any() and offline.valid[0, 3:].all()
+
+
+def test_asking_for_exclusion_evidence_changes_nothing_the_detector_remembers(
+    lab: dict[str, Path],
+) -> None:
+    detector = load_detector(lab["detector"])
+    run = read_dataset(lab["test"]).arrays(2)
+    ids = np.arange(run.broadcast.shape[1])
+    plain, asked = OnlineDetector(detector), OnlineDetector(detector)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OutsideEnvelopeWarning)
+        for step, positions in enumerate(run.broadcast):
+            evidence = asked.exclusion_evidence(step, ids, positions, [0])
+            assert np.isnan(evidence) if step == 0 else np.isfinite(evidence)
+            expected = plain.update(step, ids, positions, run.polygon)
+            got = asked.update(step, ids, positions, run.polygon)
+            np.testing.assert_array_equal(got.log_likelihood, expected.log_likelihood)
+    assert asked.state() == plain.state()

@@ -19,16 +19,24 @@ from swarmguard.bridge.messages import (
     MalformedMessageError,
 )
 from swarmguard.bridge.steps import Boundary, StepAssembler
-from swarmguard.bridge.watch import FLAGS_CHANNEL, RobotStatus, Watcher
+from swarmguard.bridge.watch import (
+    FLAGS_CHANNEL,
+    OBEYED_EVIDENCE_NATS,
+    ObeyedFlagsWarning,
+    RobotStatus,
+    Watcher,
+)
 
 __all__ = [
     "DEFAULT_LAYOUT",
     "FLAGS_CHANNEL",
+    "OBEYED_EVIDENCE_NATS",
     "Boundary",
     "Broadcast",
     "BroadcastLayout",
     "LabSetup",
     "MalformedMessageError",
+    "ObeyedFlagsWarning",
     "RobotStatus",
     "StepAssembler",
     "Watcher",

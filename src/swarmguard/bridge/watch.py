@@ -7,6 +7,11 @@ step boundaries (:class:`~swarmguard.bridge.steps.StepAssembler`), runs an
 be written as a dataset when it stops; ``swarmguard evaluate`` on that dataset gives the same
 decisions. With ``countermeasure``, it tells the detector that the swarm leaves every flagged
 robot out of its tessellation from the next step on, as the robots do that obey the flags.
+Without it, the watcher asks at every boundary after a flag whether the robots moved as if they
+had left the flagged ones out (:meth:`~swarmguard.detection.OnlineDetector.exclusion_evidence`);
+if they did, by more than :data:`OBEYED_EVIDENCE_NATS`, it judges them so from then on and warns
+(:class:`ObeyedFlagsWarning`): a watcher that judged robots obeying its flags in cells they no
+longer use would flag the honest ones too.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from swarmguard.bridge.area import LabSetup
 from swarmguard.bridge.lcmtypes import flags_t
@@ -35,10 +41,23 @@ from swarmguard.data.observed import observed_run_tables
 from swarmguard.detection import Detector, OnlineDetector, OnlineUpdate, OutsideEnvelopeWarning
 from swarmguard.errors import InputError
 
-__all__ = ["FLAGS_CHANNEL", "RobotStatus", "Watcher"]
+__all__ = ["FLAGS_CHANNEL", "OBEYED_EVIDENCE_NATS", "ObeyedFlagsWarning", "RobotStatus", "Watcher"]
 
 #: The channel our decisions go on.
 FLAGS_CHANNEL = "/swarmguard/flags"
+
+#: Nats by which the swarm's actions must be likelier with the flagged robots left out for a
+#: watcher not told of the countermeasure to infer it. Measured on 40 simulated `hera-lab`
+#: swarms each, at the first boundary after a flag: swarms that obeyed the flags gave 8.1 nats
+#: and more (`hera-lab-residual`; `hera-lab`: 13.7), swarms that did not, −3.9 and less at
+#: every boundary after a flag (233 boundaries).
+OBEYED_EVIDENCE_NATS = 5.0
+
+
+class ObeyedFlagsWarning(UserWarning):
+    """The robots obey the flags although the watcher was not told so (it now judges them as
+    leaving the flagged robots out)."""
+
 
 #: Publishes one message: ``publish(channel, data)`` (``lcm.LCM.publish``).
 Publish = Callable[[str, bytes], None]
@@ -84,12 +103,15 @@ class Watcher:
         setup: the lab's polygon, robots and interval.
         layout: where the broadcasts are and what they hold.
         flags_channel: where decisions are published.
-        countermeasure: the swarm excludes the robots flagged (the detector is told so).
+        countermeasure: the swarm excludes the robots flagged (the detector is told so);
+            without it the watcher infers it, should the robots move so.
         publish: sends a message (``lcm.LCM(url).publish``); None publishes nothing.
         observe: called with every decision (a view that draws them), or None.
 
     Attributes:
         decisions: every boundary's :class:`~swarmguard.detection.OnlineUpdate`, in order.
+        countermeasure_inferred_at: the boundary from which the watcher judged the robots as
+            obeying the flags it was not told they obey (None: it was told, or they do not).
         faults: counts of malformed, unknown, duplicate, reordered, late and refused messages.
     """
 
@@ -116,6 +138,7 @@ class Watcher:
         self._flagged_at: dict[int, int] = {}
         self._last_seen: dict[int, float] = {}
         self._latest: dict[int, tuple[float, float]] = {}  # robot: last scored log p, p-value
+        self.countermeasure_inferred_at: int | None = None
 
     @property
     def faults(self) -> Counter[str]:
@@ -158,11 +181,10 @@ class Watcher:
             positions = np.array(
                 [[boundary.broadcasts[r].x, boundary.broadcasts[r].y] for r in ids]
             )
-            excluded = (
-                [r for r, at in self._flagged_at.items() if at < boundary.step]
-                if self.countermeasure
-                else []
-            )
+            flagged = [r for r, at in self._flagged_at.items() if at < boundary.step]
+            if flagged and not self.countermeasure:
+                self._infer_countermeasure(boundary, ids, positions.reshape(-1, 2), flagged)
+            excluded = flagged if self.countermeasure else []
             update = self.online.update(
                 boundary.step,
                 ids,
@@ -190,6 +212,30 @@ class Watcher:
             if self.publish is not None:
                 self.publish(self.flags_channel, self._message(update, boundary))
         return updates
+
+    def _infer_countermeasure(
+        self,
+        boundary: Boundary,
+        ids: NDArray[np.int64],
+        positions: NDArray[np.float64],
+        flagged: list[int],
+    ) -> None:
+        """Take the countermeasure on from this boundary if the robots' actions into it are
+        likelier by more than :data:`OBEYED_EVIDENCE_NATS` with the ``flagged`` robots left
+        out of their tessellation."""
+        evidence = self.online.exclusion_evidence(boundary.step, ids, positions, flagged)
+        if not evidence > OBEYED_EVIDENCE_NATS:
+            return
+        self.countermeasure = True
+        self.countermeasure_inferred_at = boundary.step
+        warnings.warn(
+            f"step {boundary.step}: the robots moved as if they left the flagged robots "
+            f"{sorted(flagged)} out of their cells ({evidence:.1f} nats likelier so), so they "
+            "obey the flags: from now on the watcher judges them so (give --countermeasure to "
+            "say it from the start)",
+            ObeyedFlagsWarning,
+            stacklevel=2,
+        )
 
     def _message(self, update: OnlineUpdate, boundary: Boundary) -> bytes:
         message = flags_t()

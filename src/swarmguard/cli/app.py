@@ -18,7 +18,7 @@ from rich.markup import escape
 
 from swarmguard import __version__
 from swarmguard.behaviours import BEHAVIOURS
-from swarmguard.bridge import FLAGS_CHANNEL, BroadcastLayout
+from swarmguard.bridge import FLAGS_CHANNEL, BroadcastLayout, ObeyedFlagsWarning
 from swarmguard.bridge.bus import LAB_URL
 from swarmguard.checks import check_probability
 from swarmguard.cli.animate import animate_run, record_run
@@ -125,8 +125,8 @@ ENVELOPE_WARNINGS_SHOWN = 5
 
 class _EnvelopeWarnings:
     """A ``warnings.showwarning`` that prints envelope warnings as ``warning:`` lines, the
-    first :data:`ENVELOPE_WARNINGS_SHOWN` in full, and passes every other warning to
-    ``shown``."""
+    first :data:`ENVELOPE_WARNINGS_SHOWN` in full, and the watcher's inferred countermeasure
+    too, and passes every other warning to ``shown``."""
 
     def __init__(self, shown: Callable[..., None]) -> None:
         self.shown, self.count = shown, 0
@@ -140,6 +140,9 @@ class _EnvelopeWarnings:
         file: TextIO | None = None,
         line: str | None = None,
     ) -> None:
+        if issubclass(category, ObeyedFlagsWarning):
+            error_console.print(f"[yellow]warning:[/yellow] {escape(str(message))}", soft_wrap=True)
+            return
         if not issubclass(category, OutsideEnvelopeWarning):
             self.shown(message, category, filename, lineno, file, line)
             return

@@ -359,6 +359,49 @@ class OnlineDetector:
         self.latest[swarm] = self._decide(state, step, ids, rows, scored)
         return self.latest[swarm]
 
+    def exclusion_evidence(
+        self,
+        step: int,
+        robot_ids: ArrayLike,
+        broadcast_positions: ArrayLike,
+        candidates: ArrayLike,
+        *,
+        swarm: int = 0,
+        excluded_ids: ArrayLike = (),
+        robot_weights: Mapping[int, float] | None = None,
+    ) -> float:
+        """How much likelier the robots' actions that end at boundary ``step`` are had the
+        swarm also left the ``candidates`` out of its tessellation during the step: in nats,
+        summed over the robots scored both ways (the candidates not counted). Positive: they
+        moved as if the candidates were left out (say, robots obeying flags the detector was
+        not told they obey). It changes nothing of what the detector remembers; call it before
+        :meth:`update` with the same boundary.
+
+        Args:
+            step, robot_ids, broadcast_positions, swarm, excluded_ids, robot_weights: as
+                :meth:`update` takes them.
+            candidates: ids the swarm may have left out as well.
+
+        Returns:
+            The nats; NaN where nothing compares (not the boundary after the swarm's last, or
+            no robot scored both ways).
+        """
+        state = self._swarms.get(swarm)
+        ids = np.asarray(robot_ids, dtype=np.int64).reshape(-1)
+        positions = np.asarray(broadcast_positions, dtype=np.float64).reshape(-1, 2)
+        left_out = np.asarray(excluded_ids, dtype=np.int64).reshape(-1)
+        also = np.setdiff1d(np.asarray(candidates, dtype=np.int64).reshape(-1), left_out)
+        if state is None or step != state.step + 1 or not len(state.robot_ids) or not also.size:
+            return float("nan")
+        weights = robot_weights or {}
+        wheels = dict(state.wheels)  # a residual detector's scoring drives the wheels on
+        as_told = self._score(state, ids, positions, left_out, weights)
+        state.wheels = dict(wheels)
+        as_if = self._score(state, ids, positions, np.union1d(left_out, also), weights)
+        state.wheels = wheels
+        both = np.isfinite(as_told) & np.isfinite(as_if) & ~np.isin(ids, also)
+        return float((as_if - as_told)[both].sum()) if both.any() else float("nan")
+
     def _warn_outside(
         self, state: _Swarm, swarm: int, robots: int, step: int, vertices: NDArray[np.float64]
     ) -> None:
