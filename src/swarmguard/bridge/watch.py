@@ -47,10 +47,13 @@ __all__ = ["FLAGS_CHANNEL", "OBEYED_EVIDENCE_NATS", "ObeyedFlagsWarning", "Robot
 FLAGS_CHANNEL = "/swarmguard/flags"
 
 #: Nats by which the swarm's actions must be likelier with the flagged robots left out for a
-#: watcher not told of the countermeasure to infer it. Measured on 40 simulated `hera-lab`
-#: swarms each, at the first boundary after a flag: swarms that obeyed the flags gave 8.1 nats
-#: and more (`hera-lab-residual`; `hera-lab`: 13.7), swarms that did not, −3.9 and less at
-#: every boundary after a flag (233 boundaries).
+#: watcher not told of the countermeasure to infer it. Chosen on 40 simulated `hera-lab`
+#: swarms each way (seeds 0-39): at the first boundary after a flag, swarms that obeyed the
+#: flags gave 8.1 nats and more (`hera-lab-residual`; `hera-lab`: 13.7), and swarms that did
+#: not, −3.9 and less at every boundary after a flag. On 40 fresh ones (seeds 1000-1039) the
+#: first boundary fell short in 1 of 31 obeying swarms (1 of 29 with `hera-lab`), each
+#: inferred at a later boundary, and no boundary of the swarms that did not obey reached 1 nat
+#: (`default` on `sim` swarms: 27.3 and more, against −21.6 and less).
 OBEYED_EVIDENCE_NATS = 5.0
 
 
