@@ -53,6 +53,16 @@ def test_the_countermeasure_stops_a_brute_force_antagonist_at_no_coverage_cost()
     assert not normal.success_as_normal.any() and np.isnan(normal.roi_distance_with).all()
 
 
+def test_experiment_countermeasure_flags_below_the_level_when_asked(tmp_path: Path) -> None:
+    args = ["experiment", "countermeasure", "--out", str(tmp_path), "--scale", "0.005"]
+    trusted = [*args, "--trust-weight", "0.5", "--trust-flag-below", "0.75"]
+    result = runner.invoke(app, trusted)
+    assert result.exit_code == 0, result.output
+    job = json.loads((tmp_path / "job.json").read_text())
+    assert job["trust"]["flag_below"] == 0.75
+    assert "flagged only at or below 0.75 times" in (tmp_path / "countermeasure.md").read_text()
+
+
 def test_experiment_countermeasure_weighs_the_cells_by_trust_when_asked(tmp_path: Path) -> None:
     args = ["experiment", "countermeasure", "--out", str(tmp_path), "--scale", "0.005"]
     trusted = [*args, "--trust-weight", "0.5", "--trust-below", "4", "--trust-fall", "0.2"]
@@ -69,3 +79,5 @@ def test_experiment_countermeasure_weighs_the_cells_by_trust_when_asked(tmp_path
     for fall in ("0", "1.5"):
         bad = runner.invoke(app, [*args, "--trust-weight", "1", "--trust-fall", fall])
         assert bad.exit_code != 0 and "trust fall" in bad.output
+    bad = runner.invoke(app, [*args, "--trust-weight", "1", "--trust-flag-below", "0"])
+    assert bad.exit_code != 0 and "flag_below" in bad.output

@@ -56,5 +56,7 @@ def test_experiment_redteam_faces_the_trust_defence_when_asked(tmp_path: Path) -
     result = runner.invoke(app, [*args, "--grey-box", "none", "--trust-weight", "0.5"])
     assert result.exit_code == 0, result.output
     written = json.loads((tmp_path / "redteam.json").read_text())
-    assert written["job"]["trust"] == dataclasses.asdict(TRUST_DEFENCE) | {"weight": 0.5}
+    expected = dataclasses.asdict(TRUST_DEFENCE) | {"weight": 0.5}
+    del expected["flag_below"]  # at 1, keyed as before the setting existed
+    assert written["job"]["trust"] == expected
     assert "cedes ground" in (tmp_path / "redteam.md").read_text()

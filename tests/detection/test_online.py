@@ -192,6 +192,31 @@ def test_trust_falls_log_linearly_from_its_bar_to_the_flag_level() -> None:
             OnlineDetector(detector, trust_from=bad)  # type: ignore[arg-type]
 
 
+def test_flagging_below_the_level_spares_robots_whose_trust_is_gone() -> None:
+    """With ``flag_below``, a robot whose p-value is at the level but above the lower bar keeps
+    no trust and no flag; below the bar it is flagged as before."""
+    detector = default_detector()
+    run = simulate([SIM.sample(5, ["sneaky"])], SIM.simulation_config()).run(0)
+    ids = np.arange(run.broadcast_positions.shape[1])
+    polygon = run.scenario.polygon.vertices
+    at_level = OnlineDetector(detector, trust_from=8.0)
+    below = OnlineDetector(detector, trust_from=8.0, flag_below=0.5)
+    spared = 0
+    for step, positions in enumerate(run.broadcast_positions):
+        plain = at_level.update(step, ids, positions, polygon)
+        lower = below.update(step, ids, positions, polygon)
+        np.testing.assert_array_equal(lower.p_values, plain.p_values)
+        assert not (lower.flagged & ~plain.flagged).any()
+        between = plain.flagged & ~lower.flagged
+        assert (lower.trust[between] == 0).all()
+        spared += int(between.sum())
+    assert spared > 0 and lower.flagged.any()
+    with pytest.raises(InputError, match="flag_below"):
+        OnlineDetector(detector, flag_below=0.5)  # without trust, no ground is taken
+    with pytest.raises(InputError, match="flag_below"):
+        OnlineDetector(detector, trust_from=8.0, flag_below=1.5)
+
+
 def test_trust_falls_at_most_trust_fall_a_step_and_recovers_at_once() -> None:
     detector = default_detector()
     online = OnlineDetector(detector, trust_from=8.0, trust_fall=0.25)

@@ -1136,6 +1136,14 @@ def experiment_command(
             "in (0, 1] (1: no limit).",
         ),
     ] = TRUST_DEFENCE.fall,
+    trust_flag_below: Annotated[
+        float,
+        typer.Option(
+            help="countermeasure, redteam: with trust, a robot is flagged only at or below "
+            "this multiple of the p-value it would be flagged at, in (0, 1] (1: there; in "
+            "between it has no trust and stays in the swarm).",
+        ),
+    ] = TRUST_DEFENCE.flag_below,
 ) -> None:
     """Run an experiment end to end and write its report: the paper's (simulated), the lab's
     (real runs, cross-validated) or the countermeasure's (an online detector in the loop, the
@@ -1185,7 +1193,7 @@ def experiment_command(
                 preset=preset,
                 scale=scale,
                 seed=seed,
-                trust=_trust(trust_weight, trust_below, trust_fall),
+                trust=_trust(trust_weight, trust_below, trust_fall, trust_flag_below),
             )
             summaries = json.loads((report.parent / "countermeasure.json").read_text())["kinds"]
             for line in countermeasure_lines(summaries):
@@ -1200,7 +1208,7 @@ def experiment_command(
                 seed=seed,
                 margins=parse_positive_numbers("--margins", margins),
                 grey_box=None if grey_box == "none" else grey_box,
-                trust=_trust(trust_weight, trust_below, trust_fall),
+                trust=_trust(trust_weight, trust_below, trust_fall, trust_flag_below),
             )
             written = json.loads((report.parent / "redteam.json").read_text())
             for line in redteam_lines(written["attackers"], written["summaries"]):
@@ -1212,10 +1220,10 @@ def experiment_command(
     typer.echo(f"report: {report}")
 
 
-def _trust(weight: float, below: float, fall: float) -> Trust | None:
-    """The countermeasure's trust weighting of ``--trust-weight``, ``--trust-below`` and
-    ``--trust-fall`` (None: flags only)."""
-    return Trust(weight, below, fall) if weight > 0 else None
+def _trust(weight: float, below: float, fall: float, flag_below: float) -> Trust | None:
+    """The countermeasure's trust weighting of ``--trust-weight``, ``--trust-below``,
+    ``--trust-fall`` and ``--trust-flag-below`` (None: flags only)."""
+    return Trust(weight, below, fall, flag_below) if weight > 0 else None
 
 
 def main() -> None:

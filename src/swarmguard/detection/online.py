@@ -213,6 +213,9 @@ class OnlineDetector:
             until flagged, and as a step hook it returns flags only.
         trust_fall: the most a robot's trust may fall in one step, in (0, 1] (1: no limit);
             it rises again at once.
+        flag_below: with ``trust_from``, a robot is flagged only once its p-value is at or
+            below this multiple, in (0, 1], of the level it would be flagged at (1: there);
+            between the two it has no trust, cedes the most ground and stays in the swarm.
 
     Attributes:
         refused: steps refused so far (repeated or earlier than the swarm's last).
@@ -237,6 +240,7 @@ class OnlineDetector:
         settle_steps: int = SETTLE_STEPS,
         trust_from: float | None = None,
         trust_fall: float = 1.0,
+        flag_below: float = 1.0,
     ) -> None:
         self.detector = detector if isinstance(detector, Detector) else load_detector(detector)
         self._prediction = None
@@ -262,6 +266,16 @@ class OnlineDetector:
                 f"trust_fall: expected the most trust may fall in a step, in (0, 1], got "
                 f"{trust_fall!r}"
             )
+        if not (isinstance(flag_below, int | float) and 0 < flag_below <= 1):
+            raise InputError(
+                f"flag_below: expected a multiple of the flag level in (0, 1], got {flag_below!r}"
+            )
+        if flag_below < 1 and (trust_from is None or self.detector.calibration.swarm_fdr):
+            raise InputError(
+                "flag_below: flagging below the level needs trust (trust_from), which takes "
+                "the ground of the robots it spares, and a detector without a swarm-wise FDR"
+            )
+        self.flag_below = float(flag_below)
         self.settle_steps = settle_steps
         self.trust_fall = float(trust_fall)
         self.trust_from = None if trust_from is None else float(trust_from)
@@ -556,6 +570,8 @@ class OnlineDetector:
         p_values = calibration.p_values_of(statistic[:, None], swarm_sizes)[:, 0]
         if calibration.swarm_fdr is None:
             current = statistic < calibration.thresholds(swarm_sizes, len(ids))
+            if self.flag_below < 1:
+                current &= p_values <= self.flag_below * calibration.flag_level(len(ids))
         else:
             tested = p_values
             if calibration.mode == "anytime":  # each robot's lowest p-value so far

@@ -164,11 +164,15 @@ class Trust:
             (``OnlineDetector``'s ``trust_from``).
         fall: the most a robot's trust may fall in one step (``OnlineDetector``'s
             ``trust_fall``; 1: no limit).
+        flag_below: a robot is flagged only at or below this multiple, in (0, 1], of the
+            level it would be flagged at (``OnlineDetector``'s ``flag_below``; 1: there); in
+            between it has no trust and stays in the swarm.
     """
 
     weight: float
     below: float
     fall: float = 1.0
+    flag_below: float = 1.0
 
     def __post_init__(self) -> None:
         check_positive("trust weight", self.weight)
@@ -181,22 +185,37 @@ class Trust:
                 f"trust fall: expected the most trust may fall in a step, in (0, 1], got "
                 f"{self.fall!r}"
             )
+        if not (isinstance(self.flag_below, int | float) and 0 < self.flag_below <= 1):
+            raise ConfigurationError(
+                f"trust flag_below: expected a multiple of the flag level in (0, 1], got "
+                f"{self.flag_below!r}"
+            )
 
     @property
     def words(self) -> str:
         """What the swarm does, as a report's clause."""
         fall = "" if self.fall >= 1 else f", its trust falling by at most {self.fall:g} a step"
+        flagged = (
+            ""
+            if self.flag_below >= 1
+            else f"; it is flagged only at or below {self.flag_below:g} times that level"
+        )
         return (
             f"a robot whose p-value is below {self.below:g} times the level it is flagged at "
             f"cedes ground: its power weight in everyone's cells falls log-linearly to "
-            f"-{self.weight:g} polygon areas per robot at that level{fall}"
+            f"-{self.weight:g} polygon areas per robot at that level{fall}{flagged}"
         )
 
 
 def trust_key(trust: Trust | None) -> dict:
     """What an experiment's job key adds for a trust-weighted countermeasure (nothing for
     flags only, so that folders measured before trust existed still resume)."""
-    return {} if trust is None else {"trust": dataclasses.asdict(trust)}
+    if trust is None:
+        return {}
+    settings = dataclasses.asdict(trust)
+    if trust.flag_below >= 1:  # as keyed before the setting existed
+        del settings["flag_below"]
+    return {"trust": settings}
 
 
 #: The trust weighting the red team measured (docs/redteam.md): against attackers that stay
@@ -250,6 +269,7 @@ def countermeasure_outcomes(
         detector,
         trust_from=None if trust is None else trust.below,
         trust_fall=1.0 if trust is None else trust.fall,
+        flag_below=1.0 if trust is None else trust.flag_below,
     )
     guarded = simulate(attacked(), guarded_config, step_hook=judge)
     honest = [np.array([not b.is_antagonist for b in s.behaviours]) for s in scenes]

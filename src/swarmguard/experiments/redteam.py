@@ -94,6 +94,8 @@ class Attacker:
         margin: its margin (None: scripted, or a spoofer, which needs none).
         spoofs: an :class:`~swarmguard.behaviours.EvasiveSpoofer` rather than an
             :class:`~swarmguard.behaviours.Evasive` antagonist.
+        flag_below: the multiple of its guard's flag level at which it is flagged (the
+            judge's, for those that know it; see :class:`~swarmguard.redteam.DetectorGuard`).
     """
 
     name: str
@@ -102,6 +104,7 @@ class Attacker:
     guard: Detector | None = None
     margin: float | None = None
     spoofs: bool = False
+    flag_below: float = 1.0
 
     def attack(self, seed: int) -> Attack | None:
         """What replaces the scripted antagonist in each simulation (None: nothing)."""
@@ -110,7 +113,7 @@ class Attacker:
         detector, margin = self.guard, float(self.margin or 1.0)
 
         def attack(scenes: Sequence[Scenario]) -> list[Scenario]:
-            guard = DetectorGuard(detector, margin=margin, seed=seed)
+            guard = DetectorGuard(detector, margin=margin, seed=seed, flag_below=self.flag_below)
             evasive = EvasiveSpoofer(guard) if self.spoofs else Evasive(guard)
             return [
                 scene.replace_behaviours(
@@ -128,6 +131,7 @@ def redteam_attackers(
     margins: Sequence[float] = REDTEAM_MARGINS,
     mean_guard: Detector | None = None,
     grey_box: tuple[str, Detector] | None = None,
+    flag_below: float = 1.0,
 ) -> list[Attacker]:
     """The experiment's attackers, in report order.
 
@@ -136,6 +140,8 @@ def redteam_attackers(
         margins: the white-box margins (the other evasive attackers take the first).
         mean_guard: the judge's model under the mean criterion (None: no such attacker).
         grey_box: the name and detector a grey-box attacker knows (None: none).
+        flag_below: the multiple of the judge's flag level it flags at (``Trust.flag_below``),
+            which the attackers that know the judge know too.
 
     Example:
         >>> from swarmguard.pretrained import default_detector
@@ -147,7 +153,14 @@ def redteam_attackers(
     criterion = judge.calibration.criterion.name
     attackers = [Attacker(kind, kind, "scripted") for kind in ANTAGONIST_TYPES]
     attackers += [
-        Attacker(f"evasive_{criterion}_m{m:g}", EVASIVE_SCENES, "the judge", judge, float(m))
+        Attacker(
+            f"evasive_{criterion}_m{m:g}",
+            EVASIVE_SCENES,
+            "the judge",
+            judge,
+            float(m),
+            flag_below=flag_below,
+        )
         for m in margins
     ]
     first = float(margins[0])
@@ -161,7 +174,11 @@ def redteam_attackers(
         attackers.append(
             Attacker(f"evasive_greybox_m{first:g}", EVASIVE_SCENES, f"`{name}`", detector, first)
         )
-    attackers.append(Attacker("evasive_spoofer", "spoofing", "the judge", judge, spoofs=True))
+    attackers.append(
+        Attacker(
+            "evasive_spoofer", "spoofing", "the judge", judge, spoofs=True, flag_below=flag_below
+        )
+    )
     return attackers
 
 
@@ -246,6 +263,7 @@ def run_redteam_experiment(
             seed,
         ),
         grey_box=None if grey_box is None else (grey_box, load_named_detector(grey_box)),
+        flag_below=1.0 if trust is None else trust.flag_below,
     )
     measured = {
         attacker.name: cached_outcomes(

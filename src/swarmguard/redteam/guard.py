@@ -214,6 +214,9 @@ class DetectorGuard:
             level the detector flags it at (1: up to the threshold itself).
         samples: the model's samples proposed per robot and step.
         seed: of the samples.
+        flag_below: the judge flags only at or below this multiple, in (0, 1], of the
+            detector's flag level (an ``OnlineDetector``'s ``flag_below``); the margin is of
+            that lower level.
 
     Raises:
         ConfigurationError: a margin that is not positive, fewer than one sample, or a
@@ -226,11 +229,20 @@ class DetectorGuard:
     """
 
     def __init__(
-        self, detector: Detector, *, margin: float = 1.0, samples: int = 8, seed: int = 0
+        self,
+        detector: Detector,
+        *,
+        margin: float = 1.0,
+        samples: int = 8,
+        seed: int = 0,
+        flag_below: float = 1.0,
     ) -> None:
         check_positive("margin", margin)
         check_count("samples", samples)
+        if not 0 < flag_below <= 1:
+            raise ConfigurationError(f"flag_below: expected a value in (0, 1], got {flag_below!r}")
         self.detector, self.margin, self.samples = detector, float(margin), samples
+        self.flag_below = float(flag_below)
         self._scores: _ActionScores = (
             _ResidualActions(detector)
             if isinstance(detector.model, ResidualModel)
@@ -318,7 +330,9 @@ class DetectorGuard:
         p_values = self.detector.calibration.p_values_of(worst[:, None], row_sizes)[:, 0]
         p_values = np.where(np.isfinite(worst), p_values, 1.0).reshape(n_robots, n_candidates)
         levels = {size: self.detector.calibration.flag_level(int(size)) for size in set(sizes)}
-        bar = np.minimum(1.0, self.margin * np.array([levels[size] for size in sizes]))
+        bar = np.minimum(
+            1.0, self.margin * self.flag_below * np.array([levels[size] for size in sizes])
+        )
         allowed = (p_values >= bar[:, None]) | flagged[:, None]  # flagged: nothing to hide
         return allowed, 1.0 - p_values
 
