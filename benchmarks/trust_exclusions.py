@@ -1,11 +1,12 @@
 """Why normal robots are flagged more under the trust defence:
 ``python -m benchmarks.trust_exclusions [--scenes N] [--seed S] [--detector D] [--preset P]
-[--set KEY=VALUE]``.
+[--set KEY=VALUE] [--flag-below F]``.
 
 Simulates the same ``--scenes`` normal scenes of ``--preset`` (default ``hera-lab``; ``--set``
 changes it as ``swarmguard simulate``'s does) twice with the detector in the loop and the
 countermeasure on: flags only, and with the trust defence
-(:data:`~swarmguard.experiments.TRUST_DEFENCE`). Prints:
+(:data:`~swarmguard.experiments.TRUST_DEFENCE`; ``--flag-below`` flags only at or below that
+multiple of the flag level, see ``Trust.flag_below``). Prints:
 
 - the normal robots flagged each way, and the robots flagged only one way (the scenes are the
   same, so a rise shows as robots flagged only with trust);
@@ -80,6 +81,7 @@ class _Watching(OnlineDetector):
             detector,
             trust_from=None if trust is None else trust.below,
             trust_fall=1.0 if trust is None else trust.fall,
+            flag_below=1.0 if trust is None else trust.flag_below,
         )
         self.scene_offset = scene_offset
         self.lowest_p: dict[tuple[int, int], float] = {}
@@ -226,6 +228,12 @@ def main() -> None:
     parser.add_argument("--preset", default="hera-lab", help="a preset name or file")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument(
+        "--flag-below",
+        type=float,
+        default=TRUST_DEFENCE.flag_below,
+        help="with trust, flag only at or below this multiple of the flag level",
+    )
+    parser.add_argument(
         "--residual-data",
         type=Path,
         default=None,
@@ -247,9 +255,8 @@ def main() -> None:
         flags, flags_lowest, flags_actions, flags_residual = watch(
             detector, preset, seeds, None, residual
         )
-        trust, _, trust_actions, trust_residual = watch(
-            detector, preset, seeds, TRUST_DEFENCE, residual
-        )
+        defence = dataclasses.replace(TRUST_DEFENCE, flag_below=arguments.flag_below)
+        trust, _, trust_actions, trust_residual = watch(detector, preset, seeds, defence, residual)
     robots = sorted(flags)
     only_flags = [r for r in robots if flags[r] and not trust[r]]
     only_trust = [r for r in robots if trust[r] and not flags[r]]

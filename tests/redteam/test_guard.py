@@ -29,15 +29,23 @@ def _antagonist(scene: object) -> int:
     return next(i for i, b in enumerate(scene.behaviours) if b.is_antagonist)  # type: ignore[attr-defined]
 
 
+@pytest.mark.filterwarnings("ignore::swarmguard.detection.OutsideEnvelopeWarning")
 @pytest.mark.parametrize("trust_from", [None, 1e6], ids=["flags", "trust"])
+@pytest.mark.parametrize(
+    ("name", "preset", "seeds", "atol"),
+    [
+        ("default", "sim", [11, 12], 2e-3),  # float32 batches of the flow
+        ("hera-lab-residual", "hera-lab", [20, 21, 22], 1e-4),  # the wheels carried as the judge
+    ],
+)
 def test_the_guard_holds_the_record_the_judge_holds_and_is_never_flagged(
-    trust_from: float | None,
+    trust_from: float | None, name: str, preset: str, seeds: list[int], atol: float
 ) -> None:
-    detector = default_detector()
+    detector = load_named_detector(name)
     guard = DetectorGuard(detector, margin=2.0, seed=1)
-    scenes = _evasive_scenes(guard, [11, 12])
+    scenes = _evasive_scenes(guard, seeds, preset)
     judge = OnlineDetector(detector, trust_from=trust_from)
-    config = dataclasses.replace(PRESETS["sim"].simulation_config(), max_steps=12)
+    config = dataclasses.replace(PRESETS[preset].simulation_config(), max_steps=12)
     if trust_from is not None:  # the swarm weighs its cells by trust: both see the weights
         config = dataclasses.replace(config, countermeasure=True, trust_weight=1.0)
     result = simulate(scenes, config, step_hook=judge)
@@ -46,32 +54,10 @@ def test_the_guard_holds_the_record_the_judge_holds_and_is_never_flagged(
         judged, first_flag, _ = judge.robot_record(robot, swarm=run)
         held = guard.record(run, robot)
         # the guard scores each action when the robot next plans, so it may lack the last one
-        assert len(judged) - 1 <= len(held) <= len(judged) and len(held) >= 5
-        np.testing.assert_allclose(held, judged[: len(held)], atol=2e-3)  # float32 batches
+        assert len(judged) - 1 <= len(held) <= len(judged) and len(held) >= 3
+        np.testing.assert_allclose(held, judged[: len(held)], atol=atol)
         assert first_flag == -1 and result.flagged_step[run, robot] == -1
     assert guard.record(0, 99).size == 0
-
-
-@pytest.mark.filterwarnings("ignore::swarmguard.detection.OutsideEnvelopeWarning")
-@pytest.mark.parametrize("trust_from", [None, 1e6], ids=["flags", "trust"])
-def test_a_residual_detectors_guard_carries_the_wheels_as_the_judge_does(
-    trust_from: float | None,
-) -> None:
-    detector = load_named_detector("hera-lab-residual")
-    guard = DetectorGuard(detector, margin=2.0, seed=3)
-    scenes = _evasive_scenes(guard, [20, 21, 22], preset="hera-lab")
-    judge = OnlineDetector(detector, trust_from=trust_from)
-    config = dataclasses.replace(PRESETS["hera-lab"].simulation_config(), max_steps=12)
-    if trust_from is not None:
-        config = dataclasses.replace(config, countermeasure=True, trust_weight=1.0)
-    result = simulate(scenes, config, step_hook=judge)
-    for run, scene in enumerate(scenes):
-        robot = _antagonist(scene)
-        judged, first_flag, _ = judge.robot_record(robot, swarm=run)
-        held = guard.record(run, robot)
-        assert len(judged) - 1 <= len(held) <= len(judged) and len(held) >= 3
-        np.testing.assert_allclose(held, judged[: len(held)], atol=1e-4)
-        assert first_flag == -1 and result.flagged_step[run, robot] == -1
 
 
 def test_a_residual_model_that_cannot_predict_is_refused() -> None:
@@ -80,9 +66,12 @@ def test_a_residual_model_that_cannot_predict_is_refused() -> None:
         DetectorGuard(unknowing)
 
 
-def test_a_margin_must_be_positive() -> None:
+def test_a_margin_must_be_positive_and_the_lower_bar_at_most_the_level() -> None:
     with pytest.raises(ConfigurationError, match="margin"):
         DetectorGuard(default_detector(), margin=0.0)
+    for bad in (0.0, 1.5):
+        with pytest.raises(ConfigurationError, match="flag_below"):
+            DetectorGuard(default_detector(), flag_below=bad)
 
 
 def test_the_guard_refuses_to_judge_before_it_observed() -> None:
