@@ -11,6 +11,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from swarmguard.bridge import ObeyedFlagsWarning
 from swarmguard.cli import app
 from swarmguard.cli.app import ENVELOPE_WARNINGS_SHOWN, _exit_on_error
 from swarmguard.data import read_dataset
@@ -163,3 +164,11 @@ def test_a_command_prints_the_first_envelope_warnings_then_how_many_more(
     assert f"swarm {ENVELOPE_WARNINGS_SHOWN - 1} at step 0" in printed
     assert f"swarm {ENVELOPE_WARNINGS_SHOWN} at step 0" not in printed
     assert "3 more like these" in printed
+
+
+def test_a_command_prints_the_inferred_countermeasure_as_a_warning_line(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    with _exit_on_error("watch"):
+        warnings.warn("step 8: the robots moved as if", ObeyedFlagsWarning, stacklevel=1)
+    assert "warning: step 8: the robots moved as if" in capsys.readouterr().err
