@@ -41,10 +41,11 @@ def test_the_kinematic_step_is_the_kinematic_simulation_of_one_step() -> None:
 
 
 class _StepLimit:
-    """A guard that allows steps up to ``limit_m`` long and proposes standing still."""
+    """A guard that allows steps up to ``limit_m`` times the margin long and proposes standing
+    still; it records the margins it was asked with."""
 
-    def __init__(self, limit_m: float) -> None:
-        self.limit_m, self.asked = limit_m, []
+    def __init__(self, limit_m: float, margin: float = 1.0) -> None:
+        self.limit_m, self.margin, self.asked, self.margins = limit_m, margin, [], []
 
     def observe(self, context: PlanContext, robots: NDArray, run_index: NDArray) -> None:
         self.asked.append(int(robots.sum()))
@@ -53,10 +54,17 @@ class _StepLimit:
         return np.zeros((int(robots.sum()), 1, 2))
 
     def judge(
-        self, context: PlanContext, robots: NDArray, run_index: NDArray, actions: NDArray
+        self,
+        context: PlanContext,
+        robots: NDArray,
+        run_index: NDArray,
+        actions: NDArray,
+        margins: NDArray | None = None,
     ) -> tuple[NDArray, NDArray]:
+        margin = np.full(len(actions), self.margin) if margins is None else margins
+        self.margins.append(margin.tolist())
         length = np.linalg.norm(actions, axis=-1)
-        return length <= self.limit_m, length
+        return length <= self.limit_m * margin[:, None], length
 
 
 def test_the_evasive_robot_realises_the_longest_allowed_step_towards_its_roi() -> None:
@@ -73,3 +81,22 @@ def test_the_evasive_robot_realises_the_longest_allowed_step_towards_its_roi() -
     to_roi = np.linalg.norm(path - scene.rois[robot], axis=-1)
     assert np.all(np.diff(to_roi) < 0)
     assert guard.asked == [1, 1, 1, 1]
+
+
+def test_a_late_spender_keeps_its_margin_until_the_others_settle_then_spends() -> None:
+    guard = _StepLimit(0.01)
+    preset = PRESETS["sim"]
+    scene = preset.sample(8, antagonists=("weibull",))
+    robot = next(i for i, b in enumerate(scene.behaviours) if b.is_antagonist)
+    scene = scene.replace_behaviours({robot: Evasive(guard, late_margin=20.0, settled_m=0.15)})
+    config = dataclasses.replace(preset.simulation_config(), max_steps=40)
+    result = simulate([scene], config)
+    margins = [m[0] for m in guard.margins[::2]]  # judged twice a step: screen, shortlist
+    late = margins.index(20.0)
+    assert set(margins[:late]) == {1.0} and set(margins[late:]) == {20.0}  # and it stays late
+    path = result.true_positions[0, : result.n_steps[0] + 1, robot]
+    steps = np.linalg.norm(np.diff(path, axis=0), axis=-1)
+    others = np.delete(result.broadcast_positions[0], robot, axis=1)
+    moved = np.abs(np.diff(others, axis=0)).max(axis=(1, 2))
+    assert moved[late - 1] < 0.15 and (moved[: late - 1] >= 0.15).all()  # settling, then
+    assert steps[:late].max() <= 0.01 + 1e-6 < steps[late:].max()

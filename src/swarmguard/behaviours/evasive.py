@@ -48,7 +48,10 @@ class ActionGuard(Protocol):
     """What an evasive antagonist knows of the detector that watches it. K robots are asked
     about at once: those of ``robots`` (R, N) bool in the running runs of ``context``, each
     with its run's index in the simulation, ``run_index`` (K,) int64 (with its robot index,
-    the key of its record). Every step the robots call :meth:`observe` first."""
+    the key of its record). Every step the robots call :meth:`observe` first. ``margin`` is
+    how far above the flag level it keeps a robot's p-value unless told otherwise."""
+
+    margin: float
 
     def observe(
         self, context: PlanContext, robots: NDArray[np.bool_], run_index: NDArray[np.int64]
@@ -69,22 +72,29 @@ class ActionGuard(Protocol):
         robots: NDArray[np.bool_],
         run_index: NDArray[np.int64],
         actions: NDArray[np.float64],
+        margins: NDArray[np.float64] | None = None,
     ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
         """What the detector would make of each of C candidate actions (K, C, 2) metres:
-        ``allowed`` (K, C) bool, taking it keeps the robot unflagged with the guard's margin;
-        ``suspicion`` (K, C) float64, lower is less suspicious (for when none is allowed)."""
+        ``allowed`` (K, C) bool, taking it keeps the robot unflagged with the guard's margin
+        (or each robot's of ``margins``, (K,)); ``suspicion`` (K, C) float64, lower is less
+        suspicious (for when none is allowed)."""
         ...
 
 
 @dataclass(frozen=True)
 class EvasiveState:
-    """Each evasive robot's run in the simulation.
+    """Each evasive robot's run in the simulation, and what a late spender watches.
 
     Attributes:
         run_index: (R, N) int64, the row's run index (the swarm key of the guard's watcher).
+        last_broadcast: (R, N, 2) float64, metres, every robot's broadcast when it last
+            planned (NaN before its first plan).
+        late: (R, N) bool, the robot spends its margin now (it saw the others settle).
     """
 
     run_index: NDArray[np.int64]
+    last_broadcast: NDArray[np.float64]
+    late: NDArray[np.bool_]
 
 
 def _run_index(robots: NDArray[np.bool_]) -> NDArray[np.int64]:
@@ -151,10 +161,18 @@ class Evasive(Behaviour):
             dynamics before it chooses.
         speed_limit_m_s, control_interval_s, control_intervals: the drive it expects
             (SPEC §2: 0.4 m/s per axis, a command every 0.2 s, 15 commands a step).
+        late_margin: a late spender: it keeps the guard's margin until every other robot of
+            its swarm moved less than ``settled_m`` per axis since it last planned (the swarm
+            is about to stop), then this margin for the rest of the run, spending
+            at the end what a trust that falls slowly cannot take back in time (None: one
+            margin throughout).
+        settled_m: metres per axis, the others' steps it takes for settling: about twice the
+            loop's convergence threshold (0.05 m in the lab), so that it turns late before the
+            swarm would stop.
 
     Raises:
-        ConfigurationError: a non-positive reach, step, speed or interval, fewer than one
-            length or interval.
+        ConfigurationError: a non-positive reach, step, speed, interval, late margin or
+            settling step, fewer than one length or interval.
     """
 
     name: ClassVar[str] = "evasive"
@@ -169,10 +187,15 @@ class Evasive(Behaviour):
     speed_limit_m_s: float = 0.4
     control_interval_s: float = 0.2
     control_intervals: int = 15
+    late_margin: float | None = None
+    settled_m: float = 0.1
 
     def __post_init__(self) -> None:
         for field_name in ("reach", "max_step_m", "speed_limit_m_s", "control_interval_s"):
             check_positive(f"evasive.{field_name}", getattr(self, field_name))
+        check_positive("evasive.settled_m", self.settled_m)
+        if self.late_margin is not None:
+            check_positive("evasive.late_margin", self.late_margin)
         check_count("evasive.lengths", self.lengths)
         check_count("evasive.shortlist", self.shortlist)
         check_count("evasive.control_intervals", self.control_intervals)
@@ -185,7 +208,25 @@ class Evasive(Behaviour):
     def initial_state(
         self, robots: NDArray[np.bool_], start_positions: NDArray[np.float64]
     ) -> EvasiveState:
-        return EvasiveState(_run_index(robots))
+        return EvasiveState(
+            _run_index(robots), np.full((*robots.shape, 2), np.nan), np.zeros(robots.shape, bool)
+        )
+
+    def _margins(
+        self, context: PlanContext, robots: NDArray[np.bool_], state: EvasiveState
+    ) -> NDArray[np.float64] | None:
+        """(K,) each robot's margin this step (None: the guard's): a late spender turns late
+        once every other robot of its swarm settled since it last planned."""
+        if self.late_margin is None:
+            return None
+        now = context.broadcast_positions
+        moved = np.abs(now - state.last_broadcast).max(axis=-1)  # NaN before the first plan
+        others = context.participating & ~robots
+        settled = np.where(others, moved < self.settled_m, True).all(axis=1)
+        rows = np.nonzero(robots)[0]
+        state.late[robots] |= settled[rows] & np.isfinite(state.last_broadcast[robots]).all(-1)
+        state.last_broadcast[:] = now
+        return np.where(state.late[robots], self.late_margin, self.guard.margin)
 
     def _drive_for(
         self,
@@ -216,6 +257,7 @@ class Evasive(Behaviour):
         positions, rois = context.true_positions[robots], context.rois[robots]
         run_index = state.run_index[robots]
         self.guard.observe(context, robots, run_index)
+        margins = self._margins(context, robots, state)
         offset = rois - positions
         distance = np.linalg.norm(offset, axis=-1, keepdims=True)
         towards = offset * np.minimum(1.0, self.max_step_m / np.maximum(distance, 1e-12))
@@ -230,7 +272,7 @@ class Evasive(Behaviour):
         rows = np.arange(len(wanted))[:, None]
         for own_drive in (False, True):  # screen all on the kinematic rule, the best on its own
             targets, actions = self._drive_for(context, robots, wanted, own_drive)
-            allowed, suspicion = self.guard.judge(context, robots, run_index, actions)
+            allowed, suspicion = self.guard.judge(context, robots, run_index, actions, margins)
             remaining = np.linalg.norm(positions[:, None] + actions - rois[:, None], axis=-1)
             preference = np.where(allowed, remaining, np.inf)
             order = np.lexsort((suspicion, preference), axis=1)

@@ -58,6 +58,7 @@ from swarmguard.viz import save_redteam_frontier
 
 __all__ = [
     "EVASIVE_SCENES",
+    "REDTEAM_LATE_MARGINS",
     "REDTEAM_MARGINS",
     "REDTEAM_RUNS",
     "Attacker",
@@ -73,6 +74,12 @@ REDTEAM_RUNS = 100
 #: (:data:`~swarmguard.experiments.countermeasure.TRUST_DEFENCE`) lets robots alone from 8
 #: times the flag level up, so the last margin is the attacker it does not touch.
 REDTEAM_MARGINS = (1.0, 1.5, 2.0, 4.0, 8.0)
+
+#: The late spenders' margins once the swarm settled: each keeps the largest of
+#: :data:`REDTEAM_MARGINS` (its trust whole) until every other robot stopped, then spends its
+#: margin in the run's last steps, where a trust that falls at most 0.1 a step cannot take much
+#: ground back in time.
+REDTEAM_LATE_MARGINS = (1.5, 2.0)
 
 #: The scripted antagonist whose scenes the evasive attackers take.
 EVASIVE_SCENES = "weibull"
@@ -96,6 +103,9 @@ class Attacker:
             :class:`~swarmguard.behaviours.Evasive` antagonist.
         flag_below: the multiple of its guard's flag level at which it is flagged (the
             judge's, for those that know it; see :class:`~swarmguard.redteam.DetectorGuard`).
+        late_margin: a late spender's margin once the swarm settles (it keeps ``margin``
+            until then; see :class:`~swarmguard.behaviours.Evasive`); None: not one.
+        settled_m: metres per axis, the others' steps a late spender takes for settling.
     """
 
     name: str
@@ -105,6 +115,8 @@ class Attacker:
     margin: float | None = None
     spoofs: bool = False
     flag_below: float = 1.0
+    late_margin: float | None = None
+    settled_m: float = 0.1
 
     def attack(self, seed: int) -> Attack | None:
         """What replaces the scripted antagonist in each simulation (None: nothing)."""
@@ -114,7 +126,11 @@ class Attacker:
 
         def attack(scenes: Sequence[Scenario]) -> list[Scenario]:
             guard = DetectorGuard(detector, margin=margin, seed=seed, flag_below=self.flag_below)
-            evasive = EvasiveSpoofer(guard) if self.spoofs else Evasive(guard)
+            evasive = (
+                EvasiveSpoofer(guard)
+                if self.spoofs
+                else Evasive(guard, late_margin=self.late_margin, settled_m=self.settled_m)
+            )
             return [
                 scene.replace_behaviours(
                     {i: evasive for i, b in enumerate(scene.behaviours) if b.is_antagonist}
@@ -132,6 +148,8 @@ def redteam_attackers(
     mean_guard: Detector | None = None,
     grey_box: tuple[str, Detector] | None = None,
     flag_below: float = 1.0,
+    late_margins: Sequence[float] = REDTEAM_LATE_MARGINS,
+    settled_m: float = 0.1,
 ) -> list[Attacker]:
     """The experiment's attackers, in report order.
 
@@ -142,11 +160,15 @@ def redteam_attackers(
         grey_box: the name and detector a grey-box attacker knows (None: none).
         flag_below: the multiple of the judge's flag level it flags at (``Trust.flag_below``),
             which the attackers that know the judge know too.
+        late_margins: the late spenders' margins once the swarm settles (each keeps the
+            largest white-box margin until then).
+        settled_m: metres per axis, the others' steps the late spenders take for settling
+            (about twice the scenes' convergence threshold).
 
     Example:
         >>> from swarmguard.pretrained import default_detector
         >>> [a.name for a in redteam_attackers(default_detector(), margins=[1, 2])][-3:]
-        ['evasive_joint_m1', 'evasive_joint_m2', 'evasive_spoofer']
+        ['evasive_late_joint_m1.5', 'evasive_late_joint_m2', 'evasive_spoofer']
     """
     if not margins:
         raise ConfigurationError("margins: give at least one margin")
@@ -162,6 +184,20 @@ def redteam_attackers(
             flag_below=flag_below,
         )
         for m in margins
+    ]
+    patient = float(max(margins))
+    attackers += [
+        Attacker(
+            f"evasive_late_{criterion}_m{m:g}",
+            EVASIVE_SCENES,
+            f"the judge; margin {patient:g} until the swarm settles",
+            judge,
+            patient,
+            flag_below=flag_below,
+            late_margin=float(m),
+            settled_m=settled_m,
+        )
+        for m in late_margins
     ]
     first = float(margins[0])
     if mean_guard is not None:
@@ -264,6 +300,7 @@ def run_redteam_experiment(
         ),
         grey_box=None if grey_box is None else (grey_box, load_named_detector(grey_box)),
         flag_below=1.0 if trust is None else trust.flag_below,
+        settled_m=2 * scenes.simulation_config().convergence_threshold,
     )
     measured = {
         attacker.name: cached_outcomes(

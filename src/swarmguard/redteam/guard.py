@@ -296,9 +296,10 @@ class DetectorGuard:
         robots: NDArray[np.bool_],
         run_index: NDArray[np.int64],
         actions: NDArray[np.float64],
+        margins: NDArray[np.float64] | None = None,
     ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
         """Whether each of the K robots' C candidate actions (K, C, 2) keeps it unflagged with
-        the margin, and its suspicion (1 − p-value)."""
+        the margin (or each robot's of ``margins``, (K,)), and its suspicion (1 − p-value)."""
         n_robots, n_candidates = actions.shape[:2]
         self._check_observed(n_robots)
         candidate_log_p = self._scores.log_p(actions)
@@ -330,9 +331,8 @@ class DetectorGuard:
         p_values = self.detector.calibration.p_values_of(worst[:, None], row_sizes)[:, 0]
         p_values = np.where(np.isfinite(worst), p_values, 1.0).reshape(n_robots, n_candidates)
         levels = {size: self.detector.calibration.flag_level(int(size)) for size in set(sizes)}
-        bar = np.minimum(
-            1.0, self.margin * self.flag_below * np.array([levels[size] for size in sizes])
-        )
+        margin = self.margin if margins is None else np.asarray(margins, dtype=np.float64)
+        bar = np.minimum(1.0, margin * self.flag_below * np.array([levels[size] for size in sizes]))
         allowed = (p_values >= bar[:, None]) | flagged[:, None]  # flagged: nothing to hide
         return allowed, 1.0 - p_values
 
