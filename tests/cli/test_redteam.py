@@ -18,16 +18,19 @@ def test_experiment_redteam_end_to_end_at_a_tiny_scale(tmp_path: Path) -> None:
     args = ["experiment", "redteam", "--out", str(tmp_path), "--scale", "0.01", "--margins", "1,4"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
-    evasive = ["evasive_joint_m1", "evasive_joint_m4", "evasive_mean_m1", "evasive_greybox_m1"]
+    late = ["evasive_late_joint_m1.5", "evasive_late_joint_m2"]
+    white_box = ["evasive_joint_m1", "evasive_joint_m4", *late]
+    evasive = [*white_box, "evasive_mean_m1", "evasive_greybox_m1"]
     spoofer = "evasive_spoofer"
     for name in [*ANTAGONIST_TYPES, *evasive, spoofer]:
         assert f"redteam_success_with_countermeasure_{name}: " in result.output
         assert f"redteam_detected_{name}: " in result.output
     assert "redteam_success_as_normal: " in result.output
     written = json.loads((tmp_path / "redteam.json").read_text())
-    assert written["job"]["runs"] == 1 and list(written["summaries"])[-5:] == [*evasive, spoofer]
+    assert written["job"]["runs"] == 1 and list(written["summaries"])[-7:] == [*evasive, spoofer]
     assert written["attackers"][spoofer]["scenes"] == "spoofing"
     assert written["attackers"]["evasive_greybox_m1"]["knows"] == "`paper-scenes`"
+    assert written["attackers"][late[0]]["knows"] == "the judge; margin 4 until the swarm settles"
     chances = {written["summaries"][n]["success_as_normal"] for n in [*evasive, "weibull"]}
     assert len(chances) == 1  # the evasive attackers take the Weibull antagonist's scenes
     for figures in written["summaries"].values():
