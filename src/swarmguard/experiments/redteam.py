@@ -319,7 +319,10 @@ def run_redteam_experiment(
     summaries = {
         name: outcomes.summary() | _gain(outcomes, seed) for name, outcomes in measured.items()
     }
-    facts = {a.name: {"scenes": a.scenes, "knows": a.knows, "margin": a.margin} for a in attackers}
+    facts = {  # a late spender's margin is the one it spends
+        a.name: {"scenes": a.scenes, "knows": a.knows, "margin": a.late_margin or a.margin}
+        for a in attackers
+    }
     text = json.dumps({"job": key, "attackers": facts, "summaries": summaries}, indent=1)
     write_atomic(folder / "redteam.json", lambda handle: handle.write(text.encode()))
     figure = save_redteam_frontier(summaries, facts, folder / "figures" / "frontier.png")
