@@ -90,8 +90,9 @@ SHIPPED_DETECTORS: dict[str, ShippedDetector] = {
     "hera-lab-residual": ShippedDetector(
         "hera-lab-residual",
         "hera-lab-residual.detector",
-        "the HERA lab's real robots, by physics: the density of each robot's one-step residual "
-        "from our HERA simulator's prediction, joint criterion, threshold from real robots",
+        "the HERA lab's real robots, by physics (swarmguard watch's default): the density of each "
+        "robot's one-step residual from our HERA simulator's prediction, joint criterion, "
+        "threshold from real robots",
         "swarmguard identify (four lighter penalties) on 36 development runs, train --model "
         "residual on two labs, references from three cautious ones, threshold from the 87 real "
         "normal robots of the same 36 runs (docs/pretrained.md)",
