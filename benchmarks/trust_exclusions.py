@@ -77,12 +77,7 @@ class _Watching(OnlineDetector):
         scene_offset: int,
         residual: tuple[ResidualModel, SimulationConfig] | None = None,
     ) -> None:
-        super().__init__(
-            detector,
-            trust_from=None if trust is None else trust.below,
-            trust_fall=1.0 if trust is None else trust.fall,
-            flag_below=1.0 if trust is None else trust.flag_below,
-        )
+        super().__init__(detector, **Trust.detector_options(trust))
         self.scene_offset = scene_offset
         self.lowest_p: dict[tuple[int, int], float] = {}
         self.actions: Actions = {}

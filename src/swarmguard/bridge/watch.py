@@ -183,15 +183,15 @@ class Watcher:
             ids = np.array(sorted(boundary.broadcasts), dtype=np.int64)
             positions = np.array(
                 [[boundary.broadcasts[r].x, boundary.broadcasts[r].y] for r in ids]
-            )
+            ).reshape(-1, 2)
             flagged = [r for r, at in self._flagged_at.items() if at < boundary.step]
             if flagged and not self.countermeasure:
-                self._infer_countermeasure(boundary, ids, positions.reshape(-1, 2), flagged)
+                self._infer_countermeasure(boundary, ids, positions, flagged)
             excluded = flagged if self.countermeasure else []
             update = self.online.update(
                 boundary.step,
                 ids,
-                positions.reshape(-1, 2),
+                positions,
                 self.setup.polygon.vertices,
                 excluded_ids=excluded,
             )

@@ -106,7 +106,7 @@ def _exit_on_error(command: str) -> Iterator[None]:
     :data:`ENVELOPE_WARNINGS_SHOWN` of them, then how many more there were)."""
     with warnings.catch_warnings():
         warnings.simplefilter("always", OutsideEnvelopeWarning)
-        printer = _EnvelopeWarnings(warnings.showwarning)
+        printer = _WarningLines(warnings.showwarning)
         warnings.showwarning = printer.show
         try:
             yield
@@ -123,7 +123,7 @@ def _exit_on_error(command: str) -> Iterator[None]:
 ENVELOPE_WARNINGS_SHOWN = 5
 
 
-class _EnvelopeWarnings:
+class _WarningLines:
     """A ``warnings.showwarning`` that prints envelope warnings as ``warning:`` lines, the
     first :data:`ENVELOPE_WARNINGS_SHOWN` in full, and the watcher's inferred countermeasure
     too, and passes every other warning to ``shown``."""

@@ -191,6 +191,19 @@ class Trust:
                 f"{self.flag_below!r}"
             )
 
+    @staticmethod
+    def detector_options(trust: Trust | None) -> dict[str, float | None]:
+        """The :class:`~swarmguard.detection.OnlineDetector` settings of a trust weighting
+        (None: flags only).
+
+        Example:
+            >>> Trust.detector_options(Trust(0.5, 8.0, 0.1))
+            {'trust_from': 8.0, 'trust_fall': 0.1, 'flag_below': 1.0}
+        """
+        if trust is None:
+            return {"trust_from": None, "trust_fall": 1.0, "flag_below": 1.0}
+        return {"trust_from": trust.below, "trust_fall": trust.fall, "flag_below": trust.flag_below}
+
     @property
     def words(self) -> str:
         """What the swarm does, as a report's clause."""
@@ -265,12 +278,7 @@ def countermeasure_outcomes(
     )
     attacked = (lambda: list(scenes)) if attack is None else (lambda: attack(scenes))
     plain = simulate(attacked(), config)
-    judge = OnlineDetector(
-        detector,
-        trust_from=None if trust is None else trust.below,
-        trust_fall=1.0 if trust is None else trust.fall,
-        flag_below=1.0 if trust is None else trust.flag_below,
-    )
+    judge = OnlineDetector(detector, **Trust.detector_options(trust))
     guarded = simulate(attacked(), guarded_config, step_hook=judge)
     honest = [np.array([not b.is_antagonist for b in s.behaviours]) for s in scenes]
     as_normal = [
