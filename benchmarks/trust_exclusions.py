@@ -45,10 +45,10 @@ from swarmguard.detection import (
     Detector,
     OnlineDetector,
     OutsideEnvelopeWarning,
+    Trust,
     predicted_step_inputs,
 )
 from swarmguard.experiments import TRUST_DEFENCE
-from swarmguard.experiments.countermeasure import Trust
 from swarmguard.identification import OneStepPredictor, one_step_residuals
 from swarmguard.models import ResidualModel
 from swarmguard.pretrained import load_named_detector

@@ -16,14 +16,14 @@ from typer.testing import CliRunner
 from swarmguard.bridge import Broadcast, LabSetup, ObeyedFlagsWarning, Watcher
 from swarmguard.bridge.bus import LogRecorder, open_bus, require_lcm
 from swarmguard.bridge.labsim import LabSimulation
-from swarmguard.bridge.lcmtypes import flags_t
+from swarmguard.bridge.lcmtypes import flags_t, trust_t
 from swarmguard.cli import app
 from swarmguard.cli.bridge import area_toml
 from swarmguard.data import read_dataset
-from swarmguard.detection import OnlineDetector, score_run
-from swarmguard.errors import ConfigurationError
+from swarmguard.detection import OnlineDetector, OutsideEnvelopeWarning, Trust, score_run
+from swarmguard.errors import ConfigurationError, InputError
 from swarmguard.pretrained import default_detector, load_named_detector
-from swarmguard.simulation import PRESETS, simulate
+from swarmguard.simulation import PRESETS, RunRecord, Scenario, SimulationConfig, simulate
 from swarmguard.simulation.presets import override_preset
 
 SIM = PRESETS["sim"]
@@ -55,12 +55,13 @@ def _feed(watcher: Watcher, run: object, lost: set = frozenset(), faults: bool =
     watcher.finish()
 
 
-def _record(run: object, log: Path) -> Path:
-    """``run``'s broadcasts as an LCM log, one boundary every 3 s."""
+def _record(run: object, log: Path, interval_s: float = 3.0) -> Path:
+    """``run``'s broadcasts as an LCM log, one boundary every ``interval_s``."""
     with LogRecorder(log) as recorder:
         for step, positions in enumerate(run.broadcast_positions):
             for robot, (x, y) in enumerate(positions.tolist()):
-                recorder.write(CHANNEL, Broadcast(robot + 1, step, x, y).encode(), 1e9 + 3 * step)
+                data = Broadcast(robot + 1, step, x, y).encode()
+                recorder.write(CHANNEL, data, 1e9 + interval_s * step)
     return log
 
 
@@ -142,6 +143,113 @@ def test_the_loop_closes_over_an_in_process_bus_as_with_the_hook(tmp_path: Path)
     assert dataset.robots["flagged_step"].tolist() == over_the_bus.flagged_step.tolist()
     offline = default_detector().decide(default_detector().score(dataset))
     np.testing.assert_array_equal(watcher.decisions[-1].statistic, offline.final_statistic)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrustLab:
+    """A simulated lab that took part in the trust defence over an in-process bus."""
+
+    scenario: Scenario
+    config: SimulationConfig
+    trust: Trust
+    lab: LabSimulation
+    watcher: Watcher
+    run: RunRecord
+
+
+@pytest.fixture(scope="module")
+def trust_lab() -> TrustLab:
+    """The lab's detector and defence (trust 0.5, flagged below 0.75 of the level) on a sneaky
+    antagonist of the hera-lab preset, the watcher and the robots on one bus."""
+    preset = override_preset(PRESETS["hera-lab"], ["robots=[5, 5]"])
+    scenario = preset.sample(4, antagonists=("sneaky",))
+    config = preset.simulation_config()
+    trust = Trust(0.5, 8.0, 0.1, flag_below=0.75)
+    bus = open_bus("memq://")
+    watcher = Watcher(
+        load_named_detector("hera-lab-residual"), LabSetup(scenario.polygon, tuple(range(1, 6))),
+        countermeasure=True, trust=trust, publish=bus.publish,
+    )  # fmt: skip
+    bus.subscribe(CHANNEL, lambda channel, data: watcher.receive(channel, data))
+    lab = LabSimulation(scenario, config, countermeasure=True, trust_weight=0.5, speed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OutsideEnvelopeWarning)
+        run = lab.run(bus)
+    return TrustLab(scenario, config, trust, lab, watcher, run)
+
+
+@pytest.mark.filterwarnings("ignore::swarmguard.detection.OutsideEnvelopeWarning")
+def test_the_trust_defence_closes_over_the_bus_as_with_the_hook(trust_lab: TrustLab) -> None:
+    """The watcher publishes each robot's trust and power weight, the simulated robots weigh
+    their cells by it, and the run is the hook's to the bit."""
+    scenario, config, trust, lab = (
+        trust_lab.scenario, trust_lab.config, trust_lab.trust, trust_lab.lab
+    )  # fmt: skip
+    over_the_bus, detector = trust_lab.run, load_named_detector("hera-lab-residual")
+    hooked = simulate(
+        [scenario],
+        dataclasses.replace(config, countermeasure=True, trust_weight=trust.weight),
+        step_hook=OnlineDetector(detector, **Trust.detector_options(trust)),
+    ).run(0)
+    np.testing.assert_array_equal(over_the_bus.true_positions, hooked.true_positions)
+    np.testing.assert_array_equal(over_the_bus.flagged_step, hooked.flagged_step)
+    flags_only = simulate(
+        [scenario], dataclasses.replace(config, countermeasure=True),
+        step_hook=OnlineDetector(detector),
+    ).run(0)  # fmt: skip
+    moved = over_the_bus.true_positions - flags_only.true_positions  # the weights moved robots
+    assert over_the_bus.n_steps == flags_only.n_steps and np.abs(moved).max() > 0.1
+    antagonist = int(np.flatnonzero(over_the_bus.is_antagonist)[0])
+    heard = [lab.trust_heard[sequence] for sequence in sorted(lab.trust_heard)]
+    assert all(isinstance(message, trust_t) for message in heard)
+    assert min(message.trust[antagonist] for message in heard) < 1.0  # the weights were tried
+    for message in heard:  # −weight (1 − trust) A / N for the robots taking part, 0 if flagged
+        flags = lab.flags_heard[message.sequences[0]]
+        taking_part = ~np.array(flags.flagged)
+        per_robot = scenario.polygon.area / taking_part.sum()
+        expected = np.where(taking_part, -0.5 * (1 - np.array(message.trust)) * per_robot, 0.0)
+        np.testing.assert_allclose(message.power_weights, expected, rtol=1e-12)
+    last = heard[-1]
+    assert trust_lab.watcher.power_weights == dict(
+        zip(last.robot_ids, last.power_weights, strict=True)
+    )
+
+
+def test_watch_replays_a_trust_weighted_run_and_offline_scoring_refuses_it(
+    trust_lab: TrustLab, tmp_path: Path
+) -> None:
+    """``watch --log --countermeasure --trust-weight 0.5`` (the lab's defence by default)
+    decides a recorded trust-weighted run as the watcher beside it did, records the defence,
+    and scoring the dataset offline (in cells without the weights) is refused."""
+    run, interval_s = trust_lab.run, trust_lab.config.communication_interval
+    log = _record(run, tmp_path / "run.lcmlog", interval_s)
+    area = tmp_path / "area.toml"
+    area.write_text(area_toml(run.scenario.polygon.vertices, [1, 2, 3, 4, 5], interval_s))
+    replay = ["watch", "--log", str(log), "--area", str(area), "--countermeasure"]
+    result = runner.invoke(app, [*replay, "--trust-weight", "0.5", "--out", str(tmp_path / "w")])
+    assert result.exit_code == 0, result.output
+    assert "trust" in result.output and "weight m²" in result.output  # the live table's columns
+    dataset = read_dataset(tmp_path / "w")
+    assert dataset.robots["flagged_step"].tolist() == run.flagged_step.tolist()
+    assert dataset.manifest["job"]["trust"] == dataclasses.asdict(trust_lab.trust)
+    flags_only = runner.invoke(app, [*replay, "--out", str(tmp_path / "f")])  # judged unweighted
+    assert flags_only.exit_code == 0 and "weight m²" not in flags_only.output
+    assert read_dataset(tmp_path / "f").robots["flagged_step"].tolist() != run.flagged_step.tolist()
+    detector = load_named_detector("hera-lab-residual")
+    with pytest.raises(InputError, match="trust defence"):
+        detector.score(dataset)
+    refused = runner.invoke(app, [*replay, "--trust-weight", "0.5", "--trust-below", "1"])
+    assert refused.exit_code == 2 and "--trust-below: expected" in refused.output
+    alone = runner.invoke(app, ["lab-sim", "--lcm", "memq://", "--trust-weight", "0.5"])
+    assert alone.exit_code == 2 and "--countermeasure" in alone.output
+
+
+def test_the_trust_defence_needs_robots_that_obey() -> None:
+    setup = LabSetup(SIM.sample(0).polygon, (1, 2, 3))
+    with pytest.raises(InputError, match="countermeasure"):
+        Watcher(default_detector(), setup, trust=Trust(0.5, 8.0))
+    with pytest.raises(InputError, match="countermeasure"):
+        LabSimulation(SIM.sample(0), SIM.simulation_config(), trust_weight=0.5)
 
 
 @pytest.mark.filterwarnings("ignore::swarmguard.detection.OutsideEnvelopeWarning")

@@ -75,9 +75,9 @@ def test_experiment_countermeasure_weighs_the_cells_by_trust_when_asked(tmp_path
     flags_only = runner.invoke(app, args)  # the same folder, other settings
     assert flags_only.exit_code != 0 and "other settings" in flags_only.output
     bad = runner.invoke(app, [*args, "--trust-weight", "1", "--trust-below", "1"])
-    assert bad.exit_code != 0 and "trust below" in bad.output
+    assert bad.exit_code != 0 and "--trust-below" in bad.output
     for fall in ("0", "1.5"):
         bad = runner.invoke(app, [*args, "--trust-weight", "1", "--trust-fall", fall])
-        assert bad.exit_code != 0 and "trust fall" in bad.output
+        assert bad.exit_code != 0 and "--trust-fall" in bad.output
     bad = runner.invoke(app, [*args, "--trust-weight", "1", "--trust-flag-below", "0"])
-    assert bad.exit_code != 0 and "flag_below" in bad.output
+    assert bad.exit_code != 0 and "--trust-flag-below" in bad.output

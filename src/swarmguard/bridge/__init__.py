@@ -1,7 +1,8 @@
 """The lab bridge: swarmguard beside a real swarm on its LCM bus.
 
 It owns the lab's messages (:mod:`~swarmguard.bridge.lcmtypes`: the robots' ``vector_t``
-broadcasts, our ``flags_t`` decisions; :class:`BroadcastLayout` says where a broadcast holds
+broadcasts, our ``flags_t`` decisions and, with the trust defence, ``trust_t`` trust and power
+weights; :class:`BroadcastLayout` says where a broadcast holds
 the position), the assembly of broadcasts into step boundaries with every fault counted
 (:class:`StepAssembler`), the watcher that runs an online detector on them and publishes its
 decisions (:class:`Watcher`), the simulated lab that closes the loop over the bus
@@ -22,6 +23,7 @@ from swarmguard.bridge.steps import Boundary, StepAssembler
 from swarmguard.bridge.watch import (
     FLAGS_CHANNEL,
     OBEYED_EVIDENCE_NATS,
+    TRUST_CHANNEL,
     ObeyedFlagsWarning,
     RobotStatus,
     Watcher,
@@ -31,6 +33,7 @@ __all__ = [
     "DEFAULT_LAYOUT",
     "FLAGS_CHANNEL",
     "OBEYED_EVIDENCE_NATS",
+    "TRUST_CHANNEL",
     "Boundary",
     "Broadcast",
     "BroadcastLayout",

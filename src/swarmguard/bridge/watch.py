@@ -12,11 +12,19 @@ had left the flagged ones out (:meth:`~swarmguard.detection.OnlineDetector.exclu
 if they did, by more than :data:`OBEYED_EVIDENCE_NATS`, it judges them so from then on and warns
 (:class:`ObeyedFlagsWarning`): a watcher that judged robots obeying its flags in cells they no
 longer use would flag the honest ones too.
+
+With ``trust`` (the trust defence, :class:`~swarmguard.experiments.countermeasure.Trust`) it also
+publishes, at every boundary, how far it trusts each robot and the power weight it asks each
+robot taking part to take in the next step's tessellation (``swarmguard_lcm.trust_t`` on the trust
+channel: ``−weight × (1 − trust) × A / N`` square metres, A the polygon's area and N the robots
+taking part, as the simulator's ``SimulationConfig.trust_weight`` weighs them), and judges the
+next step's actions in those weighted cells.
 """
 
 from __future__ import annotations
 
 import hashlib
+import math
 import time
 import warnings
 from collections import Counter
@@ -28,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarmguard.bridge.area import LabSetup
-from swarmguard.bridge.lcmtypes import flags_t
+from swarmguard.bridge.lcmtypes import flags_t, trust_t
 from swarmguard.bridge.messages import (
     DEFAULT_LAYOUT,
     Broadcast,
@@ -38,13 +46,30 @@ from swarmguard.bridge.messages import (
 from swarmguard.bridge.steps import Boundary, StepAssembler
 from swarmguard.data import DatasetTables, DatasetWriter
 from swarmguard.data.observed import observed_run_tables
-from swarmguard.detection import Detector, OnlineDetector, OnlineUpdate, OutsideEnvelopeWarning
-from swarmguard.errors import InputError
+from swarmguard.detection import (
+    Detector,
+    OnlineDetector,
+    OnlineUpdate,
+    OutsideEnvelopeWarning,
+    Trust,
+)
+from swarmguard.errors import InputError, KeywordFix
+from swarmguard.simulation import trust_power_weights
 
-__all__ = ["FLAGS_CHANNEL", "OBEYED_EVIDENCE_NATS", "ObeyedFlagsWarning", "RobotStatus", "Watcher"]
+__all__ = [
+    "FLAGS_CHANNEL",
+    "OBEYED_EVIDENCE_NATS",
+    "TRUST_CHANNEL",
+    "ObeyedFlagsWarning",
+    "RobotStatus",
+    "Watcher",
+]
 
 #: The channel our decisions go on.
 FLAGS_CHANNEL = "/swarmguard/flags"
+
+#: The channel the trust defence's trust and power weights go on.
+TRUST_CHANNEL = "/swarmguard/trust"
 
 #: Nats by which the swarm's actions must be likelier with the flagged robots left out for a
 #: watcher not told of the countermeasure to infer it. Chosen on 40 simulated `hera-lab`
@@ -78,6 +103,8 @@ class RobotStatus:
         robot: its id. last_seen_s: when its last broadcast arrived (the watcher's clock).
         log_likelihood: log p of its last scored action (NaN: none). p_value: of its statistic
         (NaN: undecided). flagged_since: the boundary it was first flagged at (-1: never).
+        trust: with the trust defence, its trust at the last boundary, 0 to 1 (NaN: without
+        it, or undecided). power_weight_m2: the power weight asked of it for the next step.
     """
 
     robot: int
@@ -85,6 +112,8 @@ class RobotStatus:
     log_likelihood: float
     p_value: float
     flagged_since: int
+    trust: float = math.nan
+    power_weight_m2: float = math.nan
 
 
 def _warm_up(detector: Detector, setup: LabSetup) -> None:
@@ -108,11 +137,17 @@ class Watcher:
         flags_channel: where decisions are published.
         countermeasure: the swarm excludes the robots flagged (the detector is told so);
             without it the watcher infers it, should the robots move so.
+        trust: the trust defence the swarm takes part in (it needs ``countermeasure``: robots
+            that obey the flags and weigh their cells by the published power weights); None:
+            flags only.
+        trust_channel: where the trust and power weights are published.
         publish: sends a message (``lcm.LCM(url).publish``); None publishes nothing.
         observe: called with every decision (a view that draws them), or None.
 
     Attributes:
         decisions: every boundary's :class:`~swarmguard.detection.OnlineUpdate`, in order.
+        power_weights: the power weights asked of the robots at the last boundary, by id
+            (square metres; empty without ``trust``).
         countermeasure_inferred_at: the boundary from which the watcher judged the robots as
             obeying the flags it was not told they obey (None: it was told, or they do not).
         faults: counts of malformed, unknown, duplicate, reordered, late and refused messages.
@@ -126,12 +161,24 @@ class Watcher:
         layout: BroadcastLayout = DEFAULT_LAYOUT,
         flags_channel: str = FLAGS_CHANNEL,
         countermeasure: bool = False,
+        trust: Trust | None = None,
+        trust_channel: str = TRUST_CHANNEL,
         publish: Publish | None = None,
         observe: Observe | None = None,
     ) -> None:
+        if trust is not None and not countermeasure:
+            raise InputError(
+                "trust: the trust defence needs robots that obey the watcher's flags",
+                fix=KeywordFix("countermeasure", True, "to say that they do"),
+            )
         self.setup, self.layout, self.flags_channel = setup, layout, flags_channel
         self.countermeasure, self.publish, self.observe = countermeasure, publish, observe
-        self.online = None if detector is None else OnlineDetector(detector)
+        self.trust, self.trust_channel = trust, trust_channel
+        self.power_weights: dict[int, float] = {}
+        self._trust_given: dict[int, float] = {}
+        self.online = (
+            None if detector is None else OnlineDetector(detector, **Trust.detector_options(trust))
+        )
         if detector is not None:
             _warm_up(detector, setup)
         self.assembler = StepAssembler(setup.interval_s, setup.robots)
@@ -194,6 +241,7 @@ class Watcher:
                 positions,
                 self.setup.polygon.vertices,
                 excluded_ids=excluded,
+                robot_weights=self.power_weights,
             )
             if not update.accepted:
                 continue
@@ -214,7 +262,36 @@ class Watcher:
                 self.observe(boundary, update, excluded)
             if self.publish is not None:
                 self.publish(self.flags_channel, self._message(update, boundary))
+            if self.trust is not None:
+                self._ask_power_weights(update, boundary)
         return updates
+
+    def _ask_power_weights(self, update: OnlineUpdate, boundary: Boundary) -> None:
+        """The power weights of the next step from this boundary's trust, kept for judging that
+        step and published (``trust_t``): ``−weight × (1 − trust) × A / N`` for the robots
+        taking part, 0 for the flagged ones."""
+        assert self.trust is not None
+        ids = update.robot_ids.tolist()
+        taking_part = np.array([[robot not in self._flagged_at for robot in ids]])
+        weights = trust_power_weights(
+            update.trust[None, :],
+            taking_part,
+            np.array([self.setup.polygon.area]),
+            self.trust.weight,
+        )[0].tolist()
+        self.power_weights = dict(zip(ids, weights, strict=True))
+        self._trust_given = dict(zip(ids, update.trust.tolist(), strict=True))
+        if self.publish is None:
+            return
+        message = trust_t()
+        message.utime = time.time_ns() // 1000
+        message.step = update.step
+        message.n_robots = len(ids)
+        message.robot_ids = ids
+        message.sequences = [boundary.broadcasts[r].sequence for r in ids]
+        message.trust = update.trust.tolist()
+        message.power_weights = weights
+        self.publish(self.trust_channel, message.encode())
 
     def _infer_countermeasure(
         self,
@@ -264,6 +341,8 @@ class Watcher:
                 seen,
                 *self._latest.get(robot, (np.nan, np.nan)),
                 self._flagged_at.get(robot, -1),
+                self._trust_given.get(robot, math.nan),
+                self.power_weights.get(robot, math.nan),
             )
             for robot, seen in sorted(self._last_seen.items())
         ]

@@ -18,7 +18,7 @@ from rich.markup import escape
 
 from swarmguard import __version__
 from swarmguard.behaviours import BEHAVIOURS
-from swarmguard.bridge import FLAGS_CHANNEL, BroadcastLayout, ObeyedFlagsWarning
+from swarmguard.bridge import FLAGS_CHANNEL, TRUST_CHANNEL, BroadcastLayout, ObeyedFlagsWarning
 from swarmguard.bridge.bus import LAB_URL
 from swarmguard.checks import check_probability
 from swarmguard.cli.animate import animate_run, record_run
@@ -47,6 +47,7 @@ from swarmguard.experiments import (
     LAB_CAUTIOUS_LIGHTER_PENALTY,
     LAB_LIGHTER_PENALTY,
     LAB_TRAIN_RUNS,
+    LAB_TRUST_DEFENCE,
     LAB_TUNING_RUNS,
     NESTED_CAUTIOUS_PENALTIES,
     NESTED_PENALTIES,
@@ -88,7 +89,7 @@ KEYWORD_ALIASES: dict[str, dict[str, str]] = {
     "ablation": {"learning_rate": "lr"},
     "search": {"validation": "validation_data"},
     "calibrate": {"tuning": "data", "detector": "model", "criterion_name": "criterion"},
-    "watch": {"duration_s": "duration", "url": "lcm"},
+    "watch": {"duration_s": "duration", "url": "lcm", "trust": "trust_weight"},
     "lab-sim": {
         "behaviour": "antagonist",
         "flags_timeout_s": "flags_timeout",
@@ -875,8 +876,37 @@ def watch_command(
     countermeasure: Annotated[
         bool, typer.Option(help="The swarm excludes the robots flagged (as lab-sim does).")
     ] = False,
+    trust_weight: Annotated[
+        float,
+        typer.Option(
+            min=0.0,
+            help="With --countermeasure, the trust defence: publish each robot's trust and the "
+            "power weight it is to take, a robot of no trust ceding this many polygon areas per "
+            f"robot (0: flags only; {LAB_TRUST_DEFENCE.weight:g}: the lab's defence, "
+            "docs/redteam.md). The robots must weigh their cells by it, as lab-sim "
+            "--trust-weight does.",
+        ),
+    ] = 0.0,
+    trust_below: Annotated[
+        float,
+        typer.Option(help="Trust falls below this many times the flag level's p-value (> 1)."),
+    ] = LAB_TRUST_DEFENCE.below,
+    trust_fall: Annotated[
+        float,
+        typer.Option(help="The most a robot's trust may fall in one step, in (0, 1]."),
+    ] = LAB_TRUST_DEFENCE.fall,
+    trust_flag_below: Annotated[
+        float,
+        typer.Option(
+            help="With trust, flag a robot only at or below this multiple of the flag level, "
+            "in (0, 1] (in between it has no trust and stays in the swarm).",
+        ),
+    ] = LAB_TRUST_DEFENCE.flag_below,
     channel: _Channel = "/robot/euler",
     flags_channel: Annotated[str, typer.Option(help="Where decisions go.")] = FLAGS_CHANNEL,
+    trust_channel: Annotated[
+        str, typer.Option(help="Where trust and power weights go (with --trust-weight).")
+    ] = TRUST_CHANNEL,
     length: _Length = 6,
     x_index: _XIndex = 0,
     y_index: _YIndex = 1,
@@ -909,8 +939,10 @@ def watch_command(
             log=log,
             record=record,
             countermeasure=countermeasure,
+            trust=_trust(trust_weight, trust_below, trust_fall, trust_flag_below),
             layout=_layout(channel, length, x_index, y_index),
             flags_channel=flags_channel,
+            trust_channel=trust_channel,
             duration_s=duration,
             steps=steps,
             overwrite=overwrite,
@@ -940,6 +972,15 @@ def lab_sim_command(
     countermeasure: Annotated[
         bool, typer.Option(help="The robots exclude the ones the flags name.")
     ] = False,
+    trust_weight: Annotated[
+        float,
+        typer.Option(
+            min=0.0,
+            help="With --countermeasure, the trust defence: the robots also weigh their cells "
+            "by the power weights watch --trust-weight publishes; give the same weight "
+            "(0: flags only).",
+        ),
+    ] = 0.0,
     flags_timeout: Annotated[
         float, typer.Option(min=0.0, help="Seconds to wait for a step's flags.")
     ] = 2.0,
@@ -947,6 +988,9 @@ def lab_sim_command(
     flags_channel: Annotated[str, typer.Option(help="Where the flags come from.")] = (
         FLAGS_CHANNEL
     ),
+    trust_channel: Annotated[
+        str, typer.Option(help="Where the trust comes from (with --trust-weight).")
+    ] = TRUST_CHANNEL,
     length: _Length = 6,
     x_index: _XIndex = 0,
     y_index: _YIndex = 1,
@@ -958,7 +1002,8 @@ def lab_sim_command(
     ] = 0.0,
 ) -> None:
     """A simulated lab: simulated robots broadcast on the bus as the lab's do and, with
-    --countermeasure, exclude the robots that swarmguard watch flags."""
+    --countermeasure, exclude the robots that swarmguard watch flags (with --trust-weight, also
+    weigh their cells by the trust it publishes)."""
     with _exit_on_error("lab-sim"):
         run = run_lab_sim(
             lcm,
@@ -971,6 +1016,8 @@ def lab_sim_command(
             flags_timeout_s=flags_timeout,
             layout=_layout(channel, length, x_index, y_index),
             flags_channel=flags_channel,
+            trust_weight=trust_weight,
+            trust_channel=trust_channel,
             area_out=area_out,
             start_delay_s=start_delay,
         )

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -18,6 +18,7 @@ from swarmguard.atomic import write_atomic
 from swarmguard.bridge import (
     DEFAULT_LAYOUT,
     FLAGS_CHANNEL,
+    TRUST_CHANNEL,
     BroadcastLayout,
     Watcher,
     load_lab_setup,
@@ -26,7 +27,7 @@ from swarmguard.bridge.area import LabSetup
 from swarmguard.bridge.bus import LogRecorder, open_bus, read_log
 from swarmguard.bridge.labsim import LabSimulation
 from swarmguard.bridge.steps import Boundary
-from swarmguard.detection import Detector, OnlineUpdate, expected_actions
+from swarmguard.detection import Detector, OnlineUpdate, Trust, expected_actions
 from swarmguard.errors import InputError
 from swarmguard.pretrained import load_named_detector
 from swarmguard.simulation import RunRecord, load_preset
@@ -49,8 +50,10 @@ class WatchOptions:
     log: Path | None = None
     record: Path | None = None
     countermeasure: bool = False
+    trust: Trust | None = None
     layout: BroadcastLayout = DEFAULT_LAYOUT
     flags_channel: str = FLAGS_CHANNEL
+    trust_channel: str = TRUST_CHANNEL
     duration_s: float | None = None
     steps: int | None = None
     overwrite: bool = False
@@ -59,21 +62,32 @@ class WatchOptions:
 
 
 def status_table(watcher: Watcher) -> Table:
-    """The live table: each robot's last broadcast, log p, p-value and first flag."""
+    """The live table: each robot's last broadcast, log p, p-value and first flag, and with the
+    trust defence its trust and the power weight asked of it."""
     table = Table(title="swarmguard watch", caption=_faults(watcher))
-    for column in ("robot", "last seen", "log p", "p-value", "flagged since"):
+    columns = ["robot", "last seen", "log p", "p-value", "flagged since"]
+    if watcher.trust is not None:
+        columns += ["trust", "weight m²"]
+    for column in columns:
         table.add_column(column, justify="right")
     now = time.monotonic()
     for status in watcher.statuses():
         flagged = status.flagged_since >= 0
-        table.add_row(
+        row = [
             str(status.robot),
             f"{now - status.last_seen_s:.1f} s ago" if status.last_seen_s <= now else "-",
-            "-" if math.isnan(status.log_likelihood) else f"{status.log_likelihood:.2f}",
-            "-" if math.isnan(status.p_value) else f"{status.p_value:.3f}",
+            _number(status.log_likelihood, ".2f"),
+            _number(status.p_value, ".3f"),
             f"[red]step {status.flagged_since}[/red]" if flagged else "-",
-        )
+        ]
+        if watcher.trust is not None:
+            row += [_number(status.trust, ".2f"), _number(status.power_weight_m2, ".3f")]
+        table.add_row(*row)
     return table
+
+
+def _number(value: float, spec: str) -> str:
+    return "-" if math.isnan(value) else format(value, spec)
 
 
 def _faults(watcher: Watcher) -> str:
@@ -108,6 +122,8 @@ def watch(options: WatchOptions, console: Console) -> tuple[Path, Watcher]:
         layout=options.layout,
         flags_channel=options.flags_channel,
         countermeasure=options.countermeasure,
+        trust=options.trust,
+        trust_channel=options.trust_channel,
         publish=None if bus is None else bus.publish,
         observe=view,
     )
@@ -125,6 +141,8 @@ def watch(options: WatchOptions, console: Console) -> tuple[Path, Watcher]:
         if recorded is not None:
             console.print(f"recording: {recorded}")
     job = {"command": "swarmguard watch", "source": str(options.log or options.lcm)}
+    if options.trust is not None:  # the cells were power-weighted: offline scoring refuses it
+        job["trust"] = asdict(options.trust)
     path = watcher.write_dataset(options.out, job, overwrite=True)
     console.print(status_table(watcher))
     return path, watcher
@@ -255,6 +273,8 @@ def run_lab_sim(
     flags_timeout_s: float,
     layout: BroadcastLayout,
     flags_channel: str,
+    trust_weight: float = 0.0,
+    trust_channel: str = TRUST_CHANNEL,
     area_out: Path | None = None,
     start_delay_s: float = 0.0,
 ) -> RunRecord:
@@ -272,6 +292,8 @@ def run_lab_sim(
         layout=layout,
         flags_channel=flags_channel,
         countermeasure=countermeasure,
+        trust_weight=trust_weight,
+        trust_channel=trust_channel,
         speed=speed,
         flags_timeout_s=flags_timeout_s,
     )

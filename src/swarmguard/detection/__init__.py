@@ -11,7 +11,8 @@ log-likelihoods of a dataset's robots under a motion model, and a :class:`Detect
 a calibration, one file: :func:`save_detector`, :func:`load_detector`) decides on them; an
 :class:`OnlineDetector` decides the same way one step at a time, beside a moving swarm. A
 detector's :class:`Envelope` records the swarms it was trained and calibrated on, and an
-:class:`OutsideEnvelopeWarning` says when a run leaves them.
+:class:`OutsideEnvelopeWarning` says when a run leaves them. A :class:`Trust` is the trust
+defence's settings: an online detector's trust and the ground a distrusted robot cedes.
 
 Example:
     >>> import numpy as np
@@ -74,6 +75,7 @@ from swarmguard.detection.scores import (
     score_dataset,
     score_run,
 )
+from swarmguard.detection.trust import Trust
 
 __all__ = [
     "CRITERIA",
@@ -97,6 +99,7 @@ __all__ = [
     "RunningStatistic",
     "Stratum",
     "SwarmFdrWarning",
+    "Trust",
     "calibrate",
     "calibrate_detector",
     "calibrated_p_values",

@@ -211,8 +211,17 @@ def score_dataset(
 
     Raises:
         InputError: an unknown run id (see :func:`swarmguard.features.samples_from_dataset`),
-            or ``threads`` below 1.
+            ``threads`` below 1, or a run that the trust defence weighed (``swarmguard watch
+            --trust-weight``): its robots' power weights are not in the dataset.
     """
+    trust = dataset.manifest.get("job", {}).get("trust")
+    if trust is not None:
+        raise InputError(
+            f"dataset: {dataset.path} was recorded with the trust defence ({trust}), whose power "
+            "weights reshaped the robots' cells and are not in the dataset, so offline scores "
+            "would judge the robots in cells they did not have; the watcher's decisions are in "
+            "its robots table (flagged_step)"
+        )
     if threads is None:
         threads = torch.get_num_threads()
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:

@@ -12,6 +12,7 @@ from __future__ import annotations
 from swarmguard.experiments.countermeasure import (
     ANTAGONIST_TYPES,
     COUNTERMEASURE_RUNS,
+    LAB_TRUST_DEFENCE,
     TRUST_DEFENCE,
     Trust,
     countermeasure_lines,
@@ -56,6 +57,7 @@ __all__ = [
     "LAB_DETECTORS",
     "LAB_LIGHTER_PENALTY",
     "LAB_TRAIN_RUNS",
+    "LAB_TRUST_DEFENCE",
     "LAB_TUNING_RUNS",
     "NESTED_CAUTIOUS_PENALTIES",
     "NESTED_PENALTIES",

@@ -34,8 +34,7 @@ from numpy.typing import NDArray
 
 from swarmguard.atomic import write_atomic
 from swarmguard.behaviours import Normal
-from swarmguard.checks import check_positive
-from swarmguard.detection import Detector, OnlineDetector
+from swarmguard.detection import Detector, OnlineDetector, Trust
 from swarmguard.errors import ConfigurationError
 from swarmguard.experiments.progress import Progress, no_progress
 from swarmguard.geometry import (
@@ -53,6 +52,7 @@ from swarmguard.viz import save_countermeasure_figures
 __all__ = [
     "ANTAGONIST_TYPES",
     "COUNTERMEASURE_RUNS",
+    "LAB_TRUST_DEFENCE",
     "ONSET_DEVIATION_M",
     "TRUST_DEFENCE",
     "Attack",
@@ -153,73 +153,6 @@ class CountermeasureOutcomes:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "kind"}
 
 
-@dataclass(frozen=True)
-class Trust:
-    """A countermeasure that weighs the swarm's tessellation by the detector's trust.
-
-    Attributes:
-        weight: the ground a robot of no trust cedes, in polygon areas per robot (the
-            power weight ``SimulationConfig.trust_weight``).
-        below: the p-value, as a multiple of the flag level, below which trust falls
-            (``OnlineDetector``'s ``trust_from``).
-        fall: the most a robot's trust may fall in one step (``OnlineDetector``'s
-            ``trust_fall``; 1: no limit).
-        flag_below: a robot is flagged only at or below this multiple, in (0, 1], of the
-            level it would be flagged at (``OnlineDetector``'s ``flag_below``; 1: there); in
-            between it has no trust and stays in the swarm.
-    """
-
-    weight: float
-    below: float
-    fall: float = 1.0
-    flag_below: float = 1.0
-
-    def __post_init__(self) -> None:
-        check_positive("trust weight", self.weight)
-        if not (isinstance(self.below, int | float) and 1 < self.below < np.inf):
-            raise ConfigurationError(
-                f"trust below: expected a multiple of the flag level > 1, got {self.below!r}"
-            )
-        if not (isinstance(self.fall, int | float) and 0 < self.fall <= 1):
-            raise ConfigurationError(
-                f"trust fall: expected the most trust may fall in a step, in (0, 1], got "
-                f"{self.fall!r}"
-            )
-        if not (isinstance(self.flag_below, int | float) and 0 < self.flag_below <= 1):
-            raise ConfigurationError(
-                f"trust flag_below: expected a multiple of the flag level in (0, 1], got "
-                f"{self.flag_below!r}"
-            )
-
-    @staticmethod
-    def detector_options(trust: Trust | None) -> dict[str, float | None]:
-        """The :class:`~swarmguard.detection.OnlineDetector` settings of a trust weighting
-        (None: flags only).
-
-        Example:
-            >>> Trust.detector_options(Trust(0.5, 8.0, 0.1))
-            {'trust_from': 8.0, 'trust_fall': 0.1, 'flag_below': 1.0}
-        """
-        if trust is None:
-            return {"trust_from": None, "trust_fall": 1.0, "flag_below": 1.0}
-        return {"trust_from": trust.below, "trust_fall": trust.fall, "flag_below": trust.flag_below}
-
-    @property
-    def words(self) -> str:
-        """What the swarm does, as a report's clause."""
-        fall = "" if self.fall >= 1 else f", its trust falling by at most {self.fall:g} a step"
-        flagged = (
-            ""
-            if self.flag_below >= 1
-            else f"; it is flagged only at or below {self.flag_below:g} times that level"
-        )
-        return (
-            f"a robot whose p-value is below {self.below:g} times the level it is flagged at "
-            f"cedes ground: its power weight in everyone's cells falls log-linearly to "
-            f"-{self.weight:g} polygon areas per robot at that level{fall}{flagged}"
-        )
-
-
 def trust_key(trust: Trust | None) -> dict:
     """What an experiment's job key adds for a trust-weighted countermeasure (nothing for
     flags only, so that folders measured before trust existed still resume)."""
@@ -235,6 +168,11 @@ def trust_key(trust: Trust | None) -> dict:
 #: just unflagged it closes the lab's gap; trust that falls at most 0.1 a step spares the
 #: normal robots' brief dips, so their false exclusions stay where flags alone leave them.
 TRUST_DEFENCE = Trust(weight=0.5, below=8.0, fall=0.1)
+
+#: The same with the lab's detector ``hera-lab-residual`` (docs/redteam.md): flagged only at or
+#: below 0.75 of the level, one rank of its 88 calibration robots down, no white-box attacker
+#: gains in the lab's swarms and a tenth as many normal robots are excluded.
+LAB_TRUST_DEFENCE = Trust(weight=0.5, below=8.0, fall=0.1, flag_below=0.75)
 
 
 #: An attacker in a scene: it swaps a scene's scripted antagonist for itself (same robot,

@@ -14,6 +14,7 @@ from swarmguard.simulation.deployment import (
     StepVerdict,
     StepView,
     simulate,
+    trust_power_weights,
 )
 from swarmguard.simulation.presets import PRESETS, ScenarioPreset, load_preset
 from swarmguard.simulation.realism import Realism, RobotVariation
@@ -38,4 +39,5 @@ __all__ = [
     "random_polygon",
     "sample_start_positions",
     "simulate",
+    "trust_power_weights",
 ]

@@ -39,7 +39,15 @@ from swarmguard.simulation.realism import BroadcastChannel, MotionPerturbation
 from swarmguard.simulation.result import SimulationResult
 from swarmguard.simulation.scenario import Scenario
 
-__all__ = ["Deployment", "DeploymentState", "StepHook", "StepVerdict", "StepView", "simulate"]
+__all__ = [
+    "Deployment",
+    "DeploymentState",
+    "StepHook",
+    "StepVerdict",
+    "StepView",
+    "simulate",
+    "trust_power_weights",
+]
 
 
 @dataclass(frozen=True)
@@ -361,10 +369,8 @@ class Deployment:
         state.excluded[rows] = flagged
         if verdict is not None and self.config.trust_weight > 0:
             trust = _check_trust(verdict.trust, view.present.shape)
-            taking_part = view.present & ~flagged
-            per_robot = self.polygon_areas[rows] / np.maximum(taking_part.sum(axis=1), 1)
-            state.power_weights[rows] = np.where(
-                taking_part, -self.config.trust_weight * (1.0 - trust) * per_robot[:, None], 0.0
+            state.power_weights[rows] = trust_power_weights(
+                trust, view.present & ~flagged, self.polygon_areas[rows], self.config.trust_weight
             )
 
     def result(self) -> SimulationResult:
@@ -485,6 +491,35 @@ class Deployment:
             return self.model.positions(robot_state).reshape(n_robots, n_targets, 2)
 
         return predict
+
+
+def trust_power_weights(
+    trust: NDArray[np.float64],
+    taking_part: NDArray[np.bool_],
+    polygon_areas_m2: NDArray[np.float64],
+    trust_weight: float,
+) -> NDArray[np.float64]:
+    """The power weights the trust defence gives the robots' next tessellation:
+    ``−trust_weight × (1 − trust) × A / N`` square metres for each robot taking part (A its
+    polygon's area, N the robots taking part), 0 for the rest.
+
+    Args:
+        trust: (runs, robots) float64 in [0, 1], the detector's trust in each robot.
+        taking_part: (runs, robots) bool, the robots present and not flagged.
+        polygon_areas_m2: (runs,) float64, square metres.
+        trust_weight: the ground a robot of no trust cedes, in polygon areas per robot.
+
+    Returns:
+        (runs, robots) float64, square metres.
+
+    Example:
+        >>> trust_power_weights(np.array([[1.0, 0.5, 0.0]]), np.array([[True, True, False]]),
+        ...                     np.array([4.0]), 0.5).tolist()
+        [[0.0, -0.5, 0.0]]
+    """
+    per_robot = polygon_areas_m2 / np.maximum(taking_part.sum(axis=1), 1)
+    ceded = np.where(taking_part, trust_weight * (1.0 - trust) * per_robot[:, None], 0.0)
+    return 0.0 - ceded  # 0.0 - 0.0 is +0.0: full trust asks no ground
 
 
 def _behaviour_table(

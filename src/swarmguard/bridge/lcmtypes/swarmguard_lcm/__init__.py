@@ -5,3 +5,4 @@ lcm-gen 1.5.3
 """
 
 from .flags_t import flags_t as flags_t
+from .trust_t import trust_t as trust_t
