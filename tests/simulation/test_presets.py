@@ -153,3 +153,16 @@ def test_a_preset_that_toml_cannot_write_is_refused() -> None:
     unbounded = dataclasses.replace(PRESETS["sim"], name="open")
     with pytest.raises(ConfigurationError, match="arena"):
         preset_toml(unbounded, "hardware")
+
+
+@pytest.mark.parametrize("robots", [8, 12])
+def test_the_wide_lab_presets_give_a_robot_the_lab_presets_ground(robots: int) -> None:
+    """benchmarks/presets/hera-lab-N-wide.toml (the red team's larger swarms, docs/redteam.md):
+    N robots, the lab's motion, and about the ground a robot has in hera-lab's swarms."""
+    presets = Path(__file__).parents[2] / "benchmarks" / "presets"
+    wide = load_preset(presets / f"hera-lab-{robots}-wide.toml")
+    lab = PRESETS["hera-lab"]
+    assert wide.robots == (robots, robots) and wide.realism == lab.realism
+    ground = [wide.sample(seed).polygon.area / robots for seed in range(100)]
+    lab_ground = [lab.sample(seed).polygon.area / lab.sample(seed).n_robots for seed in range(100)]
+    assert abs(np.median(ground) / np.median(lab_ground) - 1) < 0.1
