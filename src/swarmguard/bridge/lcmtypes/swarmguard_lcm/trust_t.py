@@ -5,7 +5,8 @@ DO NOT MODIFY BY HAND!!!!
 
 """
 How far swarmguard watch trusts each robot at one step boundary, and the power weight it asks
-each robot to take in the next step's tessellation (the trust defence: watch --trust-weight).
+each robot to take in the next step's tessellation (the trust defence: watch --trust-weight),
+for every robot that broadcast at it (as flags_t); a robot it leaves out takes weight 0.
 A robot's cell in a power diagram is where |x - p_i|^2 - w_i is least: a negative weight
 cedes ground. Robots left out by the flags (flags_t) take no part and get 0 here.
 """
