@@ -313,11 +313,10 @@ def test_a_live_bus_with_the_countermeasure_records_the_excluded_robot(tmp_path:
     scenario = sim.sample(3, antagonists=("spoofing",))
     setup = LabSetup(scenario.polygon, tuple(range(1, scenario.n_robots + 1)))
     options = WatchOptions(area=tmp_path, out=tmp_path / "data", rerun=tmp_path / "live.rrd")
-    view = _WatchView.open(options, setup, default_detector(), Console(quiet=True))
     bus = open_bus("memq://")
-    watcher = Watcher(
-        default_detector(), setup, countermeasure=True, publish=bus.publish, observe=view
-    )
+    watcher = Watcher(default_detector(), setup, countermeasure=True, publish=bus.publish)
+    view = _WatchView.open(options, watcher, default_detector(), Console(quiet=True))
+    watcher.observe = view
     bus.subscribe("/robot/euler", lambda channel, data: watcher.receive(channel, data))
     run = LabSimulation(scenario, sim.simulation_config(), countermeasure=True, speed=0).run(bus)
     assert view is not None and view.recording.close() == tmp_path / "live.rrd"
@@ -329,3 +328,63 @@ def test_a_live_bus_with_the_countermeasure_records_the_excluded_robot(tmp_path:
     }
     assert f"{antagonist} flagged" in labels[flagged_after + 1]
     assert f"{antagonist} excluded" in labels[flagged_after + 2]
+
+
+@pytest.mark.filterwarnings("ignore::swarmguard.detection.OutsideEnvelopeWarning")
+def test_a_trust_weighted_bus_records_each_robots_trust_and_its_power_cells(
+    tmp_path: Path,
+) -> None:
+    """`watch --lcm --trust-weight 0.5 --rerun` beside lab-sim --trust-weight 0.5: the trust
+    series is what went over the bus, and the cells drawn are the weighted ones."""
+    pytest.importorskip("lcm", reason="the lcm extra is not installed")
+    from rich.console import Console
+
+    from swarmguard.bridge import LabSetup, Watcher
+    from swarmguard.bridge.bus import open_bus
+    from swarmguard.bridge.labsim import LabSimulation
+    from swarmguard.cli.bridge import WatchOptions, _WatchView
+    from swarmguard.experiments import LAB_TRUST_DEFENCE
+    from swarmguard.geometry import voronoi_cells
+    from swarmguard.simulation import PRESETS
+    from swarmguard.simulation.presets import override_preset
+
+    preset = override_preset(PRESETS["hera-lab"], ["robots=[5, 5]"])
+    scenario = preset.sample(4, antagonists=("sneaky",))
+    setup = LabSetup(scenario.polygon, (1, 2, 3, 4, 5))
+    detector = load_named_detector("hera-lab-residual")
+    options = WatchOptions(area=tmp_path, out=tmp_path / "data", rerun=tmp_path / "trust.rrd")
+    bus = open_bus("memq://")
+    watcher = Watcher(
+        detector, setup, countermeasure=True, trust=LAB_TRUST_DEFENCE, publish=bus.publish
+    )
+    view = _WatchView.open(options, watcher, detector, Console(quiet=True))
+    watcher.observe = view
+    bus.subscribe("/robot/euler", lambda channel, data: watcher.receive(channel, data))
+    lab = LabSimulation(
+        scenario, preset.simulation_config(), countermeasure=True, trust_weight=0.5, speed=0
+    )
+    lab.run(bus)
+    assert view is not None and view.recording.close() == tmp_path / "trust.rrd"
+    _verified(tmp_path / "trust.rrd")
+    rows = _read(tmp_path / "trust.rrd")
+    published = {m.step: m for m in lab.trust_heard.values()}
+    sneaky = 1  # robot 1 is the antagonist of this scene
+    recorded = _series(rows, f"/series/trust/robot_{sneaky}")
+    assert recorded == {step: m.trust[sneaky - 1] for step, m in published.items()}
+    assert min(recorded.values()) < 1.0
+    ceded = min(published, key=lambda step: min(published[step].power_weights))  # most ground
+    positions = {row["step"]: row["Points2D:positions"] for row in rows["/map/robots"]}
+    weights = np.array(published[ceded].power_weights)
+    cells = {row["step"]: row["LineStrips2D:strips"] for row in rows["/map/cells"]}
+    voronoi = voronoi_cells(np.array(positions[ceded])[None], setup.polygon.vertices)
+    power = voronoi_cells(
+        np.array(positions[ceded])[None], setup.polygon.vertices, weights=weights[None]
+    )
+    drawn = np.concatenate([np.asarray(strip) for strip in cells[ceded]])
+
+    def on(cells: object) -> np.ndarray:
+        """Whether each drawn vertex is a vertex of these cells."""
+        corners = np.concatenate([cells.polygon(0, k) for k in range(5)])
+        return np.linalg.norm(drawn[:, None] - corners[None], axis=-1).min(axis=1) < 1e-4
+
+    assert on(power).all() and not on(voronoi).all()

@@ -91,7 +91,8 @@ class ObeyedFlagsWarning(UserWarning):
 Publish = Callable[[str, bytes], None]
 
 #: Hears of each decision: ``observe(boundary, update, excluded_ids)``, the robots the swarm
-#: left out of its tessellation during the step that ended at the boundary.
+#: left out of its tessellation during the step that ended at the boundary (with the trust
+#: defence, the watcher's ``power_weights`` are then those it asks for the next step).
 Observe = Callable[[Boundary, OnlineUpdate, list[int]], None]
 
 
@@ -258,18 +259,20 @@ class Watcher:
                 previous = self._latest.get(robot, (np.nan, np.nan))[0]
                 self._latest[robot] = (log_p if np.isfinite(log_p) else previous, p)
             updates.append(update)
+            if self.trust is not None:
+                self._ask_power_weights(update)
             if self.observe is not None:
                 self.observe(boundary, update, excluded)
             if self.publish is not None:
                 self.publish(self.flags_channel, self._message(update, boundary))
-            if self.trust is not None:
-                self._ask_power_weights(update, boundary)
+                if self.trust is not None:
+                    self.publish(self.trust_channel, self._trust_message(update, boundary))
         return updates
 
-    def _ask_power_weights(self, update: OnlineUpdate, boundary: Boundary) -> None:
-        """The power weights of the next step from this boundary's trust, kept for judging that
-        step and published (``trust_t``): ``−weight × (1 − trust) × A / N`` for the robots
-        taking part, 0 for the flagged ones."""
+    def _ask_power_weights(self, update: OnlineUpdate) -> None:
+        """Keep the power weights of the next step from this boundary's trust, for judging
+        that step: ``−weight × (1 − trust) × A / N`` for the robots taking part, 0 for the
+        flagged ones."""
         assert self.trust is not None
         ids = update.robot_ids.tolist()
         taking_part = np.array([[robot not in self._flagged_at for robot in ids]])
@@ -281,8 +284,9 @@ class Watcher:
         )[0].tolist()
         self.power_weights = dict(zip(ids, weights, strict=True))
         self._trust_given = dict(zip(ids, update.trust.tolist(), strict=True))
-        if self.publish is None:
-            return
+
+    def _trust_message(self, update: OnlineUpdate, boundary: Boundary) -> bytes:
+        ids = update.robot_ids.tolist()
         message = trust_t()
         message.utime = time.time_ns() // 1000
         message.step = update.step
@@ -290,8 +294,8 @@ class Watcher:
         message.robot_ids = ids
         message.sequences = [boundary.broadcasts[r].sequence for r in ids]
         message.trust = update.trust.tolist()
-        message.power_weights = weights
-        self.publish(self.trust_channel, message.encode())
+        message.power_weights = [self.power_weights[r] for r in ids]
+        return message.encode()
 
     def _infer_countermeasure(
         self,

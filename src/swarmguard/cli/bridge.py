@@ -23,7 +23,6 @@ from swarmguard.bridge import (
     Watcher,
     load_lab_setup,
 )
-from swarmguard.bridge.area import LabSetup
 from swarmguard.bridge.bus import LogRecorder, open_bus, read_log
 from swarmguard.bridge.labsim import LabSimulation
 from swarmguard.bridge.steps import Boundary
@@ -115,7 +114,6 @@ def watch(options: WatchOptions, console: Console) -> tuple[Path, Watcher]:
         raise InputError("watch: give --lcm URL (live) or --log FILE (a replay)")
     _refuse_other_dataset(options.out, options.overwrite)
     bus = open_bus(options.lcm) if options.lcm is not None else None
-    view = _WatchView.open(options, setup, detector, console)
     watcher = Watcher(
         detector,
         setup,
@@ -125,8 +123,9 @@ def watch(options: WatchOptions, console: Console) -> tuple[Path, Watcher]:
         trust=options.trust,
         trust_channel=options.trust_channel,
         publish=None if bus is None else bus.publish,
-        observe=view,
     )
+    view = _WatchView.open(options, watcher, detector, console)
+    watcher.observe = view
     try:
         if options.log is not None:
             _replay(watcher, read_log(options.log), options.steps)
@@ -151,15 +150,18 @@ def watch(options: WatchOptions, console: Console) -> tuple[Path, Watcher]:
 class _WatchView:
     """Draws each decision of ``watch`` into a Rerun recording (``--rerun``, ``--view``)."""
 
-    def __init__(self, recording: SwarmRecording, detector: Detector, polygon: Any) -> None:
-        self.recording, self.detector, self.polygon = recording, detector, polygon
+    def __init__(self, recording: SwarmRecording, detector: Detector, watcher: Watcher) -> None:
+        self.recording, self.detector, self.watcher = recording, detector, watcher
+        self.polygon = watcher.setup.polygon.vertices
         self.started_s: float | None = None
 
     @classmethod
     def open(
-        cls, options: WatchOptions, setup: LabSetup, detector: Detector, console: Console
+        cls, options: WatchOptions, watcher: Watcher, detector: Detector, console: Console
     ) -> _WatchView | None:
-        """The view ``options`` ask for, with its viewer started (None: neither asked)."""
+        """The view ``options`` ask for, of what ``watcher`` decides, with its viewer started
+        (None: neither asked)."""
+        setup = watcher.setup
         if options.rerun is None and not options.view:
             return None
         from swarmguard.viz.rerun_view import SwarmRecording, launch_viewer
@@ -179,8 +181,9 @@ class _WatchView:
             viewer=viewer,
             flag_level=detector.calibration.flag_level(size),
             name=f"swarmguard watch {options.log or options.lcm}",
+            trust_series=watcher.trust is not None,
         )
-        return cls(recording, detector, setup.polygon.vertices)
+        return cls(recording, detector, watcher)
 
     def __call__(self, boundary: Boundary, update: OnlineUpdate, excluded: list[int]) -> None:
         ids = update.robot_ids
@@ -204,7 +207,19 @@ class _WatchView:
             statistic=update.statistic,
             p_values=update.p_values,
             expected_actions=expected,
+            **self._trust(update),
         )
+
+    def _trust(self, update: OnlineUpdate) -> dict[str, Any]:
+        """With the trust defence, each robot's trust and the power weights of the cells they
+        move in next (those the watcher asks of them now)."""
+        if self.watcher.trust is None:
+            return {}
+        weights = self.watcher.power_weights
+        return {
+            "trust": update.trust,
+            "power_weights": [weights[r] for r in update.robot_ids.tolist()],
+        }
 
 
 def _refuse_other_dataset(out: Path, overwrite: bool) -> None:

@@ -3,7 +3,8 @@
 A :class:`SwarmRecording` logs one swarm boundary by boundary, on a ``step`` timeline and, where
 the time is known, a ``time`` timeline in seconds:
 
-- ``map/area``: the polygon; ``map/cells``: the Voronoi cells of the robots taking part;
+- ``map/area``: the polygon; ``map/cells``: the Voronoi cells of the robots taking part (their
+  power cells where power weights are given: the trust defence);
 - ``map/robots``: each robot's broadcast position, coloured by its state (flagged: red and
   large, excluded: dark grey and small, otherwise by its behaviour where known, else by its
   id); ``map/trails``: the broadcast trails; ``map/true``: the true positions, where known and
@@ -11,9 +12,10 @@ the time is known, a ``time`` timeline in seconds:
 - ``map/rois``: the antagonists' regions of interest; ``map/lloyd_targets``: the centroid of
   each robot's cell; ``map/expected``: the action the model expects, as arrows;
 - ``series/log_p/robot_<id>``, ``series/statistic/robot_<id>`` and
-  ``series/p_value/robot_<id>``, with the flag level in ``series/p_value/flag_level``.
+  ``series/p_value/robot_<id>``, with the flag level in ``series/p_value/flag_level``; with
+  ``trust_series``, ``series/trust/robot_<id>``, the detector's trust in it (0 to 1).
 
-A blueprint lays the map beside the three series. The recording goes to an ``.rrd`` file
+A blueprint lays the map beside the series. The recording goes to an ``.rrd`` file
 (written under a temporary name and moved into place by :meth:`SwarmRecording.close`, so an
 interrupted job leaves no half-written recording), to a viewer (:func:`launch_viewer`), or both.
 
@@ -258,6 +260,7 @@ class SwarmRecording:
         rois: each antagonist's region of interest by id, (2,) metres.
         flag_level: the p-value a robot is flagged at, drawn as the threshold; None: none.
         name: the recording's id, shown by the viewer.
+        trust_series: lay out a series of each robot's trust (the trust defence).
 
     Raises:
         ConfigurationError: the ``view`` extra is not installed.
@@ -280,8 +283,10 @@ class SwarmRecording:
         rois: Mapping[int, ArrayLike] | None = None,
         flag_level: float | None = None,
         name: str = "swarm",
+        trust_series: bool = False,
     ) -> None:
         rr = require_rerun()
+        self.trust_series = trust_series
         self._rr = rr
         self.polygon = ConvexPolygon(polygon).vertices  # counter-clockwise, as cells need
         if path is None and viewer is None:
@@ -307,18 +312,18 @@ class SwarmRecording:
         self._log_static(rois or {})
 
     def blueprint(self) -> Any:
-        """The layout: the map on the left, the p-value, statistic and log p series stacked on
-        the right."""
+        """The layout: the map on the left, the p-value, statistic and log p series (and the
+        trust, with ``trust_series``) stacked on the right."""
         import rerun.blueprint as rrb
 
-        series = [
-            rrb.TimeSeriesView(origin=f"/series/{kind}", name=title)
-            for kind, title in (
-                ("p_value", "p-value (flagged at the red line)"),
-                ("statistic", "the criterion's statistic"),
-                ("log_p", "log p of each action"),
-            )
+        kinds = [
+            ("p_value", "p-value (flagged at the red line)"),
+            ("statistic", "the criterion's statistic"),
+            ("log_p", "log p of each action"),
         ]
+        if self.trust_series:
+            kinds.append(("trust", "trust (below 1 a robot cedes ground)"))
+        series = [rrb.TimeSeriesView(origin=f"/series/{kind}", name=title) for kind, title in kinds]
         return rrb.Blueprint(
             rrb.Horizontal(
                 rrb.Spatial2DView(origin="/map", name="swarm"),
@@ -372,6 +377,8 @@ class SwarmRecording:
         statistic: ArrayLike | None = None,
         p_values: ArrayLike | None = None,
         expected_actions: ArrayLike | None = None,
+        trust: ArrayLike | None = None,
+        power_weights: ArrayLike | None = None,
     ) -> None:
         """Log one boundary of the M robots that broadcast at it.
 
@@ -384,6 +391,9 @@ class SwarmRecording:
                 and after it (NaN: none).
             expected_actions: (M, 2) float64, metres, the action the model expects next, as a
                 displacement from the broadcast position (NaN: none).
+            trust: (M,) float64 in [0, 1], the detector's trust in each robot (NaN: none).
+            power_weights: (M,) float64, square metres, the weights of the robots' next
+                tessellation (None: Voronoi cells).
 
         Raises:
             InputError: shapes that disagree, or non-finite broadcast positions.
@@ -406,8 +416,14 @@ class SwarmRecording:
                 ("log_p", "log_likelihood", log_likelihood),
                 ("statistic", "statistic", statistic),
                 ("p_value", "p_values", p_values),
+                ("trust", "trust", trust),
             )
         }
+        weights = (
+            None
+            if power_weights is None
+            else optional_array(power_weights, (count,), 0.0, np.float64, "power_weights")[None]
+        )
         stream.set_time("step", sequence=int(step))
         if time_s is not None and np.isfinite(time_s):
             stream.set_time("time", duration=float(time_s))
@@ -432,7 +448,7 @@ class SwarmRecording:
                 radii=_UI_POINTS * 1.2,
             ),
         )
-        self._log_cells(positions, left_out, colours)
+        self._log_cells(positions, left_out, colours, weights)
         if true is not None:
             apart = np.all(np.isfinite(actual), axis=1) & (
                 np.linalg.norm(actual - positions, axis=1) > 1e-9
@@ -465,13 +481,17 @@ class SwarmRecording:
                     self._log_series(kind, robot, value)
 
     def _log_cells(
-        self, positions: NDArray[np.float64], left_out: NDArray[np.bool_], colours: list[Any]
+        self,
+        positions: NDArray[np.float64],
+        left_out: NDArray[np.bool_],
+        colours: list[Any],
+        weights: NDArray[np.float64] | None,
     ) -> None:
         rr = self._rr
         taking_part = ~left_out
         if not taking_part.any():
             return
-        cells = voronoi_cells(positions[None], self.polygon, taking_part[None])
+        cells = voronoi_cells(positions[None], self.polygon, taking_part[None], weights=weights)
         targets = cell_centroids(cells, positions[None])[0]
         outlines = [
             np.vstack([cells.polygon(0, k), cells.polygon(0, k)[:1]])
