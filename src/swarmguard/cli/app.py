@@ -899,7 +899,9 @@ def watch_command(
         float,
         typer.Option(
             help="With trust, flag a robot only at or below this multiple of the flag level, "
-            "in (0, 1] (in between it has no trust and stays in the swarm).",
+            "in (0, 1] (in between it has no trust and stays in the swarm). 0.75 was measured "
+            "with hera-lab-residual; with --detector hera-lab it lets brute force through: give "
+            "1 (docs/redteam.md).",
         ),
     ] = LAB_TRUST_DEFENCE.flag_below,
     channel: _Channel = "/robot/euler",
