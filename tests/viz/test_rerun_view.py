@@ -315,7 +315,7 @@ def test_a_live_bus_with_the_countermeasure_records_the_excluded_robot(tmp_path:
     options = WatchOptions(area=tmp_path, out=tmp_path / "data", rerun=tmp_path / "live.rrd")
     bus = open_bus("memq://")
     watcher = Watcher(default_detector(), setup, countermeasure=True, publish=bus.publish)
-    view = _WatchView.open(options, watcher, default_detector(), Console(quiet=True))
+    view = _WatchView.open(options, watcher, Console(quiet=True))
     watcher.observe = view
     bus.subscribe("/robot/euler", lambda channel, data: watcher.receive(channel, data))
     run = LabSimulation(scenario, sim.simulation_config(), countermeasure=True, speed=0).run(bus)
@@ -357,7 +357,7 @@ def test_a_trust_weighted_bus_records_each_robots_trust_and_its_power_cells(
     watcher = Watcher(
         detector, setup, countermeasure=True, trust=LAB_TRUST_DEFENCE, publish=bus.publish
     )
-    view = _WatchView.open(options, watcher, detector, Console(quiet=True))
+    view = _WatchView.open(options, watcher, Console(quiet=True))
     watcher.observe = view
     bus.subscribe("/robot/euler", lambda channel, data: watcher.receive(channel, data))
     lab = LabSimulation(

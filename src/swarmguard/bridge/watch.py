@@ -13,7 +13,7 @@ if they did, by more than :data:`OBEYED_EVIDENCE_NATS`, it judges them so from t
 (:class:`ObeyedFlagsWarning`): a watcher that judged robots obeying its flags in cells they no
 longer use would flag the honest ones too.
 
-With ``trust`` (the trust defence, :class:`~swarmguard.experiments.countermeasure.Trust`) it also
+With ``trust`` (the trust defence, :class:`~swarmguard.detection.Trust`) it also
 publishes, at every boundary, how far it trusts each robot and the power weight it asks each
 robot taking part to take in the next step's tessellation (``swarmguard_lcm.trust_t`` on the trust
 channel: ``−weight × (1 − trust) × A / N`` square metres, A the polygon's area and N the robots

@@ -26,7 +26,7 @@ from swarmguard.bridge import (
 from swarmguard.bridge.bus import LogRecorder, open_bus, read_log
 from swarmguard.bridge.labsim import LabSimulation
 from swarmguard.bridge.steps import Boundary
-from swarmguard.detection import Detector, OnlineUpdate, Trust, expected_actions
+from swarmguard.detection import OnlineUpdate, Trust, expected_actions
 from swarmguard.errors import InputError
 from swarmguard.pretrained import load_named_detector
 from swarmguard.simulation import RunRecord, load_preset
@@ -124,7 +124,7 @@ def watch(options: WatchOptions, console: Console) -> tuple[Path, Watcher]:
         trust_channel=options.trust_channel,
         publish=None if bus is None else bus.publish,
     )
-    view = _WatchView.open(options, watcher, detector, console)
+    view = _WatchView.open(options, watcher, console)
     watcher.observe = view
     try:
         if options.log is not None:
@@ -150,15 +150,15 @@ def watch(options: WatchOptions, console: Console) -> tuple[Path, Watcher]:
 class _WatchView:
     """Draws each decision of ``watch`` into a Rerun recording (``--rerun``, ``--view``)."""
 
-    def __init__(self, recording: SwarmRecording, detector: Detector, watcher: Watcher) -> None:
-        self.recording, self.detector, self.watcher = recording, detector, watcher
+    def __init__(self, recording: SwarmRecording, watcher: Watcher) -> None:
+        assert watcher.online is not None  # watch always watches with a detector
+        self.recording, self.watcher = recording, watcher
+        self.detector = watcher.online.detector
         self.polygon = watcher.setup.polygon.vertices
         self.started_s: float | None = None
 
     @classmethod
-    def open(
-        cls, options: WatchOptions, watcher: Watcher, detector: Detector, console: Console
-    ) -> _WatchView | None:
+    def open(cls, options: WatchOptions, watcher: Watcher, console: Console) -> _WatchView | None:
         """The view ``options`` ask for, of what ``watcher`` decides, with its viewer started
         (None: neither asked)."""
         setup = watcher.setup
@@ -179,11 +179,11 @@ class _WatchView:
             setup.polygon.vertices,
             path=options.rerun,
             viewer=viewer,
-            flag_level=detector.calibration.flag_level(size),
+            flag_level=watcher.online.detector.calibration.flag_level(size),
             name=f"swarmguard watch {options.log or options.lcm}",
             trust_series=watcher.trust is not None,
         )
-        return cls(recording, detector, watcher)
+        return cls(recording, watcher)
 
     def __call__(self, boundary: Boundary, update: OnlineUpdate, excluded: list[int]) -> None:
         ids = update.robot_ids
