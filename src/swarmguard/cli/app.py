@@ -899,9 +899,9 @@ def watch_command(
         float,
         typer.Option(
             help="With trust, flag a robot only at or below this multiple of the flag level, "
-            "in (0, 1] (in between it has no trust and stays in the swarm). 0.75 was measured "
-            "with hera-lab-residual; with --detector hera-lab it lets brute force through: give "
-            "1 (docs/redteam.md).",
+            "in (0, 1] (in between its trust falls to none and it stays in the swarm). 0.75 was "
+            "measured with hera-lab-residual; with --detector hera-lab it lets brute force "
+            "through: give 1 (docs/redteam.md).",
         ),
     ] = LAB_TRUST_DEFENCE.flag_below,
     channel: _Channel = "/robot/euler",
@@ -1190,7 +1190,7 @@ def experiment_command(
         typer.Option(
             help="countermeasure, redteam: with trust, a robot is flagged only at or below "
             "this multiple of the p-value it would be flagged at, in (0, 1] (1: there; in "
-            "between it has no trust and stays in the swarm).",
+            "between its trust falls to none and it stays in the swarm).",
         ),
     ] = TRUST_DEFENCE.flag_below,
 ) -> None:

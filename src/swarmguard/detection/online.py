@@ -215,7 +215,8 @@ class OnlineDetector:
             it rises again at once.
         flag_below: with ``trust_from``, a robot is flagged only once its p-value is at or
             below this multiple, in (0, 1], of the level it would be flagged at (1: there);
-            between the two it has no trust, cedes the most ground and stays in the swarm.
+            between the two its trust falls to 0 (by at most ``trust_fall`` a step), so it comes
+            to cede the most ground, and it stays in the swarm.
 
     Attributes:
         refused: steps refused so far (repeated or earlier than the swarm's last).

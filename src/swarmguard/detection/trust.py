@@ -31,7 +31,8 @@ class Trust:
             ``trust_fall``; 1: no limit).
         flag_below: a robot is flagged only at or below this multiple, in (0, 1], of the
             level it would be flagged at (``OnlineDetector``'s ``flag_below``; 1: there); in
-            between it has no trust and stays in the swarm.
+            between its trust falls to 0 (by at most ``fall`` a step) and it stays in the
+            swarm.
     """
 
     weight: float
