@@ -13,7 +13,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from swarmguard.bridge import Broadcast, LabSetup, ObeyedFlagsWarning, Watcher
+from swarmguard.bridge import (
+    Broadcast,
+    LabSetup,
+    ObeyedFlagsWarning,
+    UnmeasuredDefenceWarning,
+    Watcher,
+)
 from swarmguard.bridge.bus import LogRecorder, open_bus, require_lcm
 from swarmguard.bridge.labsim import LabSimulation
 from swarmguard.bridge.lcmtypes import flags_t, trust_t
@@ -229,6 +235,11 @@ def test_watch_replays_a_trust_weighted_run_and_offline_scoring_refuses_it(
     result = runner.invoke(app, [*replay, "--trust-weight", "0.5", "--out", str(tmp_path / "w")])
     assert result.exit_code == 0, result.output
     assert "trust" in result.output and "weight m²" in result.output  # the live table's columns
+    assert "lower bar" not in result.output  # measured with hera-lab-residual, the default
+    beside_the_flow = [*replay, "--trust-weight", "0.5", "--detector", "hera-lab", "--steps", "1"]
+    warned = runner.invoke(app, [*beside_the_flow, "--out", str(tmp_path / "flow")])
+    assert warned.exit_code == 0, warned.output
+    assert "warning: the trust defence's lower bar" in warned.output
     dataset = read_dataset(tmp_path / "w")
     assert dataset.robots["flagged_step"].tolist() == run.flagged_step.tolist()
     assert dataset.manifest["job"]["trust"] == dataclasses.asdict(trust_lab.trust)
@@ -250,6 +261,21 @@ def test_the_trust_defence_needs_robots_that_obey() -> None:
         Watcher(default_detector(), setup, trust=Trust(0.5, 8.0))
     with pytest.raises(InputError, match="countermeasure"):
         LabSimulation(SIM.sample(0), SIM.simulation_config(), trust_weight=0.5)
+
+
+def test_the_lower_bar_beside_a_flow_warns() -> None:
+    """The lower bar was measured to hold with the residual detector; beside the flow
+    ``hera-lab`` the red team's brute force got through it, so a watcher says so."""
+    setup = LabSetup(SIM.sample(0).polygon, (1, 2, 3))
+    lower_bar = Trust(0.5, 8.0, 0.1, flag_below=0.75)
+    flow, residual = load_named_detector("hera-lab"), load_named_detector("hera-lab-residual")
+    with pytest.warns(UnmeasuredDefenceWarning, match="--trust-flag-below"):
+        Watcher(flow, setup, countermeasure=True, trust=lower_bar)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UnmeasuredDefenceWarning)
+        Watcher(residual, setup, countermeasure=True, trust=lower_bar)
+        at_the_level = dataclasses.replace(lower_bar, flag_below=1.0)
+        Watcher(flow, setup, countermeasure=True, trust=at_the_level)
 
 
 @pytest.mark.filterwarnings("ignore::swarmguard.detection.OutsideEnvelopeWarning")

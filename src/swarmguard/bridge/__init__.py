@@ -26,6 +26,7 @@ from swarmguard.bridge.watch import (
     TRUST_CHANNEL,
     ObeyedFlagsWarning,
     RobotStatus,
+    UnmeasuredDefenceWarning,
     Watcher,
 )
 
@@ -42,6 +43,7 @@ __all__ = [
     "ObeyedFlagsWarning",
     "RobotStatus",
     "StepAssembler",
+    "UnmeasuredDefenceWarning",
     "Watcher",
     "load_lab_setup",
 ]

@@ -54,6 +54,7 @@ from swarmguard.detection import (
     Trust,
 )
 from swarmguard.errors import InputError, KeywordFix
+from swarmguard.models import ResidualModel
 from swarmguard.simulation import trust_power_weights
 
 __all__ = [
@@ -85,6 +86,12 @@ OBEYED_EVIDENCE_NATS = 5.0
 class ObeyedFlagsWarning(UserWarning):
     """The robots obey the flags although the watcher was not told so (it now judges them as
     leaving the flagged robots out)."""
+
+
+class UnmeasuredDefenceWarning(UserWarning):
+    """The trust defence's lower bar beside a detector it was not measured to hold with: the
+    red team measured it with a detector of the one-step residual (``hera-lab-residual``);
+    beside a flow (``hera-lab``) it let brute force through (docs/redteam.md)."""
 
 
 #: Publishes one message: ``publish(channel, data)`` (``lcm.LCM.publish``).
@@ -180,6 +187,20 @@ class Watcher:
         self.online = (
             None if detector is None else OnlineDetector(detector, **Trust.detector_options(trust))
         )
+        if (
+            trust is not None
+            and trust.flag_below < 1
+            and detector is not None
+            and not isinstance(detector.model, ResidualModel)
+        ):
+            warnings.warn(
+                f"the trust defence's lower bar (flag below {trust.flag_below:g} times the "
+                "level; watch --trust-flag-below) was measured with a detector of the one-step "
+                "residual (hera-lab-residual); beside a flow such as this one (hera-lab) it let "
+                "brute force through (docs/redteam.md): give 1 to flag at the level",
+                UnmeasuredDefenceWarning,
+                stacklevel=2,
+            )
         if detector is not None:
             _warm_up(detector, setup)
         self.assembler = StepAssembler(setup.interval_s, setup.robots)

@@ -18,7 +18,13 @@ from rich.markup import escape
 
 from swarmguard import __version__
 from swarmguard.behaviours import BEHAVIOURS
-from swarmguard.bridge import FLAGS_CHANNEL, TRUST_CHANNEL, BroadcastLayout, ObeyedFlagsWarning
+from swarmguard.bridge import (
+    FLAGS_CHANNEL,
+    TRUST_CHANNEL,
+    BroadcastLayout,
+    ObeyedFlagsWarning,
+    UnmeasuredDefenceWarning,
+)
 from swarmguard.bridge.bus import LAB_URL
 from swarmguard.checks import check_probability
 from swarmguard.cli.animate import animate_run, record_run
@@ -127,7 +133,7 @@ ENVELOPE_WARNINGS_SHOWN = 5
 class _WarningLines:
     """A ``warnings.showwarning`` that prints envelope warnings as ``warning:`` lines, the
     first :data:`ENVELOPE_WARNINGS_SHOWN` in full, and the watcher's inferred countermeasure
-    too, and passes every other warning to ``shown``."""
+    and unmeasured defence too, and passes every other warning to ``shown``."""
 
     def __init__(self, shown: Callable[..., None]) -> None:
         self.shown, self.count = shown, 0
@@ -141,7 +147,7 @@ class _WarningLines:
         file: TextIO | None = None,
         line: str | None = None,
     ) -> None:
-        if issubclass(category, ObeyedFlagsWarning):
+        if issubclass(category, ObeyedFlagsWarning | UnmeasuredDefenceWarning):
             error_console.print(f"[yellow]warning:[/yellow] {escape(str(message))}", soft_wrap=True)
             return
         if not issubclass(category, OutsideEnvelopeWarning):
@@ -901,7 +907,7 @@ def watch_command(
             help="With trust, flag a robot only at or below this multiple of the flag level, "
             "in (0, 1] (in between its trust falls to none and it stays in the swarm). 0.75 was "
             "measured with hera-lab-residual; with --detector hera-lab it lets brute force "
-            "through: give 1 (docs/redteam.md).",
+            "through (the watcher warns): give 1 (docs/redteam.md).",
         ),
     ] = LAB_TRUST_DEFENCE.flag_below,
     channel: _Channel = "/robot/euler",
