@@ -28,6 +28,7 @@ from swarmguard.cli.bridge import area_toml
 from swarmguard.data import read_dataset
 from swarmguard.detection import OnlineDetector, OutsideEnvelopeWarning, Trust, score_run
 from swarmguard.errors import ConfigurationError, InputError
+from swarmguard.models import ResidualModel
 from swarmguard.pretrained import default_detector, load_named_detector
 from swarmguard.simulation import PRESETS, RunRecord, Scenario, SimulationConfig, simulate
 from swarmguard.simulation.presets import override_preset
@@ -240,6 +241,17 @@ def test_watch_replays_a_trust_weighted_run_and_offline_scoring_refuses_it(
     warned = runner.invoke(app, [*beside_the_flow, "--out", str(tmp_path / "flow")])
     assert warned.exit_code == 0, warned.output
     assert "warning: the trust defence's lower bar" in warned.output
+    second = ["--trust-confirm", "hera-lab-residual", "--out", str(tmp_path / "second")]
+    confirmed = runner.invoke(app, [*beside_the_flow, *second])
+    assert confirmed.exit_code == 0, confirmed.output
+    assert "lower bar" not in confirmed.output  # the second judge is the measured fix
+    assert confirmed.output.count("not promised") == warned.output.count("not promised")
+    job = read_dataset(tmp_path / "second").manifest["job"]
+    assert job["trust"]["confirm"] == "hera-lab-residual"
+    unknown = runner.invoke(app, [*beside_the_flow, "--trust-confirm", "no-such-detector"])
+    assert unknown.exit_code != 0 and "--trust-confirm" in unknown.output
+    untrusting = runner.invoke(app, [*replay, "--trust-confirm", "hera-lab-residual"])
+    assert untrusting.exit_code != 0 and "--trust-weight" in untrusting.output
     dataset = read_dataset(tmp_path / "w")
     assert dataset.robots["flagged_step"].tolist() == run.flagged_step.tolist()
     assert dataset.manifest["job"]["trust"] == dataclasses.asdict(trust_lab.trust)
@@ -276,6 +288,15 @@ def test_the_lower_bar_beside_a_flow_warns() -> None:
         Watcher(residual, setup, countermeasure=True, trust=lower_bar)
         at_the_level = dataclasses.replace(lower_bar, flag_below=1.0)
         Watcher(flow, setup, countermeasure=True, trust=at_the_level)
+        confirmed = dataclasses.replace(lower_bar, confirm="hera-lab-residual")
+        watcher = Watcher(flow, setup, countermeasure=True, trust=confirmed)
+    assert watcher.online is not None and watcher.online.confirming is not None
+    assert isinstance(watcher.online.confirming.detector.model, ResidualModel)
+    with pytest.raises(ConfigurationError, match="trust_flag_below"):
+        Trust(0.5, 8.0, 0.1, confirm="hera-lab-residual")  # no band for a second judge
+    with pytest.raises(ConfigurationError, match="trust_confirm"):
+        Trust(0.5, 8.0, 0.1, flag_below=0.75, confirm="")
+    assert "once `hera-lab-residual` flags it too" in confirmed.words
 
 
 @pytest.mark.filterwarnings("ignore::swarmguard.detection.OutsideEnvelopeWarning")

@@ -61,5 +61,29 @@ def test_experiment_redteam_faces_the_trust_defence_when_asked(tmp_path: Path) -
     written = json.loads((tmp_path / "redteam.json").read_text())
     expected = dataclasses.asdict(TRUST_DEFENCE) | {"weight": 0.5}
     del expected["flag_below"]  # at 1, keyed as before the setting existed
+    del expected["confirm"]  # none, keyed as before the second judge existed
     assert written["job"]["trust"] == expected
     assert "cedes ground" in (tmp_path / "redteam.md").read_text()
+
+
+def test_experiment_redteam_faces_a_second_judge_the_white_box_attackers_know(
+    tmp_path: Path,
+) -> None:
+    """``--trust-confirm``: the judge flags in the band once the second judge does, the job
+    keys it, the report says it and the white-box attackers know it."""
+    args = ["experiment", "redteam", "--out", str(tmp_path), "--scale", "0.01", "--margins", "2"]
+    lab = ["--detector", "hera-lab", "--preset", "hera-lab", "--grey-box", "none"]
+    trust = ["--trust-weight", "0.5", "--trust-flag-below", "0.75"]
+    second = ["--trust-confirm", "hera-lab-residual"]
+    result = runner.invoke(app, [*args, *lab, *trust, *second])
+    assert result.exit_code == 0, result.output
+    written = json.loads((tmp_path / "redteam.json").read_text())
+    assert written["job"]["trust"]["confirm"] == "hera-lab-residual"
+    knowing = "the judge and its second judge"
+    assert written["attackers"]["evasive_joint_m2"]["knows"] == knowing
+    assert written["attackers"]["evasive_spoofer"]["knows"] == knowing
+    assert "once `hera-lab-residual` flags it too" in (tmp_path / "redteam.md").read_text()
+    no_band = runner.invoke(app, [*args, *lab, "--trust-weight", "0.5", *second])
+    assert no_band.exit_code != 0 and "--trust-flag-below" in no_band.output
+    no_trust = runner.invoke(app, [*args, *lab, *second])
+    assert no_trust.exit_code != 0 and "--trust-weight" in no_trust.output

@@ -217,6 +217,62 @@ def test_flagging_below_the_level_spares_robots_whose_trust_is_gone() -> None:
         OnlineDetector(detector, trust_from=8.0, flag_below=1.5)
 
 
+def test_a_second_judge_flags_in_the_band_only_the_robots_it_flags_too() -> None:
+    """With ``confirm``, a robot between the lower bar and the level is flagged once the second
+    judge holds it flagged: never beyond the detector's own flags at the level, never fewer
+    than the lower bar's; the detector itself as its own second judge gives back its flags at
+    the level. A restart mid-run goes on with the second judge's memory."""
+    detector = default_detector()
+    run = simulate([SIM.sample(5, ["sneaky"])], SIM.simulation_config()).run(0)
+    ids = np.arange(run.broadcast_positions.shape[1])
+    polygon = run.scenario.polygon.vertices
+    tuning = simulate([SIM.sample(100 + s, []) for s in range(12)], SIM.simulation_config())
+    values = [
+        score_run(detector.model, r.scenario.polygon.vertices, r.broadcast_positions)
+        for r in tuning.runs()
+    ]
+    width = max(v.log_likelihood.shape[1] for v in values)
+    log_p = np.concatenate(
+        [np.pad(v.log_likelihood, ((0, 0), (0, width - v.log_likelihood.shape[1])),
+                constant_values=np.nan) for v in values]
+    )  # fmt: skip
+    second = dataclasses.replace(
+        detector, calibration=calibrate("mean", log_p, np.isfinite(log_p), fpr=0.02)
+    )
+    at_level = OnlineDetector(detector, trust_from=8.0)
+    lower = OnlineDetector(detector, trust_from=8.0, flag_below=0.5)
+    confirmed = OnlineDetector(detector, trust_from=8.0, flag_below=0.5, confirm=second)
+    itself = OnlineDetector(detector, trust_from=8.0, flag_below=0.5, confirm=detector)
+    restarted = OnlineDetector(detector, trust_from=8.0, flag_below=0.5, confirm=second)
+    in_band = spared = 0  # robot-steps flagged in the band, and spared there
+    for step, positions in enumerate(run.broadcast_positions):
+        plain = at_level.update(step, ids, positions, polygon)
+        bar = lower.update(step, ids, positions, polygon)
+        both = confirmed.update(step, ids, positions, polygon)
+        assert confirmed.confirming is not None
+        by_second = confirmed.confirming.latest[0].flagged
+        np.testing.assert_array_equal(both.p_values, plain.p_values)
+        assert not (both.flagged & ~plain.flagged).any() and not (bar.flagged & ~both.flagged).any()
+        assert not (both.flagged & ~bar.flagged & ~by_second).any()
+        in_band += int((both.flagged & ~bar.flagged).sum())
+        spared += int((plain.flagged & ~both.flagged).sum())
+        own = itself.update(step, ids, positions, polygon)
+        np.testing.assert_array_equal(own.flagged, plain.flagged)
+        if step == len(run.broadcast_positions) // 2:
+            restarted.restore(json.loads(json.dumps(confirmed.state())))
+        elif step > len(run.broadcast_positions) // 2:
+            again = restarted.update(step, ids, positions, polygon)
+            np.testing.assert_array_equal(again.flagged, both.flagged)
+            np.testing.assert_array_equal(again.trust, both.trust)
+    assert in_band > 0 and spared > 0
+    with pytest.raises(InputError, match="second judge"):
+        OnlineDetector(detector, trust_from=8.0, flag_below=0.5).restore(confirmed.state())
+    with pytest.raises(InputError, match="second judge"):
+        restarted.restore(lower.state())
+    with pytest.raises(InputError, match="flag_below < 1"):
+        OnlineDetector(detector, trust_from=8.0, confirm=second)
+
+
 def test_trust_falls_at_most_trust_fall_a_step_and_recovers_at_once() -> None:
     detector = default_detector()
     online = OnlineDetector(detector, trust_from=8.0, trust_fall=0.25)

@@ -60,6 +60,54 @@ def test_the_guard_holds_the_record_the_judge_holds_and_is_never_flagged(
     assert guard.record(0, 99).size == 0
 
 
+class _Beside:
+    """A guard that knows the second judge, asked beside one that knows the lower bar alone
+    (the same calls, so the same samples): what the first allows, the second allows too."""
+
+    def __init__(self, knowing: DetectorGuard, bar_only: DetectorGuard) -> None:
+        self.knowing, self.bar_only, self.margin = knowing, bar_only, knowing.margin
+        self.forbidden = 0  # candidates the lower bar allows and the second judge does not
+
+    def observe(self, *args: object) -> None:
+        self.knowing.observe(*args)  # type: ignore[arg-type]
+        self.bar_only.observe(*args)  # type: ignore[arg-type]
+
+    def proposals(self, *args: object) -> np.ndarray:
+        self.bar_only.proposals(*args)  # type: ignore[arg-type]
+        return self.knowing.proposals(*args)  # type: ignore[arg-type]
+
+    def judge(self, *args: object) -> tuple[np.ndarray, np.ndarray]:
+        allowed, suspicion = self.knowing.judge(*args)  # type: ignore[arg-type]
+        by_bar, _ = self.bar_only.judge(*args)  # type: ignore[arg-type]
+        assert not (allowed & ~by_bar).any()
+        self.forbidden += int((by_bar & ~allowed).sum())
+        return allowed, suspicion
+
+
+@pytest.mark.filterwarnings("ignore::swarmguard.detection.OutsideEnvelopeWarning")
+def test_a_guard_that_knows_the_second_judge_keeps_its_robot_unflagged_by_both() -> None:
+    flow, second = load_named_detector("hera-lab"), load_named_detector("hera-lab-residual")
+    knowing = DetectorGuard(flow, margin=2.0, seed=1, flag_below=0.75, confirm=second)
+    beside = _Beside(knowing, DetectorGuard(flow, margin=2.0, seed=1, flag_below=0.75))
+    scenes = _evasive_scenes(beside, [20, 21, 22], "hera-lab")  # type: ignore[arg-type]
+    judge = OnlineDetector(flow, trust_from=8.0, trust_fall=0.1, flag_below=0.75, confirm=second)
+    config = dataclasses.replace(
+        PRESETS["hera-lab"].simulation_config(), max_steps=15, countermeasure=True, trust_weight=0.5
+    )
+    result = simulate(scenes, config, step_hook=judge)
+    assert judge.confirming is not None and knowing.confirm is not None
+    for run, scene in enumerate(scenes):
+        robot = _antagonist(scene)
+        judged, _, _ = judge.confirming.robot_record(robot, swarm=run)
+        held = knowing.confirm.record(run, robot)  # the second judge's record, as it holds it
+        assert len(held) >= 3
+        np.testing.assert_allclose(held, judged[: len(held)], atol=1e-4)
+        assert result.flagged_step[run, robot] == -1
+    assert beside.forbidden > 0
+    with pytest.raises(ConfigurationError, match="flag_below < 1"):
+        DetectorGuard(flow, confirm=second)
+
+
 def test_a_residual_model_that_cannot_predict_is_refused() -> None:
     unknowing = dataclasses.replace(load_named_detector("hera-lab-residual"), model=ResidualModel())
     with pytest.raises(ConfigurationError, match="prediction settings"):

@@ -55,6 +55,7 @@ from swarmguard.detection import (
 )
 from swarmguard.errors import InputError, KeywordFix
 from swarmguard.models import ResidualModel
+from swarmguard.pretrained import online_detector
 from swarmguard.simulation import trust_power_weights
 
 __all__ = [
@@ -184,12 +185,11 @@ class Watcher:
         self.trust, self.trust_channel = trust, trust_channel
         self.power_weights: dict[int, float] = {}
         self._trust_given: dict[int, float] = {}
-        self.online = (
-            None if detector is None else OnlineDetector(detector, **Trust.detector_options(trust))
-        )
+        self.online = None if detector is None else online_detector(detector, trust)
         if (
             trust is not None
             and trust.flag_below < 1
+            and trust.confirm is None
             and detector is not None
             and not isinstance(detector.model, ResidualModel)
         ):
@@ -197,12 +197,15 @@ class Watcher:
                 f"the trust defence's lower bar (flag below {trust.flag_below:g} times the "
                 "level; watch --trust-flag-below) was measured with a detector of the one-step "
                 "residual (hera-lab-residual); beside a flow such as this one (hera-lab) it let "
-                "brute force through (docs/redteam.md): give 1 to flag at the level",
+                "brute force through (docs/redteam.md): give 1 to flag at the level, or a "
+                "second judge (--trust-confirm hera-lab-residual)",
                 UnmeasuredDefenceWarning,
                 stacklevel=2,
             )
-        if detector is not None:
+        if self.online is not None:
             _warm_up(detector, setup)
+            if self.online.confirming is not None:
+                _warm_up(self.online.confirming.detector, setup)
         self.assembler = StepAssembler(setup.interval_s, setup.robots)
         self.boundaries: list[Boundary] = []
         self.decisions: list[OnlineUpdate] = []

@@ -907,9 +907,18 @@ def watch_command(
             help="With trust, flag a robot only at or below this multiple of the flag level, "
             "in (0, 1] (in between its trust falls to none and it stays in the swarm). 0.75 was "
             "measured with hera-lab-residual; with --detector hera-lab it lets brute force "
-            "through (the watcher warns): give 1 (docs/redteam.md).",
+            "through (the watcher warns): give 1, or --trust-confirm (docs/redteam.md).",
         ),
     ] = LAB_TRUST_DEFENCE.flag_below,
+    trust_confirm: Annotated[
+        str | None,
+        typer.Option(
+            help="With trust and a lower bar below 1, a second judge (a shipped name or a "
+            "file): a robot between the lower bar and the flag level is flagged once it flags "
+            "it too. hera-lab-residual beside --detector hera-lab is measured in "
+            "docs/redteam.md.",
+        ),
+    ] = None,
     channel: _Channel = "/robot/euler",
     flags_channel: Annotated[str, typer.Option(help="Where decisions go.")] = FLAGS_CHANNEL,
     trust_channel: Annotated[
@@ -947,7 +956,7 @@ def watch_command(
             log=log,
             record=record,
             countermeasure=countermeasure,
-            trust=_trust(trust_weight, trust_below, trust_fall, trust_flag_below),
+            trust=_trust(trust_weight, trust_below, trust_fall, trust_flag_below, trust_confirm),
             layout=_layout(channel, length, x_index, y_index),
             flags_channel=flags_channel,
             trust_channel=trust_channel,
@@ -1199,6 +1208,14 @@ def experiment_command(
             "between its trust falls to none and it stays in the swarm).",
         ),
     ] = TRUST_DEFENCE.flag_below,
+    trust_confirm: Annotated[
+        str | None,
+        typer.Option(
+            help="countermeasure, redteam: with trust and --trust-flag-below under 1, a second "
+            "judge (a shipped name or a file) that flags a robot between the lower bar and "
+            "the level; the white-box attackers know it too.",
+        ),
+    ] = None,
 ) -> None:
     """Run an experiment end to end and write its report: the paper's (simulated), the lab's
     (real runs, cross-validated) or the countermeasure's (an online detector in the loop, the
@@ -1248,7 +1265,9 @@ def experiment_command(
                 preset=preset,
                 scale=scale,
                 seed=seed,
-                trust=_trust(trust_weight, trust_below, trust_fall, trust_flag_below),
+                trust=_trust(
+                    trust_weight, trust_below, trust_fall, trust_flag_below, trust_confirm
+                ),
             )
             summaries = json.loads((report.parent / "countermeasure.json").read_text())["kinds"]
             for line in countermeasure_lines(summaries):
@@ -1263,7 +1282,9 @@ def experiment_command(
                 seed=seed,
                 margins=parse_positive_numbers("--margins", margins),
                 grey_box=None if grey_box == "none" else grey_box,
-                trust=_trust(trust_weight, trust_below, trust_fall, trust_flag_below),
+                trust=_trust(
+                    trust_weight, trust_below, trust_fall, trust_flag_below, trust_confirm
+                ),
             )
             written = json.loads((report.parent / "redteam.json").read_text())
             for line in redteam_lines(written["attackers"], written["summaries"]):
@@ -1275,10 +1296,21 @@ def experiment_command(
     typer.echo(f"report: {report}")
 
 
-def _trust(weight: float, below: float, fall: float, flag_below: float) -> Trust | None:
+def _trust(
+    weight: float, below: float, fall: float, flag_below: float, confirm: str | None
+) -> Trust | None:
     """The countermeasure's trust weighting of ``--trust-weight``, ``--trust-below``,
-    ``--trust-fall`` and ``--trust-flag-below`` (None: flags only)."""
-    return Trust(weight, below, fall, flag_below) if weight > 0 else None
+    ``--trust-fall``, ``--trust-flag-below`` and ``--trust-confirm`` (None: flags only).
+
+    Raises:
+        ConfigurationError: a second judge without trust.
+    """
+    if weight <= 0 and confirm is not None:
+        raise ConfigurationError(
+            "--trust-confirm: the second judge decides inside the trust defence; give "
+            "--trust-weight > 0 as well (the lab's 0.5)"
+        )
+    return Trust(weight, below, fall, flag_below, confirm) if weight > 0 else None
 
 
 def main() -> None:

@@ -24,6 +24,13 @@ over a few steps. A swarm that weighs its tessellation by trust
 detector then scores each action in the context of the power-weighted cells the swarm used
 (``robot_weights``), as the robots drove.
 
+With ``flag_below`` < 1 a robot is flagged only below that multiple of its level, and between
+the two it loses its trust instead; with ``confirm`` as well, a second judge (another
+detector, say the one-step residual's) decides beside it on the same broadcasts, and a robot
+in that band is flagged once the second judge flags it too. On the same motion this flags
+only robots that this detector alone flags at its level, so it adds no false positive to the
+detector's own.
+
 A detector of a :class:`~swarmguard.models.ResidualModel` scores each robot's one-step
 residual instead: the swarm's robots drive one predicted step from what it saw
 (:class:`~swarmguard.identification.OneStepPredictor`), each robot's wheels' state carried from
@@ -217,11 +224,17 @@ class OnlineDetector:
             below this multiple, in (0, 1], of the level it would be flagged at (1: there);
             between the two its trust falls to 0 (by at most ``trust_fall`` a step), so it comes
             to cede the most ground, and it stays in the swarm.
+        confirm: with ``flag_below`` < 1, a second judge (a :class:`Detector` or a detector
+            file's path; say the one-step residual's) that decides beside this one on the same
+            broadcasts: a robot between the lower bar and the level is flagged too once the
+            second judge flags it. None: the lower bar alone.
 
     Attributes:
         refused: steps refused so far (repeated or earlier than the swarm's last).
         latest: each swarm's last accepted :class:`OnlineUpdate`, by swarm (what a hook's
             caller reads to see the p-values behind the flags).
+        confirming: the second judge's own plain :class:`OnlineDetector` (None without
+            ``confirm``); its ``latest`` says whom it flags.
 
     Example:
         >>> from swarmguard.pretrained import default_detector
@@ -242,6 +255,7 @@ class OnlineDetector:
         trust_from: float | None = None,
         trust_fall: float = 1.0,
         flag_below: float = 1.0,
+        confirm: Detector | str | os.PathLike[str] | None = None,
     ) -> None:
         self.detector = detector if isinstance(detector, Detector) else load_detector(detector)
         self._prediction = None
@@ -276,6 +290,17 @@ class OnlineDetector:
                 "flag_below: flagging below the level needs trust (trust_from), which takes "
                 "the ground of the robots it spares, and a detector without a swarm-wise FDR"
             )
+        if confirm is not None and flag_below >= 1:
+            raise InputError(
+                "confirm: a second judge decides only between the lower bar and the level; "
+                "give flag_below < 1 (the lab's 0.75), or no second judge"
+            )
+        self.confirming = (
+            None if confirm is None else OnlineDetector(confirm, settle_steps=settle_steps)
+        )
+        if self.confirming is not None:  # it flags only robots this detector flags at its
+            self.confirming._warns_outside = False  # level: this one's envelope holds the rate
+        self._warns_outside = True
         self.flag_below = float(flag_below)
         self.settle_steps = settle_steps
         self.trust_fall = float(trust_fall)
@@ -312,7 +337,8 @@ class OnlineDetector:
 
         Warns:
             OutsideEnvelopeWarning: once per swarm and way, when the swarm leaves the sizes,
-                run length or area per robot the detector was calibrated on.
+                run length or area per robot the detector was calibrated on (this detector's
+                envelope; a second judge's is not, since it adds no flag beyond this one's).
 
         Raises:
             InputError: ids and positions of different lengths, a repeated id, NaN or inf
@@ -348,6 +374,9 @@ class OnlineDetector:
                 np.zeros(0, np.int64),
                 empty,
             )
+        confirmed = self._confirmed(
+            step, ids, positions, vertices, swarm, excluded_ids, robot_weights
+        )
         scored = np.full(len(ids), np.nan)
         left_out = np.asarray(excluded_ids, dtype=np.int64).reshape(-1)
         if step == state.step + 1 and len(state.robot_ids):
@@ -371,8 +400,33 @@ class OnlineDetector:
         state.robot_ids = ids.copy()
         state.positions = positions.copy()
         state.polygon = vertices.copy()
-        self.latest[swarm] = self._decide(state, step, ids, rows, scored)
+        self.latest[swarm] = self._decide(state, step, ids, rows, scored, confirmed)
         return self.latest[swarm]
+
+    def _confirmed(
+        self,
+        step: int,
+        ids: NDArray[np.int64],
+        positions: NDArray[np.float64],
+        vertices: NDArray[np.float64],
+        swarm: int,
+        excluded_ids: ArrayLike,
+        robot_weights: Mapping[int, float] | None,
+    ) -> NDArray[np.bool_]:
+        """(M,) bool: the robots the second judge holds flagged after this boundary, given it
+        as this detector is (all False without one)."""
+        if self.confirming is None:
+            return np.zeros(len(ids), dtype=bool)
+        second = self.confirming.update(
+            step,
+            ids,
+            positions,
+            vertices,
+            swarm=swarm,
+            excluded_ids=excluded_ids,
+            robot_weights=robot_weights,
+        )
+        return second.flagged if second.accepted else np.zeros(len(ids), dtype=bool)
 
     def exclusion_evidence(
         self,
@@ -422,6 +476,8 @@ class OnlineDetector:
     ) -> None:
         # either orientation: the lab's area files and the published runs go clockwise
         area_m2 = max(float(polygon_area_centroid(v)[0]) for v in (vertices, vertices[::-1]))
+        if not self._warns_outside:
+            return
         said = self.detector.outside_envelope(n_robots=robots, n_steps=step, area_m2=area_m2)
         for way, line in said.items():
             if way in state.outside:
@@ -555,6 +611,7 @@ class OnlineDetector:
         ids: NDArray[np.int64],
         rows: NDArray[np.int64],
         scored: NDArray[np.float64],
+        confirmed: NDArray[np.bool_],
     ) -> OnlineUpdate:
         calibration = self.detector.calibration
         lengths = state.lengths[rows]
@@ -572,7 +629,8 @@ class OnlineDetector:
         if calibration.swarm_fdr is None:
             current = statistic < calibration.thresholds(swarm_sizes, len(ids))
             if self.flag_below < 1:
-                current &= p_values <= self.flag_below * calibration.flag_level(len(ids))
+                level = calibration.flag_level(len(ids))
+                current &= (p_values <= self.flag_below * level) | ((p_values <= level) & confirmed)
         else:
             tested = p_values
             if calibration.mode == "anytime":  # each robot's lowest p-value so far
@@ -670,21 +728,34 @@ class OnlineDetector:
         return flags if self.trust_from is None else StepVerdict(flags, trust)
 
     def state(self) -> dict[str, object]:
-        """Everything the detector remembers, JSON-able (see :meth:`restore`)."""
-        return {
+        """Everything the detector remembers, JSON-able (see :meth:`restore`); with a second
+        judge, its state under ``"confirming"``."""
+        state: dict[str, object] = {
             "version": STATE_VERSION,
             "refused": self.refused,
             "swarms": {str(key): _swarm_state(swarm) for key, swarm in self._swarms.items()},
         }
+        if self.confirming is not None:
+            state["confirming"] = self.confirming.state()
+        return state
 
     def restore(self, state: dict[str, object]) -> None:
         """Go on from what :meth:`state` returned.
 
         Raises:
-            InputError: a state of another version or layout.
+            InputError: a state of another version or layout, or one saved with a second
+                judge by a detector without one (or the other way round).
         """
         if not isinstance(state, dict) or state.get("version") != STATE_VERSION:
             raise InputError(f"state: expected an online detector state of version {STATE_VERSION}")
+        if ("confirming" in state) != (self.confirming is not None):
+            saved = "with" if "confirming" in state else "without"
+            raise InputError(
+                f"state: saved by a detector {saved} a second judge (confirm); restore it into "
+                f"one {saved} a second judge"
+            )
+        if self.confirming is not None:
+            self.confirming.restore(state["confirming"])  # type: ignore[arg-type]
         try:
             swarms = {
                 int(key): self._swarm_from(value)

@@ -3,7 +3,8 @@
 A :class:`Trust` holds the defence's settings: those of the
 :class:`~swarmguard.detection.OnlineDetector` that sets each robot's trust (where trust starts
 to fall, how fast, where a robot is flagged) and the ground a robot of no trust cedes in the
-swarm's power-weighted cells (the simulator's ``SimulationConfig.trust_weight``).
+swarm's power-weighted cells (the simulator's ``SimulationConfig.trust_weight``), and the
+second judge that may flag a robot between the lower bar and the level (``confirm``).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarmguard.checks import check_positive
-from swarmguard.errors import ConfigurationError
+from swarmguard.errors import ConfigurationError, KeywordFix
 
 __all__ = ["Trust"]
 
@@ -32,13 +33,17 @@ class Trust:
         flag_below: a robot is flagged only at or below this multiple, in (0, 1], of the
             level it would be flagged at (``OnlineDetector``'s ``flag_below``; 1: there); in
             between its trust falls to 0 (by at most ``fall`` a step) and it stays in the
-            swarm.
+            swarm, unless the second judge flags it.
+        confirm: with ``flag_below`` < 1, the second judge, a shipped detector's name or a
+            detector file (``OnlineDetector``'s ``confirm``): a robot in that band is flagged
+            once it flags it too. None: none.
     """
 
     weight: float
     below: float
     fall: float = 1.0
     flag_below: float = 1.0
+    confirm: str | None = None
 
     def __post_init__(self) -> None:
         check_positive("trust_weight", self.weight)
@@ -56,11 +61,22 @@ class Trust:
                 f"trust_flag_below: expected a multiple of the flag level in (0, 1], got "
                 f"{self.flag_below!r}"
             )
+        if self.confirm is not None and (not isinstance(self.confirm, str) or not self.confirm):
+            raise ConfigurationError(
+                f"trust_confirm: expected a shipped detector's name or a detector file, got "
+                f"{self.confirm!r}"
+            )
+        if self.confirm is not None and self.flag_below >= 1:
+            raise ConfigurationError(
+                "trust_confirm: a second judge decides only between a lower bar and the level, "
+                "and this defence flags at the level",
+                fix=KeywordFix("trust_flag_below", 0.75, "for the lab's lower bar"),
+            )
 
     @staticmethod
     def detector_options(trust: Trust | None) -> dict[str, float | None]:
         """The :class:`~swarmguard.detection.OnlineDetector` settings of a trust weighting
-        (None: flags only).
+        (None: flags only), but for the second judge, which the caller loads (``confirm``).
 
         Example:
             >>> Trust.detector_options(Trust(0.5, 8.0, 0.1))
@@ -79,8 +95,13 @@ class Trust:
             if self.flag_below >= 1
             else f"; it is flagged only at or below {self.flag_below:g} times that level"
         )
+        confirmed = (
+            ""
+            if self.confirm is None
+            else f", or at or below that level once `{self.confirm}` flags it too"
+        )
         return (
             f"a robot whose p-value is below {self.below:g} times the level it is flagged at "
             f"cedes ground: its power weight in everyone's cells falls log-linearly to "
-            f"-{self.weight:g} polygon areas per robot at that level{fall}{flagged}"
+            f"-{self.weight:g} polygon areas per robot at that level{fall}{flagged}{confirmed}"
         )

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from swarmguard.atomic import write_atomic
 from swarmguard.behaviours import Normal
-from swarmguard.detection import Detector, OnlineDetector, Trust
+from swarmguard.detection import Detector, Trust
 from swarmguard.errors import ConfigurationError
 from swarmguard.experiments.progress import Progress, no_progress
 from swarmguard.geometry import (
@@ -44,7 +44,7 @@ from swarmguard.geometry import (
     pad_polygons,
     voronoi_cells,
 )
-from swarmguard.pretrained import load_named_detector
+from swarmguard.pretrained import load_named_detector, online_detector
 from swarmguard.simulation import Scenario, SimulationResult, simulate
 from swarmguard.simulation.presets import ScenarioPreset, load_preset
 from swarmguard.viz import save_countermeasure_figures
@@ -161,6 +161,8 @@ def trust_key(trust: Trust | None) -> dict:
     settings = dataclasses.asdict(trust)
     if trust.flag_below >= 1:  # as keyed before the setting existed
         del settings["flag_below"]
+    if trust.confirm is None:  # as keyed before the second judge existed
+        del settings["confirm"]
     return {"trust": settings}
 
 
@@ -216,7 +218,7 @@ def countermeasure_outcomes(
     )
     attacked = (lambda: list(scenes)) if attack is None else (lambda: attack(scenes))
     plain = simulate(attacked(), config)
-    judge = OnlineDetector(detector, **Trust.detector_options(trust))
+    judge = online_detector(detector, trust)
     guarded = simulate(attacked(), guarded_config, step_hook=judge)
     honest = [np.array([not b.is_antagonist for b in s.behaviours]) for s in scenes]
     as_normal = [

@@ -8,7 +8,8 @@ its chance of owning its ROI, against which success counts. The attackers:
 
 - the five scripted antagonists of the paper, in their own scenes;
 - ``evasive_<criterion>_m<margin>``: an :class:`~swarmguard.behaviours.Evasive` antagonist
-  that knows the judge itself (model, criterion, calibration: white-box), for each margin;
+  that knows the judge itself (model, criterion, calibration, and the trust defence's lower
+  bar and second judge: white-box), for each margin;
 - ``evasive_mean_m<margin>``: one that knows the judge's model, but evades the mean criterion
   (calibrated on simulated normal runs of the scenes' preset) while the judge's criterion
   decides;
@@ -106,6 +107,9 @@ class Attacker:
         late_margin: a late spender's margin once the swarm settles (it keeps ``margin``
             until then; see :class:`~swarmguard.behaviours.Evasive`); None: not one.
         settled_m: metres per axis, the others' steps a late spender takes for settling.
+        confirm: the judge's second judge, which flags a robot between ``flag_below`` times
+            the level and the level (see :class:`~swarmguard.redteam.DetectorGuard`); None:
+            none, or not known.
     """
 
     name: str
@@ -117,6 +121,7 @@ class Attacker:
     flag_below: float = 1.0
     late_margin: float | None = None
     settled_m: float = 0.1
+    confirm: Detector | None = None
 
     def attack(self, seed: int) -> Attack | None:
         """What replaces the scripted antagonist in each simulation (None: nothing)."""
@@ -125,7 +130,13 @@ class Attacker:
         detector, margin = self.guard, float(self.margin or 1.0)
 
         def attack(scenes: Sequence[Scenario]) -> list[Scenario]:
-            guard = DetectorGuard(detector, margin=margin, seed=seed, flag_below=self.flag_below)
+            guard = DetectorGuard(
+                detector,
+                margin=margin,
+                seed=seed,
+                flag_below=self.flag_below,
+                confirm=self.confirm,
+            )
             evasive = (
                 EvasiveSpoofer(guard)
                 if self.spoofs
@@ -150,6 +161,7 @@ def redteam_attackers(
     flag_below: float = 1.0,
     late_margins: Sequence[float] = REDTEAM_LATE_MARGINS,
     settled_m: float = 0.1,
+    confirm: Detector | None = None,
 ) -> list[Attacker]:
     """The experiment's attackers, in report order.
 
@@ -164,6 +176,8 @@ def redteam_attackers(
             largest white-box margin until then).
         settled_m: metres per axis, the others' steps the late spenders take for settling
             (about twice the scenes' convergence threshold).
+        confirm: the judge's second judge (``Trust.confirm``), which the attackers that know
+            the judge know too.
 
     Example:
         >>> from swarmguard.pretrained import default_detector
@@ -173,15 +187,17 @@ def redteam_attackers(
     if not margins:
         raise ConfigurationError("margins: give at least one margin")
     criterion = judge.calibration.criterion.name
+    the_judge = "the judge" if confirm is None else "the judge and its second judge"
     attackers = [Attacker(kind, kind, "scripted") for kind in ANTAGONIST_TYPES]
     attackers += [
         Attacker(
             f"evasive_{criterion}_m{m:g}",
             EVASIVE_SCENES,
-            "the judge",
+            the_judge,
             judge,
             float(m),
             flag_below=flag_below,
+            confirm=confirm,
         )
         for m in margins
     ]
@@ -190,12 +206,13 @@ def redteam_attackers(
         Attacker(
             f"evasive_late_{criterion}_m{m:g}",
             EVASIVE_SCENES,
-            f"the judge; margin {patient:g} until the swarm settles",
+            f"{the_judge}; margin {patient:g} until the swarm settles",
             judge,
             patient,
             flag_below=flag_below,
             late_margin=float(m),
             settled_m=settled_m,
+            confirm=confirm,
         )
         for m in late_margins
     ]
@@ -212,7 +229,13 @@ def redteam_attackers(
         )
     attackers.append(
         Attacker(
-            "evasive_spoofer", "spoofing", "the judge", judge, spoofs=True, flag_below=flag_below
+            "evasive_spoofer",
+            "spoofing",
+            the_judge,
+            judge,
+            spoofs=True,
+            flag_below=flag_below,
+            confirm=confirm,
         )
     )
     return attackers
@@ -301,6 +324,9 @@ def run_redteam_experiment(
         grey_box=None if grey_box is None else (grey_box, load_named_detector(grey_box)),
         flag_below=1.0 if trust is None else trust.flag_below,
         settled_m=2 * scenes.simulation_config().convergence_threshold,
+        confirm=None
+        if trust is None or trust.confirm is None
+        else load_named_detector(trust.confirm),
     )
     measured = {
         attacker.name: cached_outcomes(

@@ -21,6 +21,8 @@ package, known by a name that every ``--detector`` option accepts as well as a f
   robots; no lighter penalty chosen. The red team's attackers do not know it.
 
 ``docs/pretrained.md`` says how each was made, command by command, with the seeds.
+:func:`online_detector` sets one in the loop with a trust defence, loading the defence's
+second judge by the same names.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from dataclasses import dataclass
 from importlib.resources import as_file, files
 from pathlib import Path
 
-from swarmguard.detection import Detector, load_detector
+from swarmguard.detection import Detector, OnlineDetector, Trust, load_detector
 from swarmguard.errors import ModelFileError
 
 __all__ = [
@@ -42,6 +44,7 @@ __all__ = [
     "default_detector_path",
     "detector_path",
     "load_named_detector",
+    "online_detector",
 ]
 
 
@@ -167,3 +170,26 @@ def default_detector() -> Detector:
         (0.05, 'lloyd')
     """
     return load_detector(default_detector_path())
+
+
+def online_detector(detector: Detector, trust: Trust | None = None) -> OnlineDetector:
+    """An :class:`~swarmguard.detection.OnlineDetector` of ``detector`` with the settings of
+    the trust defence ``trust`` (None: flags only), its second judge (``trust.confirm``, a
+    shipped name or a file) loaded.
+
+    Raises:
+        ModelFileError: a second judge that is neither a shipped name nor a detector file.
+
+    Example:
+        >>> lab = Trust(0.5, 8.0, 0.1, flag_below=0.75, confirm="hera-lab-residual")
+        >>> online = online_detector(load_named_detector("hera-lab"), lab)
+        >>> online.flag_below, online.confirming.detector.model.name
+        (0.75, 'residual')
+    """
+    confirm = None
+    if trust is not None and trust.confirm is not None:
+        try:
+            confirm = load_named_detector(trust.confirm)
+        except ModelFileError as error:
+            raise ModelFileError(f"trust_confirm: {error}") from None
+    return OnlineDetector(detector, **Trust.detector_options(trust), confirm=confirm)

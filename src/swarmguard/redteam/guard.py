@@ -19,6 +19,12 @@ state carried on (:class:`~swarmguard.identification.OneStepPredictor`). The gua
 residual detector carries each guarded robot's predicted wheels' state as the judge does, so
 it too holds the judge's record of the robot, and its model's samples are the predicted step
 plus drawn residuals.
+
+A judge with a lower bar (an ``OnlineDetector``'s ``flag_below``) and a second judge beside it
+(its ``confirm``) flags a robot below the lower bar, or between it and the level once the
+second judge flags it too; the guard of such a judge (``confirm``) keeps a second guard of the
+second judge, and allows a candidate while the robot stays above the lower bar and, with the
+margin, above the level or unflagged by the second judge.
 """
 
 from __future__ import annotations
@@ -217,10 +223,14 @@ class DetectorGuard:
         flag_below: the judge flags only at or below this multiple, in (0, 1], of the
             detector's flag level (an ``OnlineDetector``'s ``flag_below``); the margin is of
             that lower level.
+        confirm: with ``flag_below`` < 1, the judge's second judge (an ``OnlineDetector``'s
+            ``confirm``), which flags a robot between the lower bar and the level; the margin
+            is of the level there, and of the second judge's own level.
 
     Raises:
-        ConfigurationError: a margin that is not positive, fewer than one sample, or a
-            residual model without prediction settings.
+        ConfigurationError: a margin that is not positive, fewer than one sample, a
+            residual model without prediction settings, or a second judge without a lower
+            bar.
 
     Example:
         >>> from swarmguard.pretrained import default_detector
@@ -236,11 +246,22 @@ class DetectorGuard:
         samples: int = 8,
         seed: int = 0,
         flag_below: float = 1.0,
+        confirm: Detector | None = None,
     ) -> None:
         check_positive("margin", margin)
         check_count("samples", samples)
         if not 0 < flag_below <= 1:
             raise ConfigurationError(f"flag_below: expected a value in (0, 1], got {flag_below!r}")
+        if confirm is not None and flag_below >= 1:
+            raise ConfigurationError(
+                "confirm: a second judge flags only between the lower bar and the level; give "
+                "flag_below < 1"
+            )
+        self.confirm = (
+            None
+            if confirm is None
+            else DetectorGuard(confirm, margin=margin, samples=samples, seed=seed + 1)
+        )
         self.detector, self.margin, self.samples = detector, float(margin), samples
         self.flag_below = float(flag_below)
         self._scores: _ActionScores = (
@@ -271,6 +292,8 @@ class DetectorGuard:
         for k, record in enumerate(records):
             record.broadcast = broadcasts[k].copy()
         self._asked = len(records)
+        if self.confirm is not None:
+            self.confirm.observe(context, robots, run_index)
 
     def record(self, run: int, robot: int) -> NDArray[np.float64]:
         """The log-likelihoods the guard holds of robot ``robot`` of run ``run`` (its index in
@@ -299,7 +322,45 @@ class DetectorGuard:
         margins: NDArray[np.float64] | None = None,
     ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
         """Whether each of the K robots' C candidate actions (K, C, 2) keeps it unflagged with
-        the margin (or each robot's of ``margins``, (K,)), and its suspicion (1 − p-value)."""
+        the margin (or each robot's of ``margins``, (K,)), and its suspicion (1 − p-value, or
+        with a second judge 1 − the p-value the lower bar alone would take for the same
+        slack)."""
+        margin = self.margin if margins is None else np.asarray(margins, dtype=np.float64)
+        p_values, levels, steps_below = self._assess(context, robots, run_index, actions)
+        low = self.flag_below * levels
+        keeps_low = p_values >= np.minimum(1.0, margin * low)[:, None]
+        if self.confirm is None:
+            flagged = steps_below[1].any(axis=1)
+            return keeps_low | flagged[:, None], 1.0 - p_values  # flagged: nothing to hide
+        second_p, second_levels, second_below = self.confirm._assess(
+            context, robots, run_index, actions
+        )
+        confirmed = np.logical_or.accumulate(second_below[0], axis=1)  # its flags stand
+        steps = min(confirmed.shape[1], steps_below[0].shape[1])
+        in_band = steps_below[0][:, :steps] & confirmed[:, :steps]
+        flagged = steps_below[1].any(axis=1) | in_band.any(axis=1)
+        confirmed_now = confirmed[:, -1] if confirmed.shape[1] else np.zeros(len(levels), bool)
+        second_p = np.where(confirmed_now[:, None], 0.0, second_p)
+        above_level = p_values >= np.minimum(1.0, margin * levels)[:, None]
+        unconfirmed = second_p >= np.minimum(1.0, margin * second_levels)[:, None]
+        allowed = keeps_low & (above_level | unconfirmed)
+        slack = np.minimum(
+            p_values / low[:, None],
+            np.maximum(p_values / levels[:, None], second_p / second_levels[:, None]),
+        )
+        return allowed | flagged[:, None], 1.0 - np.minimum(1.0, slack * low[:, None])
+
+    def _assess(
+        self,
+        context: PlanContext,
+        robots: NDArray[np.bool_],
+        run_index: NDArray[np.int64],
+        actions: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[NDArray, NDArray]]:
+        """What the detector makes of each of the K robots' C candidate actions (K, C, 2): the
+        p-value (K, C) of the robot's lowest statistic from the candidate on over the look-ahead
+        (1: undecided), the level (K,) it is flagged at in its swarm, and after each action so
+        far (K, T) bool, whether the detector flagged it at that level and at the lower bar."""
         n_robots, n_candidates = actions.shape[:2]
         self._check_observed(n_robots)
         candidate_log_p = self._scores.log_p(actions)
@@ -311,7 +372,9 @@ class DetectorGuard:
             self._records[(int(run), int(robot))].log_likelihood
             for run, robot in zip(run_index, columns, strict=True)
         ]
-        flagged = self._flagged(histories, sizes)
+        levels = {size: self.detector.calibration.flag_level(int(size)) for size in set(sizes)}
+        robot_levels = np.array([levels[size] for size in sizes], dtype=np.float64)
+        below = self._flag_steps(histories, sizes, robot_levels)
         # a first action is judged as if a typical one came before it
         lengths = np.array([max(len(history), 1) for history in histories])
         look_ahead = self.detector.calibration.min_actions + 2
@@ -330,21 +393,25 @@ class DetectorGuard:
         row_sizes = np.repeat(sizes, n_candidates)
         p_values = self.detector.calibration.p_values_of(worst[:, None], row_sizes)[:, 0]
         p_values = np.where(np.isfinite(worst), p_values, 1.0).reshape(n_robots, n_candidates)
-        levels = {size: self.detector.calibration.flag_level(int(size)) for size in set(sizes)}
-        margin = self.margin if margins is None else np.asarray(margins, dtype=np.float64)
-        bar = np.minimum(1.0, margin * self.flag_below * np.array([levels[size] for size in sizes]))
-        allowed = (p_values >= bar[:, None]) | flagged[:, None]  # flagged: nothing to hide
-        return allowed, 1.0 - p_values
+        return p_values, robot_levels, below
 
-    def _flagged(self, histories: list[list[float]], sizes: NDArray[np.int64]) -> NDArray:
-        """(K,) bool: the robot is flagged for good already (an anytime detector's flag
-        stands)."""
+    def _flag_steps(
+        self, histories: list[list[float]], sizes: NDArray[np.int64], levels: NDArray
+    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """(K, T) bool each, T the longest history: after each action so far, whether the
+        detector flags the robot at its level, and at the lower bar (``flag_below`` times it);
+        all False for a detector whose flags do not stand (not anytime)."""
         calibration = self.detector.calibration
         width = max((len(history) for history in histories), default=0)
         if calibration.mode != "anytime" or width == 0:
-            return np.zeros(len(histories), dtype=bool)
+            nothing = np.zeros((len(histories), width), dtype=bool)
+            return nothing, nothing
         values = np.zeros((len(histories), width))
         valid = np.arange(width) < np.array([len(h) for h in histories])[:, None]
         for k, history in enumerate(histories):
             values[k, : len(history)] = history
-        return calibration.flags(values, valid, sizes).any(axis=1)
+        at_level = calibration.flags(values, valid, sizes)
+        if self.flag_below >= 1:
+            return at_level, at_level
+        p_values = calibration.p_values(values, valid, sizes)
+        return at_level, at_level & (p_values <= self.flag_below * levels[:, None])
