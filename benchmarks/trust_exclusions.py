@@ -1,15 +1,17 @@
 """Why normal robots are flagged more under the trust defence:
 ``python -m benchmarks.trust_exclusions [--scenes N] [--seed S] [--detector D] [--preset P]
-[--set KEY=VALUE] [--flag-below F]``.
+[--set KEY=VALUE] [--flag-below F] [--confirm D]``.
 
 Simulates the same ``--scenes`` normal scenes of ``--preset`` (default ``hera-lab``; ``--set``
 changes it as ``swarmguard simulate``'s does) twice with the detector in the loop and the
 countermeasure on: flags only, and with the trust defence
 (:data:`~swarmguard.experiments.TRUST_DEFENCE`; ``--flag-below`` flags only at or below that
-multiple of the flag level, see ``Trust.flag_below``). Prints:
+multiple of the flag level, see ``Trust.flag_below``; ``--confirm`` adds a second judge there,
+``Trust.confirm``). Prints:
 
 - the normal robots flagged each way, and the robots flagged only one way (the scenes are the
-  same, so a rise shows as robots flagged only with trust);
+  same, so a rise shows as robots flagged only with trust), and the change in points of the
+  normal robots with its 95 % interval (scenes drawn whole);
 - the lowest p-value, as a multiple of the flag level, that the robots flagged only with trust
   had with flags only (how near the threshold they already were);
 - the change of each action's log-likelihood from flags only to trust (the same robot's action
@@ -48,6 +50,7 @@ from swarmguard.detection import (
     Trust,
     predicted_step_inputs,
 )
+from swarmguard.evaluation import paired_difference_interval
 from swarmguard.experiments import TRUST_DEFENCE
 from swarmguard.identification import OneStepPredictor, one_step_residuals
 from swarmguard.models import ResidualModel
@@ -77,7 +80,12 @@ class _Watching(OnlineDetector):
         scene_offset: int,
         residual: tuple[ResidualModel, SimulationConfig] | None = None,
     ) -> None:
-        super().__init__(detector, **Trust.detector_options(trust))
+        second = None if trust is None or trust.confirm is None else trust.confirm
+        super().__init__(
+            detector,
+            **Trust.detector_options(trust),
+            confirm=None if second is None else load_named_detector(second),
+        )
         self.scene_offset = scene_offset
         self.lowest_p: dict[tuple[int, int], float] = {}
         self.actions: Actions = {}
@@ -229,6 +237,12 @@ def main() -> None:
         help="with trust, flag only at or below this multiple of the flag level",
     )
     parser.add_argument(
+        "--confirm",
+        default=None,
+        metavar="D",
+        help="with --flag-below < 1, the second judge in the band (a shipped detector or a file)",
+    )
+    parser.add_argument(
         "--residual-data",
         type=Path,
         default=None,
@@ -250,7 +264,9 @@ def main() -> None:
         flags, flags_lowest, flags_actions, flags_residual = watch(
             detector, preset, seeds, None, residual
         )
-        defence = dataclasses.replace(TRUST_DEFENCE, flag_below=arguments.flag_below)
+        defence = dataclasses.replace(
+            TRUST_DEFENCE, flag_below=arguments.flag_below, confirm=arguments.confirm
+        )
         trust, _, trust_actions, trust_residual = watch(detector, preset, seeds, defence, residual)
     robots = sorted(flags)
     only_flags = [r for r in robots if flags[r] and not trust[r]]
@@ -260,6 +276,15 @@ def main() -> None:
     print(f"trust_exclusions_flagged_with_trust: {sum(trust.values())} robots")
     print(f"trust_exclusions_flagged_only_with_flags: {len(only_flags)} robots")
     print(f"trust_exclusions_flagged_only_with_trust: {len(only_trust)} robots")
+    scenes = np.array([scene for scene, _ in robots])
+    per_scene = [np.bincount(scenes, [d[r] for r in robots], len(seeds)) for d in (trust, flags)]
+    robots_per_scene = len(robots) / len(seeds)
+    change, low, high = paired_difference_interval(
+        *(100 * counts / robots_per_scene for counts in per_scene), np.random.default_rng(0)
+    )
+    print(f"trust_exclusions_change: {change:+.2f} points")
+    print(f"trust_exclusions_change_low: {low:+.2f} points")
+    print(f"trust_exclusions_change_high: {high:+.2f} points")
     near = [flags_lowest.get(robot, np.inf) / level for robot in only_trust]
     if near:
         print(f"trust_exclusions_only_with_trust_lowest_p_median: {np.median(near):.2f} x level")

@@ -29,6 +29,22 @@ def runs() -> list:
     return list(simulate(scenarios, SIM.simulation_config()).runs())
 
 
+def _tuning_log_likelihoods(detector: Detector) -> tuple[np.ndarray, list]:
+    """(robots, T) log-likelihoods of 12 simulated normal runs under the detector's model (NaN
+    past each run's end), and each run's scores."""
+    tuning = simulate([SIM.sample(100 + s, []) for s in range(12)], SIM.simulation_config())
+    scores = [
+        score_run(detector.model, run.scenario.polygon.vertices, run.broadcast_positions)
+        for run in tuning.runs()
+    ]
+    steps = max(s.log_likelihood.shape[1] for s in scores)
+    values = np.concatenate(
+        [np.pad(s.log_likelihood, ((0, 0), (0, steps - s.log_likelihood.shape[1])),
+                constant_values=np.nan) for s in scores]
+    )  # fmt: skip
+    return values, scores
+
+
 @pytest.fixture(
     scope="module",
     params=["mean", "naive", "binomial", "joint", "banded", "swarm-fdr", "swarm-fdr-final"],
@@ -39,16 +55,7 @@ def detector(request: pytest.FixtureRequest) -> Detector:
     "swarm-fdr": joint, the robots of a swarm decided together by Benjamini-Hochberg (anytime),
     "swarm-fdr-final" the same for mean, final."""
     shipped = default_detector()
-    tuning = simulate([SIM.sample(100 + s, []) for s in range(12)], SIM.simulation_config())
-    scores = [
-        score_run(shipped.model, run.scenario.polygon.vertices, run.broadcast_positions)
-        for run in tuning.runs()
-    ]
-    steps = max(s.log_likelihood.shape[1] for s in scores)
-    values = np.concatenate(
-        [np.pad(s.log_likelihood, ((0, 0), (0, steps - s.log_likelihood.shape[1])),
-                constant_values=np.nan) for s in scores]
-    )  # fmt: skip
+    values, scores = _tuning_log_likelihoods(shipped)
     if request.param.startswith("swarm-fdr"):
         final = request.param.endswith("final")
         calibration = calibrate(
@@ -226,16 +233,7 @@ def test_a_second_judge_flags_in_the_band_only_the_robots_it_flags_too() -> None
     run = simulate([SIM.sample(5, ["sneaky"])], SIM.simulation_config()).run(0)
     ids = np.arange(run.broadcast_positions.shape[1])
     polygon = run.scenario.polygon.vertices
-    tuning = simulate([SIM.sample(100 + s, []) for s in range(12)], SIM.simulation_config())
-    values = [
-        score_run(detector.model, r.scenario.polygon.vertices, r.broadcast_positions)
-        for r in tuning.runs()
-    ]
-    width = max(v.log_likelihood.shape[1] for v in values)
-    log_p = np.concatenate(
-        [np.pad(v.log_likelihood, ((0, 0), (0, width - v.log_likelihood.shape[1])),
-                constant_values=np.nan) for v in values]
-    )  # fmt: skip
+    log_p, _ = _tuning_log_likelihoods(detector)
     second = dataclasses.replace(
         detector, calibration=calibrate("mean", log_p, np.isfinite(log_p), fpr=0.02)
     )
