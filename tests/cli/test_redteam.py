@@ -87,3 +87,7 @@ def test_experiment_redteam_faces_a_second_judge_the_white_box_attackers_know(
     assert no_band.exit_code != 0 and "--trust-flag-below" in no_band.output
     no_trust = runner.invoke(app, [*args, *lab, *second])
     assert no_trust.exit_code != 0 and "--trust-weight" in no_trust.output
+    elsewhere = ["--out", str(tmp_path / "unknown")]
+    unknown = runner.invoke(app, [*args, *lab, *trust, "--trust-confirm", "no-such", *elsewhere])
+    assert unknown.exit_code != 0 and "--trust-confirm" in unknown.output
+    assert not (tmp_path / "unknown").exists()  # refused before the folder was claimed

@@ -44,7 +44,7 @@ from swarmguard.geometry import (
     pad_polygons,
     voronoi_cells,
 )
-from swarmguard.pretrained import load_named_detector, online_detector
+from swarmguard.pretrained import load_named_detector, online_detector, second_judge
 from swarmguard.simulation import Scenario, SimulationResult, simulate
 from swarmguard.simulation.presets import ScenarioPreset, load_preset
 from swarmguard.viz import save_countermeasure_figures
@@ -440,9 +440,11 @@ def run_countermeasure_experiment(
 
     Raises:
         ConfigurationError: ``out`` holds an experiment of other settings.
+        ModelFileError: a detector or second judge that is neither a shipped name nor a file.
     """
     folder = Path(out)
     judge = load_named_detector(detector)
+    second_judge(trust)  # a second judge that does not load is refused before the folder
     scenarios = load_preset(preset)
     runs = max(1, round(COUNTERMEASURE_RUNS * scale))
     key = job_key(detector, judge, scenarios, runs, seed) | trust_key(trust)

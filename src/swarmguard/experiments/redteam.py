@@ -50,7 +50,7 @@ from swarmguard.experiments.countermeasure import (
     trust_key,
 )
 from swarmguard.experiments.progress import Progress, no_progress
-from swarmguard.pretrained import load_named_detector
+from swarmguard.pretrained import load_named_detector, second_judge
 from swarmguard.redteam import DetectorGuard
 from swarmguard.simulation import Scenario
 from swarmguard.simulation.generate import DatasetJob, generate_dataset
@@ -292,9 +292,11 @@ def run_redteam_experiment(
     Raises:
         ConfigurationError: ``out`` holds an experiment of other settings, or the grey box is
             the judge.
+        ModelFileError: a detector or second judge that is neither a shipped name nor a file.
     """
     folder = Path(out)
     judge = load_named_detector(detector)
+    confirm = second_judge(trust)  # refused before the folder is claimed if it does not load
     scenes = load_preset(preset)
     runs = max(1, round(REDTEAM_RUNS * scale))
     if grey_box is not None and grey_box == detector:
@@ -324,9 +326,7 @@ def run_redteam_experiment(
         grey_box=None if grey_box is None else (grey_box, load_named_detector(grey_box)),
         flag_below=1.0 if trust is None else trust.flag_below,
         settled_m=2 * scenes.simulation_config().convergence_threshold,
-        confirm=None
-        if trust is None or trust.confirm is None
-        else load_named_detector(trust.confirm),
+        confirm=confirm,
     )
     measured = {
         attacker.name: cached_outcomes(

@@ -45,6 +45,7 @@ __all__ = [
     "detector_path",
     "load_named_detector",
     "online_detector",
+    "second_judge",
 ]
 
 
@@ -174,8 +175,8 @@ def default_detector() -> Detector:
 
 def online_detector(detector: Detector, trust: Trust | None = None) -> OnlineDetector:
     """An :class:`~swarmguard.detection.OnlineDetector` of ``detector`` with the settings of
-    the trust defence ``trust`` (None: flags only), its second judge (``trust.confirm``, a
-    shipped name or a file) loaded.
+    the trust defence ``trust`` (None: flags only), its second judge loaded
+    (:func:`second_judge`).
 
     Raises:
         ModelFileError: a second judge that is neither a shipped name nor a detector file.
@@ -186,10 +187,23 @@ def online_detector(detector: Detector, trust: Trust | None = None) -> OnlineDet
         >>> online.flag_below, online.confirming.detector.model.name
         (0.75, 'residual')
     """
-    confirm = None
-    if trust is not None and trust.confirm is not None:
-        try:
-            confirm = load_named_detector(trust.confirm)
-        except ModelFileError as error:
-            raise ModelFileError(f"trust_confirm: {error}") from None
-    return OnlineDetector(detector, **Trust.detector_options(trust), confirm=confirm)
+    return OnlineDetector(detector, **Trust.detector_options(trust), confirm=second_judge(trust))
+
+
+def second_judge(trust: Trust | None) -> Detector | None:
+    """The trust defence's second judge (``trust.confirm``, a shipped name or a file), loaded;
+    None for a defence without one, or no defence.
+
+    Raises:
+        ModelFileError: neither a shipped name nor a detector file (named as ``trust_confirm``).
+
+    Example:
+        >>> second_judge(Trust(0.5, 8.0)) is None
+        True
+    """
+    if trust is None or trust.confirm is None:
+        return None
+    try:
+        return load_named_detector(trust.confirm)
+    except ModelFileError as error:
+        raise ModelFileError(f"trust_confirm: {error}") from None
