@@ -54,7 +54,7 @@ from swarmguard.evaluation import paired_difference_interval
 from swarmguard.experiments import TRUST_DEFENCE
 from swarmguard.identification import OneStepPredictor, one_step_residuals
 from swarmguard.models import ResidualModel
-from swarmguard.pretrained import load_named_detector
+from swarmguard.pretrained import load_named_detector, second_judge
 from swarmguard.simulation import SimulationConfig, simulate
 from swarmguard.simulation.presets import ScenarioPreset, load_preset, override_preset
 from swarmguard.training import fit_residual_model
@@ -80,12 +80,7 @@ class _Watching(OnlineDetector):
         scene_offset: int,
         residual: tuple[ResidualModel, SimulationConfig] | None = None,
     ) -> None:
-        second = None if trust is None or trust.confirm is None else trust.confirm
-        super().__init__(
-            detector,
-            **Trust.detector_options(trust),
-            confirm=None if second is None else load_named_detector(second),
-        )
+        super().__init__(detector, **Trust.detector_options(trust), confirm=second_judge(trust))
         self.scene_offset = scene_offset
         self.lowest_p: dict[tuple[int, int], float] = {}
         self.actions: Actions = {}
