@@ -81,7 +81,8 @@ def test_experiment_lab_end_to_end_at_a_tiny_scale(lab_runs: Path, tmp_path: Pat
     assert {"sim joint 5%", "lab mean 5%"} <= set(metrics["detectors"])
     normal = metrics["detectors"]["sim joint 5%"]["fpr"]["total"]
     assert normal == 179  # every normal robot decided on once, by a fold that did not fit it
-    assert metrics["detectors"]["nested choice 5%"]["fpr"]["total"] == 179
+    for nested in ("nested choice 5%", "nested choice 5%, threshold from real robots"):
+        assert metrics["detectors"][nested]["fpr"]["total"] == 179
     five_percent = ("sim joint 5%", "sim joint 5% 90% sure", "sim mean 5%", "sim naive 5%",
                     "lab joint 5%", "lab mean 5%", "lab naive 5%")  # fmt: skip
     penalties = {f"trained on penalty {t}" + c for t in (1, 4) for c in ("", ", cautious 4",

@@ -72,11 +72,13 @@ __all__ = [
     "NESTED_CAUTIOUS_PENALTIES",
     "NESTED_DETECTOR",
     "NESTED_PENALTIES",
+    "NESTED_REAL_THRESHOLD_DETECTOR",
     "PUBLISHED_HARDWARE",
     "NestedCandidate",
     "assign_folds",
     "choose_on_own_runs",
     "run_lab_experiment",
+    "threshold_from_own_robots",
 ]
 
 #: The published detector on all 206 hardware runs (SPEC §9): FPR and TPR per type.
@@ -115,6 +117,10 @@ LAB_DETECTORS: tuple[tuple[str, str, str, float, float | None], ...] = (
 #: alone (nested): see :func:`choose_on_own_runs`.
 NESTED_DETECTOR = "nested choice 5%"
 NESTED_FPR = 0.05
+
+#: The same choice with its threshold always set on the real normal robots of the fold's own
+#: runs, as the shipped ``hera-lab`` sets its own: see :func:`threshold_from_own_robots`.
+NESTED_REAL_THRESHOLD_DETECTOR = "nested choice 5%, threshold from real robots"
 
 #: The lighter penalties the nested choice weighs, beside the recipe's: of the lab to train on,
 #: and of the cautious lab to calibrate on (each pair with the cautious one at least as large).
@@ -212,7 +218,12 @@ def run_lab_experiment(
     if epochs is not None:
         training = dataclasses.replace(training, epochs=epochs, patience=epochs)
     outcomes: dict[str, list[RobotOutcomes]] = {
-        label: [] for label in [*(row[0] for row in LAB_DETECTORS), NESTED_DETECTOR]
+        label: []
+        for label in [
+            *(row[0] for row in LAB_DETECTORS),
+            NESTED_DETECTOR,
+            NESTED_REAL_THRESHOLD_DETECTOR,
+        ]
     }
     choices: list[str] = []
     comparisons: dict[str, list[dict[str, object]]] = {}
@@ -312,13 +323,16 @@ def run_lab_experiment(
         on_progress(f"score fold {fold}", 1, 1)
         chosen, reason = choose_on_own_runs(list(candidates.values()), lab, own_runs, seed + fold)
         choices.append(f"fold {fold}: {chosen.label} ({reason})")
-        judged = judge(
-            {**fixed, NESTED_DETECTOR: chosen.detector}, {"lab": lab}, runs=test_runs.tolist()
-        )
+        nested = {
+            NESTED_DETECTOR: chosen.detector,
+            NESTED_REAL_THRESHOLD_DETECTOR: threshold_from_own_robots(chosen, lab),
+        }
+        judged = judge({**fixed, **nested}, {"lab": lab}, runs=test_runs.tolist())
         for label, judgement in judged.items():
             outcomes[label].append(judgement.outcomes)
     target_fprs = {label: fpr for label, _, _, fpr, _ in LAB_DETECTORS} | {
-        NESTED_DETECTOR: NESTED_FPR
+        NESTED_DETECTOR: NESTED_FPR,
+        NESTED_REAL_THRESHOLD_DETECTOR: NESTED_FPR,
     }
     metrics: dict[str, Metrics] = {}
     for label, parts in outcomes.items():
@@ -440,6 +454,37 @@ def choose_on_own_runs(
     figures = ", ".join(f"{kind} {rate:.2f}" for kind, rate in found.items())
     reason = f"on its own runs: FPR {-negative_false_positive:.3f}; {figures}"
     return candidates[-negative_order], reason
+
+
+def threshold_from_own_robots(candidate: NestedCandidate, lab: Dataset) -> Detector:
+    """The candidate with its threshold set on the real normal robots of the fold's own runs.
+
+    A candidate calibrated on simulation keeps its model, criterion, confidence and (joint)
+    references, and the own runs' real normal robots set the threshold, as for the "lab"
+    rows; a "lab" candidate is returned as it is. The threshold of a cautious lab's simulated
+    robots holds only as far as that lab's tail is the real one's, while one set on real
+    normal robots holds wherever the judged runs are like the own runs.
+
+    Args:
+        candidate: the fold's chosen detector. lab: the real runs its own scores came from.
+
+    Example:
+        >>> chosen, _ = choose_on_own_runs(candidates, lab, own_runs, seed=0)  # doctest: +SKIP
+        >>> detector = threshold_from_own_robots(chosen, lab)  # doctest: +SKIP
+    """
+    _, source, criterion, _, confidence = candidate.row
+    if source == "lab":
+        return candidate.detector
+    return calibrate_detector(
+        candidate.detector.model,
+        candidate.detector.model_metadata,
+        lab,
+        scores=candidate.own_scores,
+        criterion=criterion,
+        fpr=NESTED_FPR,
+        confidence=confidence,
+        references=candidate.references,
+    )
 
 
 def _residual_ensemble_candidates(
@@ -721,7 +766,10 @@ def _method_section(
         "models (the density of each robot's one-step residual from our HERA simulator's "
         "prediction) fitted to the same labs; and a residual model fitted to every lab trained "
         "on, its joint references from every cautious lab (`residual ensemble`). The fold's "
-        "runs are then judged by the chosen detector.",
+        "runs are then judged by the chosen detector. "
+        f"`{NESTED_REAL_THRESHOLD_DETECTOR}`: the same choice, a `sim` one with its threshold "
+        "set again on the real normal robots of the fold's own runs (its model, criterion and "
+        "references kept), as the shipped `hera-lab` sets its own.",
         "",
         *(f"- {choice}" for choice in choices),
         "",

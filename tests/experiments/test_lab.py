@@ -1,0 +1,77 @@
+"""The lab experiment's nested choice: a chosen detector calibrated on simulation gets its
+threshold again from the own runs' real normal robots, its model, criterion and references
+kept; a chosen "lab" detector stands as it is."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmguard.data import read_dataset, robot_truth
+from swarmguard.detection import calibrate_detector, score_dataset
+from swarmguard.experiments.lab import (
+    LAB_DETECTORS,
+    NestedCandidate,
+    threshold_from_own_robots,
+)
+from swarmguard.models import load_residual_model
+from swarmguard.simulation import load_preset
+from swarmguard.simulation.generate import DatasetJob, generate_dataset
+from swarmguard.training import train_residual_model
+
+ROWS = {row[0]: row for row in LAB_DETECTORS}
+
+
+@pytest.fixture(scope="module")
+def fold(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+    """A residual model of a lab, a ``sim joint 5%`` candidate calibrated on its simulated
+    normal runs, and noisier runs with Weibull antagonists standing for the real own runs."""
+    root = tmp_path_factory.mktemp("nested")
+    jobs = {
+        "train": DatasetJob(30, load_preset("hera-lab"), seed=1),
+        "tuning": DatasetJob(40, load_preset("hera-lab"), seed=2),
+        "own": DatasetJob(40, load_preset("hera-lab-cautious"), antagonists=("weibull",), seed=3),
+    }
+    paths = {name: generate_dataset(root / name, job, workers=1) for name, job in jobs.items()}
+    train_residual_model(paths["train"], root / "residual.pt", epochs=4)
+    model, metadata = load_residual_model(root / "residual.pt")
+    simulated = calibrate_detector(
+        model, metadata, read_dataset(paths["tuning"]), criterion="joint", fpr=0.05
+    )
+    own = read_dataset(paths["own"])
+    own_scores = score_dataset(model, own, name="lab")
+    candidate = NestedCandidate(
+        "sim joint 5%", ROWS["sim joint 5%"], simulated, own_scores, simulated.calibration.criterion
+    )
+    return {"candidate": candidate, "own": own}
+
+
+def test_a_simulated_threshold_is_set_again_on_the_own_runs_real_normal_robots(
+    fold: dict[str, object],
+) -> None:
+    candidate, own = fold["candidate"], fold["own"]
+    assert isinstance(candidate, NestedCandidate)
+    recalibrated = threshold_from_own_robots(candidate, own)  # type: ignore[arg-type]
+    simulated = candidate.detector.calibration
+    assert recalibrated.model is candidate.detector.model
+    assert recalibrated.calibration.criterion == simulated.criterion  # references kept
+    assert recalibrated.calibration.threshold != simulated.threshold
+    assert recalibrated.tuning["runs"] == len(own.runs)  # type: ignore[union-attr]
+    flagged = recalibrated.decide(candidate.own_scores).verdict
+    kinds = robot_truth(own, candidate.own_scores.run_id, candidate.own_scores.robot).behaviour
+    normal = np.asarray(kinds == "normal")
+    assert normal.sum() > 100 and (~normal).sum() > 10
+    assert flagged[normal].mean() <= 0.05  # the conformal threshold, on the robots that set it
+
+
+def test_a_candidate_calibrated_on_real_robots_stands_as_it_is(fold: dict[str, object]) -> None:
+    candidate = fold["candidate"]
+    assert isinstance(candidate, NestedCandidate)
+    on_lab = NestedCandidate(
+        "lab joint 5%",
+        ROWS["lab joint 5%"],
+        candidate.detector,
+        candidate.own_scores,
+        candidate.references,
+    )
+    assert threshold_from_own_robots(on_lab, fold["own"]) is candidate.detector  # type: ignore[arg-type]
