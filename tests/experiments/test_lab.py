@@ -64,6 +64,24 @@ def test_a_simulated_threshold_is_set_again_on_the_own_runs_real_normal_robots(
     assert flagged[normal].mean() <= 0.05  # the conformal threshold, on the robots that set it
 
 
+def test_a_ninety_percent_sure_candidate_is_set_again_for_the_rate_on_average(
+    fold: dict[str, object],
+) -> None:
+    candidate, own = fold["candidate"], fold["own"]
+    assert isinstance(candidate, NestedCandidate)
+    sure = NestedCandidate(
+        "sim joint 5% 90% sure",
+        ROWS["sim joint 5% 90% sure"],
+        candidate.detector,
+        candidate.own_scores,
+        candidate.references,
+    )
+    recalibrated = threshold_from_own_robots(sure, own)  # type: ignore[arg-type]
+    plain = threshold_from_own_robots(candidate, own)  # type: ignore[arg-type]
+    assert recalibrated.calibration.confidence is None
+    assert recalibrated.calibration.threshold == plain.calibration.threshold
+
+
 def test_a_candidate_calibrated_on_real_robots_stands_as_it_is(fold: dict[str, object]) -> None:
     candidate = fold["candidate"]
     assert isinstance(candidate, NestedCandidate)

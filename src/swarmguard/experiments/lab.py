@@ -459,11 +459,13 @@ def choose_on_own_runs(
 def threshold_from_own_robots(candidate: NestedCandidate, lab: Dataset) -> Detector:
     """The candidate with its threshold set on the real normal robots of the fold's own runs.
 
-    A candidate calibrated on simulation keeps its model, criterion, confidence and (joint)
-    references, and the own runs' real normal robots set the threshold, as for the "lab"
-    rows; a "lab" candidate is returned as it is. The threshold of a cautious lab's simulated
-    robots holds only as far as that lab's tail is the real one's, while one set on real
-    normal robots holds wherever the judged runs are like the own runs.
+    A candidate calibrated on simulation keeps its model, criterion and (joint) references,
+    and the own runs' real normal robots set the threshold for the rate on average, as for the
+    "lab" rows (a "90 % sure" candidate's confidence is not kept: a fold's hundred or so real
+    robots would set it far below the rate); a "lab" candidate is returned as it is. The
+    threshold of a cautious lab's simulated robots holds only as far as that lab's tail is the
+    real one's, while one set on real normal robots holds wherever the judged runs are like
+    the own runs.
 
     Args:
         candidate: the fold's chosen detector. lab: the real runs its own scores came from.
@@ -472,7 +474,7 @@ def threshold_from_own_robots(candidate: NestedCandidate, lab: Dataset) -> Detec
         >>> chosen, _ = choose_on_own_runs(candidates, lab, own_runs, seed=0)  # doctest: +SKIP
         >>> detector = threshold_from_own_robots(chosen, lab)  # doctest: +SKIP
     """
-    _, source, criterion, _, confidence = candidate.row
+    _, source, criterion, _, _ = candidate.row
     if source == "lab":
         return candidate.detector
     return calibrate_detector(
@@ -482,7 +484,6 @@ def threshold_from_own_robots(candidate: NestedCandidate, lab: Dataset) -> Detec
         scores=candidate.own_scores,
         criterion=criterion,
         fpr=NESTED_FPR,
-        confidence=confidence,
         references=candidate.references,
     )
 
@@ -768,8 +769,8 @@ def _method_section(
         "on, its joint references from every cautious lab (`residual ensemble`). The fold's "
         "runs are then judged by the chosen detector. "
         f"`{NESTED_REAL_THRESHOLD_DETECTOR}`: the same choice, a `sim` one with its threshold "
-        "set again on the real normal robots of the fold's own runs (its model, criterion and "
-        "references kept), as the shipped `hera-lab` sets its own.",
+        "set again on the real normal robots of the fold's own runs for 5 % on average (its model, "
+        "criterion and references kept), as the shipped `hera-lab` sets its own.",
         "",
         *(f"- {choice}" for choice in choices),
         "",
