@@ -4,6 +4,8 @@ kept; a chosen "lab" detector stands as it is."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -46,6 +48,11 @@ def fold(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     return {"candidate": candidate, "own": own}
 
 
+def _as_row(candidate: NestedCandidate, label: str) -> NestedCandidate:
+    """The same detector, named as if calibrated as ``label`` of :data:`LAB_DETECTORS`."""
+    return dataclasses.replace(candidate, label=label, row=ROWS[label])
+
+
 def test_a_simulated_threshold_is_set_again_on_the_own_runs_real_normal_robots(
     fold: dict[str, object],
 ) -> None:
@@ -69,13 +76,7 @@ def test_a_ninety_percent_sure_candidate_is_set_again_for_the_rate_on_average(
 ) -> None:
     candidate, own = fold["candidate"], fold["own"]
     assert isinstance(candidate, NestedCandidate)
-    sure = NestedCandidate(
-        "sim joint 5% 90% sure",
-        ROWS["sim joint 5% 90% sure"],
-        candidate.detector,
-        candidate.own_scores,
-        candidate.references,
-    )
+    sure = _as_row(candidate, "sim joint 5% 90% sure")
     recalibrated = threshold_from_own_robots(sure, own)  # type: ignore[arg-type]
     plain = threshold_from_own_robots(candidate, own)  # type: ignore[arg-type]
     assert recalibrated.calibration.confidence is None
@@ -85,11 +86,5 @@ def test_a_ninety_percent_sure_candidate_is_set_again_for_the_rate_on_average(
 def test_a_candidate_calibrated_on_real_robots_stands_as_it_is(fold: dict[str, object]) -> None:
     candidate = fold["candidate"]
     assert isinstance(candidate, NestedCandidate)
-    on_lab = NestedCandidate(
-        "lab joint 5%",
-        ROWS["lab joint 5%"],
-        candidate.detector,
-        candidate.own_scores,
-        candidate.references,
-    )
+    on_lab = _as_row(candidate, "lab joint 5%")
     assert threshold_from_own_robots(on_lab, fold["own"]) is candidate.detector  # type: ignore[arg-type]
