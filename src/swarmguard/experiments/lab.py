@@ -470,9 +470,10 @@ def threshold_from_own_robots(candidate: NestedCandidate, lab: Dataset) -> Detec
     Args:
         candidate: the fold's chosen detector. lab: the real runs its own scores came from.
 
-    Example:
-        >>> chosen, _ = choose_on_own_runs(candidates, lab, own_runs, seed=0)  # doctest: +SKIP
-        >>> detector = threshold_from_own_robots(chosen, lab)  # doctest: +SKIP
+    Example, inside a fold of :func:`run_lab_experiment`::
+
+        chosen, _ = choose_on_own_runs(candidates, lab, own_runs, seed=0)
+        detector = threshold_from_own_robots(chosen, lab)
     """
     _, source, criterion, _, _ = candidate.row
     if source == "lab":
