@@ -11,6 +11,7 @@ import pytest
 
 from swarmguard.data import read_dataset, robot_truth
 from swarmguard.detection import calibrate_detector, score_dataset
+from swarmguard.errors import InputError
 from swarmguard.experiments.lab import (
     LAB_DETECTORS,
     NestedCandidate,
@@ -88,3 +89,15 @@ def test_a_candidate_calibrated_on_real_robots_stands_as_it_is(fold: dict[str, o
     assert isinstance(candidate, NestedCandidate)
     on_lab = _as_row(candidate, "lab joint 5%")
     assert threshold_from_own_robots(on_lab, fold["own"]) is candidate.detector  # type: ignore[arg-type]
+
+
+def test_own_runs_without_a_normal_robot_are_refused_by_name(fold: dict[str, object]) -> None:
+    candidate, own = fold["candidate"], fold["own"]
+    assert isinstance(candidate, NestedCandidate)
+    scores = candidate.own_scores
+    kinds = robot_truth(own, scores.run_id, scores.robot).behaviour  # type: ignore[arg-type]
+    antagonists = dataclasses.replace(
+        candidate, own_scores=scores.select(np.asarray(kinds != "normal"))
+    )
+    with pytest.raises(InputError, match="no normal robot"):
+        threshold_from_own_robots(antagonists, own)  # type: ignore[arg-type]

@@ -323,10 +323,11 @@ def run_lab_experiment(
         on_progress(f"score fold {fold}", 1, 1)
         chosen, reason = choose_on_own_runs(list(candidates.values()), lab, own_runs, seed + fold)
         choices.append(f"fold {fold}: {chosen.label} ({reason})")
-        nested = {
-            NESTED_DETECTOR: chosen.detector,
-            NESTED_REAL_THRESHOLD_DETECTOR: threshold_from_own_robots(chosen, lab),
-        }
+        nested = {NESTED_DETECTOR: chosen.detector}
+        try:
+            nested[NESTED_REAL_THRESHOLD_DETECTOR] = threshold_from_own_robots(chosen, lab)
+        except InputError as error:
+            skipped.append(f"{NESTED_REAL_THRESHOLD_DETECTOR}, fold {fold}: {error}")
         judged = judge({**fixed, **nested}, {"lab": lab}, runs=test_runs.tolist())
         for label, judgement in judged.items():
             outcomes[label].append(judgement.outcomes)
