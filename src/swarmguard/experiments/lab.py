@@ -425,7 +425,7 @@ def choose_on_own_runs(
     first_half = np.concatenate([group[::2] for group in halves])
     ranked = []
     for order, candidate in enumerate(candidates):
-        _, source, criterion, _, confidence = candidate.row
+        _, source, _, _, confidence = candidate.row
         own_scores = candidate.own_scores
         kinds = robot_truth(lab, own_scores.run_id, own_scores.robot).behaviour
         if source == "simulation":
@@ -434,15 +434,8 @@ def choose_on_own_runs(
             in_first = np.isin(own_scores.run_id, first_half)
             flagged = np.zeros(len(own_scores), dtype=bool)
             for calibrate_on in (in_first, ~in_first):
-                inner = calibrate_detector(
-                    candidate.detector.model,
-                    candidate.detector.model_metadata,
-                    lab,
-                    scores=own_scores.select(calibrate_on),
-                    criterion=criterion,
-                    fpr=fpr,
-                    confidence=confidence,
-                    references=candidate.references,
+                inner = _on_real_robots(
+                    candidate, lab, own_scores.select(calibrate_on), fpr=fpr, confidence=confidence
                 )
                 flagged[~calibrate_on] = inner.decide(own_scores.select(~calibrate_on)).verdict
         false_positive = float(flagged[kinds == "normal"].mean())
@@ -476,16 +469,29 @@ def threshold_from_own_robots(candidate: NestedCandidate, lab: Dataset) -> Detec
         chosen, _ = choose_on_own_runs(candidates, lab, own_runs, seed=0)
         detector = threshold_from_own_robots(chosen, lab)
     """
-    _, source, criterion, _, _ = candidate.row
-    if source == "lab":
+    if candidate.row[1] == "lab":
         return candidate.detector
+    return _on_real_robots(candidate, lab, candidate.own_scores, fpr=NESTED_FPR, confidence=None)
+
+
+def _on_real_robots(
+    candidate: NestedCandidate,
+    lab: Dataset,
+    scores: RobotScores,
+    *,
+    fpr: float,
+    confidence: float | None,
+) -> Detector:
+    """The candidate's model and criterion (its joint references kept), the threshold set on
+    the real normal robots of ``scores``, some of the candidate's own scores of ``lab``."""
     return calibrate_detector(
         candidate.detector.model,
         candidate.detector.model_metadata,
         lab,
-        scores=candidate.own_scores,
-        criterion=criterion,
-        fpr=NESTED_FPR,
+        scores=scores,
+        criterion=candidate.row[2],
+        fpr=fpr,
+        confidence=confidence,
         references=candidate.references,
     )
 
