@@ -81,7 +81,11 @@ def test_experiment_lab_end_to_end_at_a_tiny_scale(lab_runs: Path, tmp_path: Pat
     assert {"sim joint 5%", "lab mean 5%"} <= set(metrics["detectors"])
     normal = metrics["detectors"]["sim joint 5%"]["fpr"]["total"]
     assert normal == 179  # every normal robot decided on once, by a fold that did not fit it
-    for nested in ("nested choice 5%", "nested choice 5%, threshold from real robots"):
+    for nested in (
+        "nested choice 5%",
+        "nested choice 5%, threshold from real robots",
+        "nested choice 5% among real-robot thresholds",
+    ):
         assert metrics["detectors"][nested]["fpr"]["total"] == 179
     five_percent = ("sim joint 5%", "sim joint 5% 90% sure", "sim mean 5%", "sim naive 5%",
                     "lab joint 5%", "lab mean 5%", "lab naive 5%")  # fmt: skip
@@ -92,6 +96,9 @@ def test_experiment_lab_end_to_end_at_a_tiny_scale(lab_runs: Path, tmp_path: Pat
         chosen = report.split(f"- fold {fold}: ")[1].split(" (on its own runs: FPR ")[0]
         row, _, labs = chosen.removeprefix("residual ").partition(", ")
         assert chosen in ensemble or (row in five_percent and labs in penalties), chosen
+        among_real = report.split(f"- fold {fold}, among real-robot thresholds: ")[1]
+        row = among_real.removeprefix("residual ")
+        assert row.startswith(("lab ", "ensemble lab ")), among_real  # thresholds of real robots
     assert "(4, 16), (1, 4), (1, 16), (1, 64), (4, 4), (4, 64)" in report
     penalty_64 = (out / "fold-1" / "lab-penalty-64.toml").read_text()
     assert "lighter_penalty 64" in penalty_64.splitlines()[0]

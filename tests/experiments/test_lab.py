@@ -1,6 +1,7 @@
 """The lab experiment's nested choice: a chosen detector calibrated on simulation gets its
 threshold again from the own runs' real normal robots, its model, criterion and references
-kept; a chosen "lab" detector stands as it is."""
+kept; a chosen "lab" detector stands as it is; the choice among real-robot thresholds weighs
+"lab" candidates alone."""
 
 from __future__ import annotations
 
@@ -15,6 +16,8 @@ from swarmguard.errors import InputError
 from swarmguard.experiments.lab import (
     LAB_DETECTORS,
     NestedCandidate,
+    choose_among_real_thresholds,
+    choose_on_own_runs,
     threshold_from_own_robots,
 )
 from swarmguard.models import load_residual_model
@@ -101,3 +104,30 @@ def test_own_runs_without_a_normal_robot_are_refused_by_name(fold: dict[str, obj
     )
     with pytest.raises(InputError, match="no normal robot"):
         threshold_from_own_robots(antagonists, own)  # type: ignore[arg-type]
+
+
+def test_the_choice_among_real_robot_thresholds_passes_over_an_in_sample_threshold(
+    fold: dict[str, object],
+) -> None:
+    candidate, own = fold["candidate"], fold["own"]
+    assert isinstance(candidate, NestedCandidate)
+    on_own_robots = threshold_from_own_robots(candidate, own)  # type: ignore[arg-type]
+    # The same threshold, set on the very robots it is judged on, as a "sim" row looks on the
+    # runs its labs were fitted to, and as a "lab" row judged on halves it was not set on.
+    in_sample = dataclasses.replace(candidate, label="in sample", detector=on_own_robots)
+    on_lab = dataclasses.replace(_as_row(in_sample, "lab joint 5%"), label="on real robots")
+    own_runs = np.asarray(own.runs["run_id"], dtype=np.int64)  # type: ignore[union-attr]
+    overall, _ = choose_on_own_runs([in_sample, on_lab], own, own_runs, seed=0)  # type: ignore[arg-type]
+    assert overall is in_sample
+    chosen, reason = choose_among_real_thresholds([in_sample, on_lab], own, own_runs, seed=0)  # type: ignore[arg-type]
+    assert chosen is on_lab
+    assert reason.startswith("on its own runs: FPR")
+
+
+def test_a_choice_among_real_robot_thresholds_without_one_is_refused(
+    fold: dict[str, object],
+) -> None:
+    candidate, own = fold["candidate"], fold["own"]
+    own_runs = np.asarray(own.runs["run_id"], dtype=np.int64)  # type: ignore[union-attr]
+    with pytest.raises(InputError, match="threshold from real robots"):
+        choose_among_real_thresholds([candidate], own, own_runs, seed=0)  # type: ignore[list-item,arg-type]

@@ -122,6 +122,10 @@ NESTED_FPR = 0.05
 #: runs, as the shipped ``hera-lab`` sets its own: see :func:`threshold_from_own_robots`.
 NESTED_REAL_THRESHOLD_DETECTOR = "nested choice 5%, threshold from real robots"
 
+#: The same choice made among the candidates whose threshold real normal robots set ("lab"
+#: rows) alone: see :func:`choose_among_real_thresholds`.
+NESTED_REAL_CHOICE_DETECTOR = "nested choice 5% among real-robot thresholds"
+
 #: The lighter penalties the nested choice weighs, beside the recipe's: of the lab to train on,
 #: and of the cautious lab to calibrate on (each pair with the cautious one at least as large).
 NESTED_PENALTIES = (1.0, 4.0)
@@ -223,6 +227,7 @@ def run_lab_experiment(
             *(row[0] for row in LAB_DETECTORS),
             NESTED_DETECTOR,
             NESTED_REAL_THRESHOLD_DETECTOR,
+            NESTED_REAL_CHOICE_DETECTOR,
         ]
     }
     choices: list[str] = []
@@ -328,12 +333,23 @@ def run_lab_experiment(
             nested[NESTED_REAL_THRESHOLD_DETECTOR] = threshold_from_own_robots(chosen, lab)
         except InputError as error:
             skipped.append(f"{NESTED_REAL_THRESHOLD_DETECTOR}, fold {fold}: {error}")
+        try:
+            among_real, reason = choose_among_real_thresholds(
+                list(candidates.values()), lab, own_runs, seed + fold
+            )
+        except InputError as error:
+            skipped.append(f"{NESTED_REAL_CHOICE_DETECTOR}, fold {fold}: {error}")
+        else:
+            line = f"fold {fold}, among real-robot thresholds: {among_real.label} ({reason})"
+            choices.append(line)
+            nested[NESTED_REAL_CHOICE_DETECTOR] = among_real.detector
         judged = judge({**fixed, **nested}, {"lab": lab}, runs=test_runs.tolist())
         for label, judgement in judged.items():
             outcomes[label].append(judgement.outcomes)
     target_fprs = {label: fpr for label, _, _, fpr, _ in LAB_DETECTORS} | {
         NESTED_DETECTOR: NESTED_FPR,
         NESTED_REAL_THRESHOLD_DETECTOR: NESTED_FPR,
+        NESTED_REAL_CHOICE_DETECTOR: NESTED_FPR,
     }
     metrics: dict[str, Metrics] = {}
     for label, parts in outcomes.items():
@@ -448,6 +464,36 @@ def choose_on_own_runs(
     figures = ", ".join(f"{kind} {rate:.2f}" for kind, rate in found.items())
     reason = f"on its own runs: FPR {-negative_false_positive:.3f}; {figures}"
     return candidates[-negative_order], reason
+
+
+def choose_among_real_thresholds(
+    candidates: Sequence[NestedCandidate],
+    lab: Dataset,
+    own_runs: NDArray[np.int64],
+    seed: int,
+) -> tuple[NestedCandidate, str]:
+    """:func:`choose_on_own_runs` among the candidates whose threshold the real normal robots
+    of the fold's own runs set ("lab" rows) alone.
+
+    A "sim" candidate's false-positive rate on the own runs is measured on the runs its labs
+    were identified on, and a choice among many such candidates favours a simulated threshold
+    that happens to sit loose on them. A "lab" candidate's threshold is a quantile of real
+    normal robots and its inner figures come from halves it was not calibrated on, so choosing
+    among them can move what they find but not the rate they realise.
+
+    Raises:
+        InputError: no "lab" candidate.
+
+    Example, inside a fold of :func:`run_lab_experiment`::
+
+        chosen, reason = choose_among_real_thresholds(candidates, lab, own_runs, seed=0)
+    """
+    on_real_robots = [candidate for candidate in candidates if candidate.row[1] == "lab"]
+    if not on_real_robots:
+        raise InputError(
+            "candidates: none has its threshold from real robots (a 'lab' row of LAB_DETECTORS)"
+        )
+    return choose_on_own_runs(on_real_robots, lab, own_runs, seed)
 
 
 def threshold_from_own_robots(candidate: NestedCandidate, lab: Dataset) -> Detector:
@@ -778,7 +824,9 @@ def _method_section(
         "runs are then judged by the chosen detector. "
         f"`{NESTED_REAL_THRESHOLD_DETECTOR}`: the same choice, a `sim` one with its threshold "
         "set again on the real normal robots of the fold's own runs for 5 % on average (its model, "
-        "criterion and references kept), as the shipped `hera-lab` sets its own.",
+        "criterion and references kept), as the shipped `hera-lab` sets its own. "
+        f"`{NESTED_REAL_CHOICE_DETECTOR}`: the same choice among the `lab` candidates alone, "
+        "whose thresholds the own runs' real normal robots set.",
         "",
         *(f"- {choice}" for choice in choices),
         "",
