@@ -475,11 +475,12 @@ def choose_among_real_thresholds(
     """:func:`choose_on_own_runs` among the candidates whose threshold the real normal robots
     of the fold's own runs set ("lab" rows) alone.
 
-    A "sim" candidate's false-positive rate on the own runs is measured on the runs its labs
-    were identified on, and a choice among many such candidates favours a simulated threshold
-    that happens to sit loose on them. A "lab" candidate's threshold is a quantile of real
-    normal robots and its inner figures come from halves it was not calibrated on, so choosing
-    among them can move what they find but not the rate they realise.
+    The hypothesis it tests: a "sim" candidate's false-positive rate on the own runs is
+    measured on the runs its labs were identified on, so a choice among many such candidates
+    favours a simulated threshold that happens to sit loose on them, while a "lab" candidate's
+    threshold is a quantile of real normal robots and its inner figures come from halves it was
+    not calibrated on. Measured on fresh seeds, it did not flag fewer normal robots than the
+    choice among all candidates (docs/lab.md, "A choice among real-robot thresholds").
 
     Raises:
         InputError: no "lab" candidate.
