@@ -18,7 +18,7 @@ import collections
 import json
 from pathlib import Path
 
-from benchmarks.lab_physics import SHARED_LAB_RUNS, experiment_folds
+from benchmarks.lab_physics import SHARED_LAB_RUNS, fold_folders, imported_lab
 from swarmguard.data import robot_truth
 from swarmguard.detection import load_detector, score_dataset
 from swarmguard.experiments.lab import assign_folds
@@ -38,11 +38,14 @@ def main() -> None:
     flagged: dict[str, collections.Counter[tuple[int, int]]] = {
         name: collections.Counter() for name in names
     }
-    with experiment_folds(args.experiments[0], args.reference, 0) as (lab, _, _):
+    with imported_lab(args.reference) as lab:
         for experiment in args.experiments:
-            metrics = json.loads((experiment / "report" / "metrics.json").read_text())
+            fold_dirs = fold_folders(experiment)
+            report = experiment / "report" / "metrics.json"
+            if not report.exists():
+                raise SystemExit(f"experiments: {experiment} is not finished (no {report})")
+            metrics = json.loads(report.read_text())
             seed = int(next(iter(metrics["detectors"].values()))["seed"])
-            fold_dirs = sorted(experiment.glob("fold-*"))
             fold_of = assign_folds(lab, len(fold_dirs), seed)
             for fold, folder in enumerate(fold_dirs):
                 runs = sorted(run for run, k in fold_of.items() if k == fold)

@@ -100,17 +100,29 @@ def add_experiment_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="of the experiment's folds")
 
 
+def fold_folders(experiment: Path) -> list[Path]:
+    """The ``fold-*`` folders of a finished ``experiment lab --out`` run, in order."""
+    fold_dirs = sorted(experiment.glob("fold-*"))
+    if not fold_dirs:
+        raise SystemExit(f"{experiment}: no fold-* folders (not an experiment lab --out folder)")
+    return fold_dirs
+
+
+@contextlib.contextmanager
+def imported_lab(reference: Path) -> Iterator[Dataset]:
+    """The real runs of ``reference``, imported into a temporary folder removed on exit."""
+    with tempfile.TemporaryDirectory() as folder:
+        yield read_dataset(import_reference(reference, Path(folder)).datasets["hardware"])
+
+
 @contextlib.contextmanager
 def experiment_folds(
     experiment: Path, reference: Path, seed: int
 ) -> Iterator[tuple[Dataset, list[Path], dict[int, int]]]:
-    """The real runs (imported into a temporary folder, removed on exit), the ``fold-*``
-    folders of a finished ``experiment lab --out`` run, and each run's fold (seed ``seed``)."""
-    fold_dirs = sorted(experiment.glob("fold-*"))
-    if not fold_dirs:
-        raise SystemExit(f"--experiment: no fold-* folders in {experiment}")
-    with tempfile.TemporaryDirectory() as folder:
-        lab = read_dataset(import_reference(reference, Path(folder)).datasets["hardware"])
+    """The real runs (:func:`imported_lab`), the ``fold-*`` folders of a finished
+    ``experiment lab --out`` run, and each run's fold (seed ``seed``)."""
+    fold_dirs = fold_folders(experiment)
+    with imported_lab(reference) as lab:
         yield lab, fold_dirs, assign_folds(lab, len(fold_dirs), seed)
 
 
