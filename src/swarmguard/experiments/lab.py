@@ -326,7 +326,8 @@ def run_lab_experiment(
             own_runs,
         )
         on_progress(f"score fold {fold}", 1, 1)
-        chosen, reason = choose_on_own_runs(list(candidates.values()), lab, own_runs, seed + fold)
+        weighed = list(candidates.values())
+        chosen, reason = choose_on_own_runs(weighed, lab, own_runs, seed + fold)
         choices.append(f"fold {fold}: {chosen.label} ({reason})")
         nested = {NESTED_DETECTOR: chosen.detector}
         try:
@@ -334,9 +335,7 @@ def run_lab_experiment(
         except InputError as error:
             skipped.append(f"{NESTED_REAL_THRESHOLD_DETECTOR}, fold {fold}: {error}")
         try:
-            among_real, reason = choose_among_real_thresholds(
-                list(candidates.values()), lab, own_runs, seed + fold
-            )
+            among_real, reason = choose_among_real_thresholds(weighed, lab, own_runs, seed + fold)
         except InputError as error:
             skipped.append(f"{NESTED_REAL_CHOICE_DETECTOR}, fold {fold}: {error}")
         else:
